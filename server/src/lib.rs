@@ -4,6 +4,8 @@
 //!
 //! - [`sim`]: the pure physics core (no I/O, no async).
 //! - [`inspect`]: the `inspect` command, which evaluates the model at one state.
+//! - [`run`]: headless runs as fast as possible, with their CSV and summary.
 
 pub mod inspect;
+pub mod run;
 pub mod sim;
