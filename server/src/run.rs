@@ -250,3 +250,36 @@ pub fn write_timeseries(path: &Path, samples: &[Sample]) -> std::io::Result<()> 
 pub fn write_summary(path: &Path, summary: &Summary) -> std::io::Result<()> {
     std::fs::write(path, serde_json::to_string_pretty(summary)? + "\n")
 }
+
+/// A Markdown table of the per-phase errors of several runs, one row per run and phase.
+pub fn comparison_table(runs: &[RunOutput]) -> String {
+    let mut md = String::from(
+        "| controller | exit | phase | t (s) | RMS e_x (m) | RMS e_z (m) | RMS e_Θ1 | RMS e_Θ2 | RMS e_Θ3 | max e_x (m) | max e_z (m) | max e_Θ1 | max e_Θ2 | max e_Θ3 |\n",
+    );
+    md.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    for r in runs {
+        let s = &r.summary;
+        for p in &s.phases {
+            let (a, b) = (p.rms, p.max);
+            md.push_str(&format!(
+                "| {} | {} | {} | {:.1}–{:.1} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |\n",
+                s.controller,
+                s.exit_status.name(),
+                p.name,
+                p.t_start,
+                p.t_end,
+                a.x,
+                a.z,
+                a.theta1,
+                a.theta2,
+                a.theta3,
+                b.x,
+                b.z,
+                b.theta1,
+                b.theta2,
+                b.theta3
+            ));
+        }
+    }
+    md
+}
