@@ -142,7 +142,7 @@ fn execute(cfg: ScenarioConfig, s: &Scenario, dir: &Path) -> anyhow::Result<RunO
         "{}: {} at t = {:.3} s, {} picks, {} misses, {} steps in {:.3} s → {}",
         sm.controller,
         sm.exit_status.name(),
-        sim_end(&out),
+        sm.sim_time_s,
         sm.picks.len(),
         sm.misses.len(),
         sm.steps,
@@ -150,10 +150,6 @@ fn execute(cfg: ScenarioConfig, s: &Scenario, dir: &Path) -> anyhow::Result<RunO
         dir.display()
     );
     Ok(out)
-}
-
-fn sim_end(out: &RunOutput) -> f64 {
-    out.summary.sim_time_s
 }
 
 fn marks(cfg: &ScenarioConfig) -> anyhow::Result<Vec<f64>> {
