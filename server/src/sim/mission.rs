@@ -10,7 +10,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::geometry::{IBETA, ITHETA, Point, Q, payload};
+use super::geometry::{IBETA, Point, Q, payload};
 use super::params::PlantParams;
 use super::trajectory::{Start, Trajectory, TrajectoryKind, TrajectorySpec};
 
@@ -190,7 +190,6 @@ pub fn object_positions(tr: &Trajectory, params: &PlantParams) -> [Point; 3] {
     let mut q = Q::zeros();
     q.fixed_rows_mut::<5>(0).copy_from(&r.q);
     q.fixed_rows_mut::<3>(IBETA).fill(0.0);
-    debug_assert_eq!(ITHETA, 2);
     core::array::from_fn(|j| {
         let hook = payload(j).position(&q, params.l_l, &params.l_p);
         Point::new(hook.x, tr.spec().z_o)
