@@ -132,21 +132,8 @@ impl Plant {
         let k2 = self.derivative(&s.axpy(0.5 * h, &k1), u)?;
         let k3 = self.derivative(&s.axpy(0.5 * h, &k2), u)?;
         let k4 = self.derivative(&s.axpy(h, &k3), u)?;
-        let next = PlantState {
-            q: s.q + (k1.q + (k2.q + k3.q) * 2.0 + k4.q) * (h / 6.0),
-            qd: s.qd + (k1.qd + (k2.qd + k3.qd) * 2.0 + k4.qd) * (h / 6.0),
-            attitude: core::array::from_fn(|i| {
-                s.attitude[i]
-                    + h / 6.0 * (k1.attitude[i] + 2.0 * (k2.attitude[i] + k3.attitude[i]) + k4.attitude[i])
-            }),
-            attitude_rate: core::array::from_fn(|i| {
-                s.attitude_rate[i]
-                    + h / 6.0
-                        * (k1.attitude_rate[i]
-                            + 2.0 * (k2.attitude_rate[i] + k3.attitude_rate[i])
-                            + k4.attitude_rate[i])
-            }),
-        };
+        // x + h/6 (k1 + 2 k2 + 2 k3 + k4), one axpy per stage.
+        let next = s.axpy(h / 6.0, &k1).axpy(h / 3.0, &k2).axpy(h / 3.0, &k3).axpy(h / 6.0, &k4);
         if !next.is_finite() {
             return Err(PlantError::NonFinite);
         }
