@@ -1,4 +1,18 @@
-//! Serde types that cross mluas's wire. Every interface (the `inspect` command now; HTTP, MAVLink
-//! bridges and Zenoh later) speaks these types, so clients can reuse them instead of re-declaring.
+//! Serde types that cross mluas's wire. Every interface (the `inspect` command, the HTTP API, and
+//! later the MAVLink bridge and Zenoh) speaks these types, so clients reuse them instead of
+//! re-declaring them. Each type also derives its OpenAPI schema (utoipa).
+//!
+//! - [`inspect`]: input and output of `mluas-server inspect`.
+//! - [`mission`]: missions, the requests that change them, and the controller/allocation choices.
+//! - [`events`]: mission phases, how a run ends, and the events of a run.
+//! - [`state`]: the full snapshot of the running simulation and the loop's own statistics.
+//! - [`api`]: the small request and response bodies of the HTTP API, and its error body.
 
+pub mod api;
+pub mod events;
 pub mod inspect;
+pub mod mission;
+pub mod state;
+
+pub use events::{Event, ExitStatus, Phase};
+pub use mission::{AllocationKind, ControllerKind, Mission, MissionRequest, ObjectLocation, TrajectoryKind};

@@ -1,28 +1,166 @@
-//! The configuration file: one TOML document for everything. Today it holds the scenario
-//! (top-level keys `dt`, `control_period`, `controller`, `capture_radius` and the tables `[plant]`,
-//! `[aismc]`, `[pd]`, `[allocation]`, `[attitude]`, `[mission]`, `[timing]`, `[limits]`, `[noise]`);
-//! every key is optional and defaults to the paper scenario. Unknown keys are errors.
+//! The configuration file: one TOML document for everything, every key optional (the defaults are
+//! the paper scenario served on 127.0.0.1:8080). Unknown keys are errors.
+//!
+//! - The scenario at the top level: keys `dt`, `control_period`, `controller`, `capture_radius` and
+//!   the tables `[plant]`, `[aismc]`, `[pd]`, `[allocation]`, `[attitude]`, `[mission]`, `[timing]`,
+//!   `[limits]`, `[noise]` (used by `run`, `compare` and `serve`).
+//! - `[serve]`: the real-time loop of `serve` ([`ServeConfig`]).
+//! - `[http]`: the HTTP API ([`HttpConfig`]).
+//!
+//! Flags and `MLUAS_*` environment variables override the file (see `mluas-server serve --help`);
+//! `serve --print-config` prints the result.
 
+use std::net::SocketAddr;
 use std::path::Path;
 
+use serde::{Deserialize, Serialize};
+
+use crate::realtime::{Pace, TIME_SCALE_RANGE};
 use crate::sim::scenario::ScenarioConfig;
 
+/// The real-time loop of `serve`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ServeConfig {
+    /// Shortest run, s: a run completes at max(start + duration, swoop end + 20 s).
+    pub duration: f64,
+    /// Sim seconds per wall second, in [0.01, 1000] (1 = real time).
+    pub time_scale: f64,
+    /// Step as fast as possible (overrides `time_scale`).
+    pub free_running: bool,
+    /// Start paused at t = 0.
+    pub paused: bool,
+    /// Capacity of the command queue; a command sent when it is full is refused with 503.
+    pub command_queue: usize,
+}
+
+impl Default for ServeConfig {
+    fn default() -> Self {
+        Self { duration: 100.0, time_scale: 1.0, free_running: false, paused: false, command_queue: 64 }
+    }
+}
+
+impl ServeConfig {
+    /// The pacing asked for.
+    pub fn pace(&self) -> Pace {
+        if self.free_running { Pace::FreeRunning } else { Pace::Scaled(self.time_scale) }
+    }
+}
+
+/// The HTTP API.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HttpConfig {
+    /// Listen address (port 0: any free port).
+    pub listen: SocketAddr,
+    /// Bearer token required on every mutating endpoint when set.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub api_token: Option<String>,
+    /// Largest request body, bytes.
+    pub body_limit: usize,
+    /// Highest state rate a `GET /api/v1/events` client may ask for, Hz.
+    pub max_event_rate: f64,
+}
+
+impl Default for HttpConfig {
+    fn default() -> Self {
+        Self {
+            listen: SocketAddr::from(([127, 0, 0, 1], 8080)),
+            api_token: None,
+            body_limit: 16 * 1024,
+            max_event_rate: 100.0,
+        }
+    }
+}
+
+/// The whole configuration file.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Config {
+    /// The scenario (top-level keys and tables).
+    pub scenario: ScenarioConfig,
+    /// `[serve]`.
+    pub serve: ServeConfig,
+    /// `[http]`.
+    pub http: HttpConfig,
+}
+
+/// The top-level tables that belong to services rather than to the scenario.
+const SERVICE_TABLES: [&str; 2] = ["serve", "http"];
+
+impl Config {
+    /// Checks what the scenario does not check itself.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        self.scenario.validate()?;
+        let s = &self.serve;
+        let (lo, hi) = TIME_SCALE_RANGE;
+        anyhow::ensure!(
+            s.time_scale.is_finite() && (lo..=hi).contains(&s.time_scale),
+            "serve.time_scale: must be in [{lo}, {hi}] (got {})",
+            s.time_scale
+        );
+        anyhow::ensure!(
+            s.duration.is_finite() && s.duration > 0.0,
+            "serve.duration: must be positive (got {})",
+            s.duration
+        );
+        anyhow::ensure!(
+            (1..=65_536).contains(&s.command_queue),
+            "serve.command_queue: must be in [1, 65536] (got {})",
+            s.command_queue
+        );
+        let h = &self.http;
+        anyhow::ensure!(
+            (64..=16 << 20).contains(&h.body_limit),
+            "http.body_limit: must be in [64, 16 MiB] bytes (got {})",
+            h.body_limit
+        );
+        anyhow::ensure!(
+            h.max_event_rate.is_finite() && h.max_event_rate > 0.0 && h.max_event_rate <= 1000.0,
+            "http.max_event_rate: must be in (0, 1000] Hz (got {})",
+            h.max_event_rate
+        );
+        if let Some(t) = &h.api_token {
+            anyhow::ensure!(!t.trim().is_empty(), "http.api_token: must not be empty when set");
+        }
+        Ok(())
+    }
+
+    /// The effective configuration as TOML, with the API token redacted.
+    pub fn to_toml(&self) -> anyhow::Result<String> {
+        let mut table = toml::Table::try_from(self.scenario)?;
+        table.insert("serve".into(), toml::Value::try_from(self.serve)?);
+        let mut http = self.http.clone();
+        if http.api_token.is_some() {
+            http.api_token = Some("<redacted>".into());
+        }
+        table.insert("http".into(), toml::Value::try_from(http)?);
+        Ok(toml::to_string(&table)?)
+    }
+}
+
 /// Reads and validates a configuration file; `None` gives the defaults.
-pub fn load(path: Option<&Path>) -> anyhow::Result<ScenarioConfig> {
-    let cfg = match path {
-        None => ScenarioConfig::default(),
+pub fn load(path: Option<&Path>) -> anyhow::Result<Config> {
+    match path {
+        None => Ok(Config::default()),
         Some(p) => {
             let text = std::fs::read_to_string(p)
                 .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", p.display()))?;
-            parse(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
+            parse(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))
         }
-    };
-    Ok(cfg)
+    }
 }
 
 /// Parses and validates a configuration document.
-pub fn parse(text: &str) -> anyhow::Result<ScenarioConfig> {
-    let cfg: ScenarioConfig = toml::from_str(text).map_err(|e| anyhow::anyhow!("{}", e.message()))?;
+pub fn parse(text: &str) -> anyhow::Result<Config> {
+    let mut table: toml::Table = toml::from_str(text).map_err(|e| anyhow::anyhow!("{}", e.message()))?;
+    let mut service =
+        |name: &str| table.remove(name).unwrap_or_else(|| toml::Value::Table(Default::default()));
+    let (serve, http) = (service(SERVICE_TABLES[0]), service(SERVICE_TABLES[1]));
+    let cfg = Config {
+        serve: serve.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("[serve]: {}", e.message()))?,
+        http: http.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("[http]: {}", e.message()))?,
+        scenario: table.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("{}", e.message()))?,
+    };
     cfg.validate()?;
     Ok(cfg)
 }
@@ -35,15 +173,28 @@ mod tests {
     #[test]
     fn partial_files_override_defaults_and_errors_name_the_field() {
         let cfg = parse("controller = \"pd\"\n[mission]\ncruise_speed = 0.5\n[plant]\nm_r = 0.7\n").unwrap();
-        assert_eq!(cfg.controller, ControllerKind::Pd);
-        assert_eq!(cfg.mission.cruise_speed, 0.5);
-        assert_eq!(cfg.mission.altitude, 7.0);
-        assert_eq!(cfg.plant.m_r, 0.7);
-        assert!(parse("[plant]\nm_r = -1\n").unwrap_err().to_string().contains("plant.m_r"));
-        assert!(
-            parse("[aismc]\nlambda = [2, 2, 0, 2, 2]\n").unwrap_err().to_string().contains("aismc.lambda[2]")
-        );
-        assert!(parse("[mission]\nspeed = 1\n").unwrap_err().to_string().contains("unknown field `speed`"));
-        assert!(parse("control_period = 0.0015\n").unwrap_err().to_string().contains("control_period"));
+        let s = cfg.scenario;
+        assert_eq!(s.controller, ControllerKind::Pd);
+        assert_eq!(s.mission.cruise_speed, 0.5);
+        assert_eq!(s.mission.altitude, 7.0);
+        assert_eq!(s.plant.m_r, 0.7);
+        let err = |text: &str| parse(text).unwrap_err().to_string();
+        assert!(err("[plant]\nm_r = -1\n").contains("plant.m_r"));
+        assert!(err("[aismc]\nlambda = [2, 2, 0, 2, 2]\n").contains("aismc.lambda[2]"));
+        assert!(err("[mission]\nspeed = 1\n").contains("unknown field `speed`"));
+        assert!(err("control_period = 0.0015\n").contains("control_period"));
+        assert!(err("[serve]\ntime_scale = 0\n").contains("serve.time_scale"));
+        assert!(err("[serve]\nspeed = 1\n").contains("[serve]: unknown field `speed`"));
+        assert!(err("[http]\nlisten = \"nowhere\"\n").contains("[http]"));
+    }
+
+    #[test]
+    fn the_printed_configuration_reads_back_to_the_same_one() {
+        let mut cfg = parse("[serve]\ntime_scale = 10\n[http]\nlisten = \"127.0.0.1:9000\"\n").unwrap();
+        assert_eq!(cfg.serve.time_scale, 10.0);
+        assert_eq!(parse(&cfg.to_toml().unwrap()).unwrap(), cfg);
+        cfg.http.api_token = Some("secret".into());
+        let text = cfg.to_toml().unwrap();
+        assert!(!text.contains("secret") && text.contains("<redacted>"), "{text}");
     }
 }

@@ -7,9 +7,17 @@
 //! - [`inspect`]: the `inspect` command, which evaluates the model at one state.
 //! - [`run`]: headless runs as fast as possible, with their CSV and summary.
 //! - [`plots`]: the PNG figures of a run or a comparison (Figs 4–9).
+//! - [`realtime`]: the real-time loop thread that owns the simulation during `serve`.
+//! - [`snapshot`]: what the loop publishes after each step, and its wire form.
+//! - [`http`]: the HTTP API and `/metrics`.
+//! - [`serve`]: starting and stopping the loop and its services.
 
 pub mod config;
+pub mod http;
 pub mod inspect;
 pub mod plots;
+pub mod realtime;
 pub mod run;
+pub mod serve;
 pub mod sim;
+pub mod snapshot;

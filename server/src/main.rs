@@ -1,10 +1,12 @@
 //! The `mluas-server` binary: subcommands over the library.
 
 use std::io::Read;
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
+use mluas_server::config::Config;
 use mluas_server::plots::{Series, draw_all};
 use mluas_server::run::{RunOutput, run, write_summary, write_timeseries};
 use mluas_server::sim::allocation::AllocationKind;
@@ -20,18 +22,25 @@ struct Cli {
     command: Command,
 }
 
+/// Scenario options shared by `run`, `compare` and `serve`.
+#[derive(clap::Args)]
+struct Overrides {
+    /// TOML configuration file (defaults: the paper scenario).
+    #[arg(long, value_name = "FILE", env = "MLUAS_CONFIG")]
+    config: Option<PathBuf>,
+    /// Thrust allocation: `exact` (ERRATA §8) or `paper` (the printed matrix).
+    #[arg(long, env = "MLUAS_ALLOCATION")]
+    allocation: Option<Alloc>,
+    /// Reference: `paper` (eq 18, ERRATA §10 reading iv) or `smooth` (no jumps).
+    #[arg(long, env = "MLUAS_TRAJECTORY")]
+    trajectory: Option<Traj>,
+}
+
 /// Options shared by `run` and `compare`.
 #[derive(clap::Args)]
 struct Scenario {
-    /// TOML configuration file (defaults: the paper scenario).
-    #[arg(long, value_name = "FILE")]
-    config: Option<PathBuf>,
-    /// Thrust allocation: `exact` (ERRATA §8) or `paper` (the printed matrix).
-    #[arg(long)]
-    allocation: Option<Alloc>,
-    /// Reference: `paper` (eq 18, ERRATA §10 reading iv) or `smooth` (no jumps).
-    #[arg(long)]
-    trajectory: Option<Traj>,
+    #[command(flatten)]
+    overrides: Overrides,
     /// Simulated duration, s.
     #[arg(long, default_value_t = 100.0)]
     duration: f64,
@@ -85,6 +94,40 @@ enum Command {
         #[command(flatten)]
         scenario: Scenario,
     },
+    /// Serve the simulation in real time: HTTP API on 127.0.0.1:8080 by default.
+    Serve(Box<Serve>),
+}
+
+/// Options of `serve`; each overrides the configuration file, and each has an `MLUAS_*`
+/// environment variable (a flag wins over the variable).
+#[derive(clap::Args)]
+struct Serve {
+    #[command(flatten)]
+    overrides: Overrides,
+    /// Chain controller.
+    #[arg(long, env = "MLUAS_CONTROLLER")]
+    controller: Option<Ctrl>,
+    /// HTTP listen address (port 0: any free port).
+    #[arg(long, value_name = "ADDR", env = "MLUAS_HTTP_LISTEN")]
+    http_listen: Option<SocketAddr>,
+    /// Bearer token required on mutating endpoints.
+    #[arg(long, value_name = "TOKEN", env = "MLUAS_API_TOKEN", hide_env_values = true)]
+    api_token: Option<String>,
+    /// Sim seconds per wall second (1 = real time).
+    #[arg(long, value_name = "X", env = "MLUAS_TIME_SCALE")]
+    time_scale: Option<f64>,
+    /// Step as fast as possible.
+    #[arg(long, env = "MLUAS_FREE_RUNNING")]
+    free_running: bool,
+    /// Start paused at t = 0.
+    #[arg(long, env = "MLUAS_PAUSED")]
+    paused: bool,
+    /// Shortest run, s.
+    #[arg(long, value_name = "S", env = "MLUAS_DURATION")]
+    duration: Option<f64>,
+    /// Print the effective configuration (TOML) and exit.
+    #[arg(long)]
+    print_config: bool,
 }
 
 fn main() -> ExitCode {
@@ -93,6 +136,7 @@ fn main() -> ExitCode {
         Command::Inspect { state } => inspect(&state).map(|json| println!("{json}")),
         Command::Run { scenario, controller } => run_one(&scenario, controller),
         Command::Compare { scenario } => compare(&scenario),
+        Command::Serve(serve) => serve_command(&serve),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -115,21 +159,65 @@ fn inspect(path: &Path) -> anyhow::Result<String> {
     Ok(serde_json::to_string(&report)?)
 }
 
-fn scenario_config(s: &Scenario) -> anyhow::Result<ScenarioConfig> {
-    let mut cfg = mluas_server::config::load(s.config.as_deref())?;
-    if let Some(a) = s.allocation {
-        cfg.allocation.kind = match a {
+/// The configuration file with the scenario overrides applied.
+fn load_config(o: &Overrides) -> anyhow::Result<Config> {
+    let mut cfg = mluas_server::config::load(o.config.as_deref())?;
+    if let Some(a) = o.allocation {
+        cfg.scenario.allocation.kind = match a {
             Alloc::Exact => AllocationKind::Exact,
             Alloc::Paper => AllocationKind::Paper,
         };
     }
-    if let Some(t) = s.trajectory {
-        cfg.mission.trajectory = match t {
+    if let Some(t) = o.trajectory {
+        cfg.scenario.mission.trajectory = match t {
             Traj::Paper => TrajectoryKind::Paper,
             Traj::Smooth => TrajectoryKind::Smooth,
         };
     }
     Ok(cfg)
+}
+
+fn controller_kind(c: Ctrl) -> ControllerKind {
+    match c {
+        Ctrl::Aismc => ControllerKind::Aismc,
+        Ctrl::Pd => ControllerKind::Pd,
+    }
+}
+
+fn scenario_config(s: &Scenario) -> anyhow::Result<ScenarioConfig> {
+    Ok(load_config(&s.overrides)?.scenario)
+}
+
+fn serve_command(s: &Serve) -> anyhow::Result<()> {
+    let mut cfg = load_config(&s.overrides)?;
+    if let Some(c) = s.controller {
+        cfg.scenario.controller = controller_kind(c);
+    }
+    if let Some(addr) = s.http_listen {
+        cfg.http.listen = addr;
+    }
+    if let Some(t) = &s.api_token {
+        cfg.http.api_token = Some(t.clone());
+    }
+    if let Some(x) = s.time_scale {
+        cfg.serve.time_scale = x;
+    }
+    cfg.serve.free_running |= s.free_running;
+    cfg.serve.paused |= s.paused;
+    if let Some(d) = s.duration {
+        cfg.serve.duration = d;
+    }
+    cfg.validate()?;
+    if s.print_config {
+        print!("{}", cfg.to_toml()?);
+        return Ok(());
+    }
+    let filter = tracing_subscriber::EnvFilter::try_from_env("MLUAS_LOG")
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    tracing_subscriber::fmt().with_env_filter(filter).with_ansi(ansi).with_writer(std::io::stderr).init();
+    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    runtime.block_on(mluas_server::serve::run_until_signal(cfg))
 }
 
 fn execute(cfg: ScenarioConfig, s: &Scenario, dir: &Path) -> anyhow::Result<RunOutput> {
@@ -153,7 +241,7 @@ fn execute(cfg: ScenarioConfig, s: &Scenario, dir: &Path) -> anyhow::Result<RunO
 }
 
 fn marks(cfg: &ScenarioConfig) -> anyhow::Result<Vec<f64>> {
-    let tr = cfg.mission.plan(&cfg.plant, &cfg.timing, Default::default())?;
+    let tr = mluas_server::sim::mission::plan(&cfg.mission, &cfg.plant, &cfg.timing, Default::default())?;
     let (t1, t2) = tr.swoop_window();
     Ok(vec![t1, t2])
 }
@@ -161,10 +249,7 @@ fn marks(cfg: &ScenarioConfig) -> anyhow::Result<Vec<f64>> {
 fn run_one(s: &Scenario, controller: Option<Ctrl>) -> anyhow::Result<()> {
     let mut cfg = scenario_config(s)?;
     if let Some(c) = controller {
-        cfg.controller = match c {
-            Ctrl::Aismc => ControllerKind::Aismc,
-            Ctrl::Pd => ControllerKind::Pd,
-        };
+        cfg.controller = controller_kind(c);
     }
     let out = execute(cfg, s, &s.out)?;
     if !s.no_plots {

@@ -15,18 +15,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::dynamics::Q5;
+pub use mluas_protocol::AllocationKind;
 
-/// Which allocation to use.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum AllocationKind {
-    /// Inverse of the true map (ERRATA §8).
-    #[default]
-    Exact,
-    /// The printed 4×4 matrix.
-    Paper,
-}
+use super::dynamics::Q5;
 
 /// Allocation settings and MAV thrust limits.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -12,48 +12,9 @@ use serde::{Deserialize, Serialize};
 
 use super::geometry::{IBETA, Point, Q, payload};
 use super::params::PlantParams;
-use super::trajectory::{Start, Trajectory, TrajectoryKind, TrajectorySpec};
+use super::trajectory::{Start, Trajectory, TrajectorySpec};
 
-/// Object location, m.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ObjectLocation {
-    /// x_o, m.
-    pub x: f64,
-    /// z_o, m.
-    pub z: f64,
-}
-
-/// A picking mission.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Mission {
-    /// (x_o, z_o): where hook 2's object is (Table I: 12.5 m, 0.5 m).
-    pub object: ObjectLocation,
-    /// v_h: cruise speed, m/s (Table I: 0.25).
-    pub cruise_speed: f64,
-    /// A_z: cruise altitude of the chain centre, m (Table I: 7).
-    pub altitude: f64,
-    /// t_g: duration of the dip, s (Table I: 40; ERRATA §10).
-    pub dip_duration: f64,
-    /// Mass of the object waiting for each hook, kg (Table I: 0.3, 0.3, 0.4; 0 = none).
-    pub object_masses: [f64; 3],
-    /// Reference variant.
-    pub trajectory: TrajectoryKind,
-}
-
-impl Default for Mission {
-    fn default() -> Self {
-        Self {
-            object: ObjectLocation { x: 12.5, z: 0.5 },
-            cruise_speed: 0.25,
-            altitude: 7.0,
-            dip_duration: 40.0,
-            object_masses: PlantParams::default().m_p,
-            trajectory: TrajectoryKind::Paper,
-        }
-    }
-}
+pub use mluas_protocol::mission::{Mission, ObjectLocation, TABLE_I_OBJECT_MASSES};
 
 /// Timing constants of the reference that are not part of a mission.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -94,94 +55,89 @@ fn err(field: &str, rule: String) -> MissionError {
     MissionError { field: field.to_string(), rule }
 }
 
-impl Mission {
-    /// The trajectory spec of this mission on a plant with `params`.
-    pub fn spec(&self, params: &PlantParams, timing: &Timing) -> TrajectorySpec {
-        TrajectorySpec {
-            kind: self.trajectory,
-            x_o: self.object.x,
-            z_o: self.object.z,
-            v_h: self.cruise_speed,
-            a_z: self.altitude,
-            t_g: self.dip_duration,
-            climb_time: timing.climb_time,
-            ramp_time: timing.ramp_time,
-            l_p: params.l_p[1],
-            l_l: params.l_l,
-        }
+/// The trajectory spec of mission `m` on a plant with `params`.
+pub fn spec(m: &Mission, params: &PlantParams, timing: &Timing) -> TrajectorySpec {
+    TrajectorySpec {
+        kind: m.trajectory,
+        x_o: m.object.x,
+        z_o: m.object.z,
+        v_h: m.cruise_speed,
+        a_z: m.altitude,
+        t_g: m.dip_duration,
+        climb_time: timing.climb_time,
+        ramp_time: timing.ramp_time,
+        l_p: params.l_p[1],
+        l_l: params.l_l,
     }
+}
 
-    /// Checks the mission and plans its reference from `start`.
-    pub fn plan(
-        &self,
-        params: &PlantParams,
-        timing: &Timing,
-        start: Start,
-    ) -> Result<Trajectory, MissionError> {
-        let finite = [
-            ("object.x", self.object.x),
-            ("object.z", self.object.z),
-            ("cruise_speed", self.cruise_speed),
-            ("altitude", self.altitude),
-            ("dip_duration", self.dip_duration),
-            ("object_masses[0]", self.object_masses[0]),
-            ("object_masses[1]", self.object_masses[1]),
-            ("object_masses[2]", self.object_masses[2]),
-        ];
-        for (field, v) in finite {
-            if !v.is_finite() {
-                return Err(err(field, format!("must be a finite number (got {v})")));
-            }
+/// Checks mission `m` and plans its reference from `start`.
+pub fn plan(
+    m: &Mission,
+    params: &PlantParams,
+    timing: &Timing,
+    start: Start,
+) -> Result<Trajectory, MissionError> {
+    let finite = [
+        ("object.x", m.object.x),
+        ("object.z", m.object.z),
+        ("cruise_speed", m.cruise_speed),
+        ("altitude", m.altitude),
+        ("dip_duration", m.dip_duration),
+        ("object_masses[0]", m.object_masses[0]),
+        ("object_masses[1]", m.object_masses[1]),
+        ("object_masses[2]", m.object_masses[2]),
+    ];
+    for (field, v) in finite {
+        if !v.is_finite() {
+            return Err(err(field, format!("must be a finite number (got {v})")));
         }
-        if self.cruise_speed <= 0.0 || self.cruise_speed > MAX_CRUISE_SPEED {
-            return Err(err(
-                "cruise_speed",
-                format!("must be in (0, {MAX_CRUISE_SPEED}] m/s (got {})", self.cruise_speed),
-            ));
-        }
-        if self.object.z < 0.0 {
-            return Err(err(
-                "object.z",
-                format!("must be at or above the ground, z ≥ 0 (got {})", self.object.z),
-            ));
-        }
-        let lowest = self.object.z + params.l_p[1] + ALTITUDE_MARGIN;
-        if self.altitude < lowest || self.altitude > MAX_ALTITUDE {
-            return Err(err(
-                "altitude",
-                format!(
-                    "must be in [z_o + l_p + {ALTITUDE_MARGIN}, {MAX_ALTITUDE}] = [{lowest}, {MAX_ALTITUDE}] m (got {})",
-                    self.altitude
-                ),
-            ));
-        }
-        if self.dip_duration <= 0.0 {
-            return Err(err("dip_duration", format!("must be positive (got {})", self.dip_duration)));
-        }
-        for (j, m) in self.object_masses.iter().enumerate() {
-            if !(0.0..=MAX_OBJECT_MASS).contains(m) {
-                return Err(err(
-                    &format!("object_masses[{j}]"),
-                    format!("must be in [0, {MAX_OBJECT_MASS}] kg (got {m})"),
-                ));
-            }
-        }
-        let tr = Trajectory::new(self.spec(params, timing), start);
-        let (t1, _) = tr.swoop_window();
-        if t1 < tr.earliest_swoop() {
-            let ahead = tr.earliest_swoop() - t1;
-            return Err(err(
-                "object.x",
-                format!(
-                    "unreachable: the swoop would begin {ahead:.2} s before the chain has reached A_z and v_h; \
-                     the object must be at least {:.2} m further ahead (got {})",
-                    ahead * self.cruise_speed,
-                    self.object.x
-                ),
-            ));
-        }
-        Ok(tr)
     }
+    if m.cruise_speed <= 0.0 || m.cruise_speed > MAX_CRUISE_SPEED {
+        return Err(err(
+            "cruise_speed",
+            format!("must be in (0, {MAX_CRUISE_SPEED}] m/s (got {})", m.cruise_speed),
+        ));
+    }
+    if m.object.z < 0.0 {
+        return Err(err("object.z", format!("must be at or above the ground, z ≥ 0 (got {})", m.object.z)));
+    }
+    let lowest = m.object.z + params.l_p[1] + ALTITUDE_MARGIN;
+    if m.altitude < lowest || m.altitude > MAX_ALTITUDE {
+        return Err(err(
+            "altitude",
+            format!(
+                "must be in [z_o + l_p + {ALTITUDE_MARGIN}, {MAX_ALTITUDE}] = [{lowest}, {MAX_ALTITUDE}] m (got {})",
+                m.altitude
+            ),
+        ));
+    }
+    if m.dip_duration <= 0.0 {
+        return Err(err("dip_duration", format!("must be positive (got {})", m.dip_duration)));
+    }
+    for (j, m) in m.object_masses.iter().enumerate() {
+        if !(0.0..=MAX_OBJECT_MASS).contains(m) {
+            return Err(err(
+                &format!("object_masses[{j}]"),
+                format!("must be in [0, {MAX_OBJECT_MASS}] kg (got {m})"),
+            ));
+        }
+    }
+    let tr = Trajectory::new(spec(m, params, timing), start);
+    let (t1, _) = tr.swoop_window();
+    if t1 < tr.earliest_swoop() {
+        let ahead = tr.earliest_swoop() - t1;
+        return Err(err(
+            "object.x",
+            format!(
+                "unreachable: the swoop would begin {ahead:.2} s before the chain has reached A_z and v_h; \
+                     the object must be at least {:.2} m further ahead (got {})",
+                ahead * m.cruise_speed,
+                m.object.x
+            ),
+        ));
+    }
+    Ok(tr)
 }
 
 /// Where each hook's object lies: hook j's x in the reference shape at the grasp time, at z_o.
@@ -200,14 +156,19 @@ pub fn object_positions(tr: &Trajectory, params: &PlantParams) -> [Point; 3] {
 mod tests {
     use super::*;
 
-    fn plan(m: &Mission) -> Result<Trajectory, MissionError> {
-        m.plan(&PlantParams::default(), &Timing::default(), Start::default())
+    fn plan_default(m: &Mission) -> Result<Trajectory, MissionError> {
+        plan(m, &PlantParams::default(), &Timing::default(), Start::default())
+    }
+
+    #[test]
+    fn the_wire_default_masses_are_table_one() {
+        assert_eq!(TABLE_I_OBJECT_MASSES, PlantParams::default().m_p);
     }
 
     #[test]
     fn table_one_mission_is_valid_and_places_the_objects_under_the_hooks() {
         let m = Mission::default();
-        let tr = plan(&m).unwrap();
+        let tr = plan_default(&m).unwrap();
         let objects = object_positions(&tr, &PlantParams::default());
         assert!((objects[1] - Point::new(12.5, 0.5)).norm() < 1e-9);
         // The outer hooks are a chord of the U-shape apart: cos(0.1663)/2 + 1/2 ≈ 0.9931 m.
@@ -227,10 +188,10 @@ mod tests {
             (Mission { dip_duration: 0.0, ..Default::default() }, "dip_duration"),
         ];
         for (m, field) in cases {
-            assert_eq!(plan(&m).unwrap_err().field, field);
+            assert_eq!(plan_default(&m).unwrap_err().field, field);
         }
-        let e =
-            plan(&Mission { object: ObjectLocation { x: 3.0, z: 0.5 }, ..Default::default() }).unwrap_err();
+        let e = plan_default(&Mission { object: ObjectLocation { x: 3.0, z: 0.5 }, ..Default::default() })
+            .unwrap_err();
         assert!(e.rule.contains("unreachable"), "{e}");
     }
 }

@@ -14,12 +14,14 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
+pub use mluas_protocol::{Event, ExitStatus};
+
 use super::allocation::{Allocated, AllocationConfig, allocate};
 use super::attitude::{AttitudeGains, attitude_torque};
 use super::control::{Aismc, AismcConfig, Controller, ControllerKind, Observation, Pd, PdConfig};
 use super::dynamics::{Q5, reduced};
 use super::geometry::{ITHETA, Point};
-use super::mission::{Mission, MissionError, Timing, object_positions};
+use super::mission::{Mission, MissionError, Timing, object_positions, plan};
 use super::params::{ParamError, PlantParams};
 use super::plant::{Actuation, Plant, PlantState};
 use super::trajectory::{Phase, Reference, Start, Trajectory};
@@ -136,88 +138,18 @@ pub enum ConfigError {
     },
 }
 
-/// How a run ended.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "status", rename_all = "snake_case")]
-pub enum ExitStatus {
-    /// Ran for the requested duration.
-    Completed {
-        /// When, s.
-        t: f64,
-    },
-    /// The state left the limits or stopped being finite.
-    Diverged {
-        /// When, s.
-        t: f64,
-        /// What left its limit.
-        reason: String,
-    },
-    /// A MAV, a link or a carried payload touched the ground (z < 0).
-    HitGround {
-        /// When, s.
-        t: f64,
-        /// Which body.
-        body: String,
-    },
-    /// A MAV stayed at a thrust limit longer than allowed.
-    ThrustSaturated {
-        /// When, s.
-        t: f64,
-        /// The MAV, 1–4.
-        mav: usize,
-    },
-}
-
-impl ExitStatus {
-    /// The status name: `completed`, `diverged`, `hit_ground`, `thrust_saturated`.
-    pub fn name(&self) -> &'static str {
-        match self {
-            ExitStatus::Completed { .. } => "completed",
-            ExitStatus::Diverged { .. } => "diverged",
-            ExitStatus::HitGround { .. } => "hit_ground",
-            ExitStatus::ThrustSaturated { .. } => "thrust_saturated",
-        }
-    }
-}
-
-/// Something that happened during a run.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum Event {
-    /// The reference entered a new phase.
-    PhaseChange {
-        /// When, s.
-        t: f64,
-        /// The phase left.
-        from: Phase,
-        /// The phase entered.
-        to: Phase,
-    },
-    /// A hook acquired its object.
-    Pick {
-        /// When, s.
-        t: f64,
-        /// Hook, 1–3.
-        hook: usize,
-        /// Hook-to-object distance at capture, m.
-        miss_distance: f64,
-        /// Hook speed relative to the (resting) object at capture, m/s.
-        relative_speed: f64,
-    },
-    /// The swoop ended with this hook's object still on the ground.
-    Miss {
-        /// When, s.
-        t: f64,
-        /// Hook, 1–3.
-        hook: usize,
-        /// Closest the hook came to its object, m.
-        closest_distance: f64,
-    },
-    /// The run ended.
-    Exit {
-        /// How.
-        status: ExitStatus,
-    },
+/// Why a mission could not be re-planned in flight.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ReplanError {
+    /// The mission is invalid.
+    #[error("{0}")]
+    Mission(#[from] MissionError),
+    /// The chain is in the swoop.
+    #[error("the chain is in the swoop phase; re-planning is possible in the reach and stabilise phases")]
+    Swooping,
+    /// The run has ended.
+    #[error("the run has ended")]
+    Ended,
 }
 
 /// One sample of everything worth logging or publishing.
@@ -336,7 +268,7 @@ impl Simulation {
         if !(duration.is_finite() && duration > 0.0) {
             return Err(field_err("duration", "must be positive", duration));
         }
-        let trajectory = cfg.mission.plan(&cfg.plant, &cfg.timing, Start::default())?;
+        let trajectory = plan(&cfg.mission, &cfg.plant, &cfg.timing, Start::default())?;
         let controller: Box<dyn Controller> = match cfg.controller {
             ControllerKind::Aismc => Box::new(Aismc::new(cfg.aismc, cfg.plant)),
             ControllerKind::Pd => Box::new(Pd::new(cfg.pd, cfg.plant)),
@@ -396,6 +328,45 @@ impl Simulation {
     /// Control ticks whose allocation was singular.
     pub fn singular_steps(&self) -> u64 {
         self.singular_steps
+    }
+    /// Whether each hook's object is still waiting on the ground.
+    pub fn waiting(&self) -> [bool; 3] {
+        self.waiting
+    }
+    /// Sim time at which the run completes, s.
+    pub fn end_time(&self) -> f64 {
+        self.duration
+    }
+
+    /// Flies `mission` from now on: the new reference starts from the current reference's x, ẋ,
+    /// z, ż (no jump in position or rate), objects still waiting are moved to the new mission's
+    /// places, and hooks already carrying keep their load. The end time is unchanged (see
+    /// [`Simulation::set_end_time`]). Refused during the swoop (the reference's Θ^d is not zero
+    /// there, so a re-plan would jump).
+    pub fn replan(&mut self, mission: Mission) -> Result<(), ReplanError> {
+        if self.exit.is_some() {
+            return Err(ReplanError::Ended);
+        }
+        let t = self.plant.time();
+        if self.trajectory.phase(t) == Phase::Swoop {
+            return Err(ReplanError::Swooping);
+        }
+        let r = self.trajectory.at(t);
+        let start = Start { t, x: r.q[0], xd: r.qd[0], z: r.q[1], zd: r.qd[1] };
+        let trajectory = plan(&mission, &self.cfg.plant, &self.cfg.timing, start)?;
+        let loads = self.plant.model().loads;
+        self.objects = object_positions(&trajectory, &self.cfg.plant);
+        self.waiting = core::array::from_fn(|j| loads[j] == 0.0 && mission.object_masses[j] > 0.0);
+        self.closest = [f64::INFINITY; 3];
+        self.trajectory = trajectory;
+        self.cfg.mission = mission;
+        self.phase = trajectory.phase(t);
+        Ok(())
+    }
+
+    /// Makes the run complete at `end_time` (at least one step from now), s.
+    pub fn set_end_time(&mut self, end_time: f64) {
+        self.duration = end_time.max(self.plant.time() + self.cfg.dt);
     }
 
     fn observe(&mut self) -> Observation {

@@ -14,43 +14,9 @@
 //!   vanish at both edges; Θ_2^d = atan(−ż^d) and the U-shape offset is scaled by sin⁴(π τ) too. No
 //!   reference or rate jumps anywhere, so no impulsive demands at the phase boundaries.
 
-use serde::{Deserialize, Serialize};
+pub use mluas_protocol::{Phase, TrajectoryKind};
 
 use super::dynamics::Q5;
-
-/// Which reference to fly.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum TrajectoryKind {
-    /// Eq (18) and the printed Θ^d, ERRATA §10 reading (iv).
-    #[default]
-    Paper,
-    /// Jump-free variant of this project's design (module docs).
-    Smooth,
-}
-
-/// A mission phase (Table II).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, PartialOrd, Ord)]
-#[serde(rename_all = "snake_case")]
-pub enum Phase {
-    /// Reaching A_z and v_h.
-    Reach,
-    /// Avian swoop and picking.
-    Swoop,
-    /// Stabilisation at A_z.
-    Stabilise,
-}
-
-impl Phase {
-    /// The phase's name on the wire and in files.
-    pub fn name(self) -> &'static str {
-        match self {
-            Phase::Reach => "reach",
-            Phase::Swoop => "swoop",
-            Phase::Stabilise => "stabilise",
-        }
-    }
-}
 
 /// The reference at one instant: q^d, q̇^d, q̈^d over [x, z, Θ1, Θ2, Θ3].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -188,6 +154,11 @@ impl Trajectory {
         let x_after_ramp = start.x + ramp * 0.5 * (start.xd + spec.v_h);
         let t_grasp = start.t + ramp + (spec.x_o - x_after_ramp) / spec.v_h;
         Self { spec, start, climb, ramp, t_grasp }
+    }
+
+    /// Where and when the reference starts.
+    pub fn start(&self) -> Start {
+        self.start
     }
 
     /// The shape parameters.

@@ -5,12 +5,11 @@
 pub mod aismc;
 pub mod pd;
 
-use serde::{Deserialize, Serialize};
-
 use super::dynamics::Q5;
 use super::trajectory::Reference;
 
 pub use aismc::{Aismc, AismcConfig, Switching};
+pub use mluas_protocol::ControllerKind;
 pub use pd::{Pd, PdConfig};
 
 /// What a controller sees: the chain's reduced state (the payloads are unmeasured disturbances).
@@ -33,26 +32,5 @@ pub trait Controller: Send {
     /// The sliding variable σ, if the controller has one.
     fn sliding_surface(&self) -> Option<Q5> {
         None
-    }
-}
-
-/// Which built-in controller flies the chain.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum ControllerKind {
-    /// Adaptive integral sliding mode (§III).
-    #[default]
-    Aismc,
-    /// PD with model feed-forward (§V).
-    Pd,
-}
-
-impl ControllerKind {
-    /// The name used on the command line and in files.
-    pub fn name(self) -> &'static str {
-        match self {
-            ControllerKind::Aismc => "aismc",
-            ControllerKind::Pd => "pd",
-        }
     }
 }

@@ -1,0 +1,89 @@
+//! The small bodies of the HTTP API (`/api/v1`): health, simulation controls, and the RFC 9457
+//! problem body every error carries.
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use crate::state::{Clock, RunMode};
+
+/// `GET /api/v1/health`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Health {
+    /// Always `ok` when the server answers.
+    pub status: String,
+    /// Server version.
+    pub version: String,
+    /// Seconds since the server started.
+    pub uptime: f64,
+    /// Sim time, s.
+    pub sim_time: f64,
+    /// Whether the loop is stepping.
+    pub mode: RunMode,
+}
+
+/// `PUT /api/v1/sim/time-scale`: exactly one of the two fields.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TimeScaleRequest {
+    /// Sim seconds per wall second, in [0.01, 1000] (1 = real time).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_scale: Option<f64>,
+    /// `true`: step as fast as possible.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub free_running: Option<bool>,
+}
+
+/// `POST /api/v1/sim/step` (optional body): how many physics steps to take while paused.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct StepRequest {
+    /// Steps, in [1, 100000] (default 1).
+    #[serde(default = "one")]
+    pub steps: u64,
+}
+
+fn one() -> u64 {
+    1
+}
+
+impl Default for StepRequest {
+    fn default() -> Self {
+        Self { steps: 1 }
+    }
+}
+
+/// The answer to every simulation control: where the loop stands once the command was applied.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SimStatus {
+    /// Whether the loop is stepping.
+    pub mode: RunMode,
+    /// Pacing.
+    pub clock: Clock,
+    /// Sim time, s.
+    pub sim_time: f64,
+    /// Steps taken in this run.
+    pub steps: u64,
+    /// Run number.
+    pub run: u64,
+}
+
+/// An error (RFC 9457 `application/problem+json`), with the offending field and the rule it broke
+/// where there is one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Problem {
+    /// A URI naming the kind of problem, e.g. `urn:mluas:problem:invalid-field`.
+    #[serde(rename = "type")]
+    pub kind: String,
+    /// Short summary of the kind.
+    pub title: String,
+    /// HTTP status code.
+    pub status: u16,
+    /// What went wrong with this request.
+    pub detail: String,
+    /// The field at fault, as a path (`object.x`, `object_masses[1]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub field: Option<String>,
+    /// The rule it broke.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rule: Option<String>,
+}

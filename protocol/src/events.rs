@@ -1,0 +1,143 @@
+//! Mission phases (Table II), how a run ends, and the events a run reports.
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+/// A mission phase (Table II).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    /// Reaching A_z and v_h.
+    Reach,
+    /// Avian swoop and picking.
+    Swoop,
+    /// Stabilisation at A_z.
+    Stabilise,
+}
+
+impl Phase {
+    /// The phase's name on the wire and in files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Phase::Reach => "reach",
+            Phase::Swoop => "swoop",
+            Phase::Stabilise => "stabilise",
+        }
+    }
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(tag = "status", rename_all = "snake_case")]
+pub enum ExitStatus {
+    /// Ran for the requested duration.
+    Completed {
+        /// When, s.
+        t: f64,
+    },
+    /// The state left the limits or stopped being finite.
+    Diverged {
+        /// When, s.
+        t: f64,
+        /// What left its limit.
+        reason: String,
+    },
+    /// A MAV, a link or a carried payload touched the ground (z < 0).
+    HitGround {
+        /// When, s.
+        t: f64,
+        /// Which body: `mav1`..`mav4`, `link1`..`link3`, `payload1`..`payload3`.
+        body: String,
+    },
+    /// A MAV stayed at a thrust limit longer than allowed.
+    ThrustSaturated {
+        /// When, s.
+        t: f64,
+        /// The MAV, 1–4.
+        mav: usize,
+    },
+}
+
+impl ExitStatus {
+    /// The status name: `completed`, `diverged`, `hit_ground`, `thrust_saturated`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            ExitStatus::Completed { .. } => "completed",
+            ExitStatus::Diverged { .. } => "diverged",
+            ExitStatus::HitGround { .. } => "hit_ground",
+            ExitStatus::ThrustSaturated { .. } => "thrust_saturated",
+        }
+    }
+
+    /// Whether the run ended as planned.
+    pub fn is_success(&self) -> bool {
+        matches!(self, ExitStatus::Completed { .. })
+    }
+}
+
+/// Something that happened during a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Event {
+    /// The reference entered a new phase.
+    PhaseChange {
+        /// When, s.
+        t: f64,
+        /// The phase left.
+        from: Phase,
+        /// The phase entered.
+        to: Phase,
+    },
+    /// A hook acquired its object.
+    Pick {
+        /// When, s.
+        t: f64,
+        /// Hook, 1–3.
+        hook: usize,
+        /// Hook-to-object distance at capture, m.
+        miss_distance: f64,
+        /// Hook speed relative to the (resting) object at capture, m/s.
+        relative_speed: f64,
+    },
+    /// The swoop ended with this hook's object still on the ground.
+    Miss {
+        /// When, s.
+        t: f64,
+        /// Hook, 1–3.
+        hook: usize,
+        /// Closest the hook came to its object, m.
+        closest_distance: f64,
+    },
+    /// The run ended.
+    Exit {
+        /// How.
+        status: ExitStatus,
+    },
+}
+
+impl Event {
+    /// The event's kind as on the wire: `phase_change`, `pick`, `miss`, `exit`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Event::PhaseChange { .. } => "phase_change",
+            Event::Pick { .. } => "pick",
+            Event::Miss { .. } => "miss",
+            Event::Exit { .. } => "exit",
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn events_are_internally_tagged_with_their_kind() {
+        let e = Event::Exit { status: ExitStatus::ThrustSaturated { t: 3.5, mav: 2 } };
+        let json = serde_json::to_value(&e).unwrap();
+        assert_eq!(json["kind"], e.kind());
+        assert_eq!(json["status"]["status"], "thrust_saturated");
+        assert_eq!(json["status"]["mav"], 2);
+        assert_eq!(serde_json::from_value::<Event>(json).unwrap(), e);
+    }
+}

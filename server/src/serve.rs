@@ -1,0 +1,163 @@
+//! `mluas-server serve`: starts the real-time loop and the services around it, logs what happens,
+//! and stops everything cleanly.
+//!
+//! Start order: the loop thread (which validates the scenario), then the HTTP listener, then the
+//! logger task. Stop order (on SIGINT/SIGTERM or [`Server::shutdown`]): cancel the services' token
+//! (event streams end, the listener stops accepting and drains within [`DRAIN_TIMEOUT`]), then stop
+//! the loop and log its final state.
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+
+use tokio::task::JoinHandle;
+use tokio_util::sync::CancellationToken;
+
+use crate::config::Config;
+use crate::realtime::{self, Handle, LoopConfig, LoopThread, Notice};
+use crate::snapshot::Snapshot;
+
+/// Longest the HTTP server may take to finish its requests at shutdown.
+pub const DRAIN_TIMEOUT: Duration = Duration::from_millis(500);
+
+/// A running server.
+pub struct Server {
+    http_addr: SocketAddr,
+    handle: Handle,
+    shutdown: CancellationToken,
+    http: JoinHandle<std::io::Result<()>>,
+    logger: JoinHandle<()>,
+    thread: LoopThread,
+}
+
+impl Server {
+    /// Starts the loop and the services of `cfg`. Must be called inside a multi-thread tokio
+    /// runtime.
+    pub async fn start(cfg: Config) -> anyhow::Result<Self> {
+        cfg.validate()?;
+        let (handle, thread) = realtime::spawn(LoopConfig {
+            scenario: cfg.scenario,
+            duration: cfg.serve.duration,
+            pace: cfg.serve.pace(),
+            start_paused: cfg.serve.paused,
+            queue: cfg.serve.command_queue,
+        })?;
+        let shutdown = CancellationToken::new();
+        let listener = match tokio::net::TcpListener::bind(cfg.http.listen).await {
+            Ok(l) => l,
+            Err(e) => {
+                thread.stop();
+                anyhow::bail!("http.listen: cannot listen on {}: {e}", cfg.http.listen);
+            }
+        };
+        let http_addr = listener.local_addr()?;
+        let router = crate::http::router(handle.clone(), &cfg.http, shutdown.clone());
+        let http = tokio::spawn(
+            axum::serve(listener, router)
+                .with_graceful_shutdown(shutdown.clone().cancelled_owned())
+                .into_future(),
+        );
+        let logger = tokio::spawn(log_notices(handle.clone(), shutdown.clone()));
+        let m = handle.snapshot().mission;
+        tracing::info!(
+            http = %http_addr,
+            controller = m.controller.name(),
+            object_x = m.mission.object.x,
+            object_z = m.mission.object.z,
+            cruise_speed = m.mission.cruise_speed,
+            altitude = m.mission.altitude,
+            "serving"
+        );
+        Ok(Self { http_addr, handle, shutdown, http, logger, thread })
+    }
+
+    /// Where the HTTP API listens.
+    pub fn http_addr(&self) -> SocketAddr {
+        self.http_addr
+    }
+
+    /// The loop's handle.
+    pub fn handle(&self) -> &Handle {
+        &self.handle
+    }
+
+    /// Stops the services, then the loop; returns the final snapshot.
+    pub async fn shutdown(self) -> Arc<Snapshot> {
+        self.shutdown.cancel();
+        match tokio::time::timeout(DRAIN_TIMEOUT, self.http).await {
+            Ok(Ok(Ok(()))) => {}
+            Ok(Ok(Err(e))) => tracing::warn!(error = %e, "http server error at shutdown"),
+            Ok(Err(e)) => tracing::warn!(error = %e, "http task failed"),
+            Err(_) => tracing::warn!("http connections still open after {DRAIN_TIMEOUT:?}; closing"),
+        }
+        self.logger.abort();
+        let thread = self.thread;
+        let last = tokio::task::spawn_blocking(move || thread.stop()).await.expect("join the loop thread");
+        let s = last.to_state();
+        tracing::info!(
+            run = s.run,
+            sim_time = s.sim_time,
+            steps = s.loop_stats.steps,
+            mode = ?s.mode,
+            phase = s.phase.name(),
+            exit = s.exit_status.as_ref().map(|e| e.name()).unwrap_or("none"),
+            x = s.chain.position.x,
+            z = s.chain.position.z,
+            real_time_factor = s.loop_stats.real_time_factor_total,
+            lateness_p99_us = s.loop_stats.lateness.p99_us,
+            overruns = s.loop_stats.overruns,
+            "stopped"
+        );
+        last
+    }
+}
+
+/// One log line per mission, phase change, pick, miss and exit status.
+async fn log_notices(handle: Handle, shutdown: CancellationToken) {
+    let mut rx = handle.subscribe();
+    loop {
+        let notice = tokio::select! {
+            n = rx.recv() => n,
+            () = shutdown.cancelled() => return,
+        };
+        match notice {
+            Ok(Notice::Mission(m)) => tracing::info!(
+                run = m.run,
+                start = ?m.start,
+                controller = m.controller.name(),
+                object_x = m.mission.object.x,
+                object_z = m.mission.object.z,
+                cruise_speed = m.mission.cruise_speed,
+                altitude = m.mission.altitude,
+                grasp_time = m.grasp_time,
+                "mission"
+            ),
+            Ok(Notice::Event { run, event }) => {
+                let detail = serde_json::to_string(&event).unwrap_or_default();
+                tracing::info!(run, kind = event.kind(), %detail, "event");
+            }
+            Err(tokio::sync::broadcast::error::RecvError::Lagged(k)) => {
+                tracing::warn!(missed = k, "the logger fell behind the event stream");
+            }
+            Err(tokio::sync::broadcast::error::RecvError::Closed) => return,
+        }
+    }
+}
+
+/// Runs `cfg` until SIGINT or SIGTERM; prints one JSON line on stdout once serving.
+pub async fn run_until_signal(cfg: Config) -> anyhow::Result<()> {
+    let server = Server::start(cfg).await?;
+    println!("{}", serde_json::json!({"event": "ready", "http": format!("http://{}", server.http_addr())}));
+    wait_for_signal().await;
+    tracing::info!("signal received, stopping");
+    server.shutdown().await;
+    Ok(())
+}
+
+async fn wait_for_signal() {
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending().await } } => {}
+    }
+}

@@ -1,0 +1,169 @@
+//! What the real-time loop publishes after each step: a [`Snapshot`] of the simulation, the active
+//! mission and the loop's statistics, and its conversion to the wire [`State`] that every service
+//! (HTTP now, MAVLink and Zenoh later) reads. Snapshots are plain values: a reader holds one as long
+//! as it likes without touching the loop.
+
+use mluas_protocol::mission::{ActiveMission, MissionStart};
+use mluas_protocol::state::{
+    ChainState, ChainVector, Clock, LoopStats, MavState, PayloadState, ReferenceState, RunMode, State, Vec2,
+};
+use mluas_protocol::{ExitStatus, ObjectLocation};
+
+use crate::sim::dynamics::Q5;
+use crate::sim::geometry::{IBETA, ITHETA, Point};
+use crate::sim::scenario::{Sample, Simulation};
+
+/// The simulation as of one step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Snapshot {
+    /// Run number.
+    pub run: u64,
+    /// Steps taken in this run.
+    pub steps: u64,
+    /// Whether the loop is stepping.
+    pub mode: RunMode,
+    /// Pacing.
+    pub clock: Clock,
+    /// Everything the scenario logs.
+    pub sample: Sample,
+    /// The mission flown.
+    pub mission: ActiveMission,
+    /// How the run ended, once it has.
+    pub exit: Option<ExitStatus>,
+    /// MAV positions, m.
+    pub mav_position: [Point; 4],
+    /// MAV velocities, m/s.
+    pub mav_velocity: [Point; 4],
+    /// Hook positions, m.
+    pub hooks: [Point; 3],
+    /// Where each waiting object lies, m.
+    pub objects: [Option<Point>; 3],
+    /// Loop statistics.
+    pub stats: LoopStats,
+}
+
+/// The active mission of `sim`, as the wire reports it.
+pub fn active_mission(sim: &Simulation, run: u64, start: MissionStart) -> ActiveMission {
+    let cfg = sim.config();
+    let tr = sim.trajectory();
+    let (swoop_start, swoop_end) = tr.swoop_window();
+    ActiveMission {
+        run,
+        start,
+        mission: cfg.mission,
+        controller: cfg.controller,
+        allocation: cfg.allocation.kind,
+        start_time: tr.start().t,
+        swoop_start,
+        swoop_end,
+        grasp_time: tr.grasp_time(),
+        end_time: sim.end_time(),
+        objects: sim.objects().map(|p| ObjectLocation { x: p.x, z: p.y }),
+    }
+}
+
+impl Snapshot {
+    /// Captures `sim` now.
+    pub fn capture(
+        sim: &Simulation,
+        run: u64,
+        mode: RunMode,
+        clock: Clock,
+        mission: ActiveMission,
+        stats: LoopStats,
+    ) -> Self {
+        let plant = sim.plant();
+        let waiting = sim.waiting();
+        Self {
+            run,
+            steps: plant.steps(),
+            mode,
+            clock,
+            sample: sim.sample(),
+            mission,
+            exit: sim.exit().cloned(),
+            mav_position: core::array::from_fn(|i| plant.rotor_position(i)),
+            mav_velocity: core::array::from_fn(|i| plant.rotor_velocity(i)),
+            hooks: core::array::from_fn(|j| plant.hook_position(j)),
+            objects: core::array::from_fn(|j| waiting[j].then_some(sim.objects()[j])),
+            stats,
+        }
+    }
+
+    /// Sim time, s.
+    pub fn sim_time(&self) -> f64 {
+        self.sample.t
+    }
+
+    /// The wire form.
+    pub fn to_state(&self) -> State {
+        let s = &self.sample;
+        let st = &s.state;
+        let alloc = &s.allocation;
+        State {
+            sim_time: finite(s.t),
+            run: self.run,
+            steps: self.steps,
+            mode: self.mode,
+            clock: self.clock,
+            real_time_factor: finite(self.stats.real_time_factor),
+            phase: s.phase,
+            mission: self.mission.mission,
+            controller: self.mission.controller,
+            allocation: self.mission.allocation,
+            exit_status: self.exit.clone(),
+            chain: ChainState {
+                position: chain_vector(&st.q.fixed_rows::<5>(0).into()),
+                rate: chain_vector(&st.qd.fixed_rows::<5>(0).into()),
+            },
+            mavs: core::array::from_fn(|i| MavState {
+                index: i + 1,
+                position: vec2(self.mav_position[i]),
+                velocity: vec2(self.mav_velocity[i]),
+                attitude: finite(st.attitude[i]),
+                attitude_rate: finite(st.attitude_rate[i]),
+                attitude_setpoint: finite(alloc.attitude),
+                thrust: finite(alloc.thrust[i]),
+                thrust_demand: finite(alloc.demand[i]),
+                saturated: alloc.saturated[i],
+            }),
+            payloads: core::array::from_fn(|j| PayloadState {
+                index: j + 1,
+                attached: s.loads[j] > 0.0,
+                mass: finite(s.loads[j]),
+                beta: finite(st.q[IBETA + j]),
+                beta_rate: finite(st.qd[IBETA + j]),
+                position: vec2(self.hooks[j]),
+                object: self.objects[j].map(vec2),
+            }),
+            reference: ReferenceState {
+                position: chain_vector(&s.reference.q),
+                rate: chain_vector(&s.reference.qd),
+                acceleration: chain_vector(&s.reference.qdd),
+            },
+            tracking_error: chain_vector(&s.error),
+            control: chain_vector(&s.u),
+            adaptive_gains: s.gains.as_ref().map(chain_vector),
+            loop_stats: self.stats,
+        }
+    }
+}
+
+/// `v`, or 0 if it is not finite: no NaN or infinity goes on the wire. The loop ends a run whose
+/// state stops being finite, so this only guards the step that found it.
+pub fn finite(v: f64) -> f64 {
+    if v.is_finite() { v } else { 0.0 }
+}
+
+fn vec2(p: Point) -> Vec2 {
+    Vec2 { x: finite(p.x), z: finite(p.y) }
+}
+
+fn chain_vector(v: &Q5) -> ChainVector {
+    let i = ITHETA;
+    ChainVector {
+        x: finite(v[0]),
+        z: finite(v[1]),
+        theta: [finite(v[i]), finite(v[i + 1]), finite(v[i + 2])],
+    }
+}

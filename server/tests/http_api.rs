@@ -1,0 +1,332 @@
+//! The HTTP API against a real server on an ephemeral loopback port: missions, simulation controls,
+//! event streams, the OpenAPI document, and every kind of bad input.
+
+use std::time::{Duration, Instant};
+
+use mluas_protocol::api::{Problem, SimStatus};
+use mluas_protocol::mission::{ActiveMission, MissionStart};
+use mluas_protocol::state::{RunMode, State};
+use mluas_protocol::{ControllerKind, Phase};
+use mluas_server::config::Config;
+use mluas_server::serve::Server;
+use mluas_server::sim::scenario::Simulation;
+use serde_json::{Value, json};
+
+struct Api {
+    server: Server,
+    base: String,
+    client: reqwest::Client,
+}
+
+impl Api {
+    async fn start(edit: impl FnOnce(&mut Config)) -> Self {
+        let mut cfg = Config::default();
+        cfg.http.listen = "127.0.0.1:0".parse().unwrap();
+        edit(&mut cfg);
+        let server = Server::start(cfg).await.expect("server starts");
+        let base = format!("http://{}", server.http_addr());
+        Self { server, base, client: reqwest::Client::new() }
+    }
+
+    fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    async fn get(&self, path: &str) -> reqwest::Response {
+        self.client.get(self.url(path)).send().await.unwrap()
+    }
+
+    async fn state(&self) -> State {
+        self.get("/api/v1/state").await.json().await.unwrap()
+    }
+
+    async fn post(&self, path: &str, body: Option<Value>) -> reqwest::Response {
+        let mut req = self.client.post(self.url(path));
+        if let Some(b) = body {
+            req = req.json(&b);
+        }
+        req.send().await.unwrap()
+    }
+
+    async fn raw(
+        &self,
+        method: reqwest::Method,
+        path: &str,
+        ctype: &str,
+        body: Vec<u8>,
+    ) -> reqwest::Response {
+        self.client
+            .request(method, self.url(path))
+            .header("content-type", ctype)
+            .body(body)
+            .send()
+            .await
+            .unwrap()
+    }
+
+    /// Polls the state until `done` holds or `timeout` passes.
+    async fn wait_for(&self, timeout: Duration, done: impl Fn(&State) -> bool) -> State {
+        let until = Instant::now() + timeout;
+        loop {
+            let s = self.state().await;
+            if done(&s) || Instant::now() > until {
+                return s;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+}
+
+async fn problem(resp: reqwest::Response, status: u16) -> Problem {
+    assert_eq!(resp.status().as_u16(), status);
+    assert_eq!(resp.headers()["content-type"], "application/problem+json");
+    let p: Problem = resp.json().await.unwrap();
+    assert_eq!(p.status, status);
+    assert!(p.kind.starts_with("urn:mluas:problem:"), "{p:?}");
+    p
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn health_state_metrics_and_every_documented_route_exists() {
+    let api = Api::start(|c| c.serve.paused = true).await;
+    let health: Value = api.get("/api/v1/health").await.json().await.unwrap();
+    assert_eq!(health["status"], "ok");
+    let s = api.state().await;
+    assert_eq!((s.run, s.steps, s.mode, s.phase), (1, 0, RunMode::Paused, Phase::Reach));
+    assert_eq!(s.mavs.map(|m| m.index), [1, 2, 3, 4]);
+    assert_eq!(s.payloads.map(|p| p.index), [1, 2, 3]);
+    assert!(s.payloads.iter().all(|p| !p.attached && p.object.is_some()));
+    let metrics = api.get("/metrics").await.text().await.unwrap();
+    assert!(metrics.contains("mluas_steps_total 0") && metrics.contains("mluas_tick_lateness_p99_seconds"));
+
+    let doc: Value = api.get("/api/v1/openapi.json").await.json().await.unwrap();
+    assert!(doc["openapi"].as_str().unwrap().starts_with("3.1"), "{}", doc["openapi"]);
+    let paths = doc["paths"].as_object().unwrap();
+    let expected = [
+        ("/api/v1/health", "get"),
+        ("/api/v1/state", "get"),
+        ("/api/v1/mission", "get"),
+        ("/api/v1/mission", "post"),
+        ("/api/v1/sim/pause", "post"),
+        ("/api/v1/sim/resume", "post"),
+        ("/api/v1/sim/reset", "post"),
+        ("/api/v1/sim/step", "post"),
+        ("/api/v1/sim/time-scale", "put"),
+        ("/api/v1/events", "get"),
+        ("/api/v1/openapi.json", "get"),
+        ("/metrics", "get"),
+    ];
+    let documented: usize = paths.values().map(|p| p.as_object().unwrap().len()).sum();
+    assert_eq!(documented, expected.len(), "{:?}", paths.keys().collect::<Vec<_>>());
+    for (path, method) in expected {
+        assert!(paths[path].get(method).is_some(), "{method} {path} undocumented");
+        // The server serves what it documents: no 404 or 405 on any documented route.
+        let m = reqwest::Method::from_bytes(method.to_uppercase().as_bytes()).unwrap();
+        let status = if path == "/api/v1/events" {
+            let r = api.client.request(m, api.url(path)).send().await.unwrap();
+            r.status()
+        } else {
+            api.raw(m, path, "application/json", b"{}".to_vec()).await.status()
+        };
+        assert!(status != 404 && status != 405, "{method} {path}: {status}");
+    }
+    problem(api.get("/api/v1/nothing").await, 404).await;
+    problem(api.client.delete(api.url("/api/v1/state")).send().await.unwrap(), 405).await;
+    api.server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pause_step_resume_reset_and_the_same_steps_give_the_same_numbers() {
+    let api = Api::start(|c| c.serve.paused = true).await;
+    let st: SimStatus =
+        api.post("/api/v1/sim/step", Some(json!({"steps": 2500}))).await.json().await.unwrap();
+    assert_eq!((st.steps, st.mode), (2500, RunMode::Paused));
+    let st: SimStatus = api.post("/api/v1/sim/step", None).await.json().await.unwrap();
+    assert_eq!(st.steps, 2501);
+    let s = api.state().await;
+    assert_eq!(s.steps, 2501);
+    // The served simulation is the headless one: same config, same steps, same numbers, bit for bit.
+    let mut sim = Simulation::new(Config::default().scenario, 100.0).unwrap();
+    for _ in 0..2501 {
+        sim.step(&mut |_| {});
+    }
+    let q = sim.plant().state().q;
+    assert_eq!([s.chain.position.x, s.chain.position.z], [q[0], q[1]]);
+    assert_eq!(s.chain.position.theta, [q[2], q[3], q[4]]);
+
+    problem(api.post("/api/v1/sim/pause", None).await, 409).await;
+    let st: SimStatus = api.post("/api/v1/sim/resume", None).await.json().await.unwrap();
+    assert_eq!(st.mode, RunMode::Running);
+    let p = problem(api.post("/api/v1/sim/step", None).await, 409).await;
+    assert!(p.rule.unwrap().contains("paused"));
+    problem(api.post("/api/v1/sim/resume", None).await, 409).await;
+    let moving = api.wait_for(Duration::from_secs(5), |s| s.steps > 2700).await;
+    assert!(moving.steps > 2700, "real time advances: {}", moving.steps);
+    let st: SimStatus = api.post("/api/v1/sim/pause", None).await.json().await.unwrap();
+    let held = api.state().await;
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    assert_eq!(api.state().await.steps, held.steps, "paused holds");
+    assert_eq!(held.steps, st.steps);
+
+    let st: SimStatus = api.post("/api/v1/sim/reset", None).await.json().await.unwrap();
+    assert_eq!((st.run, st.steps, st.mode), (2, 0, RunMode::Paused));
+    assert_eq!(api.state().await.chain.position.z, 0.0);
+    api.server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_mission_is_flown_picked_and_reported_on_the_event_stream() {
+    let api = Api::start(|c| {
+        c.serve.time_scale = 100.0;
+        c.serve.paused = true;
+        c.scenario.controller = ControllerKind::Pd;
+    })
+    .await;
+    let mut events = api.get("/api/v1/events?rate=5").await;
+    assert_eq!(events.headers()["content-type"], "text/event-stream");
+    let mission =
+        json!({"object": {"x": 14.0, "z": 0.3}, "cruise_speed": 0.3, "altitude": 6.5, "controller": "aismc"});
+    let resp = api.post("/api/v1/mission", Some(mission)).await;
+    assert_eq!(resp.status(), 202);
+    let m: ActiveMission = resp.json().await.unwrap();
+    assert_eq!((m.run, m.start, m.controller), (2, MissionStart::NewRun, ControllerKind::Aismc));
+    assert_eq!((m.mission.object.x, m.mission.altitude, m.mission.cruise_speed), (14.0, 6.5, 0.3));
+    let got: ActiveMission = api.get("/api/v1/mission").await.json().await.unwrap();
+    assert_eq!(got, m);
+    api.post("/api/v1/sim/resume", None).await;
+
+    // Re-planning in flight keeps the reference continuous and refuses a controller change.
+    let s = api.wait_for(Duration::from_secs(5), |s| s.sim_time > 5.0).await;
+    let p = problem(api.post("/api/v1/mission", Some(json!({"controller": "pd"}))).await, 409).await;
+    assert_eq!(p.field.as_deref(), Some("controller"));
+    let resp = api.post("/api/v1/mission", Some(json!({"object": {"x": 15.0, "z": 0.3}}))).await;
+    assert_eq!(resp.status(), 202);
+    let re: ActiveMission = resp.json().await.unwrap();
+    assert_eq!((re.run, re.start, re.mission.cruise_speed), (2, MissionStart::Replanned, 0.3));
+    assert!(re.start_time >= s.sim_time);
+    let after = api.state().await;
+    assert!((after.reference.position.x - after.chain.position.x).abs() < 0.1, "no jump in x^d");
+
+    let done = api.wait_for(Duration::from_secs(20), |s| s.mode == RunMode::Ended).await;
+    assert_eq!(done.exit_status.as_ref().map(|e| e.name()), Some("completed"), "{:?}", done.exit_status);
+    assert_eq!(done.payloads.iter().filter(|p| p.attached).count(), 3);
+
+    let mut text = String::new();
+    let until = Instant::now() + Duration::from_secs(5);
+    while !text.contains("event: exit") && Instant::now() < until {
+        match tokio::time::timeout(Duration::from_secs(1), events.chunk()).await {
+            Ok(Ok(Some(chunk))) => text.push_str(&String::from_utf8_lossy(&chunk)),
+            _ => break,
+        }
+    }
+    for name in ["event: state", "event: mission", "event: phase_change", "event: pick", "event: exit"] {
+        assert!(text.contains(name), "{name} missing from the stream");
+    }
+    assert!(!text.contains("NaN") && !text.contains("inf"));
+    // After the run, a mission starts a new one.
+    let resp = api.post("/api/v1/mission", Some(json!({"controller": "pd"}))).await;
+    let m: ActiveMission = resp.json().await.unwrap();
+    assert_eq!((m.run, m.start, m.controller), (3, MissionStart::NewRun, ControllerKind::Pd));
+    let t0 = Instant::now();
+    api.server.shutdown().await;
+    assert!(t0.elapsed() < Duration::from_secs(1), "shutdown with an open stream took {:?}", t0.elapsed());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_input_gets_a_problem_naming_the_field_and_loses_nothing() {
+    let api = Api::start(|c| {
+        c.serve.paused = true;
+        c.http.body_limit = 1024;
+    })
+    .await;
+    let post = reqwest::Method::POST;
+    let json = "application/json";
+    let cases: Vec<(&str, &[u8], u16, &str)> = vec![
+        (json, b"{\"object\": {\"x\": 12", 400, "body"),
+        (json, b"{\"cruise_speed\": 1e999}", 400, "body"),
+        (json, b"{} trailing", 400, "body"),
+        (json, b"{\"speed\": 1}", 422, "speed"),
+        (json, b"{\"object\": {\"x\": 1, \"y\": 2}}", 422, "object.y"),
+        (json, b"{\"cruise_speed\": \"fast\"}", 422, "cruise_speed"),
+        (json, b"{\"cruise_speed\": -1}", 422, "cruise_speed"),
+        (json, b"{\"altitude\": 500}", 422, "altitude"),
+        (json, b"{\"object_masses\": [0.3, 9, 0]}", 422, "object_masses[1]"),
+        (json, b"{\"object\": {\"x\": 2, \"z\": 0.5}}", 422, "object.x"),
+        (json, b"[]", 422, "body"),
+        (json, b"", 422, "body"),
+        ("text/plain", b"{}", 415, ""),
+    ];
+    for (ctype, body, status, field) in cases {
+        let p = problem(api.raw(post.clone(), "/api/v1/mission", ctype, body.to_vec()).await, status).await;
+        if !field.is_empty() {
+            assert_eq!(p.field.as_deref(), Some(field), "{}: {p:?}", String::from_utf8_lossy(body));
+            assert!(p.rule.is_some_and(|r| !r.is_empty()));
+        }
+    }
+    let unreachable =
+        api.raw(post.clone(), "/api/v1/mission", json, br#"{"object": {"x": 2, "z": 0.5}}"#.to_vec());
+    assert!(problem(unreachable.await, 422).await.rule.unwrap().contains("unreachable"));
+    let big = format!("{{\"cruise_speed\": 0.25{}}}", " ".repeat(2000));
+    assert_eq!(
+        problem(api.raw(post.clone(), "/api/v1/mission", json, big.into_bytes()).await, 413)
+            .await
+            .field
+            .as_deref(),
+        Some("body")
+    );
+    let put = reqwest::Method::PUT;
+    for (body, field) in [
+        (&br#"{"time_scale": 0}"#[..], "time_scale"),
+        (br#"{"time_scale": 2, "free_running": true}"#, "free_running"),
+        (br#"{}"#, "time_scale"),
+        (br#"{"scale": 2}"#, "scale"),
+    ] {
+        let p = problem(api.raw(put.clone(), "/api/v1/sim/time-scale", json, body.to_vec()).await, 422).await;
+        assert_eq!(p.field.as_deref(), Some(field));
+    }
+    let p = problem(api.post("/api/v1/sim/step", Some(json!({"steps": 0}))).await, 422).await;
+    assert_eq!(p.field.as_deref(), Some("steps"));
+    let p = problem(api.get("/api/v1/events?rate=1e9").await, 422).await;
+    assert_eq!(p.field.as_deref(), Some("rate"));
+    // Nothing was lost: the loop is where it was and takes commands.
+    let s = api.state().await;
+    assert_eq!((s.run, s.steps, s.mode), (1, 0, RunMode::Paused));
+    assert_eq!(s.mission.object.x, 12.5);
+    let st: SimStatus = api.post("/api/v1/sim/step", Some(json!({"steps": 10}))).await.json().await.unwrap();
+    assert_eq!(st.steps, 10);
+    api.server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_configured_token_guards_every_mutating_route_and_only_those() {
+    let api = Api::start(|c| {
+        c.serve.paused = true;
+        c.http.api_token = Some("s3cret".into());
+    })
+    .await;
+    for path in [
+        "/api/v1/sim/pause",
+        "/api/v1/sim/resume",
+        "/api/v1/sim/reset",
+        "/api/v1/sim/step",
+        "/api/v1/mission",
+    ] {
+        let p = problem(api.post(path, Some(json!({}))).await, 401).await;
+        assert!(p.detail.contains("Bearer"));
+        let wrong = api.client.post(api.url(path)).bearer_auth("nope").json(&json!({})).send().await.unwrap();
+        problem(wrong, 401).await;
+    }
+    let put = api
+        .client
+        .put(api.url("/api/v1/sim/time-scale"))
+        .json(&json!({"time_scale": 2}))
+        .send()
+        .await
+        .unwrap();
+    problem(put, 401).await;
+    assert_eq!(api.get("/api/v1/state").await.status(), 200);
+    let ok = api.client.post(api.url("/api/v1/sim/step")).bearer_auth("s3cret").send().await.unwrap();
+    assert_eq!(ok.status(), 200);
+    assert_eq!(api.state().await.steps, 1);
+    api.server.shutdown().await;
+}
