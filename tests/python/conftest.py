@@ -1,0 +1,122 @@
+"""Fixtures that start the real `mluas-server serve` binary on loopback and stop it with SIGINT."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator
+
+import httpx
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+BINARY = Path(os.environ.get("MLUAS_SERVER", ROOT / "target" / "release" / "mluas-server"))
+
+
+@dataclass
+class Server:
+    """A running server: its process, base URL and a client."""
+
+    proc: subprocess.Popen
+    url: str
+    client: httpx.Client
+    stderr: list[str] = field(default_factory=list)
+
+    def state(self) -> dict:
+        r = self.client.get("/api/v1/state")
+        r.raise_for_status()
+        return r.json()
+
+    def wait_for(self, predicate, timeout: float = 10.0) -> dict:
+        """Polls /api/v1/state until `predicate(state)` holds; fails after `timeout` seconds."""
+        until = time.monotonic() + timeout
+        while True:
+            s = self.state()
+            if predicate(s):
+                return s
+            if time.monotonic() > until:
+                raise AssertionError(f"timed out; last state: t={s['sim_time']} mode={s['mode']} phase={s['phase']}")
+            time.sleep(0.02)
+
+    def stop(self) -> float:
+        """SIGINT, then waits; returns how long the process took to exit, s."""
+        if self.proc.poll() is not None:
+            return 0.0
+        t0 = time.monotonic()
+        self.proc.send_signal(signal.SIGINT)
+        self.proc.wait(timeout=10)
+        return time.monotonic() - t0
+
+
+def start_server(*args: str, env: dict | None = None) -> Server:
+    """Starts `mluas-server serve` on a free loopback port and waits for its ready line."""
+    assert BINARY.exists(), f"build the server first: {BINARY}"
+    full_env = {k: v for k, v in os.environ.items() if not k.startswith("MLUAS_")}
+    full_env.update(env or {})
+    cmd = [str(BINARY), "serve", "--http-listen", "127.0.0.1:0", *args]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=full_env)
+    stderr: list[str] = []
+    threading.Thread(target=lambda: stderr.extend(proc.stderr), daemon=True).start()
+    line = proc.stdout.readline()
+    if not line:
+        proc.wait(timeout=5)
+        raise AssertionError(f"server exited with {proc.returncode}: {''.join(stderr)}")
+    ready = json.loads(line)
+    assert ready["event"] == "ready"
+    return Server(proc, ready["http"], httpx.Client(base_url=ready["http"], timeout=5.0), stderr)
+
+
+@pytest.fixture
+def serve() -> Iterator:
+    """A factory: `serve("--time-scale", "20")` starts a server, stopped at teardown."""
+    started: list[Server] = []
+
+    def factory(*args: str, env: dict | None = None) -> Server:
+        s = start_server(*args, env=env)
+        started.append(s)
+        return s
+
+    yield factory
+    for s in started:
+        s.stop()
+        s.client.close()
+
+
+class EventStream:
+    """Reads `GET /api/v1/events` on a thread and keeps every (event, data) pair."""
+
+    def __init__(self, url: str, rate: float = 5.0):
+        self.events: list[tuple[str, dict]] = []
+        self._thread = threading.Thread(target=self._read, args=(url, rate), daemon=True)
+        self._connected = threading.Event()
+        self._thread.start()
+        assert self._connected.wait(5), "event stream did not connect"
+
+    def _read(self, url: str, rate: float) -> None:
+        with httpx.stream("GET", f"{url}/api/v1/events", params={"rate": rate}, timeout=None) as r:
+            assert r.headers["content-type"].startswith("text/event-stream")
+            self._connected.set()
+            name = None
+            for line in r.iter_lines():
+                if line.startswith("event:"):
+                    name = line.split(":", 1)[1].strip()
+                elif line.startswith("data:") and name:
+                    self.events.append((name, json.loads(line.split(":", 1)[1])))
+                    name = None
+
+    def named(self, name: str) -> list[dict]:
+        return [d for n, d in self.events if n == name]
+
+    def wait_for(self, name: str, count: int = 1, timeout: float = 10.0) -> list[dict]:
+        until = time.monotonic() + timeout
+        while len(self.named(name)) < count:
+            if time.monotonic() > until:
+                raise AssertionError(f"{count} `{name}` events not seen; got {[n for n, _ in self.events][-20:]}")
+            time.sleep(0.02)
+        return self.named(name)
