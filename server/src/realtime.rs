@@ -227,28 +227,40 @@ pub fn spawn(cfg: LoopConfig) -> Result<(Handle, LoopThread), ConfigError> {
     Ok((handle, LoopThread { stop, thread, snapshot }))
 }
 
-/// Tick lateness histogram with 1 µs buckets up to 10 ms (and one overflow bucket): fixed size,
-/// allocated once.
+/// Tick lateness histogram: 1 µs buckets below 10 ms, 1 ms buckets from 10 ms to 1 s, one
+/// overflow bucket. Fixed size, allocated once.
 struct Histogram {
-    buckets: Box<[u64; Histogram::BUCKETS + 1]>,
+    buckets: Box<[u64; Histogram::BUCKETS]>,
     count: u64,
     max_us: f64,
 }
 
 impl Histogram {
-    const BUCKETS: usize = 10_000;
+    const FINE: usize = 10_000;
+    const COARSE: usize = 990;
+    const BUCKETS: usize = Self::FINE + Self::COARSE + 1;
 
     fn new() -> Self {
-        Self { buckets: Box::new([0; Self::BUCKETS + 1]), count: 0, max_us: 0.0 }
+        Self { buckets: Box::new([0; Self::BUCKETS]), count: 0, max_us: 0.0 }
+    }
+
+    fn bucket(us: f64) -> usize {
+        let us = us.max(0.0) as usize;
+        if us < Self::FINE { us } else { (Self::FINE + (us - Self::FINE) / 1000).min(Self::BUCKETS - 1) }
+    }
+
+    /// The upper edge of bucket `i`, µs.
+    fn edge(i: usize) -> f64 {
+        if i < Self::FINE { (i + 1) as f64 } else { (Self::FINE + (i - Self::FINE + 1) * 1000) as f64 }
     }
 
     fn record(&mut self, us: f64) {
-        self.buckets[(us as usize).min(Self::BUCKETS)] += 1;
+        self.buckets[Self::bucket(us)] += 1;
         self.count += 1;
         self.max_us = self.max_us.max(us);
     }
 
-    /// The q-quantile, µs (upper edge of its bucket).
+    /// The q-quantile, µs (the upper edge of its bucket, at most the largest value seen).
     fn quantile(&self, q: f64) -> f64 {
         if self.count == 0 {
             return 0.0;
@@ -258,7 +270,7 @@ impl Histogram {
         for (i, n) in self.buckets.iter().enumerate() {
             seen += n;
             if seen >= rank {
-                return ((i + 1) as f64).min(self.max_us);
+                return Self::edge(i).min(self.max_us);
             }
         }
         self.max_us
@@ -631,5 +643,28 @@ fn refusal(e: ConfigError) -> Refusal {
         ConfigError::Mission(m) => Refusal::Invalid { field: m.field, rule: m.rule },
         ConfigError::Plant(p) => Refusal::Invalid { field: format!("plant.{}", p.field), rule: p.rule },
         ConfigError::Field { field, rule } => Refusal::Invalid { field, rule },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lateness_quantiles_come_from_the_right_buckets() {
+        let mut h = Histogram::new();
+        for _ in 0..98 {
+            h.record(12.3);
+        }
+        h.record(4_000.0);
+        h.record(250_000.0);
+        let l = h.lateness();
+        assert_eq!(l.p50_us, 13.0);
+        assert_eq!(l.p99_us, 4_001.0);
+        assert_eq!(l.max_us, 250_000.0);
+        assert_eq!(h.quantile(1.0), 250_000.0);
+        h.record(5e6);
+        assert_eq!(Histogram::bucket(5e6), Histogram::BUCKETS - 1);
+        assert_eq!(Histogram::edge(Histogram::bucket(25_500.0)), 26_000.0);
     }
 }
