@@ -83,7 +83,7 @@ def main() -> None:
         lat = w["lateness"]
         print(f"real time, {args.duration:.0f} s, polling /api/v1/state at {args.hz:.0f} Hz ({w['polls']} polls):")
         print(f"  tick lateness p50 {lat['p50_us']:.0f} us, p99 {lat['p99_us']:.0f} us, max {lat['max_us']:.0f} us "
-              "(since start; 1 us buckets, 10 ms = overflow)")
+              "(since start; 1 us buckets below 10 ms, 1 ms buckets to 1 s)")
         print(f"  overruns {w['overruns']} of {w['steps']} steps; RTF over the window {w['rtf']:.5f}; "
               f"server CPU {w['cpu_percent']:.1f} % of a core")
         if args.wrk > 0 and shutil.which("wrk"):

@@ -1,6 +1,8 @@
 //! The HTTP API against a real server on an ephemeral loopback port: missions, simulation controls,
 //! event streams, the OpenAPI document, and every kind of bad input.
 
+mod common;
+
 use std::time::{Duration, Instant};
 
 use mluas_protocol::api::{Problem, SimStatus};
@@ -328,5 +330,35 @@ async fn a_configured_token_guards_every_mutating_route_and_only_those() {
     let ok = api.client.post(api.url("/api/v1/sim/step")).bearer_auth("s3cret").send().await.unwrap();
     assert_eq!(ok.status(), 200);
     assert_eq!(api.state().await.steps, 1);
+    api.server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_full_queue_is_refused_at_once_and_garbage_never_hurts_the_server() {
+    let api = Api::start(|c| {
+        c.serve.paused = true;
+        c.serve.command_queue = 1;
+    })
+    .await;
+    // Each command keeps the loop busy for tens of ms; twenty at once overflow a queue of one.
+    let sends = (0..20).map(|_| api.post("/api/v1/sim/step", Some(json!({"steps": 20000}))));
+    let statuses: Vec<u16> =
+        futures_util::future::join_all(sends).await.iter().map(|r| r.status().as_u16()).collect();
+    let ok = statuses.iter().filter(|&&s| s == 200).count() as u64;
+    assert!(ok >= 1 && statuses.contains(&503), "{statuses:?}");
+    assert!(statuses.iter().all(|&s| s == 200 || s == 503), "{statuses:?}");
+    let s = api.state().await;
+    assert_eq!(s.steps, 20000 * ok, "exactly the accepted commands were applied");
+    assert_eq!(s.loop_stats.commands_dropped, 20 - ok);
+
+    let mut rng = common::Rng(7);
+    let alphabet = br#"{}[]":,.-+eE0123456789 abcxyzobjectcruise_speedaltitudetruefalsenull\"#;
+    for _ in 0..200 {
+        let n = (rng.next_u64() % 64) as usize;
+        let body: Vec<u8> = (0..n).map(|_| alphabet[(rng.next_u64() as usize) % alphabet.len()]).collect();
+        let r = api.raw(reqwest::Method::POST, "/api/v1/mission", "application/json", body).await;
+        assert!([202, 400, 409, 422].contains(&r.status().as_u16()), "{}", r.status());
+    }
+    assert_eq!(api.get("/api/v1/health").await.status(), 200);
     api.server.shutdown().await;
 }
