@@ -6,6 +6,7 @@
 //! - [`mission`]: missions, the requests that change them, and the controller/allocation choices.
 //! - [`events`]: mission phases, how a run ends, and the events of a run.
 //! - [`state`]: the full snapshot of the running simulation and the loop's own statistics.
+//! - [`streams`]: the Zenoh keys, stream payloads and lockstep messages.
 //! - [`api`]: the small request and response bodies of the HTTP API, and its error body.
 
 pub mod api;
@@ -13,6 +14,7 @@ pub mod events;
 pub mod inspect;
 pub mod mission;
 pub mod state;
+pub mod streams;
 
 pub use events::{Event, ExitStatus, Phase};
 pub use mission::{AllocationKind, ControllerKind, Mission, MissionRequest, ObjectLocation, TrajectoryKind};

@@ -36,6 +36,8 @@ pub enum ControllerKind {
     Aismc,
     /// PD with model feed-forward (§V).
     Pd,
+    /// An external controller over Zenoh, in lockstep (`mluas/v1/{chain}/control/*`).
+    External,
 }
 
 impl ControllerKind {
@@ -44,6 +46,7 @@ impl ControllerKind {
         match self {
             ControllerKind::Aismc => "aismc",
             ControllerKind::Pd => "pd",
+            ControllerKind::External => "external",
         }
     }
 }

@@ -29,6 +29,9 @@ pub enum RunMode {
     Paused,
     /// The run has ended (see `exit_status`); a mission or a reset starts another.
     Ended,
+    /// Lockstep only: the external controller stopped answering; the simulation holds at the step
+    /// boundary until it answers the pending request again.
+    Failsafe,
 }
 
 /// How sim time is paced against wall time.
@@ -87,6 +90,10 @@ pub struct LoopStats {
     pub commands: u64,
     /// Commands refused because the queue was full.
     pub commands_dropped: u64,
+    /// Lockstep: times the external controller went silent (failsafe entered).
+    pub failsafes: u64,
+    /// Lockstep: commands that answered no pending request (late, duplicated or unexpected).
+    pub stale_controls: u64,
 }
 
 /// The chain's generalized coordinates [x, z, Θ1, Θ2, Θ3] or anything shaped like them.

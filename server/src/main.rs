@@ -59,6 +59,8 @@ struct Scenario {
 enum Ctrl {
     Aismc,
     Pd,
+    /// An external controller over Zenoh, in lockstep (`serve` only).
+    External,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -181,6 +183,7 @@ fn controller_kind(c: Ctrl) -> ControllerKind {
     match c {
         Ctrl::Aismc => ControllerKind::Aismc,
         Ctrl::Pd => ControllerKind::Pd,
+        Ctrl::External => ControllerKind::External,
     }
 }
 

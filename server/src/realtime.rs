@@ -23,11 +23,13 @@ use arc_swap::ArcSwap;
 use mluas_protocol::api::SimStatus;
 use mluas_protocol::mission::{ActiveMission, MissionStart};
 use mluas_protocol::state::{Clock, ClockKind, Lateness, LoopStats, RunMode};
-use mluas_protocol::{Event, MissionRequest};
+use mluas_protocol::streams::{ControlCommand, ControlRequest, ReducedModel};
+use mluas_protocol::{ControllerKind, Event, MissionRequest};
 use tokio::sync::{broadcast, oneshot};
 
+use crate::sim::dynamics::{Q5, reduced};
 use crate::sim::mission::plan;
-use crate::sim::scenario::{ConfigError, ReplanError, ScenarioConfig, Simulation};
+use crate::sim::scenario::{ConfigError, ControlInput, ReplanError, ScenarioConfig, Simulation};
 use crate::sim::trajectory::{Start, Trajectory};
 use crate::snapshot::{Snapshot, active_mission};
 
@@ -64,8 +66,59 @@ impl Pace {
     }
 }
 
+/// The loop's side of the lockstep link to an external controller.
+#[derive(Debug, Clone)]
+pub struct LockstepLink {
+    /// Where the loop sends each control request (the Zenoh service publishes them).
+    pub requests: tokio::sync::mpsc::UnboundedSender<ControlRequest>,
+    /// How long the loop waits for a command before the failsafe.
+    pub timeout: Duration,
+}
+
+/// A lockstep request waiting for its command.
+#[derive(Debug, Clone, Copy)]
+struct Awaiting {
+    request: ControlRequest,
+    since: Instant,
+    sent: Instant,
+}
+
+/// The lockstep state on the loop thread.
+struct Lockstep {
+    requests: tokio::sync::mpsc::UnboundedSender<ControlRequest>,
+    timeout: Duration,
+    seq: u64,
+    awaiting: Option<Awaiting>,
+    answered: bool,
+}
+
+/// The lockstep request for `input`: the observation, the reference and the reduced model at both.
+fn control_request(seq: u64, run: u64, cfg: &ScenarioConfig, input: &ControlInput) -> ControlRequest {
+    let model = |q: &Q5, qd: &Q5| {
+        let (m, bias) = reduced(&cfg.plant, q, qd);
+        ReducedModel {
+            mass: core::array::from_fn(|i| core::array::from_fn(|j| m[(i, j)])),
+            bias: bias.into(),
+        }
+    };
+    let r = &input.reference;
+    ControlRequest {
+        seq,
+        run,
+        sim_time: input.t,
+        dt: input.period,
+        q: input.obs.q.into(),
+        qd: input.obs.qd.into(),
+        q_ref: r.q.into(),
+        qd_ref: r.qd.into(),
+        qdd_ref: r.qdd.into(),
+        model: model(&input.obs.q, &input.obs.qd),
+        model_ref: model(&r.q, &r.qd),
+    }
+}
+
 /// What the loop needs to start.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct LoopConfig {
     /// The scenario of the first run (and what `reset` returns to, with the active mission).
     pub scenario: ScenarioConfig,
@@ -77,6 +130,8 @@ pub struct LoopConfig {
     pub start_paused: bool,
     /// Capacity of the command queue.
     pub queue: usize,
+    /// The link to external controllers, when Zenoh is on.
+    pub lockstep: Option<LockstepLink>,
 }
 
 /// A command refused by the loop.
@@ -122,21 +177,12 @@ pub enum Command {
     SetPace(Pace, Reply<SimStatus>),
     /// Fly a mission: a new run if the run has ended or not begun, else a re-plan in flight.
     Mission(MissionRequest, Reply<ActiveMission>),
+    /// Lockstep: an external controller's answer.
+    Control(ControlCommand),
 }
 
-/// Something the services should hear about.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Notice {
-    /// An event of the run.
-    Event {
-        /// Run number.
-        run: u64,
-        /// The event.
-        event: Event,
-    },
-    /// A mission was accepted, or a reset restarted one.
-    Mission(ActiveMission),
-}
+/// Something the services should hear about: the wire type, so every service forwards it as is.
+pub use mluas_protocol::streams::BusEvent as Notice;
 
 /// Why a request could not be served.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -165,6 +211,17 @@ impl Handle {
     /// The latest snapshot.
     pub fn snapshot(&self) -> Arc<Snapshot> {
         self.snapshot.load_full()
+    }
+
+    /// Hands an external controller's command to the loop (no answer; a full queue drops it).
+    pub fn send_control(&self, cmd: ControlCommand) -> Result<(), RequestError> {
+        self.commands.try_send(Command::Control(cmd)).map_err(|e| match e {
+            TrySendError::Full(_) => {
+                self.dropped.fetch_add(1, Ordering::Relaxed);
+                RequestError::QueueFull
+            }
+            TrySendError::Disconnected(_) => RequestError::Stopped,
+        })
     }
 
     /// Notices from now on.
@@ -314,6 +371,7 @@ struct Core {
     mission: ActiveMission,
     mode: RunMode,
     pacer: Pacer,
+    lockstep: Option<Lockstep>,
     commands: Receiver<Command>,
     notices: broadcast::Sender<Notice>,
     published: Arc<ArcSwap<Snapshot>>,
@@ -353,6 +411,12 @@ impl Core {
                 rule: format!("must be positive (got {})", cfg.duration),
             });
         }
+        if cfg.scenario.controller == ControllerKind::External && cfg.lockstep.is_none() {
+            return Err(ConfigError::Field {
+                field: "controller".into(),
+                rule: "`external` needs the Zenoh session (enable [zenoh])".into(),
+            });
+        }
         let sim = new_run(cfg.scenario, cfg.duration)?;
         let now = Instant::now();
         let mission = active_mission(&sim, 1, MissionStart::NewRun);
@@ -365,6 +429,13 @@ impl Core {
             mission,
             mode,
             pacer: Pacer { pace: cfg.pace, anchor: now, ticks: 0 },
+            lockstep: cfg.lockstep.map(|l| Lockstep {
+                requests: l.requests,
+                timeout: l.timeout,
+                seq: 0,
+                awaiting: None,
+                answered: false,
+            }),
             commands,
             notices,
             published: Arc::new(ArcSwap::from_pointee(first)),
@@ -385,7 +456,7 @@ impl Core {
         self.set_mode(self.mode, Instant::now());
         self.pacer.reanchor(Instant::now());
         while !stop.load(Ordering::Acquire) {
-            if self.mode != RunMode::Running {
+            if !self.is_stepping() {
                 match self.commands.recv_timeout(MAX_WAIT) {
                     Ok(cmd) => self.apply(cmd),
                     Err(RecvTimeoutError::Timeout) => {}
@@ -395,6 +466,11 @@ impl Core {
             }
             let dt = self.sim.config().dt;
             let period = self.pacer.period(dt);
+            let lockstep =
+                self.sim.config().controller == ControllerKind::External && self.sim.is_control_tick();
+            if lockstep && !self.lockstep_command() {
+                continue; // still waiting, or a command changed the mode
+            }
             if let Some(period) = period {
                 let deadline = self.pacer.deadline(period);
                 let now = Instant::now();
@@ -406,26 +482,133 @@ impl Core {
                 }
                 let now = Instant::now();
                 let late = now.saturating_duration_since(deadline).as_secs_f64();
-                self.histogram.record(late * 1e6);
-                if late > period {
-                    self.stats.overruns += 1;
-                }
-                if late > RESYNC_PERIODS * period {
-                    self.stats.resyncs += 1;
+                if lockstep && late > period {
+                    // The external controller sets the pace: no catching up on its delays.
                     self.pacer.reanchor(now);
+                } else {
+                    self.histogram.record(late * 1e6);
+                    if late > period {
+                        self.stats.overruns += 1;
+                    }
+                    if late > RESYNC_PERIODS * period {
+                        self.stats.resyncs += 1;
+                        self.pacer.reanchor(now);
+                    }
                 }
             }
-            if self.drain_commands() && self.mode != RunMode::Running {
+            if self.drain_commands() && !self.is_stepping() {
                 continue;
             }
+            if lockstep && !self.lockstep.as_ref().is_some_and(|l| l.answered) {
+                continue; // a command invalidated the answered request
+            }
             self.step_once();
+            if let Some(l) = self.lockstep.as_mut() {
+                l.answered = false;
+            }
             self.pacer.ticks += 1;
             let now = Instant::now();
             let every_step = period.is_some_and(|p| p >= PUBLISH_INTERVAL.as_secs_f64() * 0.1);
-            if every_step || self.mode != RunMode::Running || now - self.last_publish >= PUBLISH_INTERVAL {
+            if every_step || !self.is_stepping() || now - self.last_publish >= PUBLISH_INTERVAL {
                 self.publish(now);
             }
         }
+    }
+
+    /// Whether the loop is meant to step (running, or held in the lockstep failsafe).
+    fn is_stepping(&self) -> bool {
+        matches!(self.mode, RunMode::Running | RunMode::Failsafe)
+    }
+
+    /// Lockstep: makes sure the request of this control tick is out, and waits (at most
+    /// `MAX_WAIT`) for its command, applying other commands meanwhile. True once the command
+    /// for this tick has been given to the simulation.
+    fn lockstep_command(&mut self) -> bool {
+        let Some(link) = self.lockstep.as_mut() else {
+            // Refused at start and at mission time; kept safe here: hold like a silent controller.
+            self.set_failsafe(true, "no Zenoh session for the external controller");
+            std::thread::sleep(MAX_WAIT);
+            return false;
+        };
+        if link.answered {
+            return true;
+        }
+        let now = Instant::now();
+        let awaiting = match link.awaiting {
+            Some(a) => a,
+            None => {
+                link.seq += 1;
+                let input = self.sim.control_input();
+                let req = control_request(link.seq, self.run, self.sim.config(), &input);
+                let a = Awaiting { request: req, since: now, sent: now };
+                let _ = link.requests.send(req);
+                link.awaiting = Some(a);
+                a
+            }
+        };
+        let timeout = link.timeout;
+        let wait = (awaiting.since + timeout).saturating_duration_since(now).max(Duration::from_micros(200));
+        match self.commands.recv_timeout(wait.min(MAX_WAIT)) {
+            Ok(Command::Control(cmd)) => {
+                if cmd.seq == awaiting.request.seq && cmd.u.iter().all(|v| v.is_finite()) {
+                    self.sim.set_external_control(Q5::from(cmd.u));
+                    if let Some(l) = self.lockstep.as_mut() {
+                        l.awaiting = None;
+                        l.answered = true;
+                    }
+                    if self.mode == RunMode::Failsafe {
+                        self.set_failsafe(false, "the external controller answered again");
+                    }
+                    return true;
+                }
+                self.stats.stale_controls += 1;
+                false
+            }
+            Ok(other) => {
+                self.apply(other);
+                false
+            }
+            Err(RecvTimeoutError::Timeout) => {
+                let now = Instant::now();
+                if now - awaiting.since >= timeout && self.mode == RunMode::Running {
+                    let reason =
+                        format!("no command for request {} within {timeout:?}", awaiting.request.seq);
+                    self.set_failsafe(true, &reason);
+                }
+                if let Some(l) = self.lockstep.as_mut()
+                    && self.mode == RunMode::Failsafe
+                    && now - awaiting.sent >= timeout
+                {
+                    // Re-send the pending request so that a controller that reconnects gets it.
+                    let _ = l.requests.send(awaiting.request);
+                    l.awaiting = Some(Awaiting { sent: now, ..awaiting });
+                }
+                false
+            }
+            Err(RecvTimeoutError::Disconnected) => false,
+        }
+    }
+
+    fn set_failsafe(&mut self, active: bool, reason: &str) {
+        let now = Instant::now();
+        if active == (self.mode == RunMode::Failsafe) {
+            return;
+        }
+        if active {
+            self.stats.failsafes += 1;
+            self.mode = RunMode::Failsafe;
+        } else {
+            self.mode = RunMode::Running;
+            self.pacer.reanchor(now);
+        }
+        let notice = Notice::Failsafe {
+            run: self.run,
+            active,
+            sim_time: self.sim.plant().time(),
+            reason: reason.into(),
+        };
+        let _ = self.notices.send(notice);
+        self.publish(now);
     }
 
     /// Applies every queued command; true if there was one.
@@ -449,7 +632,7 @@ impl Core {
         self.stats.steps += 1;
         self.stats.sim_time += self.sim.config().dt;
         for event in events.drain(..) {
-            let _ = self.notices.send(Notice::Event { run: self.run, event });
+            let _ = self.notices.send(Notice::Run { run: self.run, event });
         }
         self.events = events;
         if ended {
@@ -462,7 +645,7 @@ impl Core {
         if let Some(since) = self.running_since.take() {
             self.wall_running += (now - since).as_secs_f64();
         }
-        if mode == RunMode::Running {
+        if matches!(mode, RunMode::Running | RunMode::Failsafe) {
             self.running_since = Some(now);
             if !was_running {
                 self.pacer.reanchor(now);
@@ -487,7 +670,7 @@ impl Core {
         match cmd {
             Command::Pause(reply) => {
                 let r = match self.mode {
-                    RunMode::Running => {
+                    RunMode::Running | RunMode::Failsafe => {
                         self.set_mode(RunMode::Paused, now);
                         Ok(self.status())
                     }
@@ -503,6 +686,9 @@ impl Core {
                         Ok(self.status())
                     }
                     RunMode::Running => Err(conflict("the simulation is already running")),
+                    RunMode::Failsafe => Err(conflict(
+                        "the simulation is running, held in the lockstep failsafe until the external controller answers",
+                    )),
                     RunMode::Ended => Err(conflict("the run has ended: send a mission or a reset")),
                 };
                 self.answer(reply, r);
@@ -510,6 +696,10 @@ impl Core {
             Command::Step(n, reply) => {
                 let r = if self.mode != RunMode::Paused {
                     Err(conflict("single-stepping needs the simulation paused"))
+                } else if self.sim.config().controller == ControllerKind::External {
+                    Err(conflict(
+                        "single-stepping is not available in lockstep: the external controller paces the steps",
+                    ))
                 } else if !(1..=MAX_STEPS_PER_COMMAND).contains(&n) {
                     Err(Refusal::Invalid {
                         field: "steps".into(),
@@ -537,6 +727,10 @@ impl Core {
                 let r = Ok(self.status());
                 self.answer(reply, r);
             }
+            Command::Control(_) => {
+                // Not waiting for one (paused, ended, or answered already): stale.
+                self.stats.stale_controls += 1;
+            }
             Command::Mission(req, reply) => {
                 let r = self.mission(req, now);
                 self.answer(reply, r);
@@ -553,11 +747,21 @@ impl Core {
 
     /// A new run of `cfg` from the ground at t = 0: running unless the loop is paused.
     fn start_run(&mut self, cfg: ScenarioConfig, now: Instant) -> Result<(), Refusal> {
+        if cfg.controller == ControllerKind::External && self.lockstep.is_none() {
+            return Err(Refusal::Invalid {
+                field: "controller".into(),
+                rule: "`external` needs the Zenoh session (enable [zenoh])".into(),
+            });
+        }
         let sim = new_run(cfg, self.duration).map_err(refusal)?;
         self.sim = sim;
+        self.forget_request();
         self.run += 1;
         self.mission = active_mission(&self.sim, self.run, MissionStart::NewRun);
-        let _ = self.notices.send(Notice::Mission(self.mission));
+        let _ = self.notices.send(Notice::Mission { mission: self.mission });
+        if self.mode == RunMode::Failsafe {
+            self.set_failsafe(false, "a new run started");
+        }
         let mode = if self.mode == RunMode::Paused { RunMode::Paused } else { RunMode::Running };
         self.set_mode(mode, now);
         self.pacer.reanchor(now);
@@ -594,9 +798,18 @@ impl Core {
             other => conflict(other.to_string()),
         })?;
         self.sim.set_end_time(end_time(self.sim.trajectory(), self.duration));
+        self.forget_request();
         self.mission = active_mission(&self.sim, self.run, MissionStart::Replanned);
-        let _ = self.notices.send(Notice::Mission(self.mission));
+        let _ = self.notices.send(Notice::Mission { mission: self.mission });
         Ok(self.mission)
+    }
+
+    /// Drops the pending lockstep request (its state is no longer the one the next tick uses).
+    fn forget_request(&mut self) {
+        if let Some(l) = self.lockstep.as_mut() {
+            l.awaiting = None;
+            l.answered = false;
+        }
     }
 
     fn wall_running(&self, now: Instant) -> f64 {

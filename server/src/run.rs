@@ -120,6 +120,12 @@ impl PhaseAcc {
 
 /// Runs `cfg` for `duration` seconds, logging a sample every `log_period` seconds.
 pub fn run(cfg: ScenarioConfig, duration: f64, log_period: f64) -> Result<RunOutput, ConfigError> {
+    if cfg.controller == crate::sim::control::ControllerKind::External {
+        return Err(ConfigError::Field {
+            field: "controller".into(),
+            rule: "`external` flies only under `serve` (lockstep over Zenoh)".into(),
+        });
+    }
     let mut sim = Simulation::new(cfg, duration)?;
     let log_every = ((log_period / cfg.dt).round() as u64).max(1);
     let mut samples = Vec::with_capacity((duration / log_period) as usize + 2);

@@ -41,6 +41,7 @@ impl Server {
             pace: cfg.serve.pace(),
             start_paused: cfg.serve.paused,
             queue: cfg.serve.command_queue,
+            lockstep: None,
         })?;
         let shutdown = CancellationToken::new();
         let listener = match tokio::net::TcpListener::bind(cfg.http.listen).await {
@@ -121,7 +122,7 @@ async fn log_notices(handle: Handle, shutdown: CancellationToken) {
             () = shutdown.cancelled() => return,
         };
         match notice {
-            Ok(Notice::Mission(m)) => tracing::info!(
+            Ok(Notice::Mission { mission: m }) => tracing::info!(
                 run = m.run,
                 start = ?m.start,
                 controller = m.controller.name(),
@@ -132,7 +133,10 @@ async fn log_notices(handle: Handle, shutdown: CancellationToken) {
                 grasp_time = m.grasp_time,
                 "mission"
             ),
-            Ok(Notice::Event { run, event }) => {
+            Ok(Notice::Failsafe { run, active, sim_time, reason }) => {
+                tracing::warn!(run, active, sim_time, %reason, "lockstep failsafe");
+            }
+            Ok(Notice::Run { run, event }) => {
                 let detail = serde_json::to_string(&event).unwrap_or_default();
                 tracing::info!(run, kind = event.kind(), %detail, "event");
             }

@@ -274,7 +274,8 @@ async fn time_scale(
 
 /// Server-sent events: `state` (the full snapshot) at `rate` Hz (default 10; 0 = none; at most the
 /// configured maximum), one immediately on connect, and every notice as it happens: `phase_change`,
-/// `pick`, `miss`, `exit` (data: the event), `mission` (data: the active mission), and `lagged`
+/// `pick`, `miss`, `exit` (data: the event), `mission` (data: the active mission), `failsafe`
+/// (lockstep: the external controller went silent or came back), and `lagged`
 /// (data: how many notices this client missed by reading too slowly).
 #[utoipa::path(get, path = "/api/v1/events", tag = "simulation",
     params(("rate" = Option<f64>, Query, description = "State events per second, in [0, max_event_rate]")),
@@ -338,8 +339,9 @@ fn state_event(handle: &Handle) -> SseEvent {
 
 fn notice_event(notice: &Notice) -> SseEvent {
     match notice {
-        Notice::Event { event, .. } => json_event(event.kind(), event),
-        Notice::Mission(m) => json_event("mission", m),
+        Notice::Run { event, .. } => json_event(event.kind(), event),
+        Notice::Mission { mission } => json_event("mission", mission),
+        failsafe @ Notice::Failsafe { .. } => json_event("failsafe", failsafe),
     }
 }
 

@@ -138,6 +138,19 @@ pub enum ConfigError {
     },
 }
 
+/// The input of one control tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlInput {
+    /// Sim time of the tick, s.
+    pub t: f64,
+    /// The control period, s.
+    pub period: f64,
+    /// What the controller observes.
+    pub obs: Observation,
+    /// The reference at `t`.
+    pub reference: Reference,
+}
+
 /// Why a mission could not be re-planned in flight.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ReplanError {
@@ -182,7 +195,11 @@ pub struct Sample {
 pub struct Simulation {
     cfg: ScenarioConfig,
     plant: Plant,
-    controller: Box<dyn Controller>,
+    /// The built-in controller; `None` for an external one, whose u arrives by
+    /// [`Simulation::set_external_control`].
+    controller: Option<Box<dyn Controller>>,
+    external_u: Q5,
+    pending: Option<ControlInput>,
     trajectory: Trajectory,
     objects: [Point; 3],
     waiting: [bool; 3],
@@ -269,9 +286,10 @@ impl Simulation {
             return Err(field_err("duration", "must be positive", duration));
         }
         let trajectory = plan(&cfg.mission, &cfg.plant, &cfg.timing, Start::default())?;
-        let controller: Box<dyn Controller> = match cfg.controller {
-            ControllerKind::Aismc => Box::new(Aismc::new(cfg.aismc, cfg.plant)),
-            ControllerKind::Pd => Box::new(Pd::new(cfg.pd, cfg.plant)),
+        let controller: Option<Box<dyn Controller>> = match cfg.controller {
+            ControllerKind::Aismc => Some(Box::new(Aismc::new(cfg.aismc, cfg.plant))),
+            ControllerKind::Pd => Some(Box::new(Pd::new(cfg.pd, cfg.plant))),
+            ControllerKind::External => None,
         };
         let normal = |s: f64| Normal::new(0.0, s).expect("validated standard deviation");
         let objects = object_positions(&trajectory, &cfg.plant);
@@ -279,6 +297,8 @@ impl Simulation {
         Ok(Self {
             plant: Plant::new(cfg.plant, PlantState::default(), cfg.dt),
             controller,
+            external_u: Q5::zeros(),
+            pending: None,
             objects,
             waiting: cfg.mission.object_masses.map(|m| m > 0.0),
             closest: [f64::INFINITY; 3],
@@ -359,6 +379,7 @@ impl Simulation {
         self.waiting = core::array::from_fn(|j| loads[j] == 0.0 && mission.object_masses[j] > 0.0);
         self.closest = [f64::INFINITY; 3];
         self.trajectory = trajectory;
+        self.pending = None;
         self.cfg.mission = mission;
         self.phase = trajectory.phase(t);
         Ok(())
@@ -381,12 +402,42 @@ impl Simulation {
         obs
     }
 
-    fn control_tick(&mut self) {
+    /// Whether the next step begins with a control tick (and the run has not ended).
+    pub fn is_control_tick(&self) -> bool {
+        self.exit.is_none() && self.plant.steps().is_multiple_of(self.control_every)
+    }
+
+    /// What the controller of the next control tick sees: the observation (noise sampled once)
+    /// and the reference. The tick then uses exactly these, whichever controller flies.
+    pub fn control_input(&mut self) -> ControlInput {
+        if let Some(input) = self.pending {
+            return input;
+        }
         let t = self.plant.time();
-        let period = self.cfg.control_period;
-        self.reference = self.trajectory.at(t);
-        let obs = self.observe();
-        self.u = self.controller.control(&obs, &self.reference, period);
+        let input = ControlInput {
+            t,
+            period: self.cfg.control_period,
+            obs: self.observe(),
+            reference: self.trajectory.at(t),
+        };
+        self.pending = Some(input);
+        input
+    }
+
+    /// The u of an external controller, held from the next control tick on.
+    pub fn set_external_control(&mut self, u: Q5) {
+        self.external_u = u;
+    }
+
+    fn control_tick(&mut self) {
+        let input = self.control_input();
+        self.pending = None;
+        let period = input.period;
+        self.reference = input.reference;
+        self.u = match self.controller.as_mut() {
+            Some(c) => c.control(&input.obs, &input.reference, period),
+            None => self.external_u,
+        };
         let s = self.plant.state();
         let theta = [s.q[ITHETA], s.q[ITHETA + 1], s.q[ITHETA + 2]];
         let previous = self.alloc.attitude;
@@ -553,7 +604,7 @@ impl Simulation {
             error: q5 - self.reference.q,
             u: self.u,
             allocation: self.alloc,
-            gains: self.controller.adaptive_gains(),
+            gains: self.controller.as_ref().and_then(|c| c.adaptive_gains()),
             rho: m * qdd + bias - thrust_force,
             loads: self.plant.model().loads,
         }

@@ -1,0 +1,281 @@
+//! The Zenoh interface: key expressions, the payload of each stream, and the lockstep messages by
+//! which an external controller flies the chain. Every payload is JSON (`application/json`); its
+//! schema is [`schemas`].
+//!
+//! | key | what | how |
+//! |---|---|---|
+//! | `mluas/v1/{chain}/mav/{i}/telemetry`, i = 1..4 | [`MavTelemetry`] | publication, drop on congestion, latest kept for late joiners |
+//! | `mluas/v1/{chain}/chain/state` | [`ChainTelemetry`] | same |
+//! | `mluas/v1/{chain}/payload/{j}/state`, j = 1..3 | [`PayloadTelemetry`] | same |
+//! | `mluas/v1/{chain}/sim/clock` | [`SimClock`] | same |
+//! | `mluas/v1/{chain}/events` | [`BusEvent`] | publication, blocking (never dropped) |
+//! | `mluas/v1/{chain}/state` | [`crate::state::State`] | queryable |
+//! | `mluas/v1/{chain}/mission` | [`crate::mission::ActiveMission`]; a query with a [`crate::MissionRequest`] payload submits one | queryable |
+//! | `mluas/v1/{chain}/alive` | | liveliness token |
+//! | `mluas/v1/{chain}/control/request` | [`ControlRequest`] (server → controller) | publication, blocking |
+//! | `mluas/v1/{chain}/control/command` | [`ControlCommand`] (controller → server) | subscription |
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use crate::events::{Event, Phase};
+use crate::mission::ActiveMission;
+use crate::state::{ChainState, ChainVector, ReferenceState, RunMode, Vec2};
+
+/// The version chunk of every key.
+pub const KEY_ROOT: &str = "mluas/v1";
+
+/// Key expressions of one chain (`chain` is the server's chain name).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Keys {
+    prefix: String,
+}
+
+impl Keys {
+    /// The keys of the chain named `chain`.
+    pub fn new(chain: &str) -> Self {
+        Self { prefix: format!("{KEY_ROOT}/{chain}") }
+    }
+    /// `mluas/v1/{chain}/mav/{i}/telemetry`, i = 1..4.
+    pub fn mav_telemetry(&self, i: usize) -> String {
+        format!("{}/mav/{i}/telemetry", self.prefix)
+    }
+    /// `mluas/v1/{chain}/chain/state`.
+    pub fn chain_state(&self) -> String {
+        format!("{}/chain/state", self.prefix)
+    }
+    /// `mluas/v1/{chain}/payload/{j}/state`, j = 1..3.
+    pub fn payload_state(&self, j: usize) -> String {
+        format!("{}/payload/{j}/state", self.prefix)
+    }
+    /// `mluas/v1/{chain}/sim/clock`.
+    pub fn clock(&self) -> String {
+        format!("{}/sim/clock", self.prefix)
+    }
+    /// `mluas/v1/{chain}/events`.
+    pub fn events(&self) -> String {
+        format!("{}/events", self.prefix)
+    }
+    /// `mluas/v1/{chain}/state` (queryable).
+    pub fn state(&self) -> String {
+        format!("{}/state", self.prefix)
+    }
+    /// `mluas/v1/{chain}/mission` (queryable).
+    pub fn mission(&self) -> String {
+        format!("{}/mission", self.prefix)
+    }
+    /// `mluas/v1/{chain}/alive` (liveliness token).
+    pub fn alive(&self) -> String {
+        format!("{}/alive", self.prefix)
+    }
+    /// `mluas/v1/{chain}/control/request` (lockstep, server → controller).
+    pub fn control_request(&self) -> String {
+        format!("{}/control/request", self.prefix)
+    }
+    /// `mluas/v1/{chain}/control/command` (lockstep, controller → server).
+    pub fn control_command(&self) -> String {
+        format!("{}/control/command", self.prefix)
+    }
+}
+
+/// One MAV's telemetry.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct MavTelemetry {
+    /// Sim time, s.
+    pub sim_time: f64,
+    /// Publication number on this key, from 1, with no gaps.
+    pub seq: u64,
+    /// Run number.
+    pub run: u64,
+    /// MAV 1–4.
+    pub index: usize,
+    /// Position, m (x along the flight direction, z up).
+    pub position: Vec2,
+    /// Velocity, m/s.
+    pub velocity: Vec2,
+    /// θ_i, rad (clockwise-positive: thrust along [sin θ, cos θ]).
+    pub attitude: f64,
+    /// θ̇_i, rad/s.
+    pub attitude_rate: f64,
+    /// f_i, N.
+    pub thrust: f64,
+    /// Whether f_i is at a thrust limit.
+    pub saturated: bool,
+}
+
+/// The chain's state.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ChainTelemetry {
+    /// Sim time, s.
+    pub sim_time: f64,
+    /// Publication number on this key, from 1.
+    pub seq: u64,
+    /// Run number.
+    pub run: u64,
+    /// Phase of the reference.
+    pub phase: Phase,
+    /// q and q̇.
+    pub chain: ChainState,
+    /// q^d, q̇^d, q̈^d.
+    pub reference: ReferenceState,
+    /// e = q − q^d.
+    pub tracking_error: ChainVector,
+    /// u.
+    pub control: ChainVector,
+}
+
+/// One payload's state.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct PayloadTelemetry {
+    /// Sim time, s.
+    pub sim_time: f64,
+    /// Publication number on this key, from 1.
+    pub seq: u64,
+    /// Run number.
+    pub run: u64,
+    /// Payload 1–3.
+    pub index: usize,
+    /// Whether the hook carries its object.
+    pub attached: bool,
+    /// Mass on the hook, kg.
+    pub mass: f64,
+    /// β_j, rad.
+    pub beta: f64,
+    /// β̇_j, rad/s.
+    pub beta_rate: f64,
+    /// Hook position, m.
+    pub position: Vec2,
+}
+
+/// The simulation clock.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SimClock {
+    /// Sim time, s.
+    pub sim_time: f64,
+    /// Publication number on this key, from 1.
+    pub seq: u64,
+    /// Run number.
+    pub run: u64,
+    /// Steps of this run.
+    pub steps: u64,
+    /// Whether the loop is stepping.
+    pub mode: RunMode,
+    /// Sim seconds per wall second over the last second.
+    pub real_time_factor: f64,
+}
+
+/// What goes out on `mluas/v1/{chain}/events`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum BusEvent {
+    /// An event of the run.
+    Run {
+        /// Run number.
+        run: u64,
+        /// The event.
+        event: Event,
+    },
+    /// A mission was accepted or restarted.
+    Mission {
+        /// The active mission.
+        mission: ActiveMission,
+    },
+    /// The lockstep controller stopped answering (the simulation holds), or answered again.
+    Failsafe {
+        /// Run number.
+        run: u64,
+        /// True on entering the failsafe, false on leaving it.
+        active: bool,
+        /// Sim time, s.
+        sim_time: f64,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// The reduced model of eq (9) at one state: M(q) q̈ + C(q, q̇) q̇ + G(q) = u.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ReducedModel {
+    /// M, row-major 5×5.
+    pub mass: [[f64; 5]; 5],
+    /// C q̇ + G.
+    pub bias: [f64; 5],
+}
+
+/// Lockstep, server → controller: the state of this control period. The server holds until it
+/// gets the [`ControlCommand`] with the same `seq`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ControlRequest {
+    /// Request number, from 1 (per server start), with no gaps.
+    pub seq: u64,
+    /// Run number.
+    pub run: u64,
+    /// Sim time, s.
+    pub sim_time: f64,
+    /// The control period, s (u is held that long).
+    pub dt: f64,
+    /// Observed q = [x, z, Θ1, Θ2, Θ3] (with the configured noise).
+    pub q: [f64; 5],
+    /// Observed q̇.
+    pub qd: [f64; 5],
+    /// q^d.
+    pub q_ref: [f64; 5],
+    /// q̇^d.
+    pub qd_ref: [f64; 5],
+    /// q̈^d.
+    pub qdd_ref: [f64; 5],
+    /// The reduced model at the observed state.
+    pub model: ReducedModel,
+    /// The reduced model at the reference (q^d, q̇^d).
+    pub model_ref: ReducedModel,
+}
+
+/// Lockstep, controller → server: the generalized control u = [u_x, u_z, u_Θ1, u_Θ2, u_Θ3] (N,
+/// N·m) for request `seq`; the server allocates it to the MAVs exactly as for its own controllers.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ControlCommand {
+    /// The request answered.
+    pub seq: u64,
+    /// u, finite.
+    pub u: [f64; 5],
+}
+
+/// The JSON Schema (2020-12, as OpenAPI 3.1 components) of every Zenoh payload, by type name.
+pub fn schemas() -> Vec<(String, utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>)> {
+    let mut out = Vec::new();
+    fn add<T: ToSchema>(out: &mut Vec<(String, utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>)>) {
+        out.push((T::name().into_owned(), T::schema()));
+        T::schemas(out);
+    }
+    add::<MavTelemetry>(&mut out);
+    add::<ChainTelemetry>(&mut out);
+    add::<PayloadTelemetry>(&mut out);
+    add::<SimClock>(&mut out);
+    add::<BusEvent>(&mut out);
+    add::<ControlRequest>(&mut out);
+    add::<ControlCommand>(&mut out);
+    add::<crate::state::State>(&mut out);
+    add::<ActiveMission>(&mut out);
+    add::<crate::MissionRequest>(&mut out);
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    out.dedup_by(|a, b| a.0 == b.0);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_follow_the_documented_layout() {
+        let k = Keys::new("alpha");
+        assert_eq!(k.mav_telemetry(3), "mluas/v1/alpha/mav/3/telemetry");
+        assert_eq!(k.payload_state(1), "mluas/v1/alpha/payload/1/state");
+        assert_eq!(k.control_command(), "mluas/v1/alpha/control/command");
+        let names: Vec<String> = schemas().into_iter().map(|(n, _)| n).collect();
+        for n in ["MavTelemetry", "ControlRequest", "ControlCommand", "State", "Vec2"] {
+            assert!(names.iter().any(|x| x == n), "{n} missing from {names:?}");
+        }
+    }
+}
