@@ -174,6 +174,8 @@ pub struct ReferenceState {
 pub struct State {
     /// Sim time, s (zero at the start of each run).
     pub sim_time: f64,
+    /// Unix time at which the loop published this step, s.
+    pub wall_clock: f64,
     /// Run number (1 at start, +1 on each reset or new run).
     pub run: u64,
     /// Steps taken in this run.

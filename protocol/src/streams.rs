@@ -83,6 +83,8 @@ impl Keys {
 pub struct MavTelemetry {
     /// Sim time, s.
     pub sim_time: f64,
+    /// Unix time at which the loop published this step, s (for latency measurements).
+    pub wall_clock: f64,
     /// Publication number on this key, from 1, with no gaps.
     pub seq: u64,
     /// Run number.

@@ -6,6 +6,7 @@
 //!   `[limits]`, `[noise]` (used by `run`, `compare` and `serve`).
 //! - `[serve]`: the real-time loop of `serve` ([`ServeConfig`]).
 //! - `[http]`: the HTTP API ([`HttpConfig`]).
+//! - `[zenoh]`: the Zenoh session, its streams and the lockstep link ([`ZenohConfig`]).
 //!
 //! Flags and `MLUAS_*` environment variables override the file (see `mluas-server serve --help`);
 //! `serve --print-config` prints the result.
@@ -73,6 +74,47 @@ impl Default for HttpConfig {
     }
 }
 
+/// The Zenoh session (`[zenoh]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ZenohConfig {
+    /// Open a Zenoh session at all.
+    pub enabled: bool,
+    /// Name of this chain: the `{chain}` chunk of every key (several servers share one network).
+    pub chain: String,
+    /// Session mode: `peer` (default: embedded, no router needed), `client` or `router`.
+    pub mode: String,
+    /// Endpoints to listen on.
+    pub listen: Vec<String>,
+    /// Endpoints to connect to (routers, other peers).
+    pub connect: Vec<String>,
+    /// Multicast scouting (off: explicit endpoints only).
+    pub multicast_scouting: bool,
+    /// A Zenoh JSON5 configuration file to start from (the fields above are applied over it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub config_file: Option<std::path::PathBuf>,
+    /// Telemetry rate of every stream, Hz.
+    pub telemetry_rate: f64,
+    /// Lockstep: how long to wait for the external controller before the failsafe, s.
+    pub lockstep_timeout: f64,
+}
+
+impl Default for ZenohConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            chain: "default".into(),
+            mode: "peer".into(),
+            listen: vec!["tcp/127.0.0.1:7447".into()],
+            connect: Vec::new(),
+            multicast_scouting: false,
+            config_file: None,
+            telemetry_rate: 100.0,
+            lockstep_timeout: 1.0,
+        }
+    }
+}
+
 /// The whole configuration file.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Config {
@@ -82,10 +124,12 @@ pub struct Config {
     pub serve: ServeConfig,
     /// `[http]`.
     pub http: HttpConfig,
+    /// `[zenoh]`.
+    pub zenoh: ZenohConfig,
 }
 
 /// The top-level tables that belong to services rather than to the scenario.
-const SERVICE_TABLES: [&str; 2] = ["serve", "http"];
+const SERVICE_TABLES: [&str; 3] = ["serve", "http", "zenoh"];
 
 impl Config {
     /// Checks what the scenario does not check itself.
@@ -122,6 +166,32 @@ impl Config {
         if let Some(t) = &h.api_token {
             anyhow::ensure!(!t.trim().is_empty(), "http.api_token: must not be empty when set");
         }
+        let z = &self.zenoh;
+        let chunk_ok = !z.chain.is_empty() && !z.chain.contains(['/', '*', '$', '?', '#', '@']);
+        anyhow::ensure!(
+            chunk_ok,
+            "zenoh.chain: must be one key chunk: not empty, none of / * $ ? # @ (got {:?})",
+            z.chain
+        );
+        anyhow::ensure!(
+            ["peer", "client", "router"].contains(&z.mode.as_str()),
+            "zenoh.mode: must be peer, client or router (got {:?})",
+            z.mode
+        );
+        anyhow::ensure!(
+            z.telemetry_rate.is_finite() && z.telemetry_rate > 0.0 && z.telemetry_rate <= 1000.0,
+            "zenoh.telemetry_rate: must be in (0, 1000] Hz (got {})",
+            z.telemetry_rate
+        );
+        anyhow::ensure!(
+            z.lockstep_timeout.is_finite() && z.lockstep_timeout >= 0.01 && z.lockstep_timeout <= 3600.0,
+            "zenoh.lockstep_timeout: must be in [0.01, 3600] s (got {})",
+            z.lockstep_timeout
+        );
+        anyhow::ensure!(
+            z.enabled || self.scenario.controller != crate::sim::control::ControllerKind::External,
+            "controller: `external` needs the Zenoh session (zenoh.enabled = true)"
+        );
         Ok(())
     }
 
@@ -134,6 +204,7 @@ impl Config {
             http.api_token = Some("<redacted>".into());
         }
         table.insert("http".into(), toml::Value::try_from(http)?);
+        table.insert("zenoh".into(), toml::Value::try_from(self.zenoh.clone())?);
         Ok(toml::to_string(&table)?)
     }
 }
@@ -155,8 +226,10 @@ pub fn parse(text: &str) -> anyhow::Result<Config> {
     let mut table: toml::Table = toml::from_str(text).map_err(|e| anyhow::anyhow!("{}", e.message()))?;
     let mut service =
         |name: &str| table.remove(name).unwrap_or_else(|| toml::Value::Table(Default::default()));
-    let (serve, http) = (service(SERVICE_TABLES[0]), service(SERVICE_TABLES[1]));
+    let (serve, http, zenoh) =
+        (service(SERVICE_TABLES[0]), service(SERVICE_TABLES[1]), service(SERVICE_TABLES[2]));
     let cfg = Config {
+        zenoh: zenoh.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("[zenoh]: {}", e.message()))?,
         serve: serve.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("[serve]: {}", e.message()))?,
         http: http.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("[http]: {}", e.message()))?,
         scenario: table.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("{}", e.message()))?,

@@ -10,6 +10,7 @@
 //! - [`realtime`]: the real-time loop thread that owns the simulation during `serve`.
 //! - [`snapshot`]: what the loop publishes after each step, and its wire form.
 //! - [`http`]: the HTTP API and `/metrics`.
+//! - [`streams`]: the Zenoh telemetry, queryables, liveliness and lockstep link.
 //! - [`serve`]: starting and stopping the loop and its services.
 
 pub mod config;
@@ -21,3 +22,4 @@ pub mod run;
 pub mod serve;
 pub mod sim;
 pub mod snapshot;
+pub mod streams;

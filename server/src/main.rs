@@ -127,6 +127,24 @@ struct Serve {
     /// Shortest run, s.
     #[arg(long, value_name = "S", env = "MLUAS_DURATION")]
     duration: Option<f64>,
+    /// Chain name: the `{chain}` chunk of every Zenoh key.
+    #[arg(long, value_name = "NAME", env = "MLUAS_CHAIN")]
+    chain: Option<String>,
+    /// Zenoh endpoints to listen on (comma-separated), e.g. `tcp/127.0.0.1:7447`.
+    #[arg(long, value_name = "ENDPOINTS", env = "MLUAS_ZENOH_LISTEN", value_delimiter = ',')]
+    zenoh_listen: Option<Vec<String>>,
+    /// Zenoh endpoints to connect to (routers, peers), comma-separated.
+    #[arg(long, value_name = "ENDPOINTS", env = "MLUAS_ZENOH_CONNECT", value_delimiter = ',')]
+    zenoh_connect: Option<Vec<String>>,
+    /// Zenoh session mode: peer, client or router.
+    #[arg(long, value_name = "MODE", env = "MLUAS_ZENOH_MODE")]
+    zenoh_mode: Option<String>,
+    /// A Zenoh JSON5 configuration file to start from.
+    #[arg(long, value_name = "FILE", env = "MLUAS_ZENOH_CONFIG")]
+    zenoh_config: Option<PathBuf>,
+    /// No Zenoh session.
+    #[arg(long, env = "MLUAS_NO_ZENOH")]
+    no_zenoh: bool,
     /// Print the effective configuration (TOML) and exit.
     #[arg(long)]
     print_config: bool,
@@ -210,6 +228,23 @@ fn serve_command(s: &Serve) -> anyhow::Result<()> {
     if let Some(d) = s.duration {
         cfg.serve.duration = d;
     }
+    let z = &mut cfg.zenoh;
+    if let Some(c) = &s.chain {
+        z.chain = c.clone();
+    }
+    if let Some(l) = &s.zenoh_listen {
+        z.listen = l.clone();
+    }
+    if let Some(c) = &s.zenoh_connect {
+        z.connect = c.clone();
+    }
+    if let Some(m) = &s.zenoh_mode {
+        z.mode = m.clone();
+    }
+    if let Some(f) = &s.zenoh_config {
+        z.config_file = Some(f.clone());
+    }
+    z.enabled &= !s.no_zenoh;
     cfg.validate()?;
     if s.print_config {
         print!("{}", cfg.to_toml()?);

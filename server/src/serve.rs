@@ -16,6 +16,7 @@ use tokio_util::sync::CancellationToken;
 use crate::config::Config;
 use crate::realtime::{self, Handle, LoopConfig, LoopThread, Notice};
 use crate::snapshot::Snapshot;
+use crate::streams::Streams;
 
 /// Longest the HTTP server may take to finish its requests at shutdown.
 pub const DRAIN_TIMEOUT: Duration = Duration::from_millis(500);
@@ -28,6 +29,8 @@ pub struct Server {
     http: JoinHandle<std::io::Result<()>>,
     logger: JoinHandle<()>,
     thread: LoopThread,
+    streams: Option<Streams>,
+    zenoh_listen: Vec<String>,
 }
 
 impl Server {
@@ -35,13 +38,18 @@ impl Server {
     /// runtime.
     pub async fn start(cfg: Config) -> anyhow::Result<Self> {
         cfg.validate()?;
+        let (requests_tx, requests_rx) = tokio::sync::mpsc::unbounded_channel();
+        let lockstep = cfg.zenoh.enabled.then(|| realtime::LockstepLink {
+            requests: requests_tx,
+            timeout: Duration::from_secs_f64(cfg.zenoh.lockstep_timeout),
+        });
         let (handle, thread) = realtime::spawn(LoopConfig {
             scenario: cfg.scenario,
             duration: cfg.serve.duration,
             pace: cfg.serve.pace(),
             start_paused: cfg.serve.paused,
             queue: cfg.serve.command_queue,
-            lockstep: None,
+            lockstep,
         })?;
         let shutdown = CancellationToken::new();
         let listener = match tokio::net::TcpListener::bind(cfg.http.listen).await {
@@ -59,6 +67,18 @@ impl Server {
                 .into_future(),
         );
         let logger = tokio::spawn(log_notices(handle.clone(), shutdown.clone()));
+        let streams = if cfg.zenoh.enabled {
+            match Streams::start(&cfg.zenoh, handle.clone(), requests_rx, shutdown.clone()).await {
+                Ok(s) => Some(s),
+                Err(e) => {
+                    shutdown.cancel();
+                    thread.stop();
+                    return Err(e);
+                }
+            }
+        } else {
+            None
+        };
         let m = handle.snapshot().mission;
         tracing::info!(
             http = %http_addr,
@@ -69,12 +89,26 @@ impl Server {
             altitude = m.mission.altitude,
             "serving"
         );
-        Ok(Self { http_addr, handle, shutdown, http, logger, thread })
+        Ok(Self {
+            http_addr,
+            handle,
+            shutdown,
+            http,
+            logger,
+            thread,
+            streams,
+            zenoh_listen: cfg.zenoh.listen.clone(),
+        })
     }
 
     /// Where the HTTP API listens.
     pub fn http_addr(&self) -> SocketAddr {
         self.http_addr
+    }
+
+    /// The Zenoh endpoints listened on (empty when Zenoh is off).
+    pub fn zenoh_listen(&self) -> &[String] {
+        if self.streams.is_some() { &self.zenoh_listen } else { &[] }
     }
 
     /// The loop's handle.
@@ -92,6 +126,9 @@ impl Server {
             Err(_) => tracing::warn!("http connections still open after {DRAIN_TIMEOUT:?}; closing"),
         }
         self.logger.abort();
+        if let Some(streams) = self.streams {
+            streams.close().await;
+        }
         let thread = self.thread;
         let last = tokio::task::spawn_blocking(move || thread.stop()).await.expect("join the loop thread");
         let s = last.to_state();
@@ -151,7 +188,12 @@ async fn log_notices(handle: Handle, shutdown: CancellationToken) {
 /// Runs `cfg` until SIGINT or SIGTERM; prints one JSON line on stdout once serving.
 pub async fn run_until_signal(cfg: Config) -> anyhow::Result<()> {
     let server = Server::start(cfg).await?;
-    println!("{}", serde_json::json!({"event": "ready", "http": format!("http://{}", server.http_addr())}));
+    let ready = serde_json::json!({
+        "event": "ready",
+        "http": format!("http://{}", server.http_addr()),
+        "zenoh": server.zenoh_listen(),
+    });
+    println!("{ready}");
     wait_for_signal().await;
     tracing::info!("signal received, stopping");
     server.shutdown().await;

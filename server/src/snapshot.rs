@@ -40,6 +40,8 @@ pub struct Snapshot {
     pub objects: [Option<Point>; 3],
     /// Loop statistics.
     pub stats: LoopStats,
+    /// Unix time of the capture, s.
+    pub wall_clock: f64,
 }
 
 /// The active mission of `sim`, as the wire reports it.
@@ -87,6 +89,9 @@ impl Snapshot {
             hooks: core::array::from_fn(|j| plant.hook_position(j)),
             objects: core::array::from_fn(|j| waiting[j].then_some(sim.objects()[j])),
             stats,
+            wall_clock: std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0.0, |d| d.as_secs_f64()),
         }
     }
 
@@ -102,6 +107,7 @@ impl Snapshot {
         let alloc = &s.allocation;
         State {
             sim_time: finite(s.t),
+            wall_clock: self.wall_clock,
             run: self.run,
             steps: self.steps,
             mode: self.mode,

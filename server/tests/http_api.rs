@@ -24,6 +24,7 @@ impl Api {
     async fn start(edit: impl FnOnce(&mut Config)) -> Self {
         let mut cfg = Config::default();
         cfg.http.listen = "127.0.0.1:0".parse().unwrap();
+        cfg.zenoh.enabled = false; // these tests are about HTTP; tests/python covers Zenoh
         edit(&mut cfg);
         let server = Server::start(cfg).await.expect("server starts");
         let base = format!("http://{}", server.http_addr());

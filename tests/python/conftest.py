@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import threading
 import time
@@ -27,6 +28,7 @@ class Server:
     url: str
     client: httpx.Client
     stderr: list[str] = field(default_factory=list)
+    zenoh: list[str] = field(default_factory=list)
 
     def state(self) -> dict:
         r = self.client.get("/api/v1/state")
@@ -54,12 +56,23 @@ class Server:
         return time.monotonic() - t0
 
 
-def start_server(*args: str, env: dict | None = None) -> Server:
-    """Starts `mluas-server serve` on a free loopback port and waits for its ready line."""
+def free_port() -> int:
+    """A TCP port free on 127.0.0.1 right now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_server(*args: str, env: dict | None = None, zenoh: bool = False) -> Server:
+    """Starts `mluas-server serve` on a free loopback port and waits for its ready line. Without
+    `zenoh`, the Zenoh session is off (so servers never compete for a Zenoh port); with it, the
+    caller passes the Zenoh endpoints."""
     assert BINARY.exists(), f"build the server first: {BINARY}"
     full_env = {k: v for k, v in os.environ.items() if not k.startswith("MLUAS_")}
     full_env.update(env or {})
     cmd = [str(BINARY), "serve", "--http-listen", "127.0.0.1:0", *args]
+    if not zenoh:
+        cmd.append("--no-zenoh")
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=full_env)
     stderr: list[str] = []
     threading.Thread(target=lambda: stderr.extend(proc.stderr), daemon=True).start()
@@ -69,7 +82,7 @@ def start_server(*args: str, env: dict | None = None) -> Server:
         raise AssertionError(f"server exited with {proc.returncode}: {''.join(stderr)}")
     ready = json.loads(line)
     assert ready["event"] == "ready"
-    return Server(proc, ready["http"], httpx.Client(base_url=ready["http"], timeout=5.0), stderr)
+    return Server(proc, ready["http"], httpx.Client(base_url=ready["http"], timeout=5.0), stderr, ready["zenoh"])
 
 
 @pytest.fixture
@@ -77,8 +90,8 @@ def serve() -> Iterator:
     """A factory: `serve("--time-scale", "20")` starts a server, stopped at teardown."""
     started: list[Server] = []
 
-    def factory(*args: str, env: dict | None = None) -> Server:
-        s = start_server(*args, env=env)
+    def factory(*args: str, env: dict | None = None, zenoh: bool = False) -> Server:
+        s = start_server(*args, env=env, zenoh=zenoh)
         started.append(s)
         return s
 

@@ -142,6 +142,12 @@ pub fn parse_body<T: DeserializeOwned + Default>(
             "send the body with `Content-Type: application/json`",
         ));
     }
+    parse_json(body)
+}
+
+/// Parses a JSON object into `T`, naming the field at fault: the rules every interface applies to
+/// a body (HTTP) or a payload (Zenoh).
+pub fn parse_json<T: DeserializeOwned>(body: &[u8]) -> Result<T, ApiError> {
     if body.iter().find(|b| !b.is_ascii_whitespace()) != Some(&b'{') {
         // serde would read a struct from an array too; every body of this API is an object.
         return Err(match serde_json::from_slice::<serde_json::Value>(body) {

@@ -1,0 +1,112 @@
+#!/usr/bin/env python3
+"""An external controller for `mluas-server serve --controller external`, over Zenoh, in lockstep.
+
+For every control request on `mluas/v1/{chain}/control/request` it answers on
+`mluas/v1/{chain}/control/command` with the paper's PD law with model feed-forward (§V):
+
+    u = -K_P (q - q^d) - K_V (q̇ - q̇^d) + M(q^d) q̈^d + C(q^d, q̇^d) q̇^d + G(q^d)
+
+using the reduced model the server sends at the reference (`model_ref`). With the default gains it
+flies exactly as the built-in `pd` controller.
+
+    python3 clients/examples/external_pd_controller.py --connect tcp/127.0.0.1:7447 [--chain default]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import threading
+import time
+
+import zenoh
+
+KP = [25.02, 25.02, 5.92, 6.14, 5.92]
+KV = [16.68, 16.68, 3.945, 4.095, 3.945]
+
+
+def pd_law(req: dict, kp=KP, kv=KV) -> list[float]:
+    """The PD law for one control request (the same operations, in the same order, as the server's)."""
+    m, bias = req["model_ref"]["mass"], req["model_ref"]["bias"]
+    qdd = req["qdd_ref"]
+    u = []
+    for i in range(5):
+        e = req["q"][i] - req["q_ref"][i]
+        ed = req["qd"][i] - req["qd_ref"][i]
+        ff = 0.0
+        for j in range(5):
+            ff += m[i][j] * qdd[j]
+        u.append(-kp[i] * e - kv[i] * ed + ff + bias[i])
+    return u
+
+
+def open_session(connect: str) -> zenoh.Session:
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("connect/endpoints", json.dumps([connect]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return zenoh.open(conf)
+
+
+class Controller:
+    """Answers every request; counts them and keeps each observed state if `record`."""
+
+    def __init__(self, session: zenoh.Session, chain: str = "default", record: bool = False):
+        self.answered = 0
+        self.states: list[tuple[float, list[float], list[float]]] = []
+        self.last_seq = 0
+        self._record = record
+        self._closed = False
+        # Zenoh may call back from several threads; the publisher is used by one at a time.
+        self._lock = threading.Lock()
+        prefix = f"mluas/v1/{chain}/control"
+        self._pub = session.declare_publisher(
+            f"{prefix}/command",
+            encoding=zenoh.Encoding.APPLICATION_JSON,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            priority=zenoh.Priority.REAL_TIME,
+            express=True,
+        )
+        self._sub = session.declare_subscriber(f"{prefix}/request", self._on_request)
+
+    def _on_request(self, sample: zenoh.Sample) -> None:
+        req = json.loads(sample.payload.to_bytes())
+        u = pd_law(req)
+        with self._lock:
+            if self._closed:
+                return
+            self._pub.put(json.dumps({"seq": req["seq"], "u": u}))
+            self.answered += 1
+            self.last_seq = req["seq"]
+            if self._record:
+                self.states.append((req["sim_time"], req["q"], req["qd"]))
+
+    def close(self) -> None:
+        """Stops answering: the server sees a silent controller."""
+        with self._lock:
+            self._closed = True
+        self._sub.undeclare()
+        with self._lock:
+            self._pub.undeclare()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--connect", default="tcp/127.0.0.1:7447", help="the server's Zenoh endpoint")
+    ap.add_argument("--chain", default="default")
+    ap.add_argument("--seconds", type=float, default=0.0, help="stop after this long (0: run until Ctrl-C)")
+    args = ap.parse_args()
+    with open_session(args.connect) as session:
+        ctl = Controller(session, args.chain)
+        t0 = time.monotonic()
+        try:
+            while args.seconds == 0 or time.monotonic() - t0 < args.seconds:
+                time.sleep(1.0)
+                print(f"answered {ctl.answered} requests, {ctl.answered / (time.monotonic() - t0):.0f}/s", flush=True)
+        except KeyboardInterrupt:
+            pass
+        ctl.close()
+
+
+if __name__ == "__main__":
+    main()

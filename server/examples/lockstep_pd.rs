@@ -1,0 +1,65 @@
+//! An external lockstep controller in Rust: the paper's PD law with model feed-forward (§V),
+//! answering `mluas/v1/{chain}/control/request` on `.../control/command` with the `protocol`
+//! crate's types. Prints the request rate it sustains once a second.
+//!
+//! `cargo run --release --example lockstep_pd -- [tcp/127.0.0.1:7447] [chain] [seconds]`
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use mluas_protocol::streams::{ControlCommand, ControlRequest, Keys};
+use zenoh::Wait;
+
+const KP: [f64; 5] = [25.02, 25.02, 5.92, 6.14, 5.92];
+const KV: [f64; 5] = [16.68, 16.68, 3.945, 4.095, 3.945];
+
+/// u = −K_P e − K_V ė + M(q^d) q̈^d + C q̇^d + G(q^d), in the server's order of operations.
+fn pd(r: &ControlRequest) -> [f64; 5] {
+    core::array::from_fn(|i| {
+        let ff = (0..5).fold(0.0, |acc, j| acc + r.model_ref.mass[i][j] * r.qdd_ref[j]);
+        -KP[i] * (r.q[i] - r.q_ref[i]) - KV[i] * (r.qd[i] - r.qd_ref[i]) + ff + r.model_ref.bias[i]
+    })
+}
+
+fn main() -> anyhow::Result<()> {
+    let mut args = std::env::args().skip(1);
+    let connect = args.next().unwrap_or_else(|| "tcp/127.0.0.1:7447".into());
+    let keys = Keys::new(&args.next().unwrap_or_else(|| "default".into()));
+    let seconds: f64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(10.0);
+    let mut c = zenoh::Config::default();
+    let set = |c: &mut zenoh::Config, k: &str, v: String| {
+        c.insert_json5(k, &v).map_err(|e| anyhow::anyhow!("{k}: {e}"))
+    };
+    set(&mut c, "mode", "\"client\"".into())?;
+    set(&mut c, "connect/endpoints", serde_json::to_string(&[&connect])?)?;
+    set(&mut c, "scouting/multicast/enabled", "false".into())?;
+    let session = zenoh::open(c).wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let publisher = session
+        .declare_publisher(keys.control_command())
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .express(true)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let answered = Arc::new(AtomicU64::new(0));
+    let count = answered.clone();
+    let _sub = session
+        .declare_subscriber(keys.control_request())
+        .callback(move |s| {
+            if let Ok(r) = serde_json::from_slice::<ControlRequest>(&s.payload().to_bytes()) {
+                let cmd = ControlCommand { seq: r.seq, u: pd(&r) };
+                let _ = publisher.put(serde_json::to_vec(&cmd).unwrap_or_default()).wait();
+                count.fetch_add(1, Ordering::Relaxed);
+            }
+        })
+        .wait()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let t0 = Instant::now();
+    while t0.elapsed().as_secs_f64() < seconds {
+        std::thread::sleep(Duration::from_secs(1));
+        let n = answered.load(Ordering::Relaxed);
+        println!("answered {n} requests, {:.0}/s", n as f64 / t0.elapsed().as_secs_f64());
+    }
+    let _ = session.close().wait();
+    Ok(())
+}
