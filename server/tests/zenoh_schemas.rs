@@ -19,8 +19,23 @@ fn the_documented_zenoh_schemas_are_the_protocol_crates() {
         std::fs::write(&path, &text).unwrap();
     }
     let committed = std::fs::read_to_string(&path).unwrap_or_default();
-    assert!(committed == text, "docs/zenoh-schemas.json is out of date: run UPDATE_SCHEMAS=1 cargo test --test zenoh_schemas");
-    for name in ["MavTelemetry", "ChainTelemetry", "PayloadTelemetry", "SimClock", "BusEvent", "ControlRequest", "ControlCommand"] {
-        assert!(doc["components"]["schemas"][name]["type"].is_string() || doc["components"]["schemas"][name]["oneOf"].is_array(), "{name}");
+    assert!(
+        committed == text,
+        "docs/zenoh-schemas.json is out of date: run UPDATE_SCHEMAS=1 cargo test --test zenoh_schemas"
+    );
+    for name in [
+        "MavTelemetry",
+        "ChainTelemetry",
+        "PayloadTelemetry",
+        "SimClock",
+        "BusEvent",
+        "ControlRequest",
+        "ControlCommand",
+    ] {
+        assert!(
+            doc["components"]["schemas"][name]["type"].is_string()
+                || doc["components"]["schemas"][name]["oneOf"].is_array(),
+            "{name}"
+        );
     }
 }
