@@ -92,7 +92,8 @@ pub struct LoopStats {
     pub commands_dropped: u64,
     /// Lockstep: times the external controller went silent (failsafe entered).
     pub failsafes: u64,
-    /// Lockstep: commands that answered no pending request (late, duplicated or unexpected).
+    /// Lockstep: commands refused: answering no pending request (late, duplicated, unexpected) or
+    /// carrying a non-finite u.
     pub stale_controls: u64,
 }
 

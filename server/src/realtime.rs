@@ -37,7 +37,9 @@ use crate::snapshot::{Snapshot, active_mission};
 pub const RESYNC_PERIODS: f64 = 100.0;
 /// Longest the loop sleeps or waits at once, so that a stop is seen quickly.
 const MAX_WAIT: Duration = Duration::from_millis(20);
-/// Below this period, snapshots are published at most once per this interval of wall time.
+/// Paced at a period of at least this, the loop publishes a snapshot after every step, s.
+const PUBLISH_EVERY_STEP_PERIOD: f64 = 100e-6;
+/// Faster (and free-running), it publishes at most once per this interval of wall time.
 const PUBLISH_INTERVAL: Duration = Duration::from_micros(1000);
 /// A run completes no sooner than this long after its swoop ends, s.
 pub const STABILISE_HOLD: f64 = 20.0;
@@ -508,7 +510,7 @@ impl Core {
             }
             self.pacer.ticks += 1;
             let now = Instant::now();
-            let every_step = period.is_some_and(|p| p >= PUBLISH_INTERVAL.as_secs_f64() * 0.1);
+            let every_step = period.is_some_and(|p| p >= PUBLISH_EVERY_STEP_PERIOD);
             if every_step || !self.is_stepping() || now - self.last_publish >= PUBLISH_INTERVAL {
                 self.publish(now);
             }
@@ -585,7 +587,10 @@ impl Core {
                 }
                 false
             }
-            Err(RecvTimeoutError::Disconnected) => false,
+            Err(RecvTimeoutError::Disconnected) => {
+                std::thread::sleep(MAX_WAIT); // shutting down: the stop flag follows
+                false
+            }
         }
     }
 

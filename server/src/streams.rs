@@ -40,29 +40,22 @@ pub fn session_config(cfg: &ZenohConfig) -> anyhow::Result<zenoh::Config> {
             .map_err(|e| anyhow::anyhow!("zenoh.config_file: {}: {e}", path.display()))?,
         None => zenoh::Config::default(),
     };
-    let json = |v: &dyn erased::Json| v.to_json();
-    let mut set = |key: &str, value: String| {
-        c.insert_json5(key, &value).map_err(|e| anyhow::anyhow!("zenoh config {key} = {value}: {e}"))
-    };
-    set("mode", json(&cfg.mode))?;
-    set("listen/endpoints", json(&cfg.listen))?;
-    set("connect/endpoints", json(&cfg.connect))?;
-    set("scouting/multicast/enabled", json(&cfg.multicast_scouting))?;
-    // The advanced publishers' caches (late joiners) need timestamps.
-    set("timestamping/enabled", json(&true))?;
+    for (key, value) in [
+        ("mode", to_json5(&cfg.mode)),
+        ("listen/endpoints", to_json5(&cfg.listen)),
+        ("connect/endpoints", to_json5(&cfg.connect)),
+        ("scouting/multicast/enabled", to_json5(&cfg.multicast_scouting)),
+        // The advanced publishers' caches (late joiners) need timestamps.
+        ("timestamping/enabled", to_json5(&true)),
+    ] {
+        c.insert_json5(key, &value).map_err(|e| anyhow::anyhow!("zenoh config {key} = {value}: {e}"))?;
+    }
     Ok(c)
 }
 
-/// serde_json of a value, for the config setters above.
-mod erased {
-    pub trait Json {
-        fn to_json(&self) -> String;
-    }
-    impl<T: serde::Serialize> Json for T {
-        fn to_json(&self) -> String {
-            serde_json::to_string(self).unwrap_or_default()
-        }
-    }
+/// A value as a JSON5 literal (JSON is JSON5).
+fn to_json5<T: Serialize + ?Sized>(v: &T) -> String {
+    serde_json::to_string(v).unwrap_or_default()
 }
 
 /// The running Zenoh service.
