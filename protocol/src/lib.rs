@@ -1,5 +1,5 @@
-//! Serde types that cross mluas's wire. Every interface (the `inspect` command, the HTTP API, and
-//! later the MAVLink bridge and Zenoh) speaks these types, so clients reuse them instead of
+//! Serde types that cross mluas's wire. Every interface (the `inspect` command, the HTTP API, Zenoh,
+//! and later the MAVLink bridge) speaks these types, so clients reuse them instead of
 //! re-declaring them. Each type also derives its OpenAPI schema (utoipa).
 //!
 //! - [`inspect`]: input and output of `mluas-server inspect`.

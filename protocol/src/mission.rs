@@ -1,5 +1,5 @@
 //! Missions: what the chain is asked to pick up and how to fly there, the request that submits or
-//! changes one (over HTTP, and later MAVLink and Zenoh), and the controller and allocation choices.
+//! changes one (over HTTP and Zenoh, and later MAVLink), and the controller and allocation choices.
 //! Validation and planning live in the server (`sim::mission`), so that every interface applies
 //! exactly the same rules.
 

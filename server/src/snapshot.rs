@@ -1,6 +1,6 @@
 //! What the real-time loop publishes after each step: a [`Snapshot`] of the simulation, the active
 //! mission and the loop's statistics, and its conversion to the wire [`State`] that every service
-//! (HTTP now, MAVLink and Zenoh later) reads. Snapshots are plain values: a reader holds one as long
+//! (HTTP and Zenoh now, MAVLink later) reads. Snapshots are plain values: a reader holds one as long
 //! as it likes without touching the loop.
 
 use mluas_protocol::mission::{ActiveMission, MissionStart};
