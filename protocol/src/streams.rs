@@ -20,7 +20,7 @@ use utoipa::ToSchema;
 
 use crate::events::{Event, Phase};
 use crate::mission::ActiveMission;
-use crate::state::{ChainState, ChainVector, ReferenceState, RunMode, Vec2};
+use crate::state::{ChainState, ChainVector, MavState, PayloadState, ReferenceState, RunMode};
 
 /// The version chunk of every key.
 pub const KEY_ROOT: &str = "mluas/v1";
@@ -78,7 +78,7 @@ impl Keys {
     }
 }
 
-/// One MAV's telemetry.
+/// One MAV's telemetry: the header of every stream, then the MAV's state as in `/api/v1/state`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct MavTelemetry {
     /// Sim time, s.
@@ -89,20 +89,9 @@ pub struct MavTelemetry {
     pub seq: u64,
     /// Run number.
     pub run: u64,
-    /// MAV 1–4.
-    pub index: usize,
-    /// Position, m (x along the flight direction, z up).
-    pub position: Vec2,
-    /// Velocity, m/s.
-    pub velocity: Vec2,
-    /// θ_i, rad (clockwise-positive: thrust along [sin θ, cos θ]).
-    pub attitude: f64,
-    /// θ̇_i, rad/s.
-    pub attitude_rate: f64,
-    /// f_i, N.
-    pub thrust: f64,
-    /// Whether f_i is at a thrust limit.
-    pub saturated: bool,
+    /// The MAV.
+    #[serde(flatten)]
+    pub mav: MavState,
 }
 
 /// The chain's state.
@@ -126,7 +115,7 @@ pub struct ChainTelemetry {
     pub control: ChainVector,
 }
 
-/// One payload's state.
+/// One payload's state, as in `/api/v1/state`, after the stream header.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct PayloadTelemetry {
     /// Sim time, s.
@@ -135,18 +124,9 @@ pub struct PayloadTelemetry {
     pub seq: u64,
     /// Run number.
     pub run: u64,
-    /// Payload 1–3.
-    pub index: usize,
-    /// Whether the hook carries its object.
-    pub attached: bool,
-    /// Mass on the hook, kg.
-    pub mass: f64,
-    /// β_j, rad.
-    pub beta: f64,
-    /// β̇_j, rad/s.
-    pub beta_rate: f64,
-    /// Hook position, m.
-    pub position: Vec2,
+    /// The payload.
+    #[serde(flatten)]
+    pub payload: PayloadState,
 }
 
 /// The simulation clock.

@@ -195,21 +195,8 @@ async fn telemetry(
 }
 
 /// MAV `i` (0-based) of state `s`.
-pub fn mav_telemetry(s: &State, i: usize, seq: u64) -> MavTelemetry {
-    let m = s.mavs[i];
-    MavTelemetry {
-        sim_time: s.sim_time,
-        wall_clock: s.wall_clock,
-        seq,
-        run: s.run,
-        index: m.index,
-        position: m.position,
-        velocity: m.velocity,
-        attitude: m.attitude,
-        attitude_rate: m.attitude_rate,
-        thrust: m.thrust,
-        saturated: m.saturated,
-    }
+fn mav_telemetry(s: &State, i: usize, seq: u64) -> MavTelemetry {
+    MavTelemetry { sim_time: s.sim_time, wall_clock: s.wall_clock, seq, run: s.run, mav: s.mavs[i] }
 }
 
 fn chain_telemetry(s: &State, seq: u64) -> ChainTelemetry {
@@ -226,18 +213,7 @@ fn chain_telemetry(s: &State, seq: u64) -> ChainTelemetry {
 }
 
 fn payload_telemetry(s: &State, j: usize, seq: u64) -> PayloadTelemetry {
-    let p = s.payloads[j];
-    PayloadTelemetry {
-        sim_time: s.sim_time,
-        seq,
-        run: s.run,
-        index: p.index,
-        attached: p.attached,
-        mass: p.mass,
-        beta: p.beta,
-        beta_rate: p.beta_rate,
-        position: p.position,
-    }
+    PayloadTelemetry { sim_time: s.sim_time, seq, run: s.run, payload: s.payloads[j] }
 }
 
 fn sim_clock(s: &State, seq: u64) -> SimClock {

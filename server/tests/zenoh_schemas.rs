@@ -32,10 +32,11 @@ fn the_documented_zenoh_schemas_are_the_protocol_crates() {
         "ControlRequest",
         "ControlCommand",
     ] {
+        let schema = &doc["components"]["schemas"][name];
+        // An object, a tagged union, or (flattened headers) an allOf of those.
         assert!(
-            doc["components"]["schemas"][name]["type"].is_string()
-                || doc["components"]["schemas"][name]["oneOf"].is_array(),
-            "{name}"
+            schema["type"].is_string() || schema["oneOf"].is_array() || schema["allOf"].is_array(),
+            "{name}: {schema}"
         );
     }
 }

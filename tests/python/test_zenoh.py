@@ -5,18 +5,15 @@ from __future__ import annotations
 import csv
 import json
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 import zenoh
 
-from conftest import BINARY, ROOT, free_port
+from conftest import BINARY, free_port
 from zenoh_helpers import Collector, query, session
-
-sys.path.insert(0, str(ROOT / "clients" / "examples"))
-from external_pd_controller import Controller  # noqa: E402
+from external_pd_controller import Controller  # noqa: E402  (zenoh_helpers put clients/examples on the path)
 
 EXAMPLES = BINARY.parent / "examples"
 

@@ -3,17 +3,14 @@
 from __future__ import annotations
 
 import json
+import sys
 import threading
+from pathlib import Path
 
 import zenoh
 
-
-def session(endpoint: str) -> zenoh.Session:
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    return zenoh.open(conf)
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "clients" / "examples"))
+from external_pd_controller import open_session as session  # noqa: E402,F401  (a client session, scouting off)
 
 
 class Collector:
