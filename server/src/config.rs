@@ -7,6 +7,7 @@
 //! - `[serve]`: the real-time loop of `serve` ([`ServeConfig`]).
 //! - `[http]`: the HTTP API ([`HttpConfig`]).
 //! - `[zenoh]`: the Zenoh session, its streams and the lockstep link ([`ZenohConfig`]).
+//! - `[mavlink]`: the ground-station interface ([`crate::mavlink::MavlinkConfig`]).
 //!
 //! Flags and `MLUAS_*` environment variables override the file (see `mluas-server serve --help`);
 //! `serve --print-config` prints the result.
@@ -126,10 +127,12 @@ pub struct Config {
     pub http: HttpConfig,
     /// `[zenoh]`.
     pub zenoh: ZenohConfig,
+    /// `[mavlink]`.
+    pub mavlink: crate::mavlink::MavlinkConfig,
 }
 
 /// The top-level tables that belong to services rather than to the scenario.
-const SERVICE_TABLES: [&str; 3] = ["serve", "http", "zenoh"];
+const SERVICE_TABLES: [&str; 4] = ["serve", "http", "zenoh", "mavlink"];
 
 impl Config {
     /// Checks what the scenario does not check itself.
@@ -188,6 +191,11 @@ impl Config {
             "zenoh.lockstep_timeout: must be in [0.01, 3600] s (got {})",
             z.lockstep_timeout
         );
+        let base = self.mavlink.system_id_base;
+        anyhow::ensure!(
+            (1..=251).contains(&base),
+            "mavlink.system_id_base: must be in [1, 251] so that the four ids avoid 0 and 252–255 (got {base})"
+        );
         anyhow::ensure!(
             z.enabled || self.scenario.controller != crate::sim::control::ControllerKind::External,
             "controller: `external` needs the Zenoh session (zenoh.enabled = true)"
@@ -205,6 +213,7 @@ impl Config {
         }
         table.insert("http".into(), toml::Value::try_from(http)?);
         table.insert("zenoh".into(), toml::Value::try_from(self.zenoh.clone())?);
+        table.insert("mavlink".into(), toml::Value::try_from(self.mavlink.clone())?);
         Ok(toml::to_string(&table)?)
     }
 }
@@ -224,14 +233,16 @@ pub fn load(path: Option<&Path>) -> anyhow::Result<Config> {
 /// Parses and validates a configuration document.
 pub fn parse(text: &str) -> anyhow::Result<Config> {
     let mut table: toml::Table = toml::from_str(text).map_err(|e| anyhow::anyhow!("{}", e.message()))?;
-    let mut service =
-        |name: &str| table.remove(name).unwrap_or_else(|| toml::Value::Table(Default::default()));
-    let (serve, http, zenoh) =
-        (service(SERVICE_TABLES[0]), service(SERVICE_TABLES[1]), service(SERVICE_TABLES[2]));
+    fn service<T: serde::de::DeserializeOwned>(table: &mut toml::Table, name: &str) -> anyhow::Result<T> {
+        let value = table.remove(name).unwrap_or_else(|| toml::Value::Table(Default::default()));
+        value.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("[{name}]: {}", e.message()))
+    }
+    let [serve, http, zenoh, mavlink] = SERVICE_TABLES;
     let cfg = Config {
-        zenoh: zenoh.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("[zenoh]: {}", e.message()))?,
-        serve: serve.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("[serve]: {}", e.message()))?,
-        http: http.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("[http]: {}", e.message()))?,
+        serve: service(&mut table, serve)?,
+        http: service(&mut table, http)?,
+        zenoh: service(&mut table, zenoh)?,
+        mavlink: service(&mut table, mavlink)?,
         scenario: table.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("{}", e.message()))?,
     };
     cfg.validate()?;

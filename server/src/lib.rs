@@ -10,12 +10,14 @@
 //! - [`realtime`]: the real-time loop thread that owns the simulation during `serve`.
 //! - [`snapshot`]: what the loop publishes after each step, and its wire form.
 //! - [`http`]: the HTTP API and `/metrics`.
+//! - [`mavlink`]: the MAVLink ground-station interface (four vehicles on one UDP endpoint).
 //! - [`streams`]: the Zenoh telemetry, queryables, liveliness and lockstep link.
 //! - [`serve`]: starting and stopping the loop and its services.
 
 pub mod config;
 pub mod http;
 pub mod inspect;
+pub mod mavlink;
 pub mod plots;
 pub mod realtime;
 pub mod run;

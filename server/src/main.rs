@@ -145,6 +145,18 @@ struct Serve {
     /// No Zenoh session.
     #[arg(long, env = "MLUAS_NO_ZENOH")]
     no_zenoh: bool,
+    /// MAVLink UDP address to listen on (ground stations may send here).
+    #[arg(long, value_name = "ADDR", env = "MLUAS_MAVLINK_LISTEN")]
+    mavlink_listen: Option<SocketAddr>,
+    /// Where every MAVLink frame is sent (comma-separated; QGroundControl listens on 127.0.0.1:14550).
+    #[arg(long, value_name = "ADDRS", env = "MLUAS_MAVLINK_OUTPUT", value_delimiter = ',')]
+    mavlink_output: Option<Vec<SocketAddr>>,
+    /// System id of MAV 1 (MAVs 1–4 get this and the next three).
+    #[arg(long, value_name = "ID", env = "MLUAS_SYSTEM_ID_BASE")]
+    system_id_base: Option<u8>,
+    /// No MAVLink.
+    #[arg(long, env = "MLUAS_NO_MAVLINK")]
+    no_mavlink: bool,
     /// Print the effective configuration (TOML) and exit.
     #[arg(long)]
     print_config: bool,
@@ -245,6 +257,17 @@ fn serve_command(s: &Serve) -> anyhow::Result<()> {
         z.config_file = Some(f.clone());
     }
     z.enabled &= !s.no_zenoh;
+    let m = &mut cfg.mavlink;
+    if let Some(a) = s.mavlink_listen {
+        m.udp_listen = a;
+    }
+    if let Some(o) = &s.mavlink_output {
+        m.outputs = o.clone();
+    }
+    if let Some(b) = s.system_id_base {
+        m.system_id_base = b;
+    }
+    m.enabled &= !s.no_mavlink;
     cfg.validate()?;
     if s.print_config {
         print!("{}", cfg.to_toml()?);

@@ -14,6 +14,7 @@ use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
 use crate::config::Config;
+use crate::mavlink::Mavlink;
 use crate::realtime::{self, Handle, LoopConfig, LoopThread, Notice};
 use crate::snapshot::Snapshot;
 use crate::streams::Streams;
@@ -30,6 +31,7 @@ pub struct Server {
     logger: JoinHandle<()>,
     thread: LoopThread,
     streams: Option<Streams>,
+    mavlink: Option<Mavlink>,
     zenoh_listen: Vec<String>,
 }
 
@@ -79,6 +81,19 @@ impl Server {
         } else {
             None
         };
+        let mavlink = if cfg.mavlink.enabled {
+            let f_max = cfg.scenario.allocation.f_max;
+            match Mavlink::start(&cfg.mavlink, handle.clone(), f_max, shutdown.clone()).await {
+                Ok(m) => Some(m),
+                Err(e) => {
+                    shutdown.cancel();
+                    thread.stop();
+                    return Err(e);
+                }
+            }
+        } else {
+            None
+        };
         let m = handle.snapshot().mission;
         tracing::info!(
             http = %http_addr,
@@ -97,6 +112,7 @@ impl Server {
             logger,
             thread,
             streams,
+            mavlink,
             zenoh_listen: cfg.zenoh.listen.clone(),
         })
     }
@@ -109,6 +125,11 @@ impl Server {
     /// The Zenoh endpoints listened on (empty when Zenoh is off).
     pub fn zenoh_listen(&self) -> &[String] {
         if self.streams.is_some() { &self.zenoh_listen } else { &[] }
+    }
+
+    /// The MAVLink UDP address (`None` when MAVLink is off).
+    pub fn mavlink_addr(&self) -> Option<std::net::SocketAddr> {
+        self.mavlink.as_ref().map(Mavlink::local_addr)
     }
 
     /// The loop's handle.
@@ -128,6 +149,9 @@ impl Server {
         self.logger.abort();
         if let Some(streams) = self.streams {
             streams.close().await;
+        }
+        if let Some(m) = self.mavlink {
+            m.close().await;
         }
         let thread = self.thread;
         let last = tokio::task::spawn_blocking(move || thread.stop()).await.expect("join the loop thread");
@@ -192,6 +216,7 @@ pub async fn run_until_signal(cfg: Config) -> anyhow::Result<()> {
         "event": "ready",
         "http": format!("http://{}", server.http_addr()),
         "zenoh": server.zenoh_listen(),
+        "mavlink": server.mavlink_addr().map(|a| format!("udp://{a}")),
     });
     println!("{ready}");
     wait_for_signal().await;

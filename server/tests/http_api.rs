@@ -24,7 +24,9 @@ impl Api {
     async fn start(edit: impl FnOnce(&mut Config)) -> Self {
         let mut cfg = Config::default();
         cfg.http.listen = "127.0.0.1:0".parse().unwrap();
-        cfg.zenoh.enabled = false; // these tests are about HTTP; tests/python covers Zenoh
+        // These tests are about HTTP (tests/python covers Zenoh and MAVLink): no fixed ports.
+        cfg.zenoh.enabled = false;
+        cfg.mavlink.enabled = false;
         edit(&mut cfg);
         let server = Server::start(cfg).await.expect("server starts");
         let base = format!("http://{}", server.http_addr());

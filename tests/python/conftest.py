@@ -63,16 +63,18 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def start_server(*args: str, env: dict | None = None, zenoh: bool = False) -> Server:
+def start_server(*args: str, env: dict | None = None, zenoh: bool = False, mavlink: bool = False) -> Server:
     """Starts `mluas-server serve` on a free loopback port and waits for its ready line. Without
     `zenoh`, the Zenoh session is off (so servers never compete for a Zenoh port); with it, the
-    caller passes the Zenoh endpoints."""
+    caller passes the Zenoh endpoints. The same for MAVLink."""
     assert BINARY.exists(), f"build the server first: {BINARY}"
     full_env = {k: v for k, v in os.environ.items() if not k.startswith("MLUAS_")}
     full_env.update(env or {})
     cmd = [str(BINARY), "serve", "--http-listen", "127.0.0.1:0", *args]
     if not zenoh:
         cmd.append("--no-zenoh")
+    if not mavlink:
+        cmd.append("--no-mavlink")
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=full_env)
     stderr: list[str] = []
     threading.Thread(target=lambda: stderr.extend(proc.stderr), daemon=True).start()
@@ -90,8 +92,8 @@ def serve() -> Iterator:
     """A factory: `serve("--time-scale", "20")` starts a server, stopped at teardown."""
     started: list[Server] = []
 
-    def factory(*args: str, env: dict | None = None, zenoh: bool = False) -> Server:
-        s = start_server(*args, env=env, zenoh=zenoh)
+    def factory(*args: str, env: dict | None = None, zenoh: bool = False, mavlink: bool = False) -> Server:
+        s = start_server(*args, env=env, zenoh=zenoh, mavlink=mavlink)
         started.append(s)
         return s
 

@@ -1,0 +1,411 @@
+//! The MAVLink ground-station interface: the four MAVs as four vehicles (system ids `base`..
+//! `base + 3`, component 1) on one MAVLink 2 UDP endpoint, as PX4/ArduPilot SITL instances look to
+//! QGroundControl, MAVProxy and pymavlink.
+//!
+//! - One UDP socket, bound to `mavlink.udp_listen`, sends every frame to each configured output
+//!   (default `127.0.0.1:14550`, where ground stations listen) and to every peer that has sent it a
+//!   datagram; each ground station gets every stream.
+//! - **One sequence counter per vehicle** (ground stations count loss per system id): a frame is
+//!   serialised once, with its vehicle's next sequence number, and the same bytes go to every peer.
+//! - Telemetry per vehicle at the rates of [`vehicle`] (`SET_MESSAGE_INTERVAL` and
+//!   `REQUEST_DATA_STREAM` change them), events as STATUSTEXT.
+//! - Every COMMAND_LONG / COMMAND_INT to one of ours gets a COMMAND_ACK from the addressed vehicle
+//!   (target 0: from all four), UNSUPPORTED for anything not handled, command ids unknown to the
+//!   dialect included (the command id is read from the raw payload, the ACK written raw).
+//! - A datagram with no valid MAVLink 1 or 2 frame is dropped and counted.
+//!
+//! The four MAVs are one rigid system: a command to any of them acts on the chain (documented per
+//! command in [`commands`]).
+
+pub mod commands;
+pub mod vehicle;
+
+use std::collections::HashMap;
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use ::mavlink::dialects::ardupilotmega as apm;
+use ::mavlink::{MavHeader, MavlinkVersion, Message};
+use mluas_protocol::state::State;
+use mluas_protocol::streams::BusEvent;
+use serde::{Deserialize, Serialize};
+use tokio::net::UdpSocket;
+use tokio::task::JoinHandle;
+use tokio_util::sync::CancellationToken;
+
+use crate::realtime::Handle;
+use vehicle::Home;
+
+/// The MAVLink interface (`[mavlink]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MavlinkConfig {
+    /// Serve MAVLink at all.
+    pub enabled: bool,
+    /// System id of MAV 1 (MAVs 1–4 are `system_id_base` .. `system_id_base + 3`).
+    pub system_id_base: u8,
+    /// Local UDP address: ground stations and scripts may send here.
+    pub udp_listen: SocketAddr,
+    /// Where every frame is sent (QGroundControl and MAVProxy listen on 14550).
+    pub outputs: Vec<SocketAddr>,
+    /// Where the sim's origin is in the world, and its heading.
+    pub home: Home,
+}
+
+impl Default for MavlinkConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            system_id_base: 1,
+            udp_listen: SocketAddr::from(([127, 0, 0, 1], 14560)),
+            outputs: vec![SocketAddr::from(([127, 0, 0, 1], 14550))],
+            home: Home::default(),
+        }
+    }
+}
+
+/// Most peers (ground stations that sent us something) served at once.
+const MAX_PEERS: usize = 16;
+/// The scheduler's tick.
+const TICK: Duration = Duration::from_millis(10);
+
+/// Telemetry messages and their default rates, Hz.
+pub const DEFAULT_RATES: [(u32, f64); 10] = [
+    (0, 1.0),   // HEARTBEAT
+    (1, 1.0),   // SYS_STATUS
+    (24, 5.0),  // GPS_RAW_INT
+    (30, 20.0), // ATTITUDE
+    (32, 10.0), // LOCAL_POSITION_NED
+    (33, 10.0), // GLOBAL_POSITION_INT
+    (36, 4.0),  // SERVO_OUTPUT_RAW (thrust)
+    (74, 4.0),  // VFR_HUD
+    (242, 0.5), // HOME_POSITION
+    (245, 1.0), // EXTENDED_SYS_STATE
+];
+
+/// Counters of the interface.
+#[derive(Debug, Default)]
+pub struct LinkStats {
+    /// Frames sent (each counted once, however many peers got it).
+    pub sent: AtomicU64,
+    /// Valid frames received.
+    pub received: AtomicU64,
+    /// Datagrams dropped: no valid MAVLink frame in them.
+    pub malformed: AtomicU64,
+}
+
+/// The socket, the peers and the per-vehicle sequence counters.
+pub struct Link {
+    socket: UdpSocket,
+    outputs: Vec<SocketAddr>,
+    peers: Mutex<Vec<SocketAddr>>,
+    seq: Mutex<[u8; 4]>,
+    base: u8,
+    /// Message intervals (same for the four vehicles: one rigid system), by message id.
+    intervals: Mutex<HashMap<u32, Duration>>,
+    /// Counters.
+    pub stats: LinkStats,
+    home: Home,
+    f_max: f64,
+}
+
+/// Frames `payload` of message `msg_id` as MAVLink 2 from `header`.
+pub fn frame(header: MavHeader, msg_id: u32, payload: &[u8]) -> Vec<u8> {
+    // MAVLink 2 truncates trailing zero bytes of the payload (at least one byte stays).
+    let len = payload.iter().rposition(|&b| b != 0).map_or(1, |i| i + 1);
+    let mut out = Vec::with_capacity(12 + len);
+    let id = msg_id.to_le_bytes();
+    out.extend_from_slice(&[
+        0xFD,
+        len as u8,
+        0,
+        0,
+        header.sequence,
+        header.system_id as u8,
+        header.component_id,
+    ]);
+    out.extend_from_slice(&id[..3]);
+    out.extend_from_slice(&payload[..len]);
+    let crc = ::mavlink::calculate_crc(&out[1..], apm::MavMessage::extra_crc(msg_id));
+    out.extend_from_slice(&crc.to_le_bytes());
+    out
+}
+
+/// Serialises a message as MAVLink 2 from `header`.
+pub fn encode(header: MavHeader, msg: &apm::MavMessage) -> Vec<u8> {
+    let mut payload = [0u8; 255];
+    let n = msg.ser(MavlinkVersion::V2, &mut payload);
+    frame(header, msg.message_id(), &payload[..n])
+}
+
+impl Link {
+    /// The vehicle index 0..4 of system id `sysid`, if it is one of ours.
+    pub fn vehicle(&self, sysid: u8) -> Option<usize> {
+        sysid.checked_sub(self.base).map(usize::from).filter(|&i| i < 4)
+    }
+
+    /// The system id of vehicle `i` (0..4).
+    pub fn sysid(&self, i: usize) -> u8 {
+        self.base + i as u8
+    }
+
+    fn header(&self, i: usize) -> MavHeader {
+        let mut seq = self.seq.lock().unwrap_or_else(|e| e.into_inner());
+        let s = seq[i];
+        seq[i] = s.wrapping_add(1);
+        MavHeader { system_id: u32::from(self.sysid(i)), component_id: 1, sequence: s }
+    }
+
+    /// Sends `msg` from vehicle `i` to every output and peer.
+    pub async fn send(&self, i: usize, msg: &apm::MavMessage) {
+        let bytes = encode(self.header(i), msg);
+        self.send_bytes(&bytes).await;
+    }
+
+    /// Sends a raw payload of message `msg_id` from vehicle `i`.
+    pub async fn send_raw(&self, i: usize, msg_id: u32, payload: &[u8]) {
+        let bytes = frame(self.header(i), msg_id, payload);
+        self.send_bytes(&bytes).await;
+    }
+
+    async fn send_bytes(&self, bytes: &[u8]) {
+        self.stats.sent.fetch_add(1, Ordering::Relaxed);
+        let peers = self.peers.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        for addr in self.outputs.iter().chain(peers.iter()) {
+            // Best effort, as UDP: a ground station that is not there yet loses nothing of ours.
+            let _ = self.socket.send_to(bytes, addr).await;
+        }
+    }
+
+    fn add_peer(&self, addr: SocketAddr) {
+        if self.outputs.contains(&addr) {
+            return;
+        }
+        let mut peers = self.peers.lock().unwrap_or_else(|e| e.into_inner());
+        if !peers.contains(&addr) && peers.len() < MAX_PEERS {
+            peers.push(addr);
+        }
+    }
+
+    /// Sets the interval of message `id` (`None`: stop sending it).
+    pub fn set_interval(&self, id: u32, interval: Option<Duration>) {
+        let mut map = self.intervals.lock().unwrap_or_else(|e| e.into_inner());
+        match interval {
+            Some(d) => map.insert(id, d),
+            None => map.remove(&id),
+        };
+    }
+
+    /// Whether message `id` is a telemetry message we can stream.
+    pub fn is_telemetry(id: u32) -> bool {
+        DEFAULT_RATES.iter().any(|(m, _)| *m == id)
+    }
+
+    /// The telemetry message `id` of vehicle `i` in state `s`.
+    pub fn telemetry(&self, id: u32, s: &State, i: usize) -> Option<apm::MavMessage> {
+        let m = &s.mavs[i];
+        let h = &self.home;
+        Some(match id {
+            0 => vehicle::heartbeat(s),
+            1 => apm::MavMessage::SYS_STATUS(apm::SYS_STATUS_DATA { load: 100, ..Default::default() }),
+            24 => vehicle::gps_raw(h, s, m),
+            30 => vehicle::attitude(h, s, m),
+            32 => vehicle::local_position(h, s, m),
+            33 => vehicle::global_position(h, s, m),
+            36 => vehicle::thrust_output(s, m, self.f_max),
+            74 => vehicle::vfr_hud(h, m, self.f_max),
+            242 => vehicle::home_position(h, s),
+            245 => vehicle::extended_sys_state(s),
+            _ => return None,
+        })
+    }
+}
+
+/// The running MAVLink interface.
+pub struct Mavlink {
+    /// The link (for its counters).
+    pub link: Arc<Link>,
+    local: SocketAddr,
+    tasks: Vec<JoinHandle<()>>,
+}
+
+impl Mavlink {
+    /// Binds the socket and starts the telemetry, receive and event tasks.
+    pub async fn start(
+        cfg: &MavlinkConfig,
+        handle: Handle,
+        f_max: f64,
+        shutdown: CancellationToken,
+    ) -> anyhow::Result<Self> {
+        anyhow::ensure!(
+            cfg.system_id_base >= 1 && cfg.system_id_base <= 251,
+            "mavlink.system_id_base: must be in [1, 251] so that the four ids avoid 0 and 252–255 (got {})",
+            cfg.system_id_base
+        );
+        let socket = UdpSocket::bind(cfg.udp_listen)
+            .await
+            .map_err(|e| anyhow::anyhow!("mavlink.udp_listen: cannot bind {}: {e}", cfg.udp_listen))?;
+        let local = socket.local_addr()?;
+        let intervals =
+            DEFAULT_RATES.iter().map(|&(id, hz)| (id, Duration::from_secs_f64(1.0 / hz))).collect();
+        let link = Arc::new(Link {
+            socket,
+            outputs: cfg.outputs.clone(),
+            peers: Mutex::new(Vec::new()),
+            seq: Mutex::new([0; 4]),
+            base: cfg.system_id_base,
+            intervals: Mutex::new(intervals),
+            stats: LinkStats::default(),
+            home: cfg.home,
+            f_max,
+        });
+        let tasks = vec![
+            tokio::spawn(telemetry(link.clone(), handle.clone(), shutdown.clone())),
+            tokio::spawn(receive(link.clone(), handle.clone(), shutdown.clone())),
+            tokio::spawn(status_texts(link.clone(), handle, shutdown)),
+        ];
+        tracing::info!(udp = %local, outputs = ?cfg.outputs, system_ids = ?(cfg.system_id_base..cfg.system_id_base + 4), "mavlink up");
+        Ok(Self { link, local, tasks })
+    }
+
+    /// The local UDP address.
+    pub fn local_addr(&self) -> SocketAddr {
+        self.local
+    }
+
+    /// Waits for the tasks (the shutdown token must be cancelled).
+    pub async fn close(self) {
+        for t in self.tasks {
+            let _ = tokio::time::timeout(Duration::from_millis(200), t).await;
+        }
+    }
+}
+
+async fn telemetry(link: Arc<Link>, handle: Handle, shutdown: CancellationToken) {
+    let mut tick = tokio::time::interval(TICK);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut next: HashMap<u32, Instant> = HashMap::new();
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {}
+            () = shutdown.cancelled() => return,
+        }
+        let now = Instant::now();
+        let due: Vec<u32> = {
+            let intervals = link.intervals.lock().unwrap_or_else(|e| e.into_inner());
+            intervals
+                .iter()
+                .filter_map(|(&id, &every)| {
+                    let at = next.entry(id).or_insert(now);
+                    (now >= *at).then(|| {
+                        *at = (*at + every).max(now);
+                        id
+                    })
+                })
+                .collect()
+        };
+        if due.is_empty() {
+            continue;
+        }
+        let s = handle.snapshot().to_state();
+        for id in due {
+            for i in 0..4 {
+                if let Some(msg) = link.telemetry(id, &s, i) {
+                    link.send(i, &msg).await;
+                }
+            }
+        }
+    }
+}
+
+async fn receive(link: Arc<Link>, handle: Handle, shutdown: CancellationToken) {
+    let mut buf = vec![0u8; 2048];
+    loop {
+        let (n, from) = tokio::select! {
+            r = link.socket.recv_from(&mut buf) => match r {
+                Ok(x) => x,
+                Err(_) => continue, // e.g. ICMP port unreachable reported on the socket
+            },
+            () = shutdown.cancelled() => return,
+        };
+        let mut reader = ::mavlink::MavlinkReader::new(&buf[..n]);
+        let mut frames = 0;
+        while let Ok(raw) = reader.read_any_raw_message::<apm::MavMessage>() {
+            frames += 1;
+            link.stats.received.fetch_add(1, Ordering::Relaxed);
+            commands::handle_frame(&link, &handle, &raw).await;
+        }
+        if frames == 0 {
+            link.stats.malformed.fetch_add(1, Ordering::Relaxed);
+        } else {
+            link.add_peer(from);
+        }
+    }
+}
+
+async fn status_texts(link: Arc<Link>, handle: Handle, shutdown: CancellationToken) {
+    let mut rx = handle.subscribe();
+    loop {
+        let notice = tokio::select! {
+            n = rx.recv() => n,
+            () = shutdown.cancelled() => return,
+        };
+        let Ok(notice) = notice else { continue };
+        let (severity, text) = match &notice {
+            BusEvent::Run { event, .. } => {
+                let sev = match event {
+                    mluas_protocol::Event::Exit { status } if !status.is_success() => {
+                        apm::MavSeverity::MAV_SEVERITY_CRITICAL
+                    }
+                    mluas_protocol::Event::Miss { .. } => apm::MavSeverity::MAV_SEVERITY_WARNING,
+                    _ => apm::MavSeverity::MAV_SEVERITY_INFO,
+                };
+                (sev, event_text(event))
+            }
+            BusEvent::Mission { mission } => (
+                apm::MavSeverity::MAV_SEVERITY_INFO,
+                format!(
+                    "mission: object x {:.1} z {:.1} v {:.2}",
+                    mission.mission.object.x, mission.mission.object.z, mission.mission.cruise_speed
+                ),
+            ),
+            BusEvent::Failsafe { active, .. } => (
+                if *active {
+                    apm::MavSeverity::MAV_SEVERITY_CRITICAL
+                } else {
+                    apm::MavSeverity::MAV_SEVERITY_NOTICE
+                },
+                if *active {
+                    "failsafe: external controller silent".into()
+                } else {
+                    "failsafe cleared".into()
+                },
+            ),
+        };
+        let msg = apm::MavMessage::STATUSTEXT(apm::STATUSTEXT_DATA {
+            severity,
+            text: text.as_str().into(),
+            ..Default::default()
+        });
+        for i in 0..4 {
+            link.send(i, &msg).await;
+        }
+    }
+}
+
+/// A STATUSTEXT (at most 50 characters) for an event of the run.
+fn event_text(e: &mluas_protocol::Event) -> String {
+    use mluas_protocol::Event;
+    let mut t = match e {
+        Event::PhaseChange { t, to, .. } => format!("phase {} at t={t:.2}", to.name()),
+        Event::Pick { t, hook, .. } => format!("pick hook {hook} at t={t:.2}"),
+        Event::Miss { t, hook, closest_distance } => {
+            format!("miss hook {hook} at t={t:.2} ({closest_distance:.2} m)")
+        }
+        Event::Exit { status } => format!("run {}", status.name()),
+    };
+    t.truncate(50);
+    t
+}

@@ -1,0 +1,248 @@
+//! The four MAVs as MAVLink vehicles: how the planar simulation maps onto the world (a home
+//! position and a heading: x along the heading, z up) and the telemetry messages of one MAV, built
+//! from the wire [`State`]. Pure functions of the state.
+
+use ::mavlink::dialects::ardupilotmega as apm;
+use mluas_protocol::state::{MavState, RunMode, State};
+use serde::{Deserialize, Serialize};
+
+/// Mean Earth radius used for the local flat-Earth mapping, m.
+const EARTH_RADIUS: f64 = 6_371_000.0;
+
+/// Where the sim's origin is in the world.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Home {
+    /// Latitude of the origin, deg.
+    pub lat: f64,
+    /// Longitude of the origin, deg.
+    pub lon: f64,
+    /// Altitude of the ground at the origin (AMSL), m.
+    pub alt: f64,
+    /// Direction of the sim's +x, deg clockwise from north.
+    pub heading: f64,
+}
+
+impl Default for Home {
+    fn default() -> Self {
+        // PX4 SITL's default home (Zürich), flying north.
+        Self { lat: 47.397742, lon: 8.545594, alt: 488.0, heading: 0.0 }
+    }
+}
+
+impl Home {
+    /// (lat, lon) in degrees of a point `x` m along the heading from the origin.
+    pub fn lat_lon(&self, x: f64) -> (f64, f64) {
+        let (s, c) = self.heading.to_radians().sin_cos();
+        let (north, east) = (x * c, x * s);
+        let lat = self.lat + (north / EARTH_RADIUS).to_degrees();
+        let lon = self.lon + (east / (EARTH_RADIUS * self.lat.to_radians().cos())).to_degrees();
+        (lat, lon)
+    }
+
+    /// The sim's x of a world (lat, lon), projected on the heading, m.
+    pub fn x_of(&self, lat: f64, lon: f64) -> f64 {
+        let north = (lat - self.lat).to_radians() * EARTH_RADIUS;
+        let east = (lon - self.lon).to_radians() * EARTH_RADIUS * self.lat.to_radians().cos();
+        let (s, c) = self.heading.to_radians().sin_cos();
+        north * c + east * s
+    }
+
+    /// North, east, down of a sim velocity (ẋ, ż), m/s.
+    pub fn ned_velocity(&self, vx: f64, vz: f64) -> (f64, f64, f64) {
+        let (s, c) = self.heading.to_radians().sin_cos();
+        (vx * c, vx * s, -vz)
+    }
+}
+
+/// ArduCopter custom modes (pymavlink and MAVProxy decode GENERIC quadrotors with this table).
+pub mod modes {
+    /// Flying the mission.
+    pub const AUTO: u32 = 3;
+    /// Paused: holding.
+    pub const BRAKE: u32 = 17;
+    /// The run has ended.
+    pub const LAND: u32 = 9;
+}
+
+fn clamp_i32(v: f64) -> i32 {
+    if v.is_finite() { v.clamp(i32::MIN as f64, i32::MAX as f64) as i32 } else { 0 }
+}
+
+fn clamp_i16(v: f64) -> i16 {
+    if v.is_finite() { v.clamp(i16::MIN as f64, i16::MAX as f64) as i16 } else { 0 }
+}
+
+/// Milliseconds of sim time, as MAVLink's `time_boot_ms`.
+pub fn boot_ms(s: &State) -> u32 {
+    (s.sim_time * 1000.0).clamp(0.0, u32::MAX as f64) as u32
+}
+
+/// Whether the MAVs count as armed: the run is under way (not at t = 0, not ended).
+pub fn armed(s: &State) -> bool {
+    s.steps > 0 && s.mode != RunMode::Ended
+}
+
+/// HEARTBEAT of any of the four MAVs (they fly as one rigid system: same mode, same status).
+pub fn heartbeat(s: &State) -> apm::MavMessage {
+    use apm::MavModeFlag as F;
+    let mut base = F::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | F::MAV_MODE_FLAG_AUTO_ENABLED;
+    if armed(s) {
+        base |= F::MAV_MODE_FLAG_SAFETY_ARMED;
+    }
+    let custom_mode = match s.mode {
+        RunMode::Running | RunMode::Failsafe => modes::AUTO,
+        RunMode::Paused => modes::BRAKE,
+        RunMode::Ended => modes::LAND,
+    };
+    let failed = s.exit_status.as_ref().is_some_and(|e| !e.is_success());
+    let system_status = if failed {
+        apm::MavState::MAV_STATE_EMERGENCY
+    } else if s.mode == RunMode::Failsafe {
+        apm::MavState::MAV_STATE_CRITICAL
+    } else if armed(s) && s.mode != RunMode::Paused {
+        apm::MavState::MAV_STATE_ACTIVE
+    } else {
+        apm::MavState::MAV_STATE_STANDBY
+    };
+    apm::MavMessage::HEARTBEAT(apm::HEARTBEAT_DATA {
+        custom_mode,
+        mavtype: apm::MavType::MAV_TYPE_QUADROTOR,
+        autopilot: apm::MavAutopilot::MAV_AUTOPILOT_GENERIC,
+        base_mode: base,
+        system_status,
+        mavlink_version: 3,
+    })
+}
+
+/// GLOBAL_POSITION_INT of MAV `m`.
+pub fn global_position(home: &Home, s: &State, m: &MavState) -> apm::MavMessage {
+    let (lat, lon) = home.lat_lon(m.position.x);
+    let (vn, ve, vd) = home.ned_velocity(m.velocity.x, m.velocity.z);
+    apm::MavMessage::GLOBAL_POSITION_INT(apm::GLOBAL_POSITION_INT_DATA {
+        time_boot_ms: boot_ms(s),
+        lat: clamp_i32(lat * 1e7),
+        lon: clamp_i32(lon * 1e7),
+        alt: clamp_i32((home.alt + m.position.z) * 1000.0),
+        relative_alt: clamp_i32(m.position.z * 1000.0),
+        vx: clamp_i16(vn * 100.0),
+        vy: clamp_i16(ve * 100.0),
+        vz: clamp_i16(vd * 100.0),
+        hdg: (home.heading.rem_euclid(360.0) * 100.0) as u16,
+    })
+}
+
+/// ATTITUDE of MAV `m`: pitch = −θ_i (θ_i > 0 tilts the thrust forward, i.e. nose down), yaw = the
+/// heading; no roll.
+pub fn attitude(home: &Home, s: &State, m: &MavState) -> apm::MavMessage {
+    let yaw = home.heading.to_radians();
+    apm::MavMessage::ATTITUDE(apm::ATTITUDE_DATA {
+        time_boot_ms: boot_ms(s),
+        roll: 0.0,
+        pitch: -m.attitude as f32,
+        yaw: (yaw - std::f64::consts::TAU * (yaw / std::f64::consts::TAU).round()) as f32,
+        rollspeed: 0.0,
+        pitchspeed: -m.attitude_rate as f32,
+        yawspeed: 0.0,
+    })
+}
+
+/// GPS_RAW_INT of MAV `m`: a simulated 3-D fix.
+pub fn gps_raw(home: &Home, s: &State, m: &MavState) -> apm::MavMessage {
+    let (lat, lon) = home.lat_lon(m.position.x);
+    let speed = m.velocity.x.abs();
+    apm::MavMessage::GPS_RAW_INT(apm::GPS_RAW_INT_DATA {
+        time_usec: (s.sim_time * 1e6).max(0.0) as u64,
+        lat: clamp_i32(lat * 1e7),
+        lon: clamp_i32(lon * 1e7),
+        alt: clamp_i32((home.alt + m.position.z) * 1000.0),
+        eph: 100,
+        epv: 100,
+        vel: (speed * 100.0).min(65534.0) as u16,
+        cog: (home.heading.rem_euclid(360.0) * 100.0) as u16,
+        fix_type: apm::GpsFixType::GPS_FIX_TYPE_3D_FIX,
+        satellites_visible: 12,
+        ..Default::default()
+    })
+}
+
+/// LOCAL_POSITION_NED of MAV `m`, about the sim's origin.
+pub fn local_position(home: &Home, s: &State, m: &MavState) -> apm::MavMessage {
+    let (sn, cn) = home.heading.to_radians().sin_cos();
+    let (vn, ve, vd) = home.ned_velocity(m.velocity.x, m.velocity.z);
+    apm::MavMessage::LOCAL_POSITION_NED(apm::LOCAL_POSITION_NED_DATA {
+        time_boot_ms: boot_ms(s),
+        x: (m.position.x * cn) as f32,
+        y: (m.position.x * sn) as f32,
+        z: -m.position.z as f32,
+        vx: vn as f32,
+        vy: ve as f32,
+        vz: vd as f32,
+    })
+}
+
+/// VFR_HUD of MAV `m`; throttle is f_i as a percentage of `f_max`.
+pub fn vfr_hud(home: &Home, m: &MavState, f_max: f64) -> apm::MavMessage {
+    apm::MavMessage::VFR_HUD(apm::VFR_HUD_DATA {
+        airspeed: m.velocity.x.abs() as f32,
+        groundspeed: m.velocity.x.abs() as f32,
+        alt: (home.alt + m.position.z) as f32,
+        climb: m.velocity.z as f32,
+        heading: home.heading.rem_euclid(360.0) as i16,
+        throttle: (100.0 * m.thrust / f_max).clamp(0.0, 100.0) as u16,
+    })
+}
+
+/// EXTENDED_SYS_STATE: on the ground before the run starts, in the air after.
+pub fn extended_sys_state(s: &State) -> apm::MavMessage {
+    let landed = if armed(s) {
+        apm::MavLandedState::MAV_LANDED_STATE_IN_AIR
+    } else {
+        apm::MavLandedState::MAV_LANDED_STATE_ON_GROUND
+    };
+    apm::MavMessage::EXTENDED_SYS_STATE(apm::EXTENDED_SYS_STATE_DATA {
+        vtol_state: apm::MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+        landed_state: landed,
+    })
+}
+
+/// HOME_POSITION: the sim's origin, the same for every MAV.
+pub fn home_position(home: &Home, s: &State) -> apm::MavMessage {
+    apm::MavMessage::HOME_POSITION(apm::HOME_POSITION_DATA {
+        latitude: clamp_i32(home.lat * 1e7),
+        longitude: clamp_i32(home.lon * 1e7),
+        altitude: clamp_i32(home.alt * 1000.0),
+        q: [1.0, 0.0, 0.0, 0.0],
+        time_usec: (s.sim_time * 1e6).max(0.0) as u64,
+        ..Default::default()
+    })
+}
+
+/// SERVO_OUTPUT_RAW: the MAV's thrust on servo 1 as PWM, 1000 µs = 0 N to 2000 µs = `f_max`.
+pub fn thrust_output(s: &State, m: &MavState, f_max: f64) -> apm::MavMessage {
+    let pwm = (1000.0 + 1000.0 * (m.thrust / f_max).clamp(0.0, 1.0)) as u16;
+    apm::MavMessage::SERVO_OUTPUT_RAW(apm::SERVO_OUTPUT_RAW_DATA {
+        time_usec: ((s.sim_time * 1e6) as u64 & u32::MAX as u64) as u32,
+        servo1_raw: pwm,
+        ..Default::default()
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_world_mapping_round_trips_and_follows_the_heading() {
+        let home = Home { heading: 90.0, ..Home::default() };
+        let (lat, lon) = home.lat_lon(100.0);
+        assert!((lat - home.lat).abs() < 1e-9, "flying east keeps the latitude");
+        assert!(lon > home.lon);
+        assert!((home.x_of(lat, lon) - 100.0).abs() < 1e-6);
+        let (vn, ve, vd) = home.ned_velocity(2.0, 1.0);
+        assert!(vn.abs() < 1e-12 && (ve - 2.0).abs() < 1e-12 && vd == -1.0);
+        let north = Home::default();
+        let (lat, _) = north.lat_lon(111.195);
+        assert!((lat - north.lat - 0.001).abs() < 1e-6, "1 mdeg of latitude is 111.2 m");
+    }
+}

@@ -1,0 +1,158 @@
+"""The MAVLink interface against the real server, with pymavlink as the ground station."""
+
+from __future__ import annotations
+
+import os
+import random
+import socket
+import time
+
+os.environ.setdefault("MAVLINK20", "1")  # pymavlink speaks MAVLink 2 from its first frame
+from pymavlink import mavutil  # noqa: E402
+
+from conftest import free_port  # noqa: E402
+
+HOME_LAT, HOME_LON = 47.397742, 8.545594
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def mserve(serve, *args):
+    """A server sending MAVLink to a fresh ground-station port; returns (server, gcs connection, server port)."""
+    gcs_port, srv_port = free_udp_port(), free_udp_port()
+    srv = serve(*args, "--mavlink-listen", f"127.0.0.1:{srv_port}", "--mavlink-output", f"127.0.0.1:{gcs_port}",
+                mavlink=True)
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255, source_component=190)
+    return srv, gcs, srv_port
+
+
+def collect(gcs, seconds: float, types=None) -> list:
+    out, until = [], time.monotonic() + seconds
+    while time.monotonic() < until:
+        m = gcs.recv_match(type=types, blocking=True, timeout=0.2)
+        if m is not None and m.get_type() != "BAD_DATA":
+            out.append(m)
+    return out
+
+
+def command(gcs, sysid: int, cmd: int, *params: float, replies: list | None = None) -> list:
+    """Sends a COMMAND_LONG; returns its ACKs, and appends everything else received to `replies`."""
+    p = list(params) + [0.0] * (7 - len(params))
+    gcs.mav.command_long_send(sysid, 1, cmd, 0, *p)
+    got = collect(gcs, 0.8)
+    if replies is not None:
+        replies.extend(m for m in got if m.get_type() != "COMMAND_ACK")
+    return [m for m in got if m.get_type() == "COMMAND_ACK" and m.command == cmd]
+
+
+def test_four_vehicles_heartbeat_with_no_sequence_gaps(serve):
+    srv, gcs, _ = mserve(serve, "--time-scale", "2")
+    msgs = collect(gcs, 3.0)
+    by_sys = {}
+    for m in msgs:
+        by_sys.setdefault(m.get_srcSystem(), []).append(m)
+    assert sorted(by_sys) == [1, 2, 3, 4]
+    for sysid, ms in by_sys.items():
+        assert all(m.get_srcComponent() == 1 for m in ms)
+        hbs = [m for m in ms if m.get_type() == "HEARTBEAT"]
+        assert 2 <= len(hbs) <= 4, f"{sysid}: {len(hbs)} heartbeats in 3 s"
+        assert hbs[-1].type == mavutil.mavlink.MAV_TYPE_QUADROTOR
+        assert hbs[-1].base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        seqs = [m.get_seq() for m in ms]
+        gaps = sum(1 for a, b in zip(seqs, seqs[1:]) if (a + 1) % 256 != b)
+        assert gaps == 0, f"vehicle {sysid}: {gaps} sequence gaps"
+        rate = sum(1 for m in ms if m.get_type() == "GLOBAL_POSITION_INT") / 3.0
+        assert 7 <= rate <= 12, rate
+    assert gcs.flightmode == "AUTO"
+
+
+def test_positions_are_the_sims(serve):
+    srv, gcs, _ = mserve(serve, "--paused")
+    srv.client.post("/api/v1/sim/step", json={"steps": 30000})
+    st = srv.state()
+    pos = {}
+    for m in collect(gcs, 1.5, ["GLOBAL_POSITION_INT"]):
+        pos[m.get_srcSystem()] = m
+    for i in range(4):
+        mav, gp = st["mavs"][i], pos[i + 1]
+        assert abs(gp.relative_alt / 1000 - mav["position"]["z"]) < 0.002
+        north = (gp.lat / 1e7 - HOME_LAT) * 3.14159265 / 180 * 6371000
+        assert abs(north - mav["position"]["x"]) < 0.05, (north, mav["position"]["x"])
+    assert pos[1].lat < pos[4].lat, "MAV 1 is behind MAV 4 along the heading (north)"
+
+
+def test_connect_handshake_and_every_command_is_acked(serve):
+    srv, gcs, _ = mserve(serve, "--paused")
+    collect(gcs, 0.5)
+    replies: list = []
+    acks = command(gcs, 3, 512, 148, replies=replies)
+    assert acks and acks[0].result == 0 and acks[0].get_srcSystem() == 3
+    versions = [m for m in replies if m.get_type() == "AUTOPILOT_VERSION"]
+    assert versions and versions[0].get_srcSystem() == 3
+    assert versions[0].capabilities & mavutil.mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    replies.clear()
+    assert command(gcs, 1, 520, replies=replies)[0].result == 0
+    assert any(m.get_type() == "AUTOPILOT_VERSION" and m.get_srcSystem() == 1 for m in replies)
+    replies.clear()
+    assert command(gcs, 2, 410, replies=replies)[0].result == 0
+    homes = [m for m in replies if m.get_type() == "HOME_POSITION" and m.get_srcSystem() == 2]
+    assert homes and abs(homes[0].latitude / 1e7 - HOME_LAT) < 1e-6
+    for unknown in (65000, 31337, 2600):
+        acks = command(gcs, 2, unknown)
+        assert [a.result for a in acks] == [mavutil.mavlink.MAV_RESULT_UNSUPPORTED], unknown
+    # Target system 0: every vehicle answers.
+    acks = command(gcs, 0, 512, 435)  # AVAILABLE_MODES: not supported, answered at once
+    assert sorted(a.get_srcSystem() for a in acks) == [1, 2, 3, 4]
+    assert all(a.result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED for a in acks)
+
+
+def test_mission_commands_change_the_sims_mission(serve):
+    srv, gcs, _ = mserve(serve, "--paused")
+    collect(gcs, 0.3)
+    assert command(gcs, 1, 22, 0, 0, 0, 0, 0, 0, 6.5)[0].result == 0  # NAV_TAKEOFF: A_z
+    assert srv.client.get("/api/v1/mission").json()["mission"]["altitude"] == 6.5
+    lat = HOME_LAT + 14.0 / 6371000 * 180 / 3.14159265358979
+    gcs.mav.command_int_send(2, 1, 0, 192, 0, 0, -1, 0, 0, 0, int(lat * 1e7), int(HOME_LON * 1e7), 0.4)
+    acks = [m for m in collect(gcs, 0.8, ["COMMAND_ACK"]) if m.command == 192]
+    assert acks and acks[0].result == 0
+    obj = srv.client.get("/api/v1/mission").json()["mission"]["object"]
+    assert abs(obj["x"] - 14.0) < 0.05 and abs(obj["z"] - 0.4) < 1e-6
+    assert command(gcs, 1, 178, 0, -2.0)[0].result == mavutil.mavlink.MAV_RESULT_DENIED  # cruise speed < 0
+    # Arm resumes the paused run, disarm pauses it; DO_SET_MODE AUTO/BRAKE the same.
+    assert command(gcs, 4, 400, 1)[0].result == 0
+    assert srv.state()["mode"] == "running"
+    assert command(gcs, 4, 176, 1, 17)[0].result == 0
+    assert srv.state()["mode"] == "paused"
+    assert command(gcs, 4, 176, 1, 3)[0].result == 0
+    assert srv.state()["mode"] == "running"
+
+
+def test_set_message_interval_changes_the_rate(serve):
+    srv, gcs, _ = mserve(serve)
+    collect(gcs, 0.3)
+    assert command(gcs, 1, 511, 30, 20000)[0].result == 0  # ATTITUDE at 50 Hz
+    n = sum(1 for m in collect(gcs, 2.0, ["ATTITUDE"]) if m.get_srcSystem() == 1)
+    assert 70 <= n <= 110, n
+    assert command(gcs, 1, 511, 30, -1)[0].result == 0
+    collect(gcs, 0.2)
+    assert not [m for m in collect(gcs, 1.0, ["ATTITUDE"])]
+    assert command(gcs, 1, 511, 9999, 1000)[0].result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED
+
+
+def test_garbage_datagrams_leave_the_server_serving(serve):
+    srv, gcs, srv_port = mserve(serve)
+    rng = random.Random(5)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for _ in range(500):
+            junk = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300)))
+            if rng.random() < 0.3:
+                junk = b"\xfd" + junk  # looks like a MAVLink 2 frame, is not one
+            s.sendto(junk, ("127.0.0.1", srv_port))
+    assert srv.client.get("/api/v1/health").json()["status"] == "ok"
+    hbs = {m.get_srcSystem() for m in collect(gcs, 1.5, ["HEARTBEAT"])}
+    assert hbs == {1, 2, 3, 4}
+    assert command(gcs, 2, 512, 148)[0].result == 0
