@@ -156,3 +156,32 @@ def test_garbage_datagrams_leave_the_server_serving(serve):
     hbs = {m.get_srcSystem() for m in collect(gcs, 1.5, ["HEARTBEAT"])}
     assert hbs == {1, 2, 3, 4}
     assert command(gcs, 2, 512, 148)[0].result == 0
+
+
+def test_parameters_are_the_sims_and_setting_one_changes_its_behaviour(serve):
+    srv, gcs, _ = mserve(serve, "--paused")
+    collect(gcs, 0.3)
+    gcs.mav.param_request_list_send(2, 1)
+    values = {m.param_id: m for m in collect(gcs, 1.0, ["PARAM_VALUE"]) if m.get_srcSystem() == 2}
+    assert set(values) == {"MIS_OBJ_X", "MIS_OBJ_Z", "MIS_SPEED", "MIS_ALT", "MIS_DIP_T", "SIM_TIME_SCALE"}
+    assert all(m.param_count == 6 for m in values.values())
+    assert sorted(m.param_index for m in values.values()) == list(range(6))
+    assert abs(values["MIS_SPEED"].param_value - 0.25) < 1e-6 and values["MIS_ALT"].param_value == 7.0
+
+    gcs.mav.param_set_send(3, 1, b"MIS_ALT", 6.5, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+    echo = [m for m in collect(gcs, 0.8, ["PARAM_VALUE"]) if m.param_id == "MIS_ALT" and m.get_srcSystem() == 3]
+    assert echo and echo[0].param_value == 6.5
+    assert srv.client.get("/api/v1/mission").json()["mission"]["altitude"] == 6.5
+    # The chain now climbs to the new altitude.
+    srv.client.post("/api/v1/sim/step", json={"steps": 25000})
+    assert abs(srv.state()["reference"]["position"]["z"] - 6.5) < 1e-6
+
+    gcs.mav.param_set_send(3, 1, b"MIS_SPEED", -1.0, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+    got = collect(gcs, 0.8, ["PARAM_VALUE", "STATUSTEXT"])
+    echo = [m for m in got if m.get_type() == "PARAM_VALUE" and m.param_id == "MIS_SPEED"]
+    assert echo and abs(echo[0].param_value - 0.25) < 1e-6, "a refused set echoes the value in force"
+    assert any(m.get_type() == "STATUSTEXT" and "MIS_SPEED" in m.text for m in got)
+
+    gcs.mav.param_request_read_send(1, 1, b"SIM_TIME_SCALE", -1)
+    m = gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=2)
+    assert m.param_id == "SIM_TIME_SCALE" and m.param_value == 1.0

@@ -24,7 +24,7 @@ use ::mavlink::dialects::ardupilotmega as apm;
 use ::mavlink::{MAVLinkMessageRaw, Message};
 use mluas_protocol::{MissionRequest, ObjectLocation};
 
-use super::{DEFAULT_RATES, Link};
+use super::{DEFAULT_RATES, Link, params};
 use crate::realtime::{Command, Handle, Refusal, RequestError};
 
 /// MAV_RESULT values.
@@ -128,8 +128,55 @@ pub async fn handle_frame(link: &Link, handle: &Handle, raw: &MAVLinkMessageRaw)
                 }
             }
         }
+        apm::MavMessage::PARAM_REQUEST_LIST(r) => {
+            let st = handle.snapshot().to_state();
+            for i in targets(link, r.target_system) {
+                for k in 0..params::PARAMS.len() {
+                    link.send(i, &param_value(k, &st)).await;
+                }
+            }
+        }
+        apm::MavMessage::PARAM_REQUEST_READ(r) => {
+            let k = if r.param_index >= 0 { Some(r.param_index as usize) } else { param_name(&r.param_id) };
+            if let Some(k) = k.filter(|&k| k < params::PARAMS.len()) {
+                let st = handle.snapshot().to_state();
+                for i in targets(link, r.target_system) {
+                    link.send(i, &param_value(k, &st)).await;
+                }
+            }
+        }
+        apm::MavMessage::PARAM_SET(r) => {
+            let vehicles = targets(link, r.target_system);
+            let Some(k) = param_name(&r.param_id) else { return };
+            if vehicles.is_empty() {
+                return;
+            }
+            let refusal = params::set(handle, k, f64::from(r.param_value)).await.err();
+            let st = handle.snapshot().to_state();
+            for i in vehicles {
+                // The value now in force: the new one, or the old one if the set was refused.
+                link.send(i, &param_value(k, &st)).await;
+                if let Some(rule) = &refusal {
+                    link.send(i, &super::status_text(apm::MavSeverity::MAV_SEVERITY_ERROR, rule)).await;
+                }
+            }
+        }
         _ => {}
     }
+}
+
+fn param_name(id: &::mavlink::types::CharArray<16>) -> Option<usize> {
+    params::find(id.to_str().ok()?.trim_end_matches('\0'))
+}
+
+fn param_value(k: usize, s: &mluas_protocol::state::State) -> apm::MavMessage {
+    apm::MavMessage::PARAM_VALUE(apm::PARAM_VALUE_DATA {
+        param_value: params::value(k, s) as f32,
+        param_count: params::PARAMS.len() as u16,
+        param_index: k as u16,
+        param_id: params::PARAMS[k].name.into(),
+        param_type: apm::MavParamType::MAV_PARAM_TYPE_REAL32,
+    })
 }
 
 /// The vehicles a message with `target` addresses (0: all four).

@@ -12,12 +12,14 @@
 //! - Every COMMAND_LONG / COMMAND_INT to one of ours gets a COMMAND_ACK from the addressed vehicle
 //!   (target 0: from all four), UNSUPPORTED for anything not handled, command ids unknown to the
 //!   dialect included (the command id is read from the raw payload, the ACK written raw).
+//! - Parameters ([`params`]): PARAM_REQUEST_LIST / READ / SET on real, settable parameters.
 //! - A datagram with no valid MAVLink 1 or 2 frame is dropped and counted.
 //!
 //! The four MAVs are one rigid system: a command to any of them acts on the chain (documented per
 //! command in [`commands`]).
 
 pub mod commands;
+pub mod params;
 pub mod vehicle;
 
 use std::collections::HashMap;
@@ -384,15 +386,21 @@ async fn status_texts(link: Arc<Link>, handle: Handle, shutdown: CancellationTok
                 },
             ),
         };
-        let msg = apm::MavMessage::STATUSTEXT(apm::STATUSTEXT_DATA {
-            severity,
-            text: text.as_str().into(),
-            ..Default::default()
-        });
+        let msg = status_text(severity, &text);
         for i in 0..4 {
             link.send(i, &msg).await;
         }
     }
+}
+
+/// A STATUSTEXT (cut to its 50 characters).
+pub fn status_text(severity: apm::MavSeverity, text: &str) -> apm::MavMessage {
+    let cut: String = text.chars().take(50).collect();
+    apm::MavMessage::STATUSTEXT(apm::STATUSTEXT_DATA {
+        severity,
+        text: cut.as_str().into(),
+        ..Default::default()
+    })
 }
 
 /// A STATUSTEXT (at most 50 characters) for an event of the run.
