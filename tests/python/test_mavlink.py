@@ -7,6 +7,8 @@ import random
 import socket
 import time
 
+import pytest
+
 os.environ.setdefault("MAVLINK20", "1")  # pymavlink speaks MAVLink 2 from its first frame
 from pymavlink import mavutil  # noqa: E402
 
@@ -185,3 +187,70 @@ def test_parameters_are_the_sims_and_setting_one_changes_its_behaviour(serve):
     gcs.mav.param_request_read_send(1, 1, b"SIM_TIME_SCALE", -1)
     m = gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=2)
     assert m.param_id == "SIM_TIME_SCALE" and m.param_value == 1.0
+
+
+def wait_type(gcs, t: str, timeout: float = 2.0, **fields):
+    until = time.monotonic() + timeout
+    while time.monotonic() < until:
+        m = gcs.recv_match(type=t, blocking=True, timeout=0.2)
+        if m is not None and all(getattr(m, k) == v for k, v in fields.items()):
+            return m
+    raise AssertionError(f"no {t} {fields}")
+
+
+def download(gcs, sysid: int) -> list:
+    gcs.mav.mission_request_list_send(sysid, 1)
+    n = wait_type(gcs, "MISSION_COUNT").count
+    items = []
+    for seq in range(n):
+        gcs.mav.mission_request_int_send(sysid, 1, seq)
+        items.append(wait_type(gcs, "MISSION_ITEM_INT", seq=seq))
+    return items
+
+
+def test_a_mission_uploaded_over_mavlink_is_the_sims_and_the_chain_flies_it(serve):
+    srv, gcs, _ = mserve(serve, "--paused")
+    collect(gcs, 0.3)
+    items = download(gcs, 1)
+    assert [i.command for i in items] == [22, 178, 16]
+    assert items[0].z == 7.0 and abs(items[1].param2 - 0.25) < 1e-6
+    assert abs((items[2].x / 1e7 - HOME_LAT) * 3.14159265358979 / 180 * 6371000 - 12.5) < 0.02
+
+    lat = HOME_LAT + 14.0 / 6371000 * 180 / 3.14159265358979
+    plan = [(22, 0, 0, 0, 6.5), (178, 0, 0.25, 0, 0), (16, int(lat * 1e7), 0, 0, 0.4)]
+    gcs.mav.mission_count_send(2, 1, len(plan), 0)
+    for k, (cmd, x, p2, _, z) in enumerate(plan):
+        req = wait_type(gcs, "MISSION_REQUEST_INT", seq=k)
+        assert req.get_srcSystem() == 2
+        gcs.mav.mission_item_int_send(2, 1, k, mavutil.mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, cmd, int(k == 0), 1,
+                                      0, p2, 0, 0, x, int(HOME_LON * 1e7) if cmd == 16 else 0, z)
+    ack = wait_type(gcs, "MISSION_ACK")
+    assert ack.type == mavutil.mavlink.MAV_MISSION_ACCEPTED
+    m = srv.client.get("/api/v1/mission").json()["mission"]
+    assert m["altitude"] == 6.5 and abs(m["object"]["x"] - 14.0) < 0.05 and abs(m["object"]["z"] - 0.4) < 1e-6
+    assert [i.z for i in download(gcs, 3)] == [6.5, 0.0, pytest.approx(0.4)]
+
+    srv.client.put("/api/v1/sim/time-scale", json={"time_scale": 100})
+    srv.client.post("/api/v1/sim/resume")
+    done = srv.wait_for(lambda s: s["mode"] == "ended", timeout=30)
+    assert done["exit_status"]["status"] == "completed"
+    assert all(p["attached"] for p in done["payloads"]), "the uploaded mission picked all three objects"
+
+    collect(gcs, 0.3)  # drain what queued up while waiting on HTTP
+    gcs.mav.mission_clear_all_send(1, 1)
+    assert wait_type(gcs, "MISSION_ACK").type == mavutil.mavlink.MAV_MISSION_ACCEPTED
+    assert download(gcs, 1) == []
+
+
+def test_an_invalid_plan_is_refused_and_changes_nothing(serve):
+    srv, gcs, _ = mserve(serve, "--paused")
+    collect(gcs, 0.3)
+    before = srv.client.get("/api/v1/mission").json()
+    gcs.mav.mission_count_send(1, 1, 1, 0)
+    wait_type(gcs, "MISSION_REQUEST_INT", seq=0)
+    gcs.mav.mission_item_int_send(1, 1, 0, 3, 178, 1, 1, 0, -3.0, 0, 0, 0, 0, 0)  # negative speed
+    got = collect(gcs, 0.8, ["MISSION_ACK", "STATUSTEXT"])
+    acks = [m for m in got if m.get_type() == "MISSION_ACK"]
+    assert acks and acks[0].type == mavutil.mavlink.MAV_MISSION_INVALID
+    assert any(m.get_type() == "STATUSTEXT" and "cruise_speed" in m.text for m in got)
+    assert srv.client.get("/api/v1/mission").json() == before

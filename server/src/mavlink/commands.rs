@@ -97,7 +97,26 @@ pub async fn handle_frame(link: &Link, handle: &Handle, raw: &MAVLinkMessageRaw)
         }
         return;
     }
-    let Ok(msg) = apm::MavMessage::parse(raw.version(), msg_id, raw.payload()) else { return };
+    let Ok(mut msg) = apm::MavMessage::parse(raw.version(), msg_id, raw.payload()) else { return };
+    let from = (raw.system_id() as u8, raw.component_id());
+    // The deprecated MISSION_REQUEST is answered as its INT form.
+    #[allow(deprecated)]
+    if let apm::MavMessage::MISSION_REQUEST(r) = &msg {
+        msg = apm::MavMessage::MISSION_REQUEST_INT(apm::MISSION_REQUEST_INT_DATA {
+            seq: r.seq,
+            target_system: r.target_system,
+            target_component: r.target_component,
+            mission_type: r.mission_type,
+        });
+    }
+    if let Some(target) = msg.target_system_id() {
+        let to = link.vehicle(target);
+        if let Some(i) = to
+            && super::mission::handle(link, handle, i, from, &msg).await
+        {
+            return;
+        }
+    }
     match msg {
         apm::MavMessage::TIMESYNC(t) if t.tc1 == 0 => {
             let now = std::time::SystemTime::now()

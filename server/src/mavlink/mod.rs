@@ -13,12 +13,14 @@
 //!   (target 0: from all four), UNSUPPORTED for anything not handled, command ids unknown to the
 //!   dialect included (the command id is read from the raw payload, the ACK written raw).
 //! - Parameters ([`params`]): PARAM_REQUEST_LIST / READ / SET on real, settable parameters.
+//! - The mission protocol ([`mission`]): upload, download and clear, mapped onto the sim's mission.
 //! - A datagram with no valid MAVLink 1 or 2 frame is dropped and counted.
 //!
 //! The four MAVs are one rigid system: a command to any of them acts on the chain (documented per
 //! command in [`commands`]).
 
 pub mod commands;
+pub mod mission;
 pub mod params;
 pub mod vehicle;
 
@@ -111,6 +113,7 @@ pub struct Link {
     pub stats: LinkStats,
     home: Home,
     f_max: f64,
+    plans: Mutex<mission::Plans>,
 }
 
 /// Frames `payload` of message `msg_id` as MAVLink 2 from `header`.
@@ -191,6 +194,11 @@ impl Link {
         }
     }
 
+    /// The plan state (upload in progress, stored plan).
+    pub fn plans(&self) -> std::sync::MutexGuard<'_, mission::Plans> {
+        self.plans.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
     /// Sets the interval of message `id` (`None`: stop sending it).
     pub fn set_interval(&self, id: u32, interval: Option<Duration>) {
         let mut map = self.intervals.lock().unwrap_or_else(|e| e.into_inner());
@@ -262,6 +270,7 @@ impl Mavlink {
             stats: LinkStats::default(),
             home: cfg.home,
             f_max,
+            plans: Mutex::new(mission::Plans::default()),
         });
         let tasks = vec![
             tokio::spawn(telemetry(link.clone(), handle.clone(), shutdown.clone())),

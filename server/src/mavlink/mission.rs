@@ -1,0 +1,278 @@
+//! The mission protocol (upload, download, clear) mapped onto the sim's mission, so that a ground
+//! station's plan is the same mission as `POST /api/v1/mission`:
+//!
+//! | item | mission field |
+//! |---|---|
+//! | `NAV_TAKEOFF` (22), z | cruise altitude A_z above home, m |
+//! | `DO_CHANGE_SPEED` (178), param 2 | cruise speed v_h, m/s |
+//! | `NAV_WAYPOINT` (16), lat/lon/alt | the object: x_o = the point's distance along the heading, z_o = its altitude above home (the last waypoint wins) |
+//!
+//! Other items are kept (and downloaded back) but do not change the mission. An uploaded plan is
+//! validated as a whole: MISSION_ACK `ACCEPTED`, `INVALID` (a value breaks a rule) or `DENIED` (not
+//! now: during the swoop). A download without an upload describes the active mission in those three
+//! items. Only `mission_type` MISSION is handled; fence and rally get `UNSUPPORTED`.
+
+use ::mavlink::dialects::ardupilotmega as apm;
+use mluas_protocol::state::State;
+use mluas_protocol::{MissionRequest, ObjectLocation};
+
+use super::Link;
+use super::vehicle::Home;
+use crate::realtime::{Command, Handle, Refusal, RequestError};
+
+/// One mission item, as it travels in MISSION_ITEM_INT.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Item {
+    /// The MAV_CMD.
+    pub command: apm::MavCmd,
+    /// The frame of x, y, z.
+    pub frame: apm::MavFrame,
+    /// Params 1–4.
+    pub params: [f32; 4],
+    /// Latitude ·1e7 (or x).
+    pub x: i32,
+    /// Longitude ·1e7 (or y).
+    pub y: i32,
+    /// Altitude (or z).
+    pub z: f32,
+}
+
+/// An upload in progress.
+#[derive(Debug, Clone)]
+pub struct Upload {
+    count: u16,
+    items: Vec<Item>,
+    vehicle: usize,
+    from: (u8, u8),
+}
+
+/// The plan state of the chain (shared by the four vehicles).
+#[derive(Debug, Clone, Default)]
+pub struct Plans {
+    upload: Option<Upload>,
+    /// The last plan accepted (`Some(empty)` after a clear); `None`: describe the active mission.
+    stored: Option<Vec<Item>>,
+}
+
+/// The three items that describe the active mission.
+pub fn describe(home: &Home, s: &State) -> Vec<Item> {
+    let m = &s.mission;
+    let (lat, lon) = home.lat_lon(m.object.x);
+    let rel = apm::MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT;
+    vec![
+        Item {
+            command: apm::MavCmd::MAV_CMD_NAV_TAKEOFF,
+            frame: rel,
+            params: [0.0; 4],
+            x: 0,
+            y: 0,
+            z: m.altitude as f32,
+        },
+        Item {
+            command: apm::MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+            frame: apm::MavFrame::MAV_FRAME_MISSION,
+            params: [1.0, m.cruise_speed as f32, -1.0, 0.0],
+            x: 0,
+            y: 0,
+            z: 0.0,
+        },
+        Item {
+            command: apm::MavCmd::MAV_CMD_NAV_WAYPOINT,
+            frame: rel,
+            params: [0.0; 4],
+            x: (lat * 1e7) as i32,
+            y: (lon * 1e7) as i32,
+            z: m.object.z as f32,
+        },
+    ]
+}
+
+/// The mission request an uploaded plan asks for.
+pub fn request_of(home: &Home, items: &[Item]) -> MissionRequest {
+    let mut r = MissionRequest::default();
+    for it in items {
+        // Frames 0 and 5 (GLOBAL, GLOBAL_INT) are above mean sea level; the others above home.
+        let amsl = matches!(it.frame as u32, 0 | 5);
+        let above_home = |z: f32| if amsl { f64::from(z) - home.alt } else { f64::from(z) };
+        match it.command {
+            apm::MavCmd::MAV_CMD_NAV_TAKEOFF => r.altitude = Some(above_home(it.z)),
+            apm::MavCmd::MAV_CMD_DO_CHANGE_SPEED => r.cruise_speed = Some(f64::from(it.params[1])),
+            apm::MavCmd::MAV_CMD_NAV_WAYPOINT => {
+                let x = home.x_of(f64::from(it.x) * 1e-7, f64::from(it.y) * 1e-7);
+                r.object = Some(ObjectLocation { x, z: above_home(it.z) });
+            }
+            _ => {}
+        }
+    }
+    r
+}
+
+fn item_message(it: &Item, seq: u16, to: (u8, u8)) -> apm::MavMessage {
+    apm::MavMessage::MISSION_ITEM_INT(apm::MISSION_ITEM_INT_DATA {
+        param1: it.params[0],
+        param2: it.params[1],
+        param3: it.params[2],
+        param4: it.params[3],
+        x: it.x,
+        y: it.y,
+        z: it.z,
+        seq,
+        command: it.command,
+        target_system: to.0,
+        target_component: to.1,
+        frame: it.frame,
+        current: u8::from(seq == 0),
+        autocontinue: 1,
+        mission_type: apm::MavMissionType::MAV_MISSION_TYPE_MISSION,
+    })
+}
+
+fn ack(to: (u8, u8), result: apm::MavMissionResult, mission_type: apm::MavMissionType) -> apm::MavMessage {
+    apm::MavMessage::MISSION_ACK(apm::MISSION_ACK_DATA {
+        target_system: to.0,
+        target_component: to.1,
+        mavtype: result,
+        mission_type,
+        opaque_id: 0,
+    })
+}
+
+fn request_item(seq: u16, to: (u8, u8)) -> apm::MavMessage {
+    apm::MavMessage::MISSION_REQUEST_INT(apm::MISSION_REQUEST_INT_DATA {
+        seq,
+        target_system: to.0,
+        target_component: to.1,
+        mission_type: apm::MavMissionType::MAV_MISSION_TYPE_MISSION,
+    })
+}
+
+/// Handles a mission-protocol message from `from` to vehicle `i`; true if it was one.
+pub async fn handle(link: &Link, handle: &Handle, i: usize, from: (u8, u8), msg: &apm::MavMessage) -> bool {
+    use apm::MavMessage as M;
+    use apm::MavMissionResult as R;
+    let mission_type = match msg {
+        M::MISSION_COUNT(m) => m.mission_type,
+        M::MISSION_REQUEST_LIST(m) => m.mission_type,
+        M::MISSION_CLEAR_ALL(m) => m.mission_type,
+        M::MISSION_REQUEST_INT(m) => m.mission_type,
+        M::MISSION_ITEM_INT(m) => m.mission_type,
+        _ => return false,
+    };
+    if mission_type != apm::MavMissionType::MAV_MISSION_TYPE_MISSION {
+        link.send(i, &ack(from, R::MAV_MISSION_UNSUPPORTED, mission_type)).await;
+        return true;
+    }
+    let mt = apm::MavMissionType::MAV_MISSION_TYPE_MISSION;
+    match msg {
+        M::MISSION_COUNT(m) if m.count == 0 => {
+            link.plans().stored = Some(Vec::new());
+            link.send(i, &ack(from, R::MAV_MISSION_ACCEPTED, mt)).await;
+        }
+        M::MISSION_COUNT(m) => {
+            link.plans().upload = Some(Upload { count: m.count, items: Vec::new(), vehicle: i, from });
+            link.send(i, &request_item(0, from)).await;
+        }
+        M::MISSION_ITEM_INT(m) => {
+            let (next, done) = {
+                let mut plans = link.plans();
+                let Some(up) = plans.upload.as_mut().filter(|u| u.vehicle == i && u.from == from) else {
+                    return true;
+                };
+                if usize::from(m.seq) == up.items.len() {
+                    up.items.push(Item {
+                        command: m.command,
+                        frame: m.frame,
+                        params: [m.param1, m.param2, m.param3, m.param4],
+                        x: m.x,
+                        y: m.y,
+                        z: m.z,
+                    });
+                }
+                let n = up.items.len() as u16;
+                if n < up.count { (Some(n), None) } else { (None, plans.upload.take()) }
+            };
+            if let Some(seq) = next {
+                link.send(i, &request_item(seq, from)).await;
+            }
+            if let Some(up) = done {
+                let req = request_of(&link.home, &up.items);
+                let result = match handle.request(|r| Command::Mission(req, r)).await {
+                    Ok(_) => {
+                        link.plans().stored = Some(up.items);
+                        R::MAV_MISSION_ACCEPTED
+                    }
+                    Err(RequestError::Refused(Refusal::Invalid { field, rule })) => {
+                        let text = format!("mission {field}: {rule}");
+                        link.send(i, &super::status_text(apm::MavSeverity::MAV_SEVERITY_ERROR, &text)).await;
+                        R::MAV_MISSION_INVALID
+                    }
+                    Err(_) => R::MAV_MISSION_DENIED,
+                };
+                link.send(i, &ack(from, result, mt)).await;
+            }
+        }
+        M::MISSION_REQUEST_LIST(_) => {
+            let n = current_items(link, handle).len() as u16;
+            let count = apm::MavMessage::MISSION_COUNT(apm::MISSION_COUNT_DATA {
+                count: n,
+                target_system: from.0,
+                target_component: from.1,
+                mission_type: mt,
+                opaque_id: 0,
+            });
+            link.send(i, &count).await;
+        }
+        M::MISSION_REQUEST_INT(m) => {
+            let items = current_items(link, handle);
+            match items.get(usize::from(m.seq)) {
+                Some(it) => link.send(i, &item_message(it, m.seq, from)).await,
+                None => link.send(i, &ack(from, R::MAV_MISSION_INVALID_SEQUENCE, mt)).await,
+            }
+        }
+        M::MISSION_CLEAR_ALL(_) => {
+            link.plans().stored = Some(Vec::new());
+            link.send(i, &ack(from, R::MAV_MISSION_ACCEPTED, mt)).await;
+        }
+        _ => {}
+    }
+    true
+}
+
+fn current_items(link: &Link, handle: &Handle) -> Vec<Item> {
+    if let Some(items) = link.plans().stored.clone() {
+        return items;
+    }
+    describe(&link.home, &handle.snapshot().to_state())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_described_mission_uploads_back_to_the_same_mission() {
+        let home = Home { heading: 30.0, ..Home::default() };
+        let mut s = initial_state();
+        s.mission.object = ObjectLocation { x: 14.0, z: 0.4 };
+        let r = request_of(&home, &describe(&home, &s));
+        assert_eq!(r.altitude, Some(s.mission.altitude));
+        assert!((r.cruise_speed.unwrap() - s.mission.cruise_speed).abs() < 1e-6);
+        let o = r.object.unwrap();
+        assert!((o.x - 14.0).abs() < 0.02 && (o.z - 0.4).abs() < 1e-6, "{o:?}");
+    }
+
+    fn initial_state() -> State {
+        let sim = crate::sim::scenario::Simulation::new(Default::default(), 10.0).unwrap();
+        let mission = crate::snapshot::active_mission(&sim, 1, mluas_protocol::mission::MissionStart::NewRun);
+        let clock = crate::realtime::Pace::Scaled(1.0).clock();
+        crate::snapshot::Snapshot::capture(
+            &sim,
+            1,
+            mluas_protocol::state::RunMode::Paused,
+            clock,
+            mission,
+            Default::default(),
+        )
+        .to_state()
+    }
+}
