@@ -254,3 +254,29 @@ def test_an_invalid_plan_is_refused_and_changes_nothing(serve):
     assert acks and acks[0].type == mavutil.mavlink.MAV_MISSION_INVALID
     assert any(m.get_type() == "STATUSTEXT" and "cruise_speed" in m.text for m in got)
     assert srv.client.get("/api/v1/mission").json() == before
+
+
+def test_mavproxy_detects_the_four_vehicles(serve):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    gcs_port, srv_port = free_udp_port(), free_udp_port()
+    serve("--mavlink-listen", f"127.0.0.1:{srv_port}", "--mavlink-output", f"127.0.0.1:{gcs_port}", mavlink=True)
+    mavproxy = Path(sys.executable).parent / "mavproxy.py"
+    proc = subprocess.Popen([sys.executable, str(mavproxy), f"--master=udpin:127.0.0.1:{gcs_port}", "--non-interactive",
+                             "--daemon"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    seen, lines = set(), []
+    try:
+        until = time.monotonic() + 15
+        while len(seen) < 4 and time.monotonic() < until:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if line.startswith("Detected vehicle"):
+                seen.add(line.split()[2])
+    finally:
+        proc.kill()
+        proc.wait(timeout=5)
+    assert seen == {"1:1", "2:1", "3:1", "4:1"}, "".join(lines[-20:])
