@@ -62,16 +62,10 @@ impl Server {
             }
         };
         let http_addr = listener.local_addr()?;
-        let router = crate::http::router(handle.clone(), &cfg.http, shutdown.clone());
-        let http = tokio::spawn(
-            axum::serve(listener, router)
-                .with_graceful_shutdown(shutdown.clone().cancelled_owned())
-                .into_future(),
-        );
-        let logger = tokio::spawn(log_notices(handle.clone(), shutdown.clone()));
-        let streams = if cfg.zenoh.enabled {
-            match Streams::start(&cfg.zenoh, handle.clone(), requests_rx, shutdown.clone()).await {
-                Ok(s) => Some(s),
+        let mavlink = if cfg.mavlink.enabled {
+            let f_max = cfg.scenario.allocation.f_max;
+            match Mavlink::start(&cfg.mavlink, handle.clone(), f_max, shutdown.clone()).await {
+                Ok(m) => Some(m),
                 Err(e) => {
                     shutdown.cancel();
                     thread.stop();
@@ -81,10 +75,17 @@ impl Server {
         } else {
             None
         };
-        let mavlink = if cfg.mavlink.enabled {
-            let f_max = cfg.scenario.allocation.f_max;
-            match Mavlink::start(&cfg.mavlink, handle.clone(), f_max, shutdown.clone()).await {
-                Ok(m) => Some(m),
+        let link_stats = mavlink.as_ref().map(|m| m.link.stats.clone());
+        let router = crate::http::router(handle.clone(), &cfg.http, shutdown.clone(), link_stats);
+        let http = tokio::spawn(
+            axum::serve(listener, router)
+                .with_graceful_shutdown(shutdown.clone().cancelled_owned())
+                .into_future(),
+        );
+        let logger = tokio::spawn(log_notices(handle.clone(), shutdown.clone()));
+        let streams = if cfg.zenoh.enabled {
+            match Streams::start(&cfg.zenoh, handle.clone(), requests_rx, shutdown.clone()).await {
+                Ok(s) => Some(s),
                 Err(e) => {
                     shutdown.cancel();
                     thread.stop();

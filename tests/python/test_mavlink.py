@@ -155,6 +155,9 @@ def test_garbage_datagrams_leave_the_server_serving(serve):
                 junk = b"\xfd" + junk  # looks like a MAVLink 2 frame, is not one
             s.sendto(junk, ("127.0.0.1", srv_port))
     assert srv.client.get("/api/v1/health").json()["status"] == "ok"
+    metrics = srv.client.get("/metrics").text
+    malformed = int(next(line.split()[1] for line in metrics.splitlines() if line.startswith("mluas_mavlink_malformed_total")))
+    assert malformed >= 490, malformed  # every datagram without a valid frame is counted
     hbs = {m.get_srcSystem() for m in collect(gcs, 1.5, ["HEARTBEAT"])}
     assert hbs == {1, 2, 3, 4}
     assert command(gcs, 2, 512, 148)[0].result == 0
@@ -280,3 +283,19 @@ def test_mavproxy_detects_the_four_vehicles(serve):
         proc.kill()
         proc.wait(timeout=5)
     assert seen == {"1:1", "2:1", "3:1", "4:1"}, "".join(lines[-20:])
+
+
+def test_battery_chain_values_and_mission_progress(serve):
+    srv, gcs, _ = mserve(serve, "--time-scale", "5")
+    got = collect(gcs, 2.5, ["BATTERY_STATUS", "NAMED_VALUE_FLOAT", "MISSION_CURRENT", "STATUSTEXT"])
+    batt = [m for m in got if m.get_type() == "BATTERY_STATUS" and m.get_srcSystem() == 1]
+    assert len(batt) >= 2 and batt[-1].battery_remaining < 100 and batt[-1].current_battery > 0
+    assert batt[-1].current_consumed > batt[0].current_consumed
+    names = {m.name for m in got if m.get_type() == "NAMED_VALUE_FLOAT"}
+    assert names == {"THETA1", "THETA2", "THETA3", "BETA1", "BETA2", "BETA3"}
+    assert {m.get_srcSystem() for m in got if m.get_type() == "NAMED_VALUE_FLOAT"} == {1}
+    cur = [m for m in got if m.get_type() == "MISSION_CURRENT"]
+    assert cur and cur[-1].total == 3 and cur[-1].seq == 1
+    st = srv.wait_for(lambda s: s["phase"] == "swoop", timeout=10)
+    got = collect(gcs, 1.5, ["MISSION_CURRENT", "STATUSTEXT"])
+    assert any(m.get_type() == "MISSION_CURRENT" and m.seq == 2 for m in got), st["phase"]

@@ -10,7 +10,10 @@ use prometheus_client::metrics::counter::ConstCounter;
 use prometheus_client::metrics::gauge::ConstGauge;
 use prometheus_client::registry::{Registry, Unit};
 
+use std::sync::Arc;
+
 use super::App;
+use crate::mavlink::LinkStats;
 use crate::realtime::Handle;
 
 /// The registry with the loop's collector.
@@ -20,9 +23,9 @@ pub struct Metrics {
 
 impl Metrics {
     /// A registry reading `handle`'s snapshots.
-    pub fn new(handle: Handle) -> Self {
+    pub fn new(handle: Handle, mavlink: Option<Arc<LinkStats>>) -> Self {
         let mut registry = Registry::with_prefix("mluas");
-        registry.register_collector(Box::new(LoopCollector(handle)));
+        registry.register_collector(Box::new(LoopCollector(handle, mavlink)));
         Self { registry }
     }
 
@@ -35,7 +38,7 @@ impl Metrics {
     }
 }
 
-struct LoopCollector(Handle);
+struct LoopCollector(Handle, Option<Arc<LinkStats>>);
 
 impl std::fmt::Debug for LoopCollector {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -77,6 +80,17 @@ impl Collector for LoopCollector {
         counter(&mut e, "resyncs", "Clock re-anchors after falling far behind", s.resyncs)?;
         counter(&mut e, "commands", "Commands applied", s.commands)?;
         counter(&mut e, "commands_dropped", "Commands refused: queue full", s.commands_dropped)?;
+        if let Some(m) = &self.1 {
+            let get = |c: &std::sync::atomic::AtomicU64| c.load(std::sync::atomic::Ordering::Relaxed);
+            counter(&mut e, "mavlink_frames_sent", "MAVLink frames sent", get(&m.sent))?;
+            counter(&mut e, "mavlink_frames_received", "Valid MAVLink frames received", get(&m.received))?;
+            counter(
+                &mut e,
+                "mavlink_malformed",
+                "Datagrams dropped: no valid MAVLink frame",
+                get(&m.malformed),
+            )?;
+        }
         Ok(())
     }
 }

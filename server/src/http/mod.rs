@@ -76,10 +76,15 @@ impl utoipa::Modify for BearerAuth {
     }
 }
 
-/// The router, with its state, for `cfg`.
-pub fn router(handle: Handle, cfg: &HttpConfig, shutdown: CancellationToken) -> Router {
+/// The router, with its state, for `cfg` (`mavlink`: the MAVLink counters for `/metrics`).
+pub fn router(
+    handle: Handle,
+    cfg: &HttpConfig,
+    shutdown: CancellationToken,
+    mavlink: Option<Arc<crate::mavlink::LinkStats>>,
+) -> Router {
     let app = App {
-        metrics: Arc::new(metrics::Metrics::new(handle.clone())),
+        metrics: Arc::new(metrics::Metrics::new(handle.clone(), mavlink)),
         handle,
         token: cfg.api_token.as_deref().map(Arc::from),
         started: Instant::now(),

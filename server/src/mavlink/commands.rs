@@ -288,7 +288,7 @@ async fn execute(link: &Link, handle: &Handle, cmd: &RawCommand) -> (Ack, Option
             148 => (Ack::Accepted, Some(autopilot_version(sysid))),
             id if Link::is_telemetry(id) => {
                 let s = state();
-                (Ack::Accepted, link.telemetry(id, &s, link.vehicle(sysid).unwrap_or(0)))
+                (Ack::Accepted, link.telemetry(id, &s, link.vehicle(sysid).unwrap_or(0)).into_iter().next())
             }
             _ => (Ack::Unsupported, None),
         },

@@ -76,9 +76,12 @@ const MAX_PEERS: usize = 16;
 const TICK: Duration = Duration::from_millis(10);
 
 /// Telemetry messages and their default rates, Hz.
-pub const DEFAULT_RATES: [(u32, f64); 10] = [
+pub const DEFAULT_RATES: [(u32, f64); 13] = [
     (0, 1.0),   // HEARTBEAT
     (1, 1.0),   // SYS_STATUS
+    (147, 1.0), // BATTERY_STATUS
+    (42, 1.0),  // MISSION_CURRENT
+    (251, 4.0), // NAMED_VALUE_FLOAT: THETA1..3, BETA1..3 (from MAV 1)
     (24, 5.0),  // GPS_RAW_INT
     (30, 20.0), // ATTITUDE
     (32, 10.0), // LOCAL_POSITION_NED
@@ -109,11 +112,12 @@ pub struct Link {
     base: u8,
     /// Message intervals (same for the four vehicles: one rigid system), by message id.
     intervals: Mutex<HashMap<u32, Duration>>,
-    /// Counters.
-    pub stats: LinkStats,
+    /// Counters (shared with `/metrics`).
+    pub stats: Arc<LinkStats>,
     home: Home,
     f_max: f64,
     plans: Mutex<mission::Plans>,
+    batteries: Mutex<[vehicle::Battery; 4]>,
 }
 
 /// Frames `payload` of message `msg_id` as MAVLink 2 from `header`.
@@ -213,8 +217,22 @@ impl Link {
         DEFAULT_RATES.iter().any(|(m, _)| *m == id)
     }
 
-    /// The telemetry message `id` of vehicle `i` in state `s`.
-    pub fn telemetry(&self, id: u32, s: &State, i: usize) -> Option<apm::MavMessage> {
+    /// The telemetry messages `id` of vehicle `i` in state `s` (none, one, or for
+    /// NAMED_VALUE_FLOAT the chain's six values from MAV 1).
+    pub fn telemetry(&self, id: u32, s: &State, i: usize) -> Vec<apm::MavMessage> {
+        match id {
+            251 if i == 0 => vehicle::chain_values(s),
+            251 => Vec::new(),
+            147 => {
+                let mut b = self.batteries.lock().unwrap_or_else(|e| e.into_inner());
+                vec![b[i].status(s, &s.mavs[i])]
+            }
+            42 => vec![vehicle::mission_current(s)],
+            _ => self.one_message(id, s, i).into_iter().collect(),
+        }
+    }
+
+    fn one_message(&self, id: u32, s: &State, i: usize) -> Option<apm::MavMessage> {
         let m = &s.mavs[i];
         let h = &self.home;
         Some(match id {
@@ -267,10 +285,11 @@ impl Mavlink {
             seq: Mutex::new([0; 4]),
             base: cfg.system_id_base,
             intervals: Mutex::new(intervals),
-            stats: LinkStats::default(),
+            stats: Arc::new(LinkStats::default()),
             home: cfg.home,
             f_max,
             plans: Mutex::new(mission::Plans::default()),
+            batteries: Mutex::new(Default::default()),
         });
         let tasks = vec![
             tokio::spawn(telemetry(link.clone(), handle.clone(), shutdown.clone())),
@@ -323,7 +342,7 @@ async fn telemetry(link: Arc<Link>, handle: Handle, shutdown: CancellationToken)
         let s = handle.snapshot().to_state();
         for id in due {
             for i in 0..4 {
-                if let Some(msg) = link.telemetry(id, &s, i) {
+                for msg in link.telemetry(id, &s, i) {
                     link.send(i, &msg).await;
                 }
             }
@@ -396,8 +415,21 @@ async fn status_texts(link: Arc<Link>, handle: Handle, shutdown: CancellationTok
             ),
         };
         let msg = status_text(severity, &text);
+        // The plan's items (see `mission`): reaching the swoop completes item 1, its end item 2.
+        let reached = match &notice {
+            BusEvent::Run { event: mluas_protocol::Event::PhaseChange { to, .. }, .. } => match to {
+                mluas_protocol::Phase::Swoop => Some(1),
+                mluas_protocol::Phase::Stabilise => Some(2),
+                mluas_protocol::Phase::Reach => None,
+            },
+            _ => None,
+        };
         for i in 0..4 {
             link.send(i, &msg).await;
+            if let Some(seq) = reached {
+                link.send(i, &apm::MavMessage::MISSION_ITEM_REACHED(apm::MISSION_ITEM_REACHED_DATA { seq }))
+                    .await;
+            }
         }
     }
 }

@@ -228,6 +228,84 @@ pub fn thrust_output(s: &State, m: &MavState, f_max: f64) -> apm::MavMessage {
     })
 }
 
+/// A simple battery per MAV, documented in the README: a 4S LiPo of 5 Ah, drawing
+/// [`AMPS_PER_NEWTON`] per newton of thrust; its voltage falls linearly from 16.8 V full to 14.0 V
+/// empty. Charge is integrated over sim time, from full at the start of each run.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Battery {
+    run: u64,
+    last_time: f64,
+    /// Charge drawn so far, A·s.
+    pub consumed: f64,
+}
+
+/// Battery current per newton of thrust, A/N.
+pub const AMPS_PER_NEWTON: f64 = 1.5;
+/// Battery capacity, A·s (5 Ah).
+pub const CAPACITY: f64 = 5.0 * 3600.0;
+
+impl Battery {
+    /// Integrates the draw of `m` up to `s.sim_time` and gives BATTERY_STATUS.
+    pub fn status(&mut self, s: &State, m: &MavState) -> apm::MavMessage {
+        if self.run != s.run || s.sim_time < self.last_time {
+            *self = Battery { run: s.run, ..Default::default() };
+        }
+        let amps = AMPS_PER_NEWTON * m.thrust;
+        self.consumed += amps * (s.sim_time - self.last_time);
+        self.last_time = s.sim_time;
+        let remaining = (1.0 - self.consumed / CAPACITY).clamp(0.0, 1.0);
+        let cell_mv = 3500.0 + 700.0 * remaining;
+        let mut voltages = [u16::MAX; 10];
+        voltages[..4].fill(cell_mv as u16);
+        apm::MavMessage::BATTERY_STATUS(apm::BATTERY_STATUS_DATA {
+            current_consumed: (self.consumed / 3.6) as i32,
+            energy_consumed: -1,
+            temperature: i16::MAX,
+            voltages,
+            current_battery: (amps * 100.0) as i16,
+            id: 0,
+            battery_function: apm::MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
+            mavtype: apm::MavBatteryType::MAV_BATTERY_TYPE_LIPO,
+            battery_remaining: (remaining * 100.0).round() as i8,
+            ..Default::default()
+        })
+    }
+}
+
+/// The chain's shape as NAMED_VALUE_FLOATs: `THETA1`..`THETA3` (link angles, rad) and `BETA1`..
+/// `BETA3` (payload angles, rad).
+pub fn chain_values(s: &State) -> Vec<apm::MavMessage> {
+    let t = boot_ms(s);
+    let named = |name: String, v: f64| {
+        apm::MavMessage::NAMED_VALUE_FLOAT(apm::NAMED_VALUE_FLOAT_DATA {
+            time_boot_ms: t,
+            value: v as f32,
+            name: name.as_str().into(),
+        })
+    };
+    let theta = s.chain.position.theta.iter().enumerate().map(|(j, v)| named(format!("THETA{}", j + 1), *v));
+    let beta = s.payloads.iter().map(|p| named(format!("BETA{}", p.index), p.beta));
+    theta.chain(beta).collect()
+}
+
+/// MISSION_CURRENT: the uploaded-plan item being flown (see `mission`): 1 (reach) or 2 (swoop and
+/// after), of 3.
+pub fn mission_current(s: &State) -> apm::MavMessage {
+    use mluas_protocol::Phase;
+    let state = match (s.mode, &s.exit_status) {
+        (_, Some(e)) if e.is_success() => apm::MissionState::MISSION_STATE_COMPLETE,
+        _ if s.steps == 0 => apm::MissionState::MISSION_STATE_NOT_STARTED,
+        (RunMode::Paused, _) => apm::MissionState::MISSION_STATE_PAUSED,
+        _ => apm::MissionState::MISSION_STATE_ACTIVE,
+    };
+    apm::MavMessage::MISSION_CURRENT(apm::MISSION_CURRENT_DATA {
+        seq: if s.phase == Phase::Reach { 1 } else { 2 },
+        total: 3,
+        mission_state: state,
+        ..Default::default()
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
