@@ -154,6 +154,9 @@ struct Serve {
     /// System id of MAV 1 (MAVs 1–4 get this and the next three).
     #[arg(long, value_name = "ID", env = "MLUAS_SYSTEM_ID_BASE")]
     system_id_base: Option<u8>,
+    /// Write every MAVLink frame sent and received to this `.tlog`.
+    #[arg(long, value_name = "FILE", env = "MLUAS_MAVLINK_TLOG")]
+    mavlink_tlog: Option<PathBuf>,
     /// No MAVLink.
     #[arg(long, env = "MLUAS_NO_MAVLINK")]
     no_mavlink: bool,
@@ -266,6 +269,9 @@ fn serve_command(s: &Serve) -> anyhow::Result<()> {
     }
     if let Some(b) = s.system_id_base {
         m.system_id_base = b;
+    }
+    if let Some(t) = &s.mavlink_tlog {
+        m.tlog = Some(t.clone());
     }
     m.enabled &= !s.no_mavlink;
     cfg.validate()?;

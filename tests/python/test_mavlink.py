@@ -299,3 +299,24 @@ def test_battery_chain_values_and_mission_progress(serve):
     st = srv.wait_for(lambda s: s["phase"] == "swoop", timeout=10)
     got = collect(gcs, 1.5, ["MISSION_CURRENT", "STATUSTEXT"])
     assert any(m.get_type() == "MISSION_CURRENT" and m.seq == 2 for m in got), st["phase"]
+
+
+def test_the_tlog_holds_every_frame_and_pymavlink_reads_it(serve, tmp_path):
+    tlog = tmp_path / "flight.tlog"
+    gcs_port, srv_port = free_udp_port(), free_udp_port()
+    srv = serve("--mavlink-listen", f"127.0.0.1:{srv_port}", "--mavlink-output", f"127.0.0.1:{gcs_port}",
+                "--mavlink-tlog", str(tlog), mavlink=True)
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255, source_component=190)
+    live = collect(gcs, 1.5)
+    command(gcs, 2, 65000)
+    assert srv.stop() < 1.0
+    log = mavutil.mavlink_connection(str(tlog))
+    frames = []
+    while (m := log.recv_match()) is not None:
+        frames.append(m)
+    assert {m.get_srcSystem() for m in frames if m.get_type() == "HEARTBEAT"} == {1, 2, 3, 4}
+    # What the GCS sent is in it too, and every frame it saw live.
+    assert any(m.get_type() == "COMMAND_LONG" and m.command == 65000 and m.get_srcSystem() == 255 for m in frames)
+    assert any(m.get_type() == "COMMAND_ACK" and m.command == 65000 for m in frames)
+    assert len([m for m in frames if m.get_srcSystem() != 255]) >= len(live)
+    assert all(m._timestamp > 1.6e9 for m in frames[:10])

@@ -15,6 +15,7 @@
 //! - Parameters ([`params`]): PARAM_REQUEST_LIST / READ / SET on real, settable parameters.
 //! - The mission protocol ([`mission`]): upload, download and clear, mapped onto the sim's mission.
 //! - A datagram with no valid MAVLink 1 or 2 frame is dropped and counted.
+//! - Optionally, every frame sent and received goes to a `.tlog`, flushed at shutdown.
 //!
 //! The four MAVs are one rigid system: a command to any of them acts on the chain (documented per
 //! command in [`commands`]).
@@ -56,6 +57,10 @@ pub struct MavlinkConfig {
     pub outputs: Vec<SocketAddr>,
     /// Where the sim's origin is in the world, and its heading.
     pub home: Home,
+    /// Write every frame sent and received to this telemetry log (`.tlog`, as MAVProxy and
+    /// QGroundControl write them: each frame after its 8-byte big-endian Unix time in µs).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tlog: Option<std::path::PathBuf>,
 }
 
 impl Default for MavlinkConfig {
@@ -66,6 +71,7 @@ impl Default for MavlinkConfig {
             udp_listen: SocketAddr::from(([127, 0, 0, 1], 14560)),
             outputs: vec![SocketAddr::from(([127, 0, 0, 1], 14550))],
             home: Home::default(),
+            tlog: None,
         }
     }
 }
@@ -118,6 +124,7 @@ pub struct Link {
     f_max: f64,
     plans: Mutex<mission::Plans>,
     batteries: Mutex<[vehicle::Battery; 4]>,
+    tlog: Option<Mutex<std::io::BufWriter<std::fs::File>>>,
 }
 
 /// Frames `payload` of message `msg_id` as MAVLink 2 from `header`.
@@ -179,8 +186,23 @@ impl Link {
         self.send_bytes(&bytes).await;
     }
 
+    /// Appends a frame to the telemetry log, if there is one.
+    fn log(&self, frame: &[u8]) {
+        if let Some(tlog) = &self.tlog {
+            use std::io::Write;
+            let us = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_micros() as u64);
+            let mut w = tlog.lock().unwrap_or_else(|e| e.into_inner());
+            if w.write_all(&us.to_be_bytes()).and_then(|()| w.write_all(frame)).is_err() {
+                tracing::warn!("mavlink tlog: write failed");
+            }
+        }
+    }
+
     async fn send_bytes(&self, bytes: &[u8]) {
         self.stats.sent.fetch_add(1, Ordering::Relaxed);
+        self.log(bytes);
         let peers = self.peers.lock().unwrap_or_else(|e| e.into_inner()).clone();
         for addr in self.outputs.iter().chain(peers.iter()) {
             // Best effort, as UDP: a ground station that is not there yet loses nothing of ours.
@@ -276,6 +298,13 @@ impl Mavlink {
             .await
             .map_err(|e| anyhow::anyhow!("mavlink.udp_listen: cannot bind {}: {e}", cfg.udp_listen))?;
         let local = socket.local_addr()?;
+        let tlog = match &cfg.tlog {
+            Some(path) => Some(Mutex::new(std::io::BufWriter::new(
+                std::fs::File::create(path)
+                    .map_err(|e| anyhow::anyhow!("mavlink.tlog: cannot create {}: {e}", path.display()))?,
+            ))),
+            None => None,
+        };
         let intervals =
             DEFAULT_RATES.iter().map(|&(id, hz)| (id, Duration::from_secs_f64(1.0 / hz))).collect();
         let link = Arc::new(Link {
@@ -290,6 +319,7 @@ impl Mavlink {
             f_max,
             plans: Mutex::new(mission::Plans::default()),
             batteries: Mutex::new(Default::default()),
+            tlog,
         });
         let tasks = vec![
             tokio::spawn(telemetry(link.clone(), handle.clone(), shutdown.clone())),
@@ -305,10 +335,17 @@ impl Mavlink {
         self.local
     }
 
-    /// Waits for the tasks (the shutdown token must be cancelled).
+    /// Waits for the tasks (the shutdown token must be cancelled), then flushes the telemetry log.
     pub async fn close(self) {
         for t in self.tasks {
             let _ = tokio::time::timeout(Duration::from_millis(200), t).await;
+        }
+        if let Some(tlog) = &self.link.tlog {
+            use std::io::Write;
+            let mut w = tlog.lock().unwrap_or_else(|e| e.into_inner());
+            if let Err(e) = w.flush() {
+                tracing::warn!(error = %e, "mavlink tlog: flush failed");
+            }
         }
     }
 }
@@ -365,6 +402,10 @@ async fn receive(link: Arc<Link>, handle: Handle, shutdown: CancellationToken) {
         while let Ok(raw) = reader.read_any_raw_message::<apm::MavMessage>() {
             frames += 1;
             link.stats.received.fetch_add(1, Ordering::Relaxed);
+            link.log(match &raw {
+                ::mavlink::MAVLinkMessageRaw::V1(f) => f.raw_bytes(),
+                ::mavlink::MAVLinkMessageRaw::V2(f) => f.raw_bytes(),
+            });
             commands::handle_frame(&link, &handle, &raw).await;
         }
         if frames == 0 {
