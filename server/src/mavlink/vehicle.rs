@@ -135,12 +135,12 @@ pub fn global_position(home: &Home, s: &State, m: &MavState) -> apm::MavMessage 
 /// ATTITUDE of MAV `m`: pitch = −θ_i (θ_i > 0 tilts the thrust forward, i.e. nose down), yaw = the
 /// heading; no roll.
 pub fn attitude(home: &Home, s: &State, m: &MavState) -> apm::MavMessage {
-    let yaw = home.heading.to_radians();
+    let yaw = crate::sim::attitude::wrap_angle(home.heading.to_radians());
     apm::MavMessage::ATTITUDE(apm::ATTITUDE_DATA {
         time_boot_ms: boot_ms(s),
         roll: 0.0,
         pitch: -m.attitude as f32,
-        yaw: (yaw - std::f64::consts::TAU * (yaw / std::f64::consts::TAU).round()) as f32,
+        yaw: yaw as f32,
         rollspeed: 0.0,
         pitchspeed: -m.attitude_rate as f32,
         yawspeed: 0.0,
