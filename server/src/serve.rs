@@ -54,46 +54,41 @@ impl Server {
             lockstep,
         })?;
         let shutdown = CancellationToken::new();
-        let listener = match tokio::net::TcpListener::bind(cfg.http.listen).await {
-            Ok(l) => l,
+        // The services, in order; if one cannot start, those started stop with the loop.
+        let services = async {
+            let listener = tokio::net::TcpListener::bind(cfg.http.listen)
+                .await
+                .map_err(|e| anyhow::anyhow!("http.listen: cannot listen on {}: {e}", cfg.http.listen))?;
+            let http_addr = listener.local_addr()?;
+            let mavlink = if cfg.mavlink.enabled {
+                let f_max = cfg.scenario.allocation.f_max;
+                Some(Mavlink::start(&cfg.mavlink, handle.clone(), f_max, shutdown.clone()).await?)
+            } else {
+                None
+            };
+            let link_stats = mavlink.as_ref().map(|m| m.link.stats.clone());
+            let router = crate::http::router(handle.clone(), &cfg.http, shutdown.clone(), link_stats);
+            let http = tokio::spawn(
+                axum::serve(listener, router)
+                    .with_graceful_shutdown(shutdown.clone().cancelled_owned())
+                    .into_future(),
+            );
+            let logger = tokio::spawn(log_notices(handle.clone(), shutdown.clone()));
+            let streams = match cfg.zenoh.enabled {
+                true => {
+                    Some(Streams::start(&cfg.zenoh, handle.clone(), requests_rx, shutdown.clone()).await?)
+                }
+                false => None,
+            };
+            anyhow::Ok((http_addr, mavlink, http, logger, streams))
+        };
+        let (http_addr, mavlink, http, logger, streams) = match services.await {
+            Ok(s) => s,
             Err(e) => {
+                shutdown.cancel();
                 thread.stop();
-                anyhow::bail!("http.listen: cannot listen on {}: {e}", cfg.http.listen);
+                return Err(e);
             }
-        };
-        let http_addr = listener.local_addr()?;
-        let mavlink = if cfg.mavlink.enabled {
-            let f_max = cfg.scenario.allocation.f_max;
-            match Mavlink::start(&cfg.mavlink, handle.clone(), f_max, shutdown.clone()).await {
-                Ok(m) => Some(m),
-                Err(e) => {
-                    shutdown.cancel();
-                    thread.stop();
-                    return Err(e);
-                }
-            }
-        } else {
-            None
-        };
-        let link_stats = mavlink.as_ref().map(|m| m.link.stats.clone());
-        let router = crate::http::router(handle.clone(), &cfg.http, shutdown.clone(), link_stats);
-        let http = tokio::spawn(
-            axum::serve(listener, router)
-                .with_graceful_shutdown(shutdown.clone().cancelled_owned())
-                .into_future(),
-        );
-        let logger = tokio::spawn(log_notices(handle.clone(), shutdown.clone()));
-        let streams = if cfg.zenoh.enabled {
-            match Streams::start(&cfg.zenoh, handle.clone(), requests_rx, shutdown.clone()).await {
-                Ok(s) => Some(s),
-                Err(e) => {
-                    shutdown.cancel();
-                    thread.stop();
-                    return Err(e);
-                }
-            }
-        } else {
-            None
         };
         let m = handle.snapshot().mission;
         tracing::info!(

@@ -365,3 +365,17 @@ async fn a_full_queue_is_refused_at_once_and_garbage_never_hurts_the_server() {
     assert_eq!(api.get("/api/v1/health").await.status(), 200);
     api.server.shutdown().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_service_that_cannot_start_fails_the_start_and_names_its_setting() {
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let mut cfg = Config::default();
+    cfg.http.listen = taken.local_addr().unwrap();
+    cfg.zenoh.enabled = false;
+    cfg.mavlink.enabled = false;
+    let err = Server::start(cfg.clone()).await.err().expect("the port is taken");
+    assert!(err.to_string().contains("http.listen"), "{err}");
+    // A failed start leaves nothing behind that stops the next: the same config on a free port starts.
+    cfg.http.listen = "127.0.0.1:0".parse().unwrap();
+    Server::start(cfg).await.unwrap().shutdown().await;
+}
