@@ -203,7 +203,7 @@ impl Config {
         Ok(())
     }
 
-    /// The effective configuration as TOML, with the API token redacted.
+    /// The effective configuration as TOML, with the API token and signing passphrase redacted.
     pub fn to_toml(&self) -> anyhow::Result<String> {
         let mut table = toml::Table::try_from(self.scenario)?;
         table.insert("serve".into(), toml::Value::try_from(self.serve)?);
@@ -213,7 +213,11 @@ impl Config {
         }
         table.insert("http".into(), toml::Value::try_from(http)?);
         table.insert("zenoh".into(), toml::Value::try_from(self.zenoh.clone())?);
-        table.insert("mavlink".into(), toml::Value::try_from(self.mavlink.clone())?);
+        let mut mavlink = self.mavlink.clone();
+        if mavlink.signing_passphrase.is_some() {
+            mavlink.signing_passphrase = Some("<redacted>".into());
+        }
+        table.insert("mavlink".into(), toml::Value::try_from(mavlink)?);
         Ok(toml::to_string(&table)?)
     }
 }

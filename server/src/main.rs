@@ -151,6 +151,15 @@ struct Serve {
     /// Where every MAVLink frame is sent (comma-separated; QGroundControl listens on 127.0.0.1:14550).
     #[arg(long, value_name = "ADDRS", env = "MLUAS_MAVLINK_OUTPUT", value_delimiter = ',')]
     mavlink_output: Option<Vec<SocketAddr>>,
+    /// MAVLink TCP addresses to listen on (comma-separated; ArduPilot SITL's is 127.0.0.1:5760).
+    #[arg(long, value_name = "ADDRS", env = "MLUAS_MAVLINK_TCP_LISTEN", value_delimiter = ',')]
+    mavlink_tcp_listen: Option<Vec<SocketAddr>>,
+    /// No MAVLink TCP listener.
+    #[arg(long, env = "MLUAS_NO_MAVLINK_TCP")]
+    no_mavlink_tcp: bool,
+    /// MAVLink 2 signing passphrase (the key is its SHA-256, as in QGroundControl and MAVProxy).
+    #[arg(long, value_name = "PASSPHRASE", env = "MLUAS_MAVLINK_SIGNING_PASSPHRASE", hide_env_values = true)]
+    mavlink_signing_passphrase: Option<String>,
     /// System id of MAV 1 (MAVs 1–4 get this and the next three).
     #[arg(long, value_name = "ID", env = "MLUAS_SYSTEM_ID_BASE")]
     system_id_base: Option<u8>,
@@ -266,6 +275,15 @@ fn serve_command(s: &Serve) -> anyhow::Result<()> {
     }
     if let Some(o) = &s.mavlink_output {
         m.outputs = o.clone();
+    }
+    if let Some(t) = &s.mavlink_tcp_listen {
+        m.tcp_listen = t.clone();
+    }
+    if s.no_mavlink_tcp {
+        m.tcp_listen.clear();
+    }
+    if let Some(p) = &s.mavlink_signing_passphrase {
+        m.signing_passphrase = Some(p.clone());
     }
     if let Some(b) = s.system_id_base {
         m.system_id_base = b;

@@ -128,6 +128,11 @@ impl Server {
         self.mavlink.as_ref().map(Mavlink::local_addr)
     }
 
+    /// The MAVLink TCP listening addresses.
+    pub fn mavlink_tcp_addrs(&self) -> &[std::net::SocketAddr] {
+        self.mavlink.as_ref().map_or(&[], Mavlink::tcp_addrs)
+    }
+
     /// The loop's handle.
     pub fn handle(&self) -> &Handle {
         &self.handle
@@ -213,6 +218,7 @@ pub async fn run_until_signal(cfg: Config) -> anyhow::Result<()> {
         "http": format!("http://{}", server.http_addr()),
         "zenoh": server.zenoh_listen(),
         "mavlink": server.mavlink_addr().map(|a| format!("udp://{a}")),
+        "mavlink_tcp": server.mavlink_tcp_addrs().iter().map(|a| format!("tcp://{a}")).collect::<Vec<_>>(),
     });
     println!("{ready}");
     wait_for_signal().await;

@@ -29,6 +29,7 @@ class Server:
     client: httpx.Client
     stderr: list[str] = field(default_factory=list)
     zenoh: list[str] = field(default_factory=list)
+    mavlink_tcp: list[str] = field(default_factory=list)
 
     def state(self) -> dict:
         r = self.client.get("/api/v1/state")
@@ -75,6 +76,8 @@ def start_server(*args: str, env: dict | None = None, zenoh: bool = False, mavli
         cmd.append("--no-zenoh")
     if not mavlink:
         cmd.append("--no-mavlink")
+    elif "--mavlink-tcp-listen" not in args:
+        cmd += ["--mavlink-tcp-listen", f"127.0.0.1:{free_port()}"]  # never the shared 5760
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=full_env)
     stderr: list[str] = []
     threading.Thread(target=lambda: stderr.extend(proc.stderr), daemon=True).start()
@@ -84,7 +87,8 @@ def start_server(*args: str, env: dict | None = None, zenoh: bool = False, mavli
         raise AssertionError(f"server exited with {proc.returncode}: {''.join(stderr)}")
     ready = json.loads(line)
     assert ready["event"] == "ready"
-    return Server(proc, ready["http"], httpx.Client(base_url=ready["http"], timeout=5.0), stderr, ready["zenoh"])
+    client = httpx.Client(base_url=ready["http"], timeout=5.0)
+    return Server(proc, ready["http"], client, stderr, ready["zenoh"], ready.get("mavlink_tcp", []))
 
 
 @pytest.fixture

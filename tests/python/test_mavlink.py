@@ -320,3 +320,104 @@ def test_the_tlog_holds_every_frame_and_pymavlink_reads_it(serve, tmp_path):
     assert any(m.get_type() == "COMMAND_ACK" and m.command == 65000 for m in frames)
     assert len([m for m in frames if m.get_srcSystem() != 255]) >= len(live)
     assert all(m._timestamp > 1.6e9 for m in frames[:10])
+
+
+def metric(srv, name: str) -> int:
+    text = srv.client.get("/metrics").text
+    return int(next(line.split()[1] for line in text.splitlines() if line.startswith(f"mluas_{name}_total")))
+
+
+def test_tcp_clients_each_get_every_stream_and_are_served(serve):
+    """Two TCP ground stations (ArduPilot SITL's 5760 convention) beside UDP: each sees the four
+    vehicles with no sequence gap (TCP loses nothing), garbage in the stream is skipped and counted,
+    and a command sent over TCP is ACKed over TCP."""
+    srv, udp, _ = mserve(serve, "--time-scale", "2")
+    (addr,) = srv.mavlink_tcp
+    host, port = addr.removeprefix("tcp://").rsplit(":", 1)
+    tcps = [mavutil.mavlink_connection(f"tcp:{host}:{port}", source_system=250 + k, source_component=190)
+            for k in range(2)]
+    for t in tcps:
+        by_sys = {}
+        for m in collect(t, 2.0):
+            by_sys.setdefault(m.get_srcSystem(), []).append(m.get_seq())
+        assert sorted(by_sys) == [1, 2, 3, 4]
+        for sysid, seqs in by_sys.items():
+            gaps = [b for a, b in zip(seqs, seqs[1:]) if b != (a + 1) % 256]
+            assert not gaps, (sysid, gaps[:5])
+    raw = socket.create_connection((host, int(port)))
+    raw.sendall(b"\xfd\x09garbage" * 40)  # 360 bytes in no frame
+    t = tcps[0]
+    t.mav.command_long_send(3, 1, 400, 0, 0, 0, 0, 0, 0, 0, 0)  # disarm: pause
+    acks = [m for m in collect(t, 1.0) if m.get_type() == "COMMAND_ACK" and m.command == 400]
+    assert [(a.get_srcSystem(), a.result) for a in acks] == [(3, 0)]
+    assert srv.state()["mode"] == "paused"
+    raw.close()
+    time.sleep(0.3)
+    assert metric(srv, "mavlink_tcp_discarded_bytes") >= 360
+    assert {m.get_srcSystem() for m in collect(udp, 1.5, ["HEARTBEAT"])} == {1, 2, 3, 4}
+
+
+def signed_gcs(gcs_port: int, passphrase: str | None):
+    import hashlib
+
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255, source_component=190)
+    if passphrase is not None:
+        gcs.setup_signing(hashlib.sha256(passphrase.encode()).digest(), sign_outgoing=True)
+    return gcs
+
+
+def test_signing_accepts_the_right_key_and_rejects_a_wrong_one_or_none(serve):
+    gcs_port, srv_port = free_udp_port(), free_udp_port()
+    srv = serve("--mavlink-listen", f"127.0.0.1:{srv_port}", "--mavlink-output", f"127.0.0.1:{gcs_port}",
+                "--mavlink-signing-passphrase", "swoop and pick", mavlink=True)
+    gcs = signed_gcs(gcs_port, "swoop and pick")
+    got = collect(gcs, 1.5)
+    assert {m.get_srcSystem() for m in got if m.get_type() == "HEARTBEAT"} == {1, 2, 3, 4}
+    assert gcs.mav.signing.goodsig_count >= len(got) > 0  # everything we got was signed with the key
+    # A disarm (pause) signed with the right key is ACKed and done.
+    acks = command(gcs, 2, 400, 0)
+    assert [a.result for a in acks] == [0]
+    assert srv.state()["mode"] == "paused"
+    gcs.close()
+
+    # The wrong key: the arm (resume) is dropped and counted; the sim stays paused.
+    wrong = signed_gcs(gcs_port, "another passphrase")
+    collect(wrong, 0.5)  # learns the server's address from its (unverifiable) frames
+    wrong.mav.command_long_send(2, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    time.sleep(0.5)
+    assert srv.state()["mode"] == "paused"
+    assert metric(srv, "mavlink_bad_signature") >= 1
+    assert wrong.mav.signing.goodsig_count == 0
+    wrong.close()
+
+    # Unsigned (MAVLink 2 and 1): dropped and counted.
+    for version in ("2", "1"):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            m = mavutil.mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+            if version == "1":
+                m.WIRE_PROTOCOL_VERSION = "1.0"
+            msg = m.command_long_encode(2, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+            s.sendto(msg.pack(m, force_mavlink1=version == "1"), ("127.0.0.1", srv_port))
+    time.sleep(0.5)
+    assert srv.state()["mode"] == "paused"
+    assert metric(srv, "mavlink_unsigned_rejected") >= 2
+
+
+def test_setup_signing_from_a_ground_station_turns_signing_on(serve):
+    import hashlib
+
+    srv, gcs, srv_port = mserve(serve)
+    collect(gcs, 0.3)
+    key = hashlib.sha256(b"set by the ground station").digest()
+    gcs.mav.setup_signing_send(0, 0, key, 0)  # to all our vehicles, before signing our own side
+    gcs.setup_signing(key, sign_outgoing=True)
+    time.sleep(0.3)
+    acks = command(gcs, 4, 400, 0)  # signed: accepted
+    assert [a.result for a in acks] == [0]
+    assert gcs.mav.signing.goodsig_count > 0
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        m = mavutil.mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        s.sendto(m.command_long_encode(4, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(m), ("127.0.0.1", srv_port))
+    time.sleep(0.5)
+    assert srv.state()["mode"] == "paused"  # the unsigned arm was refused
+    assert metric(srv, "mavlink_unsigned_rejected") >= 1

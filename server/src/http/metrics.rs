@@ -90,6 +90,30 @@ impl Collector for LoopCollector {
                 "Datagrams dropped: no valid MAVLink frame",
                 get(&m.malformed),
             )?;
+            counter(
+                &mut e,
+                "mavlink_tcp_discarded_bytes",
+                "TCP stream bytes in no valid MAVLink frame",
+                get(&m.tcp_discarded_bytes),
+            )?;
+            counter(
+                &mut e,
+                "mavlink_tcp_dropped",
+                "Frames dropped for a slow TCP client",
+                get(&m.tcp_dropped),
+            )?;
+            counter(
+                &mut e,
+                "mavlink_unsigned_rejected",
+                "Frames dropped with signing on: unsigned or MAVLink 1",
+                get(&m.unsigned_rejected),
+            )?;
+            counter(
+                &mut e,
+                "mavlink_bad_signature",
+                "Frames dropped with signing on: wrong signature or replayed timestamp",
+                get(&m.bad_signature),
+            )?;
         }
         Ok(())
     }

@@ -15,6 +15,8 @@
 //! | `GET_HOME_POSITION` (410) | sends HOME_POSITION |
 //! | anything else | UNSUPPORTED |
 //!
+//! `SETUP_SIGNING` (message 256) sets the interface's signing key ([`super::signing`]).
+//!
 //! A mission change is validated exactly as `POST /api/v1/mission`: an invalid value is DENIED, a
 //! change not possible now (during the swoop) TEMPORARILY_REJECTED.
 
@@ -118,6 +120,11 @@ pub async fn handle_frame(link: &Link, handle: &Handle, raw: &MAVLinkMessageRaw)
         }
     }
     match msg {
+        // The key for the whole interface (see `signing` for who may set it).
+        apm::MavMessage::SETUP_SIGNING(k) if !targets(link, k.target_system).is_empty() => {
+            link.signing.set_key(Some(k.secret_key));
+            tracing::info!(from = ?from, enabled = link.signing.enabled(), "mavlink: SETUP_SIGNING");
+        }
         apm::MavMessage::TIMESYNC(t) if t.tc1 == 0 => {
             let now = std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
@@ -129,7 +136,7 @@ pub async fn handle_frame(link: &Link, handle: &Handle, raw: &MAVLinkMessageRaw)
                 target_component: raw.component_id(),
             });
             for i in targets(link, t.target_system) {
-                link.send(i, &reply).await;
+                link.send(i, &reply);
             }
         }
         // MAVProxy still sends the legacy request.
@@ -151,7 +158,7 @@ pub async fn handle_frame(link: &Link, handle: &Handle, raw: &MAVLinkMessageRaw)
             let st = handle.snapshot().to_state();
             for i in targets(link, r.target_system) {
                 for k in 0..params::PARAMS.len() {
-                    link.send(i, &param_value(k, &st)).await;
+                    link.send(i, &param_value(k, &st));
                 }
             }
         }
@@ -160,7 +167,7 @@ pub async fn handle_frame(link: &Link, handle: &Handle, raw: &MAVLinkMessageRaw)
             if let Some(k) = k.filter(|&k| k < params::PARAMS.len()) {
                 let st = handle.snapshot().to_state();
                 for i in targets(link, r.target_system) {
-                    link.send(i, &param_value(k, &st)).await;
+                    link.send(i, &param_value(k, &st));
                 }
             }
         }
@@ -174,9 +181,9 @@ pub async fn handle_frame(link: &Link, handle: &Handle, raw: &MAVLinkMessageRaw)
             let st = handle.snapshot().to_state();
             for i in vehicles {
                 // The value now in force: the new one, or the old one if the set was refused.
-                link.send(i, &param_value(k, &st)).await;
+                link.send(i, &param_value(k, &st));
                 if let Some(rule) = &refusal {
-                    link.send(i, &super::status_text(apm::MavSeverity::MAV_SEVERITY_ERROR, rule)).await;
+                    link.send(i, &super::status_text(apm::MavSeverity::MAV_SEVERITY_ERROR, rule));
                 }
             }
         }
@@ -215,9 +222,9 @@ async fn command(link: &Link, handle: &Handle, cmd: &RawCommand, from_sys: u8, f
         payload[2] = result as u8;
         payload[8] = from_sys;
         payload[9] = from_comp;
-        link.send_raw(i, 77, &payload).await;
+        link.send_raw(i, 77, &payload);
         if let Some(msg) = &reply {
-            link.send(i, msg).await;
+            link.send(i, msg);
         }
     }
 }
@@ -340,8 +347,11 @@ mod tests {
     #[test]
     fn frames_carry_the_crc_the_dialect_expects() {
         let msg = apm::MavMessage::HEARTBEAT(apm::HEARTBEAT_DATA::default());
-        let bytes =
-            super::super::encode(::mavlink::MavHeader { system_id: 2, component_id: 1, sequence: 9 }, &msg);
+        let bytes = super::super::encode(
+            ::mavlink::MavHeader { system_id: 2, component_id: 1, sequence: 9 },
+            &msg,
+            false,
+        );
         let mut r = ::mavlink::MavlinkReader::new(&bytes[..]);
         let (h, m) = r.read_any_message::<apm::MavMessage>().unwrap();
         assert_eq!((h.system_id, h.component_id, h.sequence), (2, 1, 9));

@@ -159,18 +159,18 @@ pub async fn handle(link: &Link, handle: &Handle, i: usize, from: (u8, u8), msg:
         _ => return false,
     };
     if mission_type != apm::MavMissionType::MAV_MISSION_TYPE_MISSION {
-        link.send(i, &ack(from, R::MAV_MISSION_UNSUPPORTED, mission_type)).await;
+        link.send(i, &ack(from, R::MAV_MISSION_UNSUPPORTED, mission_type));
         return true;
     }
     let mt = apm::MavMissionType::MAV_MISSION_TYPE_MISSION;
     match msg {
         M::MISSION_COUNT(m) if m.count == 0 => {
             link.plans().stored = Some(Vec::new());
-            link.send(i, &ack(from, R::MAV_MISSION_ACCEPTED, mt)).await;
+            link.send(i, &ack(from, R::MAV_MISSION_ACCEPTED, mt));
         }
         M::MISSION_COUNT(m) => {
             link.plans().upload = Some(Upload { count: m.count, items: Vec::new(), vehicle: i, from });
-            link.send(i, &request_item(0, from)).await;
+            link.send(i, &request_item(0, from));
         }
         M::MISSION_ITEM_INT(m) => {
             let (next, done) = {
@@ -192,7 +192,7 @@ pub async fn handle(link: &Link, handle: &Handle, i: usize, from: (u8, u8), msg:
                 if n < up.count { (Some(n), None) } else { (None, plans.upload.take()) }
             };
             if let Some(seq) = next {
-                link.send(i, &request_item(seq, from)).await;
+                link.send(i, &request_item(seq, from));
             }
             if let Some(up) = done {
                 let req = request_of(&link.home, &up.items);
@@ -203,12 +203,12 @@ pub async fn handle(link: &Link, handle: &Handle, i: usize, from: (u8, u8), msg:
                     }
                     Err(RequestError::Refused(Refusal::Invalid { field, rule })) => {
                         let text = format!("mission {field}: {rule}");
-                        link.send(i, &super::status_text(apm::MavSeverity::MAV_SEVERITY_ERROR, &text)).await;
+                        link.send(i, &super::status_text(apm::MavSeverity::MAV_SEVERITY_ERROR, &text));
                         R::MAV_MISSION_INVALID
                     }
                     Err(_) => R::MAV_MISSION_DENIED,
                 };
-                link.send(i, &ack(from, result, mt)).await;
+                link.send(i, &ack(from, result, mt));
             }
         }
         M::MISSION_REQUEST_LIST(_) => {
@@ -220,18 +220,18 @@ pub async fn handle(link: &Link, handle: &Handle, i: usize, from: (u8, u8), msg:
                 mission_type: mt,
                 opaque_id: 0,
             });
-            link.send(i, &count).await;
+            link.send(i, &count);
         }
         M::MISSION_REQUEST_INT(m) => {
             let items = current_items(link, handle);
             match items.get(usize::from(m.seq)) {
-                Some(it) => link.send(i, &item_message(it, m.seq, from)).await,
-                None => link.send(i, &ack(from, R::MAV_MISSION_INVALID_SEQUENCE, mt)).await,
+                Some(it) => link.send(i, &item_message(it, m.seq, from)),
+                None => link.send(i, &ack(from, R::MAV_MISSION_INVALID_SEQUENCE, mt)),
             }
         }
         M::MISSION_CLEAR_ALL(_) => {
             link.plans().stored = Some(Vec::new());
-            link.send(i, &ack(from, R::MAV_MISSION_ACCEPTED, mt)).await;
+            link.send(i, &ack(from, R::MAV_MISSION_ACCEPTED, mt));
         }
         _ => {}
     }

@@ -4,7 +4,8 @@
 //!
 //! - One UDP socket, bound to `mavlink.udp_listen`, sends every frame to each configured output
 //!   (default `127.0.0.1:14550`, where ground stations listen) and to every peer that has sent it a
-//!   datagram; each ground station gets every stream.
+//!   datagram; a TCP listener (`mavlink.tcp_listen`, default `127.0.0.1:5760` as ArduPilot SITL's
+//!   SERIAL0, [`tcp`]) serves stream clients the same frames. Each ground station gets every stream.
 //! - **One sequence counter per vehicle** (ground stations count loss per system id): a frame is
 //!   serialised once, with its vehicle's next sequence number, and the same bytes go to every peer.
 //! - Telemetry per vehicle at the rates of [`vehicle`] (`SET_MESSAGE_INTERVAL` and
@@ -15,6 +16,8 @@
 //! - Parameters ([`params`]): PARAM_REQUEST_LIST / READ / SET on real, settable parameters.
 //! - The mission protocol ([`mission`]): upload, download and clear, mapped onto the sim's mission.
 //! - A datagram with no valid MAVLink 1 or 2 frame is dropped and counted.
+//! - Optional MAVLink 2 signing ([`signing`]): with a passphrase, everything sent is signed and
+//!   unsigned or wrongly signed frames are dropped and counted.
 //! - Optionally, every frame sent and received goes to a `.tlog`, flushed at shutdown.
 //!
 //! The four MAVs are one rigid system: a command to any of them acts on the chain (documented per
@@ -23,6 +26,8 @@
 pub mod commands;
 pub mod mission;
 pub mod params;
+pub mod signing;
+pub mod tcp;
 pub mod vehicle;
 
 use std::collections::HashMap;
@@ -55,6 +60,12 @@ pub struct MavlinkConfig {
     pub udp_listen: SocketAddr,
     /// Where every frame is sent (QGroundControl and MAVProxy listen on 14550).
     pub outputs: Vec<SocketAddr>,
+    /// Local TCP addresses for stream clients (`[]`: none).
+    pub tcp_listen: Vec<SocketAddr>,
+    /// MAVLink 2 signing passphrase (its SHA-256 is the key); none: signing off until a ground
+    /// station sends SETUP_SIGNING.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub signing_passphrase: Option<String>,
     /// Where the sim's origin is in the world, and its heading.
     pub home: Home,
     /// Write every frame sent and received to this telemetry log (`.tlog`, as MAVProxy and
@@ -70,13 +81,15 @@ impl Default for MavlinkConfig {
             system_id_base: 1,
             udp_listen: SocketAddr::from(([127, 0, 0, 1], 14560)),
             outputs: vec![SocketAddr::from(([127, 0, 0, 1], 14550))],
+            tcp_listen: vec![SocketAddr::from(([127, 0, 0, 1], 5760))],
+            signing_passphrase: None,
             home: Home::default(),
             tlog: None,
         }
     }
 }
 
-/// Most peers (ground stations that sent us something) served at once.
+/// Most peers (ground stations that sent us something) served at once, per transport.
 const MAX_PEERS: usize = 16;
 /// The scheduler's tick.
 const TICK: Duration = Duration::from_millis(10);
@@ -107,6 +120,14 @@ pub struct LinkStats {
     pub received: AtomicU64,
     /// Datagrams dropped: no valid MAVLink frame in them.
     pub malformed: AtomicU64,
+    /// Bytes of TCP streams that were in no valid frame (skipped while resynchronising).
+    pub tcp_discarded_bytes: AtomicU64,
+    /// Frames dropped for a TCP client whose send queue was full (a slow reader).
+    pub tcp_dropped: AtomicU64,
+    /// Frames dropped with signing on: MAVLink 1 or unsigned MAVLink 2.
+    pub unsigned_rejected: AtomicU64,
+    /// Frames dropped with signing on: a wrong signature or a replayed timestamp.
+    pub bad_signature: AtomicU64,
 }
 
 /// The socket, the peers and the per-vehicle sequence counters.
@@ -114,7 +135,13 @@ pub struct Link {
     socket: UdpSocket,
     outputs: Vec<SocketAddr>,
     peers: Mutex<Vec<SocketAddr>>,
+    /// TCP clients' send queues.
+    tcp_clients: Mutex<Vec<tokio::sync::mpsc::Sender<Arc<[u8]>>>>,
+    /// The per-vehicle sequence counters. Held while a frame is numbered, signed and sent, so
+    /// frames leave in sequence and signature-timestamp order.
     seq: Mutex<[u8; 4]>,
+    /// MAVLink 2 signing.
+    pub signing: signing::Signing,
     base: u8,
     /// Message intervals (same for the four vehicles: one rigid system), by message id.
     intervals: Mutex<HashMap<u32, Duration>>,
@@ -127,16 +154,17 @@ pub struct Link {
     tlog: Option<Mutex<std::io::BufWriter<std::fs::File>>>,
 }
 
-/// Frames `payload` of message `msg_id` as MAVLink 2 from `header`.
-pub fn frame(header: MavHeader, msg_id: u32, payload: &[u8]) -> Vec<u8> {
+/// Frames `payload` of message `msg_id` as MAVLink 2 from `header`. With `signed`, the signed
+/// flag is set and the 13 signature bytes are left zero for [`signing::Signing::sign`].
+pub fn frame(header: MavHeader, msg_id: u32, payload: &[u8], signed: bool) -> Vec<u8> {
     // MAVLink 2 truncates trailing zero bytes of the payload (at least one byte stays).
     let len = payload.iter().rposition(|&b| b != 0).map_or(1, |i| i + 1);
-    let mut out = Vec::with_capacity(12 + len);
+    let mut out = Vec::with_capacity(25 + len);
     let id = msg_id.to_le_bytes();
     out.extend_from_slice(&[
         0xFD,
         len as u8,
-        0,
+        u8::from(signed) * ::mavlink::consts::v2::IFLAG_SIGNED,
         0,
         header.sequence,
         header.system_id as u8,
@@ -146,14 +174,17 @@ pub fn frame(header: MavHeader, msg_id: u32, payload: &[u8]) -> Vec<u8> {
     out.extend_from_slice(&payload[..len]);
     let crc = ::mavlink::calculate_crc(&out[1..], apm::MavMessage::extra_crc(msg_id));
     out.extend_from_slice(&crc.to_le_bytes());
+    if signed {
+        out.resize(out.len() + ::mavlink::consts::v2::SIGNATURE_SIZE, 0);
+    }
     out
 }
 
-/// Serialises a message as MAVLink 2 from `header`.
-pub fn encode(header: MavHeader, msg: &apm::MavMessage) -> Vec<u8> {
+/// Serialises a message as MAVLink 2 from `header` (see [`frame`] for `signed`).
+pub fn encode(header: MavHeader, msg: &apm::MavMessage, signed: bool) -> Vec<u8> {
     let mut payload = [0u8; 255];
     let n = msg.ser(MavlinkVersion::V2, &mut payload);
-    frame(header, msg.message_id(), &payload[..n])
+    frame(header, msg.message_id(), &payload[..n], signed)
 }
 
 impl Link {
@@ -167,23 +198,69 @@ impl Link {
         self.base + i as u8
     }
 
-    fn header(&self, i: usize) -> MavHeader {
-        let mut seq = self.seq.lock().unwrap_or_else(|e| e.into_inner());
-        let s = seq[i];
-        seq[i] = s.wrapping_add(1);
-        MavHeader { system_id: u32::from(self.sysid(i)), component_id: 1, sequence: s }
-    }
-
     /// Sends `msg` from vehicle `i` to every output and peer.
-    pub async fn send(&self, i: usize, msg: &apm::MavMessage) {
-        let bytes = encode(self.header(i), msg);
-        self.send_bytes(&bytes).await;
+    pub fn send(&self, i: usize, msg: &apm::MavMessage) {
+        let mut payload = [0u8; 255];
+        let n = msg.ser(MavlinkVersion::V2, &mut payload);
+        self.send_raw(i, msg.message_id(), &payload[..n]);
     }
 
-    /// Sends a raw payload of message `msg_id` from vehicle `i`.
-    pub async fn send_raw(&self, i: usize, msg_id: u32, payload: &[u8]) {
-        let bytes = frame(self.header(i), msg_id, payload);
-        self.send_bytes(&bytes).await;
+    /// Sends a raw payload of message `msg_id` from vehicle `i`: numbered with the vehicle's next
+    /// sequence number, signed when signing is on, and sent to every output and peer without
+    /// waiting (a full socket buffer or client queue drops the frame, as UDP would).
+    pub fn send_raw(&self, i: usize, msg_id: u32, payload: &[u8]) {
+        let mut seq = self.seq.lock().unwrap_or_else(|e| e.into_inner());
+        let header = MavHeader { system_id: u32::from(self.sysid(i)), component_id: 1, sequence: seq[i] };
+        seq[i] = seq[i].wrapping_add(1);
+        let signed = self.signing.enabled();
+        let mut bytes = frame(header, msg_id, payload, signed);
+        if signed {
+            self.signing.sign(&mut bytes);
+        }
+        self.stats.sent.fetch_add(1, Ordering::Relaxed);
+        self.log(&bytes);
+        let peers = self.peers.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        for addr in self.outputs.iter().chain(peers.iter()) {
+            // Best effort, as UDP: a ground station that is not there yet loses nothing of ours.
+            let _ = self.socket.try_send_to(&bytes, *addr);
+        }
+        let mut clients = self.tcp_clients.lock().unwrap_or_else(|e| e.into_inner());
+        clients.retain(|c| !c.is_closed());
+        if !clients.is_empty() {
+            let shared: Arc<[u8]> = bytes.into();
+            for c in clients.iter() {
+                if c.try_send(shared.clone()).is_err() {
+                    self.stats.tcp_dropped.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        }
+    }
+
+    /// Registers a TCP client's send queue, if there is room for one more.
+    pub fn add_tcp_client(&self, tx: tokio::sync::mpsc::Sender<Arc<[u8]>>) -> bool {
+        let mut clients = self.tcp_clients.lock().unwrap_or_else(|e| e.into_inner());
+        clients.retain(|c| !c.is_closed());
+        let room = clients.len() < MAX_PEERS;
+        if room {
+            clients.push(tx);
+        }
+        room
+    }
+
+    /// Admits a received frame: logs it, and checks it against the signing policy. `false`:
+    /// dropped and counted, not to be handled.
+    pub fn admit(&self, raw: &::mavlink::MAVLinkMessageRaw) -> bool {
+        self.log(match raw {
+            ::mavlink::MAVLinkMessageRaw::V1(f) => f.raw_bytes(),
+            ::mavlink::MAVLinkMessageRaw::V2(f) => f.raw_bytes(),
+        });
+        let counter = match self.signing.check(raw) {
+            signing::Verdict::Accept => &self.stats.received,
+            signing::Verdict::Unsigned => &self.stats.unsigned_rejected,
+            signing::Verdict::BadSignature => &self.stats.bad_signature,
+        };
+        counter.fetch_add(1, Ordering::Relaxed);
+        std::ptr::eq(counter, &self.stats.received)
     }
 
     /// Appends a frame to the telemetry log, if there is one.
@@ -197,16 +274,6 @@ impl Link {
             if w.write_all(&us.to_be_bytes()).and_then(|()| w.write_all(frame)).is_err() {
                 tracing::warn!("mavlink tlog: write failed");
             }
-        }
-    }
-
-    async fn send_bytes(&self, bytes: &[u8]) {
-        self.stats.sent.fetch_add(1, Ordering::Relaxed);
-        self.log(bytes);
-        let peers = self.peers.lock().unwrap_or_else(|e| e.into_inner()).clone();
-        for addr in self.outputs.iter().chain(peers.iter()) {
-            // Best effort, as UDP: a ground station that is not there yet loses nothing of ours.
-            let _ = self.socket.send_to(bytes, addr).await;
         }
     }
 
@@ -278,6 +345,7 @@ pub struct Mavlink {
     /// The link (for its counters).
     pub link: Arc<Link>,
     local: SocketAddr,
+    tcp_local: Vec<SocketAddr>,
     tasks: Vec<JoinHandle<()>>,
 }
 
@@ -305,13 +373,25 @@ impl Mavlink {
             ))),
             None => None,
         };
+        let mut tcp_listeners = Vec::new();
+        for addr in &cfg.tcp_listen {
+            let l = tokio::net::TcpListener::bind(addr)
+                .await
+                .map_err(|e| anyhow::anyhow!("mavlink.tcp_listen: cannot bind {addr}: {e}"))?;
+            tcp_listeners.push(l);
+        }
+        let tcp_local = tcp_listeners.iter().map(|l| l.local_addr()).collect::<Result<Vec<_>, _>>()?;
         let intervals =
             DEFAULT_RATES.iter().map(|&(id, hz)| (id, Duration::from_secs_f64(1.0 / hz))).collect();
         let link = Arc::new(Link {
             socket,
             outputs: cfg.outputs.clone(),
             peers: Mutex::new(Vec::new()),
+            tcp_clients: Mutex::new(Vec::new()),
             seq: Mutex::new([0; 4]),
+            signing: signing::Signing::new(
+                cfg.signing_passphrase.as_deref().map(signing::key_from_passphrase),
+            ),
             base: cfg.system_id_base,
             intervals: Mutex::new(intervals),
             stats: Arc::new(LinkStats::default()),
@@ -321,18 +401,27 @@ impl Mavlink {
             batteries: Mutex::new(Default::default()),
             tlog,
         });
-        let tasks = vec![
+        let mut tasks = vec![
             tokio::spawn(telemetry(link.clone(), handle.clone(), shutdown.clone())),
             tokio::spawn(receive(link.clone(), handle.clone(), shutdown.clone())),
-            tokio::spawn(status_texts(link.clone(), handle, shutdown)),
+            tokio::spawn(status_texts(link.clone(), handle.clone(), shutdown.clone())),
         ];
-        tracing::info!(udp = %local, outputs = ?cfg.outputs, system_ids = ?(cfg.system_id_base..cfg.system_id_base + 4), "mavlink up");
-        Ok(Self { link, local, tasks })
+        for l in tcp_listeners {
+            tasks.push(tokio::spawn(tcp::listen(l, link.clone(), handle.clone(), shutdown.clone())));
+        }
+        tracing::info!(udp = %local, tcp = ?tcp_local, outputs = ?cfg.outputs,
+            system_ids = ?(cfg.system_id_base..cfg.system_id_base + 4), signing = link.signing.enabled(), "mavlink up");
+        Ok(Self { link, local, tcp_local, tasks })
     }
 
     /// The local UDP address.
     pub fn local_addr(&self) -> SocketAddr {
         self.local
+    }
+
+    /// The local TCP listening addresses.
+    pub fn tcp_addrs(&self) -> &[SocketAddr] {
+        &self.tcp_local
     }
 
     /// Waits for the tasks (the shutdown token must be cancelled), then flushes the telemetry log.
@@ -380,7 +469,7 @@ async fn telemetry(link: Arc<Link>, handle: Handle, shutdown: CancellationToken)
         for id in due {
             for i in 0..4 {
                 for msg in link.telemetry(id, &s, i) {
-                    link.send(i, &msg).await;
+                    link.send(i, &msg);
                 }
             }
         }
@@ -398,19 +487,17 @@ async fn receive(link: Arc<Link>, handle: Handle, shutdown: CancellationToken) {
             () = shutdown.cancelled() => return,
         };
         let mut reader = ::mavlink::MavlinkReader::new(&buf[..n]);
-        let mut frames = 0;
+        let (mut frames, mut admitted) = (0, 0);
         while let Ok(raw) = reader.read_any_raw_message::<apm::MavMessage>() {
             frames += 1;
-            link.stats.received.fetch_add(1, Ordering::Relaxed);
-            link.log(match &raw {
-                ::mavlink::MAVLinkMessageRaw::V1(f) => f.raw_bytes(),
-                ::mavlink::MAVLinkMessageRaw::V2(f) => f.raw_bytes(),
-            });
-            commands::handle_frame(&link, &handle, &raw).await;
+            if link.admit(&raw) {
+                admitted += 1;
+                commands::handle_frame(&link, &handle, &raw).await;
+            }
         }
         if frames == 0 {
             link.stats.malformed.fetch_add(1, Ordering::Relaxed);
-        } else {
+        } else if admitted > 0 {
             link.add_peer(from);
         }
     }
@@ -466,10 +553,9 @@ async fn status_texts(link: Arc<Link>, handle: Handle, shutdown: CancellationTok
             _ => None,
         };
         for i in 0..4 {
-            link.send(i, &msg).await;
+            link.send(i, &msg);
             if let Some(seq) = reached {
-                link.send(i, &apm::MavMessage::MISSION_ITEM_REACHED(apm::MISSION_ITEM_REACHED_DATA { seq }))
-                    .await;
+                link.send(i, &apm::MavMessage::MISSION_ITEM_REACHED(apm::MISSION_ITEM_REACHED_DATA { seq }));
             }
         }
     }

@@ -1,0 +1,128 @@
+//! MAVLink over TCP, as ArduPilot SITL serves its SERIAL0 on 5760: each connected client gets every
+//! frame the UDP endpoint sends, and what it sends is handled as a UDP datagram's frames are.
+//!
+//! The byte stream is framed by the crate's incremental [`MavlinkReader`] (it keeps a partial frame
+//! between reads and resynchronises on the next start marker after garbage). The bytes that were in
+//! no valid frame are counted in `mluas_mavlink_tcp_discarded_bytes_total`: as a lower bound while
+//! the stream is open (the last 280 bytes may still be a frame in progress), exactly at its close.
+//! Each client has a bounded send queue; a client too slow to drain it loses frames (counted), never
+//! the others' or the loop's time.
+
+use std::io::Read;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+
+use ::mavlink::MavlinkReader;
+use ::mavlink::consts::MAX_FRAME_SIZE;
+use ::mavlink::dialects::ardupilotmega as apm;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::{TcpListener, TcpStream};
+use tokio_util::sync::CancellationToken;
+
+use super::{Link, commands};
+use crate::realtime::Handle;
+
+/// Frames queued for one client before it starts losing them (about 2 s of default telemetry).
+const QUEUE: usize = 512;
+
+/// Accepts clients until shutdown.
+pub async fn listen(listener: TcpListener, link: Arc<Link>, handle: Handle, shutdown: CancellationToken) {
+    loop {
+        let (stream, peer) = tokio::select! {
+            r = listener.accept() => match r {
+                Ok(x) => x,
+                Err(e) => {
+                    tracing::warn!(error = %e, "mavlink tcp: accept failed");
+                    tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+                    continue;
+                }
+            },
+            () = shutdown.cancelled() => return,
+        };
+        let (tx, rx) = tokio::sync::mpsc::channel(QUEUE);
+        if !link.add_tcp_client(tx) {
+            tracing::warn!(%peer, "mavlink tcp: too many clients, connection closed");
+            continue;
+        }
+        tracing::info!(%peer, "mavlink tcp: client connected");
+        let _ = stream.set_nodelay(true);
+        tokio::spawn(client(stream, peer, rx, link.clone(), handle.clone(), shutdown.clone()));
+    }
+}
+
+/// The bytes received so far, served to the [`MavlinkReader`] until they run out
+/// (`WouldBlock`: the reader keeps its partial frame and is fed again after the next read).
+#[derive(Default)]
+struct Received {
+    bytes: Vec<u8>,
+    at: usize,
+}
+
+impl Read for Received {
+    fn read(&mut self, out: &mut [u8]) -> std::io::Result<usize> {
+        let rest = &self.bytes[self.at..];
+        if rest.is_empty() {
+            return Err(std::io::ErrorKind::WouldBlock.into());
+        }
+        let n = rest.len().min(out.len());
+        out[..n].copy_from_slice(&rest[..n]);
+        self.at += n;
+        Ok(n)
+    }
+}
+
+async fn client(
+    stream: TcpStream,
+    peer: SocketAddr,
+    mut outbox: tokio::sync::mpsc::Receiver<Arc<[u8]>>,
+    link: Arc<Link>,
+    handle: Handle,
+    shutdown: CancellationToken,
+) {
+    let (mut rd, mut wr) = stream.into_split();
+    let send = async {
+        while let Some(frame) = outbox.recv().await {
+            if wr.write_all(&frame).await.is_err() {
+                return;
+            }
+        }
+    };
+    let (mut total, mut framed, mut discarded) = (0u64, 0u64, 0u64);
+    let receive = async {
+        let mut reader = MavlinkReader::new(Received::default());
+        let mut buf = vec![0u8; 4096];
+        loop {
+            let n = match rd.read(&mut buf).await {
+                Ok(0) | Err(_) => return,
+                Ok(n) => n,
+            };
+            total += n as u64;
+            let src = reader.get_mut();
+            src.bytes.clear();
+            src.at = 0;
+            src.bytes.extend_from_slice(&buf[..n]);
+            while let Ok(raw) = reader.read_any_raw_message::<apm::MavMessage>() {
+                framed += match &raw {
+                    ::mavlink::MAVLinkMessageRaw::V1(f) => f.raw_bytes().len(),
+                    ::mavlink::MAVLinkMessageRaw::V2(f) => f.raw_bytes().len(),
+                } as u64;
+                if link.admit(&raw) {
+                    commands::handle_frame(&link, &handle, &raw).await;
+                }
+            }
+            let surely = (total - framed).saturating_sub(MAX_FRAME_SIZE as u64);
+            if surely > discarded {
+                link.stats.tcp_discarded_bytes.fetch_add(surely - discarded, Ordering::Relaxed);
+                discarded = surely;
+            }
+        }
+    };
+    tokio::select! {
+        () = send => {}
+        () = receive => {}
+        () = shutdown.cancelled() => {}
+    }
+    link.stats.tcp_discarded_bytes.fetch_add((total - framed).saturating_sub(discarded), Ordering::Relaxed);
+    tracing::info!(%peer, "mavlink tcp: client gone");
+}
