@@ -1,0 +1,62 @@
+"""Each example of clients/examples, run as a user runs it, against the real server."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+from conftest import free_port
+from test_mavlink import free_udp_port
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "clients" / "examples"
+
+
+def example(name: str, *args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(EXAMPLES / name), *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_the_mission_script_reports_phases_picks_and_the_end(serve):
+    srv = serve("--time-scale", "25")
+    out = example("mission.py", "--url", srv.url, "--object", "12.0,0.5")
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert lines[0].startswith("mission: object at x=12.0 z=0.5")
+    assert sum("pick hook" in line for line in lines) == 3
+    assert any("phase swoop" in line for line in lines) and lines[-1] == "run completed"
+    assert srv.state()["exit_status"]["status"] == "completed"
+
+
+def test_the_pymavlink_script_lists_the_four_vehicles_and_their_positions(serve):
+    gcs = free_udp_port()
+    srv = serve("--mavlink-listen", f"127.0.0.1:{free_udp_port()}", "--mavlink-output", f"127.0.0.1:{gcs}",
+                mavlink=True)
+    out = example("pymavlink_positions.py", "--connect", f"udpin:127.0.0.1:{gcs}", "--count", "12", timeout=30)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert lines[0] == "vehicles: 1 2 3 4"
+    positions = [line for line in lines[1:] if line.startswith("MAV ")]
+    assert len(positions) == 12 and {line.split(":")[0] for line in positions} == {"MAV 1", "MAV 2", "MAV 3", "MAV 4"}
+    assert srv.state()["mode"] == "running"
+
+
+def test_the_zenoh_subscriber_prints_the_four_mav_streams(serve):
+    port = free_port()
+    serve("--zenoh-listen", f"tcp/127.0.0.1:{port}", zenoh=True)
+    out = example("zenoh_subscriber.py", "--connect", f"tcp/127.0.0.1:{port}", "--count", "40", timeout=30)
+    assert out.returncode == 0, out.stderr
+    keys = {line.split()[0] for line in out.stdout.splitlines()}
+    assert keys == {f"mluas/v1/default/mav/{i}/telemetry" for i in range(1, 5)}
+
+
+def test_the_external_pd_controller_flies_the_chain_in_lockstep(serve):
+    port = free_port()
+    srv = serve("--zenoh-listen", f"tcp/127.0.0.1:{port}", "--controller", "external", "--time-scale", "10",
+                zenoh=True)
+    out = example("external_pd_controller.py", "--connect", f"tcp/127.0.0.1:{port}", "--seconds", "3")
+    assert out.returncode == 0, out.stderr
+    answered = int(out.stdout.splitlines()[-1].split()[1])
+    st = srv.state()
+    assert answered > 500 and st["sim_time"] > 5 and st["mode"] in ("running", "failsafe")
+    assert st["exit_status"] is None  # flown, not diverged
