@@ -60,3 +60,19 @@ def test_the_external_pd_controller_flies_the_chain_in_lockstep(serve):
     st = srv.state()
     assert answered > 500 and st["sim_time"] > 5 and st["mode"] in ("running", "failsafe")
     assert st["exit_status"] is None  # flown, not diverged
+
+
+def test_the_rust_client_example_flies_a_mission(serve):
+    from conftest import BINARY
+
+    srv = serve("--time-scale", "25", "--paused")
+    rust_example = BINARY.parent / "examples" / "mission"
+    proc = subprocess.Popen([str(rust_example), "--url", srv.url, "--object", "12.5,0.5", "--timeout", "60"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    srv.wait_for(lambda s: s["mission"]["object"] == {"x": 12.5, "z": 0.5}, timeout=10)
+    srv.client.post("/api/v1/sim/resume").raise_for_status()
+    out, err = proc.communicate(timeout=90)
+    assert proc.returncode == 0, err
+    first, last = out.splitlines()
+    assert first.startswith("mission: run ") and "swoop 30.0–70.0 s" in first
+    assert last.endswith('Some("completed"), 3 picks'), last
