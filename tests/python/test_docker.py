@@ -1,0 +1,92 @@
+"""docker/: what can be checked without a Docker engine (none runs here). The compose file and the
+Dockerfile are parsed, cross-checked against each other, and the server command and configuration
+file they give the container are run through the real binary (`--print-config`), so a flag or a
+field the server does not accept fails here."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+import tomllib
+from pathlib import Path
+
+import yaml
+
+from conftest import BINARY, ROOT
+
+DOCKER = ROOT / "docker"
+
+
+def compose() -> dict:
+    return yaml.safe_load((DOCKER / "compose.yaml").read_text())
+
+
+def dockerfile() -> list[tuple[str, str]]:
+    """(instruction, arguments) with continuation lines joined."""
+    text = re.sub(r"\\\n\s*", " ", (DOCKER / "Dockerfile").read_text())
+    out = []
+    for line in text.splitlines():
+        line = line.strip()
+        if line and not line.startswith("#"):
+            word, _, rest = line.partition(" ")
+            out.append((word.upper(), rest.strip()))
+    return out
+
+
+def container_config(command: list[str]) -> dict:
+    """The effective configuration the container's command gives, from the real binary."""
+    args = [str(DOCKER / "mluas.toml") if a == "/etc/mluas/mluas.toml" else a for a in command]
+    out = subprocess.run([str(BINARY), *args, "--print-config"], capture_output=True, text=True, timeout=30)
+    assert out.returncode == 0, out.stderr
+    return tomllib.loads(out.stdout)
+
+
+def test_compose_runs_the_server_against_the_router_with_its_ports_published():
+    c = compose()
+    server, router = c["services"]["server"], c["services"]["zenohd"]
+    assert (ROOT / server["build"]["dockerfile"]).resolve() == (DOCKER / "Dockerfile").resolve()
+    assert (DOCKER / server["build"]["context"]).resolve() == ROOT.resolve()
+    assert "zenohd" in server["depends_on"]
+    cfg = container_config(server["command"])
+    assert cfg["zenoh"]["connect"] == ["tcp/zenohd:7447"]
+    assert any(e.endswith(":7447") for e in router["command"]) and "--no-multicast-scouting" in router["command"]
+    published = {p.split(":", 1)[1] for p in server["ports"]}
+    http_port = cfg["http"]["listen"].rsplit(":", 1)[1]
+    assert cfg["http"]["listen"].startswith("0.0.0.0:")
+    assert {f"{http_port}/tcp", cfg["mavlink"]["udp_listen"].rsplit(":", 1)[1] + "/udp"} <= published
+    assert {a.rsplit(":", 1)[1] + "/tcp" for a in cfg["mavlink"]["tcp_listen"]} <= published
+    assert server["healthcheck"]["test"][-1] == f"http://127.0.0.1:{http_port}/api/v1/health"
+    # The router is the Zenoh the server is built with.
+    zenoh = re.search(r'^zenoh = \{ version = "=([0-9.]+)"', (ROOT / "Cargo.toml").read_text(), re.M).group(1)
+    assert router["image"] == f"eclipse/zenoh:{zenoh}"
+    if shutil.which("docker") and subprocess.run(["docker", "compose", "version"], capture_output=True).returncode == 0:
+        check = subprocess.run(["docker", "compose", "-f", str(DOCKER / "compose.yaml"), "config", "-q"],
+                               capture_output=True, text=True)
+        assert check.returncode == 0, check.stderr
+
+
+def test_the_dockerfile_builds_in_stages_and_runs_unprivileged():
+    ins = dockerfile()
+    froms = [a for i, a in ins if i == "FROM"]
+    assert len(froms) == 2 and froms[0].endswith(" AS build") and "slim" in froms[1]
+    rust = re.match(r"rust:(\d+)\.(\d+)", froms[0]).groups()
+    want = re.search(r'^rust-version = "(\d+)\.(\d+)"', (ROOT / "Cargo.toml").read_text(), re.M).groups()
+    assert tuple(map(int, rust)) >= tuple(map(int, want))
+    run_stage = ins[[k for k, (i, _) in enumerate(ins) if i == "FROM"][1]:]
+    users = [a for i, a in run_stage if i == "USER"]
+    assert users and users[-1] not in ("root", "0")
+    copies = [a for i, a in run_stage if i == "COPY"]
+    assert any(a.startswith("--from=build ") and a.endswith("/usr/local/bin/mluas-server") for a in copies)
+    for i, a in ins:
+        if i == "COPY" and not a.startswith("--from"):
+            for src in a.split()[:-1]:
+                assert (ROOT / src).exists(), src
+    exposed = {p for i, a in run_stage if i == "EXPOSE" for p in a.split()}
+    published = {p.split(":", 1)[1] for p in compose()["services"]["server"]["ports"]}
+    assert published <= exposed
+    health = next(a for i, a in run_stage if i == "HEALTHCHECK")
+    assert "http://127.0.0.1:8080/api/v1/health" in health
+    cmd = next(a for i, a in run_stage if i == "CMD")
+    assert container_config(json.loads(cmd))["mavlink"]["outputs"] == []
