@@ -46,7 +46,7 @@ def run(gcs_count: int, seconds: float) -> None:
     cfg = ROOT / "target" / "mavlink-bench.toml"
     cfg.write_text("[mavlink]\noutputs = []\n")  # only the ground stations below get frames
     p = subprocess.Popen([str(BIN), "serve", "--config", str(cfg), "--http-listen", "127.0.0.1:0", "--no-zenoh",
-                          "--mavlink-listen", f"127.0.0.1:{srv_port}"],
+                          "--mavlink-listen", f"127.0.0.1:{srv_port}", "--no-mavlink-tcp"],
                          stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     http = json.loads(p.stdout.readline())["http"]
     clients = [mavutil.mavlink_connection(f"udpout:127.0.0.1:{srv_port}", source_system=200 + k) for k in range(gcs_count)]

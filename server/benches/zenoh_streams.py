@@ -37,7 +37,7 @@ def free_port() -> int:
 
 def serve(*args: str) -> tuple[subprocess.Popen, str, str]:
     zp = free_port()
-    p = subprocess.Popen([str(BIN), "serve", "--http-listen", "127.0.0.1:0", "--zenoh-listen", f"tcp/127.0.0.1:{zp}", *args],
+    p = subprocess.Popen([str(BIN), "serve", "--http-listen", "127.0.0.1:0", "--zenoh-listen", f"tcp/127.0.0.1:{zp}", "--no-mavlink", *args],
                          stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     ready = json.loads(p.stdout.readline())
     return p, ready["http"], f"tcp/127.0.0.1:{zp}"

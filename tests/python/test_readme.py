@@ -1,0 +1,233 @@
+"""The README, followed as a newcomer follows it: on a clean clone of the repository, every command
+of its `sh` blocks and every `python` block is run, in the README's order, and checked.
+
+The clone builds in this checkout's cargo target directory (a `target` symlink), so only the
+workspace's own crates are compiled again. `tests/run` is the command `.ci/run` calls, so CI runs
+it; the Docker commands need an engine (none here) and are checked by test_docker.py instead;
+benchmarks run with their durations cut to seconds. Every README command must be claimed by exactly
+one step below, so a command added to the README without a test fails here.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from conftest import BINARY, ROOT
+
+TARGET = BINARY.parent.parent
+VENV_BIN = Path(sys.executable).parent
+
+
+def fenced_blocks(text: str) -> list[tuple[str, str]]:
+    """(language, body) of every fenced block, in order."""
+    return [(m.group(1), m.group(2)) for m in re.finditer(r"^```(\w*)\n(.*?)^```", text, re.S | re.M)]
+
+
+def readme_steps() -> list[tuple[str, str]]:
+    """("sh", one command) and ("python", a whole block), in README order."""
+    steps = []
+    for lang, body in fenced_blocks((ROOT / "README.md").read_text()):
+        if lang == "sh":
+            for line in body.replace("\\\n", " ").splitlines():
+                line = re.sub(r"\s+# .*$", "", line).strip()
+                if line and not line.startswith("#"):
+                    steps.append(("sh", line))
+        elif lang == "python":
+            steps.append(("python", body))
+    return steps
+
+
+class Runner:
+    """Runs README commands in the clone, as a user with the venv's tools on PATH would."""
+
+    def __init__(self, clone: Path):
+        self.clone = clone
+        self.env = {k: v for k, v in os.environ.items() if not k.startswith("MLUAS_")}
+        self.env["PATH"] = f"{VENV_BIN}{os.pathsep}{self.env['PATH']}"
+        self.env["CARGO_TARGET_DIR"] = str(TARGET)
+        self.background: list[subprocess.Popen] = []
+
+    def run(self, command: str, timeout: float = 120, ok=(0,)) -> subprocess.CompletedProcess:
+        out = subprocess.run(["bash", "-c", command], cwd=self.clone, env=self.env, capture_output=True, text=True,
+                             timeout=timeout)
+        assert out.returncode in ok, f"{command}\n{out.stdout[-2000:]}\n{out.stderr[-3000:]}"
+        return out
+
+    def python(self, code: str, timeout: float = 120) -> str:
+        out = subprocess.run([sys.executable, "-c", code], cwd=self.clone, env=self.env, capture_output=True,
+                             text=True, timeout=timeout)
+        assert out.returncode == 0, f"{code}\n{out.stderr[-3000:]}"
+        return out.stdout
+
+    def start(self, command: str) -> subprocess.Popen:
+        p = subprocess.Popen(["bash", "-c", f"exec {command}"], cwd=self.clone, env=self.env, text=True,
+                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        self.background.append(p)
+        # Drained, so a chatty process never blocks on a full pipe; kept for failure messages.
+        p.stderr_lines = []
+        threading.Thread(target=lambda: p.stderr_lines.extend(p.stderr), daemon=True).start()
+        return p
+
+    def stop(self, p: subprocess.Popen, sig=signal.SIGINT) -> float:
+        t0 = time.monotonic()
+        p.send_signal(sig)
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+        return time.monotonic() - t0
+
+
+@pytest.fixture(scope="module")
+def runner(tmp_path_factory) -> Runner:
+    clone = tmp_path_factory.mktemp("readme") / "mluas"
+    subprocess.run(["git", "clone", "--quiet", str(ROOT), str(clone)], check=True)
+    (clone / "target").symlink_to(TARGET, target_is_directory=True)
+    r = Runner(clone)
+    yield r
+    for p in r.background:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+
+
+def wait_ready(p: subprocess.Popen, timeout: float) -> dict:
+    """The ready line of a starting server (cargo may build first)."""
+    until = time.monotonic() + timeout
+    while time.monotonic() < until:
+        line = p.stdout.readline()
+        if not line:
+            p.wait(timeout=10)
+            raise AssertionError(f"server exited: {''.join(p.stderr_lines)[-3000:]}")
+        if line.startswith("{"):
+            return json.loads(line)
+    raise AssertionError("no ready line")
+
+
+def mavproxy_detects_four(r: Runner, command: str) -> None:
+    p = r.start(command)
+    seen = set()
+    until = time.monotonic() + 20
+    while len(seen) < 4 and time.monotonic() < until:
+        line = p.stdout.readline()
+        if not line:
+            break
+        if line.startswith("Detected vehicle"):
+            seen.add(line.split()[2])
+    r.stop(p, signal.SIGKILL)
+    assert seen == {"1:1", "2:1", "3:1", "4:1"}, command
+
+
+def test_the_readme_on_a_clean_clone(runner: Runner):
+    r = runner
+    steps = readme_steps()
+    readme = (ROOT / "README.md").read_text()
+    done: list[int] = []
+
+    def take(kind: str, pattern: str) -> list[str]:
+        """Claims every not-yet-claimed step of `kind` matching `pattern`, in order."""
+        hits = [k for k, (kd, text) in enumerate(steps)
+                if kd == kind and k not in done and re.search(pattern, text, re.S)]
+        assert hits, f"the README has no {kind} step matching {pattern!r}"
+        done.extend(hits)
+        return [steps[k][1] for k in hits]
+
+    # Quick start: the server on its embedded defaults, with the documented command (it builds first).
+    (serve_cmd,) = take("sh", r"^cargo run --release -p mluas-server -- serve$")
+    server = r.start(serve_cmd)
+    ready = wait_ready(server, timeout=1200)
+    documented = json.loads(re.search(r'`(\{"event":"ready".*?\})`', readme).group(1))
+    assert ready == documented
+    assert httpx.get("http://127.0.0.1:8080/api/v1/health").json()["status"] == "ok"
+    # The test command is the one CI runs.
+    for cmd in take("sh", r"^tests/run$"):
+        assert f"bash {cmd}" in (ROOT / ".ci" / "run").read_text()
+
+    # Connect: the pinned tools, MAVProxy, pymavlink, Zenoh.
+    for cmd in take("sh", r"^pip install"):
+        r.run(cmd, timeout=600)
+    for cmd in take("sh", r"^mavproxy\.py "):
+        mavproxy_detects_four(r, cmd)
+    (pymavlink,) = take("python", r"from pymavlink import mavutil")
+    lines = r.python(pymavlink, timeout=30).splitlines()
+    assert len(lines) == 8 and {int(line.split()[0]) for line in lines} <= {1, 2, 3, 4}
+    assert all(abs(float(line.split()[1]) - 47.397742) < 1e-3 for line in lines)
+    (zenoh_block,) = take("python", r"import json, zenoh")
+    lines = r.python(zenoh_block, timeout=30).splitlines()
+    assert len(lines) == 8 and all(re.match(r"mluas/v1/default/mav/[1-4]/telemetry \{'x'", x) for x in lines)
+
+    # HTTP: curl, the Python client, the console script, the Rust example.
+    for cmd in take("sh", r"^curl "):
+        out = r.run(cmd, ok=(0, 28) if "--max-time" in cmd else (0,))  # 28: the stream ran its --max-time
+        if "/api/v1/events" in cmd:
+            assert "event: state" in out.stdout
+        else:
+            json.loads(out.stdout)
+    st = httpx.get("http://127.0.0.1:8080/api/v1/state").json()
+    assert st["mode"] == "running" and st["clock"]["time_scale"] == 10 and st["mission"]["altitude"] == 7.0
+    (client_block,) = take("python", r"from mluas import Client")
+    assert r.python(client_block, timeout=120).strip() == "completed"
+    (cli,) = take("sh", r"^mluas mission ")
+    assert json.loads(r.run(cli, timeout=300).stdout.splitlines()[-1])["exit_status"] == "completed"
+    (rust,) = take("sh", r"^cargo run --release -p mluas-client --example mission")
+    assert 'Some("completed"), 3 picks' in r.run(rust, timeout=900).stdout
+    assert r.stop(server) < 2.0
+
+    # Lockstep: the server with an external controller, and the Python controller.
+    (lock_server, lock_ctl) = take("sh", r"--controller external --free-running &$|external_pd_controller\.py")
+    lock = r.start(lock_server.removesuffix("&").strip())
+    wait_ready(lock, timeout=30)
+    ctl = r.start(lock_ctl)
+    time.sleep(4)
+    r.stop(ctl)
+    st = httpx.get("http://127.0.0.1:8080/api/v1/state").json()
+    assert st["controller"] == "external" and st["steps"] > 1000, st["steps"]
+    assert "answered" in ctl.stdout.read()
+    r.stop(lock)
+
+    # Headless runs, the figures, inspect.
+    for cmd in take("sh", r"^cargo run --release -p mluas-server -- (run|compare) "):
+        r.run(cmd, timeout=600)
+        out = r.clone / cmd.split("--out ")[1].split()[0]
+        if " run " in cmd:
+            status = json.loads((out / "summary.json").read_text())["exit_status"]["status"]
+            assert status == ("diverged" if "--allocation paper" in cmd else "completed"), cmd
+            assert (out / "fig4_translation.png").stat().st_size > 10_000
+        else:
+            assert (out / "comparison.md").read_text().count("|") > 20
+    (inspect,) = take("sh", r"-- inspect --state examples/hover.json$")
+    accel = json.loads(r.run(inspect).stdout)["accel"]
+    assert max(abs(a) for a in accel) < 1e-12
+
+    # Docker: no engine here (test_docker.py checks the files and the container's command line).
+    take("sh", r"^docker ")
+    assert (ROOT / "tests" / "python" / "test_docker.py").exists()
+
+    # Benchmarks, their durations cut to seconds.
+    for cmd in take("sh", r"^cargo bench "):
+        assert "time:" in r.run(f"{cmd} -- --quick", timeout=600).stdout
+    (build,) = take("sh", r"^cargo build --release --bin mluas-server --examples$")
+    r.run(build, timeout=900)
+    (realtime,) = take("sh", r"server/benches/realtime\.py")
+    out = r.run(realtime.replace("--duration 60", "--duration 2").replace("--wrk 10", "--wrk 1"), timeout=60)
+    assert "RTF over the window" in out.stdout
+    (pacing,) = take("sh", r"pacing_baseline 60$")
+    assert "p99" in r.run(pacing.replace(" 60", " 2"), timeout=30).stdout
+    for cmd in take("sh", r"server/benches/(zenoh|mavlink)_streams\.py --seconds 10$"):
+        out = r.run(cmd.replace("--seconds 10", "--seconds 1"), timeout=300)
+        assert "/s" in out.stdout
+
+    unclaimed = [steps[k] for k in range(len(steps)) if k not in done]
+    assert not unclaimed, f"README commands no step runs: {unclaimed}"
