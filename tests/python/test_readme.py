@@ -201,7 +201,7 @@ def test_the_readme_on_a_clean_clone(runner: Runner):
     for cmd in take("sh", r"^cargo run --release -p mluas-server -- (run|compare) "):
         r.run(cmd, timeout=600)
         out = r.clone / cmd.split("--out ")[1].split()[0]
-        if " run " in cmd:
+        if "-- run " in cmd:
             status = json.loads((out / "summary.json").read_text())["exit_status"]["status"]
             assert status == ("diverged" if "--allocation paper" in cmd else "completed"), cmd
             assert (out / "fig4_translation.png").stat().st_size > 10_000
