@@ -58,7 +58,9 @@ def test_the_external_pd_controller_flies_the_chain_in_lockstep(serve):
     assert out.returncode == 0, out.stderr
     answered = int(out.stdout.splitlines()[-1].split()[1])
     st = srv.state()
-    assert answered > 500 and st["sim_time"] > 5 and st["mode"] in ("running", "failsafe")
+    # Lockstep: one sim step per answer (however fast this machine answers), so the sim has flown at
+    # least the answered steps (more once the controller has gone and the failsafe holds the chain).
+    assert answered > 500 and st["sim_time"] >= answered * 1e-3 - 2e-3 and st["mode"] in ("running", "failsafe")
     assert st["exit_status"] is None  # flown, not diverged
 
 

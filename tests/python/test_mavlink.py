@@ -259,7 +259,7 @@ def test_an_invalid_plan_is_refused_and_changes_nothing(serve):
     assert srv.client.get("/api/v1/mission").json() == before
 
 
-def test_mavproxy_detects_the_four_vehicles(serve):
+def test_mavproxy_detects_the_four_vehicles(serve, tmp_path):
     import subprocess
     import sys
     from pathlib import Path
@@ -268,7 +268,8 @@ def test_mavproxy_detects_the_four_vehicles(serve):
     serve("--mavlink-listen", f"127.0.0.1:{srv_port}", "--mavlink-output", f"127.0.0.1:{gcs_port}", mavlink=True)
     mavproxy = Path(sys.executable).parent / "mavproxy.py"
     proc = subprocess.Popen([sys.executable, str(mavproxy), f"--master=udpin:127.0.0.1:{gcs_port}", "--non-interactive",
-                             "--daemon"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                             "--daemon"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            cwd=tmp_path)  # MAVProxy writes its mav.tlog where it runs
     seen, lines = set(), []
     try:
         until = time.monotonic() + 15

@@ -254,13 +254,13 @@ impl Link {
             ::mavlink::MAVLinkMessageRaw::V1(f) => f.raw_bytes(),
             ::mavlink::MAVLinkMessageRaw::V2(f) => f.raw_bytes(),
         });
-        let counter = match self.signing.check(raw) {
-            signing::Verdict::Accept => &self.stats.received,
-            signing::Verdict::Unsigned => &self.stats.unsigned_rejected,
-            signing::Verdict::BadSignature => &self.stats.bad_signature,
+        let (counter, admitted) = match self.signing.check(raw) {
+            signing::Verdict::Accept => (&self.stats.received, true),
+            signing::Verdict::Unsigned => (&self.stats.unsigned_rejected, false),
+            signing::Verdict::BadSignature => (&self.stats.bad_signature, false),
         };
         counter.fetch_add(1, Ordering::Relaxed);
-        std::ptr::eq(counter, &self.stats.received)
+        admitted
     }
 
     /// Appends a frame to the telemetry log, if there is one.
