@@ -76,11 +76,14 @@ def test_positions_are_the_sims(serve):
     srv, gcs, _ = mserve(serve, "--paused")
     srv.client.post("/api/v1/sim/step", json={"steps": 30000})
     st = srv.state()
-    pos = {}
-    for m in collect(gcs, 1.5, ["GLOBAL_POSITION_INT"]):
-        pos[m.get_srcSystem()] = m
+    pos, clock, t0 = {}, {}, time.time()
+    for m in collect(gcs, 1.5, ["GLOBAL_POSITION_INT", "SYSTEM_TIME"]):
+        (pos if m.get_type() == "GLOBAL_POSITION_INT" else clock)[m.get_srcSystem()] = m
     for i in range(4):
         mav, gp = st["mavs"][i], pos[i + 1]
+        # SYSTEM_TIME: the same (paused) state, captured while we listened.
+        assert clock[i + 1].time_boot_ms == gp.time_boot_ms == round(st["sim_time"] * 1000)
+        assert t0 - 0.1 < clock[i + 1].time_unix_usec / 1e6 < time.time()
         assert abs(gp.relative_alt / 1000 - mav["position"]["z"]) < 0.002
         north = (gp.lat / 1e7 - HOME_LAT) * 3.14159265 / 180 * 6371000
         assert abs(north - mav["position"]["x"]) < 0.05, (north, mav["position"]["x"])

@@ -226,8 +226,10 @@ def test_the_readme_on_a_clean_clone(runner: Runner):
     (pacing,) = take("sh", r"pacing_baseline 60$")
     assert "p99" in r.run(pacing.replace(" 60", " 2"), timeout=30).stdout
     for cmd in take("sh", r"server/benches/(zenoh|mavlink)_streams\.py --seconds 10$"):
-        out = r.run(cmd.replace("--seconds 10", "--seconds 1"), timeout=300)
+        out = r.run(cmd.replace("--seconds 10", "--seconds 2"), timeout=300)
         assert "/s" in out.stdout
+        if "mavlink" in cmd:  # every configuration paired frames for a latency
+            assert len(re.findall(r"latency p50 \d+ us", out.stdout)) == 2, out.stdout
 
     unclaimed = [steps[k] for k in range(len(steps)) if k not in done]
     assert not unclaimed, f"README commands no step runs: {unclaimed}"

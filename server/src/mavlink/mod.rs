@@ -95,9 +95,10 @@ const MAX_PEERS: usize = 16;
 const TICK: Duration = Duration::from_millis(10);
 
 /// Telemetry messages and their default rates, Hz.
-pub const DEFAULT_RATES: [(u32, f64); 13] = [
+pub const DEFAULT_RATES: [(u32, f64); 14] = [
     (0, 1.0),   // HEARTBEAT
     (1, 1.0),   // SYS_STATUS
+    (2, 1.0),   // SYSTEM_TIME
     (147, 1.0), // BATTERY_STATUS
     (42, 1.0),  // MISSION_CURRENT
     (251, 4.0), // NAMED_VALUE_FLOAT: THETA1..3, BETA1..3 (from MAV 1)
@@ -327,6 +328,7 @@ impl Link {
         Some(match id {
             0 => vehicle::heartbeat(s),
             1 => apm::MavMessage::SYS_STATUS(apm::SYS_STATUS_DATA { load: 100, ..Default::default() }),
+            2 => vehicle::system_time(s),
             24 => vehicle::gps_raw(h, s, m),
             30 => vehicle::attitude(h, s, m),
             32 => vehicle::local_position(h, s, m),

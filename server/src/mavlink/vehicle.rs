@@ -115,6 +115,16 @@ pub fn heartbeat(s: &State) -> apm::MavMessage {
     })
 }
 
+/// SYSTEM_TIME: the Unix time at which the loop captured this state (µs; 0 if the clock is unset) and
+/// its sim time, so a ground station can tell how old any frame with the same `time_boot_ms` is.
+pub fn system_time(s: &State) -> apm::MavMessage {
+    let unix_us = s.wall_clock * 1e6;
+    apm::MavMessage::SYSTEM_TIME(apm::SYSTEM_TIME_DATA {
+        time_unix_usec: if unix_us.is_finite() { unix_us.clamp(0.0, u64::MAX as f64) as u64 } else { 0 },
+        time_boot_ms: boot_ms(s),
+    })
+}
+
 /// GLOBAL_POSITION_INT of MAV `m`.
 pub fn global_position(home: &Home, s: &State, m: &MavState) -> apm::MavMessage {
     let (lat, lon) = home.lat_lon(m.position.x);
