@@ -15,6 +15,14 @@ from pymavlink import mavutil  # noqa: E402
 from conftest import free_port  # noqa: E402
 
 HOME_LAT, HOME_LON = 47.397742, 8.545594
+_S = mavutil.mavlink
+#: The control loops SYS_STATUS reports (unhealthy once the run has failed).
+CONTROL_LOOPS = (_S.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | _S.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+                 | _S.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | _S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL)
+SENSORS = (_S.MAV_SYS_STATUS_SENSOR_3D_GYRO | _S.MAV_SYS_STATUS_SENSOR_3D_ACCEL | _S.MAV_SYS_STATUS_SENSOR_GPS
+           | _S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | _S.MAV_SYS_STATUS_SENSOR_BATTERY | CONTROL_LOOPS)
+#: What MAVProxy and QGroundControl read as healthy (a geofence not breached among them).
+HEALTHY = SENSORS | _S.MAV_SYS_STATUS_GEOFENCE
 
 
 def free_udp_port() -> int:
@@ -273,28 +281,42 @@ def test_mavproxy_detects_the_four_vehicles(serve, tmp_path):
     proc = subprocess.Popen([sys.executable, str(mavproxy), f"--master=udpin:127.0.0.1:{gcs_port}", "--non-interactive",
                              "--daemon"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             cwd=tmp_path)  # MAVProxy writes its mav.tlog where it runs
-    seen, lines = set(), []
+    seen, lines, params = set(), [], None
     try:
+        # The four vehicles, then the parameters (MAVProxy tries MAVFTP first; a NAK sends it to the
+        # parameter protocol at once rather than after its FTP timeouts).
         until = time.monotonic() + 15
-        while len(seen) < 4 and time.monotonic() < until:
+        while (len(seen) < 4 or params is None) and time.monotonic() < until:
             line = proc.stdout.readline()
             if not line:
                 break
             lines.append(line)
             if line.startswith("Detected vehicle"):
                 seen.add(line.split()[2])
+            elif line.startswith("Received ") and line.rstrip().endswith(" parameters"):
+                params = int(line.split()[1])
     finally:
         proc.kill()
         proc.wait(timeout=5)
-    assert seen == {"1:1", "2:1", "3:1", "4:1"}, "".join(lines[-20:])
+    out = "".join(lines)
+    assert seen == {"1:1", "2:1", "3:1", "4:1"}, out[-2000:]
+    assert params == 6, out[-2000:]
+    # What an operator would be alarmed by: SYS_STATUS reads healthy, MAVFTP fails cleanly.
+    assert "fence breach" not in out and "FTP: request timed out" not in out, out[-2000:]
 
 
 def test_battery_chain_values_and_mission_progress(serve):
     srv, gcs, _ = mserve(serve, "--time-scale", "5")
-    got = collect(gcs, 2.5, ["BATTERY_STATUS", "NAMED_VALUE_FLOAT", "MISSION_CURRENT", "STATUSTEXT"])
+    got = collect(gcs, 2.5, ["BATTERY_STATUS", "SYS_STATUS", "NAMED_VALUE_FLOAT", "MISSION_CURRENT", "STATUSTEXT"])
     batt = [m for m in got if m.get_type() == "BATTERY_STATUS" and m.get_srcSystem() == 1]
     assert len(batt) >= 2 and batt[-1].battery_remaining < 100 and batt[-1].current_battery > 0
     assert batt[-1].current_consumed > batt[0].current_consumed
+    # SYS_STATUS carries the same battery (4 cells) and reports the sim's sensors, all healthy.
+    sys = [m for m in got if m.get_type() == "SYS_STATUS" and m.get_srcSystem() == 1]
+    assert sys and abs(sys[-1].voltage_battery - 4 * batt[-1].voltages[0]) <= 4 * 40
+    assert abs(sys[-1].battery_remaining - batt[-1].battery_remaining) <= 1
+    assert sys[-1].onboard_control_sensors_present & SENSORS == SENSORS
+    assert sys[-1].onboard_control_sensors_health & HEALTHY == HEALTHY
     names = {m.name for m in got if m.get_type() == "NAMED_VALUE_FLOAT"}
     assert names == {"THETA1", "THETA2", "THETA3", "BETA1", "BETA2", "BETA3"}
     assert {m.get_srcSystem() for m in got if m.get_type() == "NAMED_VALUE_FLOAT"} == {1}
@@ -425,3 +447,32 @@ def test_setup_signing_from_a_ground_station_turns_signing_on(serve):
     time.sleep(0.5)
     assert srv.state()["mode"] == "paused"  # the unsigned arm was refused
     assert metric(srv, "mavlink_unsigned_rejected") >= 1
+
+
+def test_a_failed_run_is_an_emergency_with_its_control_loops_unhealthy(serve):
+    # The printed allocation makes the AISMC diverge within a second (ERRATA §8).
+    srv, gcs, _ = mserve(serve, "--allocation", "paper")
+    srv.wait_for(lambda s: s["exit_status"] is not None, timeout=10)
+    got = collect(gcs, 1.5, ["HEARTBEAT", "SYS_STATUS"])
+    for sysid in (1, 2, 3, 4):
+        hb = [m for m in got if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == sysid]
+        sys = [m for m in got if m.get_type() == "SYS_STATUS" and m.get_srcSystem() == sysid]
+        assert hb and hb[-1].system_status == mavutil.mavlink.MAV_STATE_EMERGENCY
+        assert sys and sys[-1].onboard_control_sensors_health & CONTROL_LOOPS == 0
+        assert sys[-1].onboard_control_sensors_health & (HEALTHY & ~CONTROL_LOOPS) == HEALTHY & ~CONTROL_LOOPS
+
+
+def test_mavftp_is_refused_at_once(serve):
+    import struct
+
+    srv, gcs, _ = mserve(serve)
+    wait_type(gcs, "HEARTBEAT")
+    # OpenFileRO (opcode 4) of ArduPilot's parameter file, as MAVProxy asks for it.
+    name = b"@PARAM/param.pck"
+    req = struct.pack("<HBBBBBBI", 41, 7, 4, len(name), 0, 0, 0, 0) + name
+    gcs.mav.file_transfer_protocol_send(0, 2, 1, list(req.ljust(251, b"\0")))
+    m = wait_type(gcs, "FILE_TRANSFER_PROTOCOL", target_system=255)
+    assert m.get_srcSystem() == 2
+    seq, session, opcode, size, req_opcode = struct.unpack("<HBBBB", bytes(m.payload[:6]))
+    assert (seq, session, opcode, size, req_opcode, m.payload[12]) == (42, 7, 129, 1, 4, 7)  # NAK, UnknownCommand
+    assert srv.state()["mode"] == "running"

@@ -15,7 +15,8 @@
 //! | `GET_HOME_POSITION` (410) | sends HOME_POSITION |
 //! | anything else | UNSUPPORTED |
 //!
-//! `SETUP_SIGNING` (message 256) sets the interface's signing key ([`super::signing`]).
+//! `SETUP_SIGNING` (message 256) sets the interface's signing key ([`super::signing`]). MAVFTP
+//! (`FILE_TRANSFER_PROTOCOL`) is not served: every request gets a NAK, UnknownCommand.
 //!
 //! A mission change is validated exactly as `POST /api/v1/mission`: an invalid value is DENIED, a
 //! change not possible now (during the swoop) TEMPORARILY_REJECTED.
@@ -139,6 +140,14 @@ pub async fn handle_frame(link: &Link, handle: &Handle, raw: &MAVLinkMessageRaw)
                 link.send(i, &reply);
             }
         }
+        // MAVFTP is not served: every request is refused at once, so that MAVProxy's parameter
+        // download falls back to the parameter protocol instead of timing out.
+        // (Target 0: each of the four refuses, as four SITL instances would.)
+        apm::MavMessage::FILE_TRANSFER_PROTOCOL(f) => {
+            for i in targets(link, f.target_system) {
+                link.send(i, &ftp_nak(&f, from));
+            }
+        }
         // MAVProxy still sends the legacy request.
         #[allow(deprecated)]
         apm::MavMessage::REQUEST_DATA_STREAM(r) if !targets(link, r.target_system).is_empty() => {
@@ -189,6 +198,31 @@ pub async fn handle_frame(link: &Link, handle: &Handle, raw: &MAVLinkMessageRaw)
         }
         _ => {}
     }
+}
+
+/// MAVFTP's NAK opcode.
+const FTP_NAK: u8 = 129;
+/// MAVFTP's error code for a command the server does not know.
+const FTP_ERR_UNKNOWN_COMMAND: u8 = 7;
+
+/// The MAVFTP NAK (UnknownCommand) answering `request` from `to` (system, component): the reply
+/// header echoes the session and the request's opcode, with the next sequence number.
+fn ftp_nak(request: &apm::FILE_TRANSFER_PROTOCOL_DATA, to: (u8, u8)) -> apm::MavMessage {
+    let q = &request.payload;
+    let mut payload = [0u8; 251];
+    let seq = u16::from_le_bytes([q[0], q[1]]).wrapping_add(1);
+    payload[..2].copy_from_slice(&seq.to_le_bytes());
+    payload[2] = q[2]; // session
+    payload[3] = FTP_NAK;
+    payload[4] = 1; // size: the error code
+    payload[5] = q[3]; // req_opcode
+    payload[12] = FTP_ERR_UNKNOWN_COMMAND;
+    apm::MavMessage::FILE_TRANSFER_PROTOCOL(apm::FILE_TRANSFER_PROTOCOL_DATA {
+        target_network: 0,
+        target_system: to.0,
+        target_component: to.1,
+        payload,
+    })
 }
 
 fn param_name(id: &::mavlink::types::CharArray<16>) -> Option<usize> {
@@ -323,6 +357,22 @@ async fn execute(link: &Link, handle: &Handle, cmd: &RawCommand) -> (Ack, Option
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_ftp_request_is_answered_by_a_nak_echoing_its_session_and_opcode() {
+        let mut payload = [0u8; 251];
+        payload[..6].copy_from_slice(&[0xff, 0xff, 9, 4, 16, 0]); // seq 65535, session 9, OpenFileRO
+        let req = apm::FILE_TRANSFER_PROTOCOL_DATA {
+            target_network: 0,
+            target_system: 3,
+            target_component: 1,
+            payload,
+        };
+        let apm::MavMessage::FILE_TRANSFER_PROTOCOL(r) = ftp_nak(&req, (255, 230)) else { panic!("not FTP") };
+        assert_eq!((r.target_system, r.target_component), (255, 230));
+        assert_eq!(&r.payload[..6], &[0, 0, 9, FTP_NAK, 1, 4], "seq wraps to 0, size 1, req_opcode 4");
+        assert_eq!(r.payload[12], FTP_ERR_UNKNOWN_COMMAND);
+    }
 
     #[test]
     fn commands_are_read_from_raw_payloads_even_with_unknown_ids() {

@@ -313,9 +313,12 @@ impl Link {
         match id {
             251 if i == 0 => vehicle::chain_values(s),
             251 => Vec::new(),
-            147 => {
+            1 | 147 => {
                 let mut b = self.batteries.lock().unwrap_or_else(|e| e.into_inner());
-                vec![b[i].status(s, &s.mavs[i])]
+                vec![match id {
+                    1 => vehicle::sys_status(s, &b[i].update(s, &s.mavs[i])),
+                    _ => b[i].status(s, &s.mavs[i]),
+                }]
             }
             42 => vec![vehicle::mission_current(s)],
             _ => self.one_message(id, s, i).into_iter().collect(),
@@ -327,7 +330,6 @@ impl Link {
         let h = &self.home;
         Some(match id {
             0 => vehicle::heartbeat(s),
-            1 => apm::MavMessage::SYS_STATUS(apm::SYS_STATUS_DATA { load: 100, ..Default::default() }),
             2 => vehicle::system_time(s),
             24 => vehicle::gps_raw(h, s, m),
             30 => vehicle::attitude(h, s, m),

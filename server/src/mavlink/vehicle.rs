@@ -83,6 +83,11 @@ pub fn armed(s: &State) -> bool {
     s.steps > 0 && s.mode != RunMode::Ended
 }
 
+/// Whether the run has ended in a failure (diverged, crashed, ...).
+pub fn run_failed(s: &State) -> bool {
+    s.exit_status.as_ref().is_some_and(|e| !e.is_success())
+}
+
 /// HEARTBEAT of any of the four MAVs (they fly as one rigid system: same mode, same status).
 pub fn heartbeat(s: &State) -> apm::MavMessage {
     use apm::MavModeFlag as F;
@@ -95,7 +100,7 @@ pub fn heartbeat(s: &State) -> apm::MavMessage {
         RunMode::Paused => modes::BRAKE,
         RunMode::Ended => modes::LAND,
     };
-    let failed = s.exit_status.as_ref().is_some_and(|e| !e.is_success());
+    let failed = run_failed(s);
     let system_status = if failed {
         apm::MavState::MAV_STATE_EMERGENCY
     } else if s.mode == RunMode::Failsafe {
@@ -254,9 +259,22 @@ pub const AMPS_PER_NEWTON: f64 = 1.5;
 /// Battery capacity, A·s (5 Ah).
 pub const CAPACITY: f64 = 5.0 * 3600.0;
 
+/// One reading of a [`Battery`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BatteryReading {
+    /// State of charge, 0–1.
+    pub remaining: f64,
+    /// Voltage of each of the 4 cells, mV.
+    pub cell_mv: f64,
+    /// Current drawn, A.
+    pub amps: f64,
+    /// Charge drawn since the run started, A·s.
+    pub consumed: f64,
+}
+
 impl Battery {
-    /// Integrates the draw of `m` up to `s.sim_time` and gives BATTERY_STATUS.
-    pub fn status(&mut self, s: &State, m: &MavState) -> apm::MavMessage {
+    /// Integrates the draw of `m` up to `s.sim_time` (a new run starts full) and reads the battery.
+    pub fn update(&mut self, s: &State, m: &MavState) -> BatteryReading {
         if self.run != s.run || s.sim_time < self.last_time {
             *self = Battery { run: s.run, ..Default::default() };
         }
@@ -264,22 +282,76 @@ impl Battery {
         self.consumed += amps * (s.sim_time - self.last_time);
         self.last_time = s.sim_time;
         let remaining = (1.0 - self.consumed / CAPACITY).clamp(0.0, 1.0);
-        let cell_mv = 3500.0 + 700.0 * remaining;
+        BatteryReading { remaining, cell_mv: 3500.0 + 700.0 * remaining, amps, consumed: self.consumed }
+    }
+
+    /// [`Battery::update`], as BATTERY_STATUS.
+    pub fn status(&mut self, s: &State, m: &MavState) -> apm::MavMessage {
+        let r = self.update(s, m);
         let mut voltages = [u16::MAX; 10];
-        voltages[..4].fill(cell_mv as u16);
+        voltages[..4].fill(r.cell_mv as u16);
         apm::MavMessage::BATTERY_STATUS(apm::BATTERY_STATUS_DATA {
-            current_consumed: (self.consumed / 3.6) as i32,
+            current_consumed: (r.consumed / 3.6) as i32,
             energy_consumed: -1,
             temperature: i16::MAX,
             voltages,
-            current_battery: (amps * 100.0) as i16,
+            current_battery: clamp_i16(r.amps * 100.0),
             id: 0,
             battery_function: apm::MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
             mavtype: apm::MavBatteryType::MAV_BATTERY_TYPE_LIPO,
-            battery_remaining: (remaining * 100.0).round() as i8,
+            battery_remaining: r.percent(),
             ..Default::default()
         })
     }
+}
+
+impl BatteryReading {
+    /// State of charge, %.
+    fn percent(&self) -> i8 {
+        (self.remaining * 100.0).round() as i8
+    }
+}
+
+/// What every MAV reports in SYS_STATUS as present and enabled: the sensors and loops the sim has.
+pub const SENSORS: apm::MavSysStatusSensor = {
+    use apm::MavSysStatusSensor as S;
+    S::MAV_SYS_STATUS_SENSOR_3D_GYRO
+        .union(S::MAV_SYS_STATUS_SENSOR_3D_ACCEL)
+        .union(S::MAV_SYS_STATUS_SENSOR_GPS)
+        .union(S::MAV_SYS_STATUS_AHRS)
+        .union(S::MAV_SYS_STATUS_SENSOR_BATTERY)
+        .union(S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+        .union(CONTROL_LOOPS)
+};
+
+/// The control loops, reported unhealthy once the run has failed (diverged, crashed, ...).
+pub const CONTROL_LOOPS: apm::MavSysStatusSensor = {
+    use apm::MavSysStatusSensor as S;
+    S::MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+        .union(S::MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION)
+        .union(S::MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL)
+        .union(S::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL)
+};
+
+/// SYS_STATUS of a MAV with battery reading `b`: [`SENSORS`] present and enabled, all healthy but
+/// the [`CONTROL_LOOPS`] once the run has failed. The geofence bit is set healthy as ArduPilot sets
+/// it for a fence that has not failed (there is none; without it MAVProxy announces a breach).
+pub fn sys_status(s: &State, b: &BatteryReading) -> apm::MavMessage {
+    let failed = run_failed(s);
+    let mut health = SENSORS | apm::MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE;
+    if failed {
+        health.remove(CONTROL_LOOPS);
+    }
+    apm::MavMessage::SYS_STATUS(apm::SYS_STATUS_DATA {
+        onboard_control_sensors_present: SENSORS,
+        onboard_control_sensors_enabled: SENSORS,
+        onboard_control_sensors_health: health,
+        load: 100,
+        voltage_battery: (4.0 * b.cell_mv) as u16,
+        current_battery: clamp_i16(b.amps * 100.0),
+        battery_remaining: b.percent(),
+        ..Default::default()
+    })
 }
 
 /// The chain's shape as NAMED_VALUE_FLOATs: `THETA1`..`THETA3` (link angles, rad) and `BETA1`..
