@@ -49,6 +49,24 @@ def collect(gcs, seconds: float, types=None) -> list:
     return out
 
 
+def statustexts(got: list) -> list[str]:
+    """The text of every STATUSTEXT in `got`, chunked ones (MAVLink 2 `id`, `chunk_seq`) put back
+    together as MAVProxy does: a chunk shorter than 50 characters is the last."""
+    out, pending = [], {}
+    for m in got:
+        if m.get_type() != "STATUSTEXT":
+            continue
+        if m.id == 0:
+            out.append(m.text)
+            continue
+        parts = pending.setdefault((m.get_srcSystem(), m.id), {})
+        parts[m.chunk_seq] = m.text
+        if len(m.text) < 50:
+            assert sorted(parts) == list(range(len(parts))), f"chunks lost: {sorted(parts)}"
+            out.append("".join(parts[k] for k in sorted(parts)))
+    return out
+
+
 def command(gcs, sysid: int, cmd: int, *params: float, replies: list | None = None) -> list:
     """Sends a COMMAND_LONG; returns its ACKs, and appends everything else received to `replies`."""
     p = list(params) + [0.0] * (7 - len(params))
@@ -196,7 +214,8 @@ def test_parameters_are_the_sims_and_setting_one_changes_its_behaviour(serve):
     got = collect(gcs, 0.8, ["PARAM_VALUE", "STATUSTEXT"])
     echo = [m for m in got if m.get_type() == "PARAM_VALUE" and m.param_id == "MIS_SPEED"]
     assert echo and abs(echo[0].param_value - 0.25) < 1e-6, "a refused set echoes the value in force"
-    assert any(m.get_type() == "STATUSTEXT" and "MIS_SPEED" in m.text for m in got)
+    # The rule, whole (longer than one STATUSTEXT), as HTTP words it.
+    assert "MIS_SPEED: cruise_speed: must be in (0, 5] m/s (got -1)" in statustexts(got), statustexts(got)
 
     gcs.mav.param_request_read_send(1, 1, b"SIM_TIME_SCALE", -1)
     m = gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=2)
@@ -266,7 +285,7 @@ def test_an_invalid_plan_is_refused_and_changes_nothing(serve):
     got = collect(gcs, 0.8, ["MISSION_ACK", "STATUSTEXT"])
     acks = [m for m in got if m.get_type() == "MISSION_ACK"]
     assert acks and acks[0].type == mavutil.mavlink.MAV_MISSION_INVALID
-    assert any(m.get_type() == "STATUSTEXT" and "cruise_speed" in m.text for m in got)
+    assert any("cruise_speed" in t and "(got -3)" in t for t in statustexts(got)), statustexts(got)
     assert srv.client.get("/api/v1/mission").json() == before
 
 

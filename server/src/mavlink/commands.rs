@@ -192,7 +192,7 @@ pub async fn handle_frame(link: &Link, handle: &Handle, raw: &MAVLinkMessageRaw)
                 // The value now in force: the new one, or the old one if the set was refused.
                 link.send(i, &param_value(k, &st));
                 if let Some(rule) = &refusal {
-                    link.send(i, &super::status_text(apm::MavSeverity::MAV_SEVERITY_ERROR, rule));
+                    link.send_text(i, apm::MavSeverity::MAV_SEVERITY_ERROR, rule);
                 }
             }
         }

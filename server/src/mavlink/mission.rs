@@ -203,7 +203,7 @@ pub async fn handle(link: &Link, handle: &Handle, i: usize, from: (u8, u8), msg:
                     }
                     Err(RequestError::Refused(Refusal::Invalid { field, rule })) => {
                         let text = format!("mission {field}: {rule}");
-                        link.send(i, &super::status_text(apm::MavSeverity::MAV_SEVERITY_ERROR, &text));
+                        link.send_text(i, apm::MavSeverity::MAV_SEVERITY_ERROR, &text);
                         R::MAV_MISSION_INVALID
                     }
                     Err(_) => R::MAV_MISSION_DENIED,

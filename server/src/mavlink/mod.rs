@@ -152,6 +152,8 @@ pub struct Link {
     f_max: f64,
     plans: Mutex<mission::Plans>,
     batteries: Mutex<[vehicle::Battery; 4]>,
+    /// Ids of chunked STATUSTEXTs handed out so far.
+    text_ids: std::sync::atomic::AtomicU32,
     tlog: Option<Mutex<std::io::BufWriter<std::fs::File>>>,
 }
 
@@ -403,6 +405,7 @@ impl Mavlink {
             f_max,
             plans: Mutex::new(mission::Plans::default()),
             batteries: Mutex::new(Default::default()),
+            text_ids: Default::default(),
             tlog,
         });
         let mut tasks = vec![
@@ -546,7 +549,7 @@ async fn status_texts(link: Arc<Link>, handle: Handle, shutdown: CancellationTok
                 },
             ),
         };
-        let msg = status_text(severity, &text);
+        let msgs = link.status_text(severity, &text);
         // The plan's items (see `mission`): reaching the swoop completes item 1, its end item 2.
         let reached = match &notice {
             BusEvent::Run { event: mluas_protocol::Event::PhaseChange { to, .. }, .. } => match to {
@@ -557,7 +560,9 @@ async fn status_texts(link: Arc<Link>, handle: Handle, shutdown: CancellationTok
             _ => None,
         };
         for i in 0..4 {
-            link.send(i, &msg);
+            for msg in &msgs {
+                link.send(i, msg);
+            }
             if let Some(seq) = reached {
                 link.send(i, &apm::MavMessage::MISSION_ITEM_REACHED(apm::MISSION_ITEM_REACHED_DATA { seq }));
             }
@@ -565,27 +570,91 @@ async fn status_texts(link: Arc<Link>, handle: Handle, shutdown: CancellationTok
     }
 }
 
-/// A STATUSTEXT (cut to its 50 characters).
-pub fn status_text(severity: apm::MavSeverity, text: &str) -> apm::MavMessage {
-    let cut: String = text.chars().take(50).collect();
-    apm::MavMessage::STATUSTEXT(apm::STATUSTEXT_DATA {
-        severity,
-        text: cut.as_str().into(),
-        ..Default::default()
-    })
+/// STATUSTEXT's text field, bytes.
+const TEXT_LEN: usize = 50;
+
+/// `text` cut at character boundaries into pieces of at most [`TEXT_LEN`] bytes; when it needs
+/// more than one, the last piece is shorter than [`TEXT_LEN`] (an empty one if need be), which is
+/// how a receiver knows the text is complete.
+fn text_chunks(text: &str) -> Vec<&str> {
+    let mut out = Vec::new();
+    let mut rest = text;
+    while rest.len() > TEXT_LEN {
+        let cut = (0..=TEXT_LEN).rev().find(|&k| rest.is_char_boundary(k)).unwrap_or(0);
+        let (head, tail) = rest.split_at(cut);
+        out.push(head);
+        rest = tail;
+    }
+    let last_full = rest.len() == TEXT_LEN && !out.is_empty();
+    out.push(rest);
+    if last_full {
+        out.push("");
+    }
+    out
 }
 
-/// A STATUSTEXT (at most 50 characters) for an event of the run.
+impl Link {
+    /// `text` as STATUSTEXT: one message if it fits in 50 bytes, otherwise MAVLink 2 chunks (one
+    /// nonzero `id`, `chunk_seq` from 0) that QGroundControl and MAVProxy put back together.
+    pub fn status_text(&self, severity: apm::MavSeverity, text: &str) -> Vec<apm::MavMessage> {
+        let chunks = text_chunks(text);
+        let id = if chunks.len() == 1 {
+            0
+        } else {
+            // Any nonzero id not used recently: the counter, skipping 0 when it wraps.
+            let n = self.text_ids.fetch_add(1, Ordering::Relaxed);
+            (n % u32::from(u16::MAX)) as u16 + 1
+        };
+        chunks
+            .into_iter()
+            .enumerate()
+            .map(|(k, chunk)| {
+                apm::MavMessage::STATUSTEXT(apm::STATUSTEXT_DATA {
+                    severity,
+                    text: chunk.into(),
+                    id,
+                    chunk_seq: k as u8,
+                })
+            })
+            .collect()
+    }
+
+    /// Sends `text` from vehicle `i` as STATUSTEXT ([`Link::status_text`]).
+    pub fn send_text(&self, i: usize, severity: apm::MavSeverity, text: &str) {
+        for msg in self.status_text(severity, text) {
+            self.send(i, &msg);
+        }
+    }
+}
+
+/// The STATUSTEXT for an event of the run.
 fn event_text(e: &mluas_protocol::Event) -> String {
     use mluas_protocol::Event;
-    let mut t = match e {
+    match e {
         Event::PhaseChange { t, to, .. } => format!("phase {} at t={t:.2}", to.name()),
         Event::Pick { t, hook, .. } => format!("pick hook {hook} at t={t:.2}"),
         Event::Miss { t, hook, closest_distance } => {
             format!("miss hook {hook} at t={t:.2} ({closest_distance:.2} m)")
         }
         Event::Exit { status } => format!("run {}", status.name()),
-    };
-    t.truncate(50);
-    t
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn long_texts_are_cut_into_chunks_at_character_boundaries() {
+        assert_eq!(text_chunks("short"), ["short"]);
+        assert_eq!(text_chunks(&"a".repeat(50)), ["a".repeat(50)], "50 bytes fit in one");
+        let long = format!("{}é{}", "a".repeat(49), "b".repeat(60));
+        let chunks = text_chunks(&long);
+        assert_eq!(chunks.concat(), long);
+        assert_eq!(chunks[0].len(), 49, "the two-byte é does not fit in the first 50 bytes");
+        assert!(chunks.iter().all(|c| c.len() <= TEXT_LEN));
+        assert!(chunks.last().unwrap().len() < TEXT_LEN);
+        let exact = "c".repeat(100);
+        assert_eq!(text_chunks(&exact), [&exact[..50], &exact[50..], ""], "an empty chunk ends it");
+    }
 }
