@@ -124,7 +124,10 @@ def test_connect_handshake_and_every_command_is_acked(serve):
     assert acks and acks[0].result == 0 and acks[0].get_srcSystem() == 3
     versions = [m for m in replies if m.get_type() == "AUTOPILOT_VERSION"]
     assert versions and versions[0].get_srcSystem() == 3
-    assert versions[0].capabilities & mavutil.mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    # What QGroundControl reads to choose its protocols: MAVLink 2, COMMAND_INT, MISSION_ITEM_INT.
+    caps = (mavutil.mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavutil.mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | mavutil.mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT)
+    assert versions[0].capabilities & caps == caps
     replies.clear()
     assert command(gcs, 1, 520, replies=replies)[0].result == 0
     assert any(m.get_type() == "AUTOPILOT_VERSION" and m.get_srcSystem() == 1 for m in replies)

@@ -294,7 +294,10 @@ async fn pause_or_resume(handle: &Handle, resume: bool) -> Ack {
 pub fn autopilot_version(sysid: u8) -> apm::MavMessage {
     use apm::MavProtocolCapability as C;
     apm::MavMessage::AUTOPILOT_VERSION(apm::AUTOPILOT_VERSION_DATA {
-        capabilities: C::MAV_PROTOCOL_CAPABILITY_MAVLINK2 | C::MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
+        // What is implemented: QGroundControl plans with MISSION_ITEM_INT only when MISSION_INT is set.
+        capabilities: C::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | C::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | C::MAV_PROTOCOL_CAPABILITY_MISSION_INT,
         uid: 0x6d6c_7561_7300_0000 | u64::from(sysid),
         flight_sw_version: 0x0001_0000,
         ..Default::default()
