@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import random
+import re
 import socket
 import time
 
@@ -313,10 +314,11 @@ def test_mavproxy_detects_the_four_vehicles(serve, tmp_path):
             if not line:
                 break
             lines.append(line)
-            if line.startswith("Detected vehicle"):
-                seen.add(line.split()[2])
-            elif line.startswith("Received ") and line.rstrip().endswith(" parameters"):
-                params = int(line.split()[1])
+            # (Anywhere in the line: MAVProxy may print its prompt first.)
+            if hit := re.search(r"Detected vehicle (\d+:\d+)", line):
+                seen.add(hit.group(1))
+            elif hit := re.search(r"Received (\d+) parameters", line):
+                params = int(hit.group(1))
     finally:
         proc.kill()
         proc.wait(timeout=5)

@@ -124,8 +124,9 @@ def mavproxy_detects_four(r: Runner, command: str) -> None:
         line = p.stdout.readline()
         if not line:
             break
-        if line.startswith("Detected vehicle"):
-            seen.add(line.split()[2])
+        # (Anywhere in the line: run interactively, MAVProxy may print its prompt first.)
+        if hit := re.search(r"Detected vehicle (\d+:\d+)", line):
+            seen.add(hit.group(1))
     r.stop(p, signal.SIGKILL)
     assert seen == {"1:1", "2:1", "3:1", "4:1"}, command
 

@@ -9,7 +9,8 @@
 //! - **One sequence counter per vehicle** (ground stations count loss per system id): a frame is
 //!   serialised once, with its vehicle's next sequence number, and the same bytes go to every peer.
 //! - Telemetry per vehicle at the rates of [`vehicle`] (`SET_MESSAGE_INTERVAL` and
-//!   `REQUEST_DATA_STREAM` change them), events as STATUSTEXT.
+//!   `REQUEST_DATA_STREAM` change them), events as STATUSTEXT (MAVLink 2 chunks past 50
+//!   characters), SYSTEM_TIME stamping each state with the wall time the loop captured it.
 //! - Every COMMAND_LONG / COMMAND_INT to one of ours gets a COMMAND_ACK from the addressed vehicle
 //!   (target 0: from all four), UNSUPPORTED for anything not handled, command ids unknown to the
 //!   dialect included (the command id is read from the raw payload, the ACK written raw).
