@@ -500,3 +500,21 @@ def test_mavftp_is_refused_at_once(serve):
     seq, session, opcode, size, req_opcode = struct.unpack("<HBBBB", bytes(m.payload[:6]))
     assert (seq, session, opcode, size, req_opcode, m.payload[12]) == (42, 7, 129, 1, 4, 7)  # NAK, UnknownCommand
     assert srv.state()["mode"] == "running"
+
+
+def test_the_default_rates_are_the_readmes(serve):
+    """Each message of the README's telemetry table arrives at its documented rate."""
+    from conftest import ROOT
+
+    readme = (ROOT / "README.md").read_text()
+    table = readme[readme.index("**Telemetry per MAV**"):readme.index("Events (phase change")]
+    rates = {name: float(hz) for name, hz in re.findall(r"^\| ([A-Z_]+) \| ([\d.]+) Hz \|", table, re.M)}
+    assert len(rates) == 14, rates
+    srv, gcs, _ = mserve(serve)
+    seconds = 5.0
+    got = [m for m in collect(gcs, seconds) if m.get_srcSystem() == 1]
+    for name, hz in rates.items():
+        n = sum(1 for m in got if m.get_type() == name)
+        if name == "NAMED_VALUE_FLOAT":
+            n /= 6  # THETA1..3, BETA1..3 in each
+        assert abs(n - hz * seconds) <= max(1.5, 0.2 * hz * seconds), f"{name}: {n} in {seconds} s, README says {hz} Hz"
