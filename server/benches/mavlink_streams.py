@@ -110,7 +110,8 @@ def run(gcs_count: int, seconds: float) -> None:
     until(time.monotonic() + seconds, count=True)
     counting.clear()
     loop0 = get_state(http)["loop_stats"]
-    # SYSTEM_TIME at GLOBAL_POSITION_INT's interval (the same for the four vehicles), in phase with it.
+    # SYSTEM_TIME at GLOBAL_POSITION_INT's interval (the same for the four vehicles): the scheduler sends
+    # messages of equal interval on the same ticks, from the same state.
     gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                               mavutil.mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 100_000, 0, 0, 0, 0, 0)
     until(time.monotonic() + seconds, count=False)

@@ -447,29 +447,31 @@ impl Mavlink {
     }
 }
 
+/// Whether a message sent every `every` is due on scheduler tick `k` when the previous pass was on
+/// tick `prev` (none: this is the first). Messages are due on the multiples of their interval in
+/// ticks, so those of equal interval always go out together, from one state, whatever ticks a
+/// stalled scheduler skips; a stall sends a late message once, not once per missed multiple.
+fn due_on(prev: Option<u64>, k: u64, every: Duration) -> bool {
+    let n = ((every.as_nanos() + TICK.as_nanos() / 2) / TICK.as_nanos()).max(1) as u64;
+    prev.is_none_or(|p| k / n > p / n)
+}
+
 async fn telemetry(link: Arc<Link>, handle: Handle, shutdown: CancellationToken) {
+    let start = Instant::now();
     let mut tick = tokio::time::interval(TICK);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let mut next: HashMap<u32, Instant> = HashMap::new();
+    let mut prev = None;
     loop {
         tokio::select! {
             _ = tick.tick() => {}
             () = shutdown.cancelled() => return,
         }
-        let now = Instant::now();
+        let k = (start.elapsed().as_nanos() / TICK.as_nanos()) as u64;
         let due: Vec<u32> = {
             let intervals = link.intervals.lock().unwrap_or_else(|e| e.into_inner());
-            intervals
-                .iter()
-                .filter_map(|(&id, &every)| {
-                    let at = next.entry(id).or_insert(now);
-                    (now >= *at).then(|| {
-                        *at = (*at + every).max(now);
-                        id
-                    })
-                })
-                .collect()
+            intervals.iter().filter(|&(_, &every)| due_on(prev, k, every)).map(|(&id, _)| id).collect()
         };
+        prev = Some(k);
         if due.is_empty() {
             continue;
         }
@@ -644,6 +646,28 @@ fn event_text(e: &mluas_protocol::Event) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn messages_are_due_on_the_multiples_of_their_interval_whatever_ticks_are_skipped() {
+        let (gps, pos, hb) = (Duration::from_millis(200), Duration::from_millis(100), Duration::from_secs(1));
+        let mut prev = None;
+        let mut sent = [0u32; 3];
+        // 10 s of ticks, with a stall of 0.35 s at 3 s and the scheduler waking one tick late now and then.
+        for k in (0..1000u64).filter(|k| !(300..335).contains(k) && k % 7 != 3) {
+            let due = [due_on(prev, k, gps), due_on(prev, k, pos), due_on(prev, k, hb)];
+            if due[0] {
+                assert!(due[1], "tick {k}: every 200 ms is also a 100 ms multiple, so from the same state");
+            }
+            for (n, d) in sent.iter_mut().zip(due) {
+                *n += u32::from(d);
+            }
+            prev = Some(k);
+        }
+        // The first pass sends everything; the stall costs the multiples inside it, once each.
+        assert_eq!(sent, [1 + 49 - 1, 1 + 99 - 3, 1 + 9], "{sent:?}");
+        assert!(!due_on(Some(5), 5, pos), "at most once per tick");
+        assert!(due_on(Some(5), 6, Duration::from_millis(1)), "faster than the tick: every tick");
+    }
 
     #[test]
     fn long_texts_are_cut_into_chunks_at_character_boundaries() {
