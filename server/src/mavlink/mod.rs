@@ -317,11 +317,8 @@ impl Link {
             251 if i == 0 => vehicle::chain_values(s),
             251 => Vec::new(),
             1 | 147 => {
-                let mut b = self.batteries.lock().unwrap_or_else(|e| e.into_inner());
-                vec![match id {
-                    1 => vehicle::sys_status(s, &b[i].update(s, &s.mavs[i])),
-                    _ => b[i].status(s, &s.mavs[i]),
-                }]
+                let r = self.batteries.lock().unwrap_or_else(|e| e.into_inner())[i].update(s, &s.mavs[i]);
+                vec![if id == 1 { vehicle::sys_status(s, &r) } else { vehicle::battery_status(&r) }]
             }
             42 => vec![vehicle::mission_current(s)],
             _ => self.one_message(id, s, i).into_iter().collect(),

@@ -100,8 +100,7 @@ pub fn heartbeat(s: &State) -> apm::MavMessage {
         RunMode::Paused => modes::BRAKE,
         RunMode::Ended => modes::LAND,
     };
-    let failed = run_failed(s);
-    let system_status = if failed {
+    let system_status = if run_failed(s) {
         apm::MavState::MAV_STATE_EMERGENCY
     } else if s.mode == RunMode::Failsafe {
         apm::MavState::MAV_STATE_CRITICAL
@@ -256,6 +255,8 @@ pub struct Battery {
 
 /// Battery current per newton of thrust, A/N.
 pub const AMPS_PER_NEWTON: f64 = 1.5;
+/// Cells in series (4S).
+pub const CELLS: usize = 4;
 /// Battery capacity, A·s (5 Ah).
 pub const CAPACITY: f64 = 5.0 * 3600.0;
 
@@ -264,7 +265,7 @@ pub const CAPACITY: f64 = 5.0 * 3600.0;
 pub struct BatteryReading {
     /// State of charge, 0–1.
     pub remaining: f64,
-    /// Voltage of each of the 4 cells, mV.
+    /// Voltage of each of the [`CELLS`] cells, mV.
     pub cell_mv: f64,
     /// Current drawn, A.
     pub amps: f64,
@@ -284,25 +285,24 @@ impl Battery {
         let remaining = (1.0 - self.consumed / CAPACITY).clamp(0.0, 1.0);
         BatteryReading { remaining, cell_mv: 3500.0 + 700.0 * remaining, amps, consumed: self.consumed }
     }
+}
 
-    /// [`Battery::update`], as BATTERY_STATUS.
-    pub fn status(&mut self, s: &State, m: &MavState) -> apm::MavMessage {
-        let r = self.update(s, m);
-        let mut voltages = [u16::MAX; 10];
-        voltages[..4].fill(r.cell_mv as u16);
-        apm::MavMessage::BATTERY_STATUS(apm::BATTERY_STATUS_DATA {
-            current_consumed: (r.consumed / 3.6) as i32,
-            energy_consumed: -1,
-            temperature: i16::MAX,
-            voltages,
-            current_battery: clamp_i16(r.amps * 100.0),
-            id: 0,
-            battery_function: apm::MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
-            mavtype: apm::MavBatteryType::MAV_BATTERY_TYPE_LIPO,
-            battery_remaining: r.percent(),
-            ..Default::default()
-        })
-    }
+/// BATTERY_STATUS of battery reading `r`.
+pub fn battery_status(r: &BatteryReading) -> apm::MavMessage {
+    let mut voltages = [u16::MAX; 10];
+    voltages[..CELLS].fill(r.cell_mv as u16);
+    apm::MavMessage::BATTERY_STATUS(apm::BATTERY_STATUS_DATA {
+        current_consumed: (r.consumed / 3.6) as i32,
+        energy_consumed: -1,
+        temperature: i16::MAX,
+        voltages,
+        current_battery: clamp_i16(r.amps * 100.0),
+        id: 0,
+        battery_function: apm::MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
+        mavtype: apm::MavBatteryType::MAV_BATTERY_TYPE_LIPO,
+        battery_remaining: r.percent(),
+        ..Default::default()
+    })
 }
 
 impl BatteryReading {
@@ -337,9 +337,8 @@ pub const CONTROL_LOOPS: apm::MavSysStatusSensor = {
 /// the [`CONTROL_LOOPS`] once the run has failed. The geofence bit is set healthy as ArduPilot sets
 /// it for a fence that has not failed (there is none; without it MAVProxy announces a breach).
 pub fn sys_status(s: &State, b: &BatteryReading) -> apm::MavMessage {
-    let failed = run_failed(s);
     let mut health = SENSORS | apm::MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE;
-    if failed {
+    if run_failed(s) {
         health.remove(CONTROL_LOOPS);
     }
     apm::MavMessage::SYS_STATUS(apm::SYS_STATUS_DATA {
@@ -347,7 +346,7 @@ pub fn sys_status(s: &State, b: &BatteryReading) -> apm::MavMessage {
         onboard_control_sensors_enabled: SENSORS,
         onboard_control_sensors_health: health,
         load: 100,
-        voltage_battery: (4.0 * b.cell_mv) as u16,
+        voltage_battery: (CELLS as f64 * b.cell_mv) as u16,
         current_battery: clamp_i16(b.amps * 100.0),
         battery_remaining: b.percent(),
         ..Default::default()
