@@ -1,6 +1,6 @@
 //! The machine's floor for a real-time loop: a thread that sleeps to absolute 1 ms deadlines and
 //! does nothing else, measured exactly as the server measures its ticks (lateness after the
-//! deadline, overruns past one period, CPU of the process). Compare with `server/benches/realtime.py`:
+//! deadline, overruns past one period, CPU of the process). Compare with `benchmarks/realtime.py`:
 //! what the server adds is the difference.
 //!
 //! `cargo run --release --example pacing_baseline -- [seconds]`

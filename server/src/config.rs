@@ -7,7 +7,11 @@
 //! - `[serve]`: the real-time loop of `serve` ([`ServeConfig`]).
 //! - `[http]`: the HTTP API ([`HttpConfig`]).
 //! - `[zenoh]`: the Zenoh session, its streams and the lockstep link ([`ZenohConfig`]).
-//! - `[mavlink]`: the ground-station interface ([`crate::mavlink::MavlinkConfig`]).
+//! - `[mavlink]`: the ground-station interface ([`MavlinkConfig`]).
+//!
+//! Every value is checked once, here, by the same checks the interfaces use at run time (the time
+//! scale by [`Pace::scaled`], a run's length by [`RunLength`], the control source by
+//! [`check_control_source`], the scenario by [`ScenarioConfig::validate`]).
 //!
 //! Flags and `MLUAS_*` environment variables override the file (see `mluas-server serve --help`);
 //! `serve --print-config` prints the result.
@@ -17,8 +21,10 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::realtime::{Pace, TIME_SCALE_RANGE};
-use crate::sim::scenario::ScenarioConfig;
+use mluas_sim::scenario::{RunLength, ScenarioConfig};
+
+use crate::mavlink::world::Home;
+use crate::realtime::{Pace, check_control_source};
 
 /// The real-time loop of `serve`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -44,8 +50,17 @@ impl Default for ServeConfig {
 
 impl ServeConfig {
     /// The pacing asked for.
-    pub fn pace(&self) -> Pace {
-        if self.free_running { Pace::FreeRunning } else { Pace::Scaled(self.time_scale) }
+    pub fn pace(&self) -> anyhow::Result<Pace> {
+        if self.free_running {
+            return Ok(Pace::FreeRunning);
+        }
+        Pace::scaled(self.time_scale).map_err(|r| anyhow::anyhow!("{}", r.renamed("serve.time_scale")))
+    }
+
+    /// When each served run completes: at least `duration` after its start and at least
+    /// [`mluas_sim::scenario::SETTLE_HOLD`] after its swoop.
+    pub fn length(&self) -> anyhow::Result<RunLength> {
+        RunLength::settling(self.duration).map_err(|e| anyhow::anyhow!("{}", e.within("serve")))
     }
 }
 
@@ -128,7 +143,48 @@ pub struct Config {
     /// `[zenoh]`.
     pub zenoh: ZenohConfig,
     /// `[mavlink]`.
-    pub mavlink: crate::mavlink::MavlinkConfig,
+    pub mavlink: MavlinkConfig,
+}
+
+/// The MAVLink interface (`[mavlink]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MavlinkConfig {
+    /// Serve MAVLink at all.
+    pub enabled: bool,
+    /// System id of MAV 1 (MAVs 1–4 are `system_id_base` .. `system_id_base + 3`).
+    pub system_id_base: u8,
+    /// Local UDP address: ground stations and scripts may send here.
+    pub udp_listen: SocketAddr,
+    /// Where every frame is sent (QGroundControl and MAVProxy listen on 14550).
+    pub outputs: Vec<SocketAddr>,
+    /// Local TCP addresses for stream clients (`[]`: none).
+    pub tcp_listen: Vec<SocketAddr>,
+    /// MAVLink 2 signing passphrase (its SHA-256 is the key); none: signing off until a ground
+    /// station sends SETUP_SIGNING.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub signing_passphrase: Option<String>,
+    /// Where the sim's origin is in the world, and its heading.
+    pub home: Home,
+    /// Write every frame sent and received to this telemetry log (`.tlog`, as MAVProxy and
+    /// QGroundControl write them: each frame after its 8-byte big-endian Unix time in µs).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tlog: Option<std::path::PathBuf>,
+}
+
+impl Default for MavlinkConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            system_id_base: 1,
+            udp_listen: SocketAddr::from(([127, 0, 0, 1], 14560)),
+            outputs: vec![SocketAddr::from(([127, 0, 0, 1], 14550))],
+            tcp_listen: vec![SocketAddr::from(([127, 0, 0, 1], 5760))],
+            signing_passphrase: None,
+            home: Home::default(),
+            tlog: None,
+        }
+    }
 }
 
 /// The top-level tables that belong to services rather than to the scenario.
@@ -139,17 +195,8 @@ impl Config {
     pub fn validate(&self) -> anyhow::Result<()> {
         self.scenario.validate()?;
         let s = &self.serve;
-        let (lo, hi) = TIME_SCALE_RANGE;
-        anyhow::ensure!(
-            s.time_scale.is_finite() && (lo..=hi).contains(&s.time_scale),
-            "serve.time_scale: must be in [{lo}, {hi}] (got {})",
-            s.time_scale
-        );
-        anyhow::ensure!(
-            s.duration.is_finite() && s.duration > 0.0,
-            "serve.duration: must be positive (got {})",
-            s.duration
-        );
+        Pace::scaled(s.time_scale).map_err(|r| anyhow::anyhow!("{}", r.renamed("serve.time_scale")))?;
+        s.length()?;
         anyhow::ensure!(
             (1..=65_536).contains(&s.command_queue),
             "serve.command_queue: must be in [1, 65536] (got {})",
@@ -196,10 +243,7 @@ impl Config {
             (1..=251).contains(&base),
             "mavlink.system_id_base: must be in [1, 251] so that the four ids avoid 0 and 252–255 (got {base})"
         );
-        anyhow::ensure!(
-            z.enabled || self.scenario.controller != crate::sim::control::ControllerKind::External,
-            "controller: `external` needs the Zenoh session (zenoh.enabled = true)"
-        );
+        check_control_source(self.scenario.controller, z.enabled)?;
         Ok(())
     }
 
@@ -256,7 +300,7 @@ pub fn parse(text: &str) -> anyhow::Result<Config> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::control::ControllerKind;
+    use mluas_sim::control::ControllerKind;
 
     #[test]
     fn partial_files_override_defaults_and_errors_name_the_field() {

@@ -4,9 +4,9 @@
 use mluas_protocol::inspect::{Energy, InspectReport, InspectRequest, Positions, Reduced};
 use nalgebra::{Dim, Matrix, RawStorage};
 
-use crate::sim::dynamics::{ChainModel, Q5, reduced, solve_spd};
-use crate::sim::geometry::{Q, link, payload, rotor};
-use crate::sim::params::{ParamError, PlantParams};
+use mluas_sim::dynamics::{ChainModel, Q5, reduced, solve_spd};
+use mluas_sim::geometry::{Q, link, payload, rotor};
+use mluas_sim::params::{ParamError, PlantParams};
 
 /// Why a request could not be evaluated.
 #[derive(Debug, thiserror::Error)]

@@ -8,11 +8,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand, ValueEnum};
 use mluas_server::config::Config;
 use mluas_server::plots::{Series, draw_all};
-use mluas_server::run::{RunOutput, run, write_summary, write_timeseries};
-use mluas_server::sim::allocation::AllocationKind;
-use mluas_server::sim::control::ControllerKind;
-use mluas_server::sim::scenario::ScenarioConfig;
-use mluas_server::sim::trajectory::TrajectoryKind;
+use mluas_server::run::{Timed, run, write_summary, write_timeseries};
+use mluas_sim::allocation::AllocationKind;
+use mluas_sim::control::ControllerKind;
+use mluas_sim::scenario::ScenarioConfig;
+use mluas_sim::trajectory::TrajectoryKind;
 
 /// Co-simulation server for the ML-UAS flying kinematic chain.
 #[derive(Parser)]
@@ -305,28 +305,28 @@ fn serve_command(s: &Serve) -> anyhow::Result<()> {
     runtime.block_on(mluas_server::serve::run_until_signal(cfg))
 }
 
-fn execute(cfg: ScenarioConfig, s: &Scenario, dir: &Path) -> anyhow::Result<RunOutput> {
+fn execute(cfg: ScenarioConfig, s: &Scenario, dir: &Path) -> anyhow::Result<Timed> {
     std::fs::create_dir_all(dir)?;
     let out = run(cfg, s.duration, s.log_period)?;
-    write_timeseries(&dir.join("timeseries.csv"), &out.samples)?;
-    write_summary(&dir.join("summary.json"), &out.summary)?;
-    let sm = &out.summary;
+    write_timeseries(&dir.join("timeseries.csv"), &out.output.samples)?;
+    write_summary(&dir.join("summary.json"), &out)?;
+    let sm = &out.output.summary;
     println!(
         "{}: {} at t = {:.3} s, {} picks, {} misses, {} steps in {:.3} s → {}",
         sm.controller,
-        sm.exit_status.name(),
+        sm.exit_status.as_ref().map_or("running", |e| e.name()),
         sm.sim_time_s,
         sm.picks.len(),
         sm.misses.len(),
         sm.steps,
-        sm.wall_time_s,
+        out.wall_time_s,
         dir.display()
     );
     Ok(out)
 }
 
 fn marks(cfg: &ScenarioConfig) -> anyhow::Result<Vec<f64>> {
-    let tr = mluas_server::sim::mission::plan(&cfg.mission, &cfg.plant, &cfg.timing, Default::default())?;
+    let tr = mluas_sim::mission::plan(&cfg.mission, &cfg.plant, &cfg.timing, Default::default())?;
     let (t1, t2) = tr.swoop_window();
     Ok(vec![t1, t2])
 }
@@ -338,8 +338,8 @@ fn run_one(s: &Scenario, controller: Option<Ctrl>) -> anyhow::Result<()> {
     }
     let out = execute(cfg, s, &s.out)?;
     if !s.no_plots {
-        let label = out.summary.controller.to_uppercase();
-        draw_all(&s.out, &[Series { label: &label, samples: &out.samples }], &marks(&cfg)?)?;
+        let label = out.output.summary.controller.to_uppercase();
+        draw_all(&s.out, &[Series { label: &label, samples: &out.output.samples }], &marks(&cfg)?)?;
     }
     Ok(())
 }
@@ -354,10 +354,11 @@ fn compare(s: &Scenario) -> anyhow::Result<()> {
     if !s.no_plots {
         let series: Vec<Series> = [("AISMC", &outputs[0]), ("PD", &outputs[1])]
             .into_iter()
-            .map(|(label, o)| Series { label, samples: &o.samples })
+            .map(|(label, o)| Series { label, samples: &o.output.samples })
             .collect();
         draw_all(&s.out, &series, &marks(&base)?)?;
     }
-    std::fs::write(s.out.join("comparison.md"), mluas_server::run::comparison_table(&outputs))?;
+    let runs: Vec<_> = outputs.iter().map(|o| &o.output).collect();
+    std::fs::write(s.out.join("comparison.md"), mluas_server::run::comparison_table(&runs))?;
     Ok(())
 }

@@ -7,8 +7,8 @@ use std::path::Path;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
-use crate::sim::geometry::{IBETA, ITHETA};
-use crate::sim::scenario::Sample;
+use mluas_sim::geometry::{IBETA, ITHETA};
+use mluas_sim::simulation::Sample;
 
 /// A run to draw: its legend label and its samples.
 pub struct Series<'a> {

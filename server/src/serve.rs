@@ -1,10 +1,14 @@
 //! `mluas-server serve`: starts the real-time loop and the services around it, logs what happens,
 //! and stops everything cleanly.
 //!
-//! Start order: the loop thread (which validates the scenario), then the HTTP listener, then the
-//! logger task. Stop order (on SIGINT/SIGTERM or [`Server::shutdown`]): cancel the services' token
-//! (event streams end, the listener stops accepting and drains within [`DRAIN_TIMEOUT`]), then stop
-//! the loop and log its final state.
+//! Start order: the configuration is validated; the loop thread starts; then the services, each
+//! bound before the next starts, so that a port that cannot be had fails the start with its
+//! setting named: the HTTP listener is bound, MAVLink starts (UDP, TCP), then Zenoh, then HTTP
+//! serves (with every service's metrics registered), then the logger. If a service cannot start,
+//! those already started stop with the loop. Stop order (on SIGINT/SIGTERM or
+//! [`Server::shutdown`]): cancel the services' token (event streams end, the listener stops
+//! accepting and drains within [`DRAIN_TIMEOUT`]), close Zenoh and MAVLink, then stop the loop and
+//! log its final state.
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -13,9 +17,12 @@ use std::time::Duration;
 use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
+use mluas_protocol::streams::BusEvent;
+
 use crate::config::Config;
 use crate::mavlink::Mavlink;
-use crate::realtime::{self, Handle, LoopConfig, LoopThread, Notice};
+use crate::metrics::Metrics;
+use crate::realtime::{self, Handle, Heard, LoopConfig, LoopThread};
 use crate::snapshot::Snapshot;
 use crate::streams::Streams;
 
@@ -47,8 +54,8 @@ impl Server {
         });
         let (handle, thread) = realtime::spawn(LoopConfig {
             scenario: cfg.scenario,
-            duration: cfg.serve.duration,
-            pace: cfg.serve.pace(),
+            length: cfg.serve.length()?,
+            pace: cfg.serve.pace()?,
             start_paused: cfg.serve.paused,
             queue: cfg.serve.command_queue,
             lockstep,
@@ -60,26 +67,31 @@ impl Server {
                 .await
                 .map_err(|e| anyhow::anyhow!("http.listen: cannot listen on {}: {e}", cfg.http.listen))?;
             let http_addr = listener.local_addr()?;
+            let mut metrics = Metrics::new(handle.clone());
             let mavlink = if cfg.mavlink.enabled {
                 let f_max = cfg.scenario.allocation.f_max;
-                Some(Mavlink::start(&cfg.mavlink, handle.clone(), f_max, shutdown.clone()).await?)
+                Some(
+                    Mavlink::start(&cfg.mavlink, handle.clone(), f_max, &mut metrics, shutdown.clone())
+                        .await?,
+                )
             } else {
                 None
             };
-            let link_stats = mavlink.as_ref().map(|m| m.link.stats.clone());
-            let router = crate::http::router(handle.clone(), &cfg.http, shutdown.clone(), link_stats);
+            let streams = if cfg.zenoh.enabled {
+                Some(
+                    Streams::start(&cfg.zenoh, handle.clone(), requests_rx, &mut metrics, shutdown.clone())
+                        .await?,
+                )
+            } else {
+                None
+            };
+            let router = crate::http::router(handle.clone(), &cfg.http, shutdown.clone(), Arc::new(metrics));
             let http = tokio::spawn(
                 axum::serve(listener, router)
                     .with_graceful_shutdown(shutdown.clone().cancelled_owned())
                     .into_future(),
             );
             let logger = tokio::spawn(log_notices(handle.clone(), shutdown.clone()));
-            let streams = match cfg.zenoh.enabled {
-                true => {
-                    Some(Streams::start(&cfg.zenoh, handle.clone(), requests_rx, shutdown.clone()).await?)
-                }
-                false => None,
-            };
             anyhow::Ok((http_addr, mavlink, http, logger, streams))
         };
         let (http_addr, mavlink, http, logger, streams) = match services.await {
@@ -177,14 +189,10 @@ impl Server {
 
 /// One log line per mission, phase change, pick, miss and exit status.
 async fn log_notices(handle: Handle, shutdown: CancellationToken) {
-    let mut rx = handle.subscribe();
-    loop {
-        let notice = tokio::select! {
-            n = rx.recv() => n,
-            () = shutdown.cancelled() => return,
-        };
-        match notice {
-            Ok(Notice::Mission { mission: m }) => tracing::info!(
+    let mut notices = handle.notices(&shutdown);
+    while let Some(heard) = notices.next().await {
+        match heard {
+            Heard::Notice(BusEvent::Mission { mission: m }) => tracing::info!(
                 run = m.run,
                 start = ?m.start,
                 controller = m.controller.name(),
@@ -195,17 +203,14 @@ async fn log_notices(handle: Handle, shutdown: CancellationToken) {
                 grasp_time = m.grasp_time,
                 "mission"
             ),
-            Ok(Notice::Failsafe { run, active, sim_time, reason }) => {
+            Heard::Notice(BusEvent::Failsafe { run, active, sim_time, reason }) => {
                 tracing::warn!(run, active, sim_time, %reason, "lockstep failsafe");
             }
-            Ok(Notice::Run { run, event }) => {
+            Heard::Notice(BusEvent::Run { run, event }) => {
                 let detail = serde_json::to_string(&event).unwrap_or_default();
                 tracing::info!(run, kind = event.kind(), %detail, "event");
             }
-            Err(tokio::sync::broadcast::error::RecvError::Lagged(k)) => {
-                tracing::warn!(missed = k, "the logger fell behind the event stream");
-            }
-            Err(tokio::sync::broadcast::error::RecvError::Closed) => return,
+            Heard::Lagged(k) => tracing::warn!(missed = k, "the logger fell behind the event stream"),
         }
     }
 }

@@ -1,7 +1,7 @@
 //! What the real-time loop publishes after each step: a [`Snapshot`] of the simulation, the active
 //! mission and the loop's statistics, and its conversion to the wire [`State`] that every service
-//! (HTTP and Zenoh now, MAVLink later) reads. Snapshots are plain values: a reader holds one as long
-//! as it likes without touching the loop.
+//! (HTTP, MAVLink and Zenoh) reads. Snapshots are plain values: a reader holds one as long as it
+//! likes without touching the loop.
 
 use mluas_protocol::mission::{ActiveMission, MissionStart};
 use mluas_protocol::state::{
@@ -9,9 +9,9 @@ use mluas_protocol::state::{
 };
 use mluas_protocol::{ExitStatus, ObjectLocation};
 
-use crate::sim::dynamics::Q5;
-use crate::sim::geometry::{IBETA, ITHETA, Point};
-use crate::sim::scenario::{Sample, Simulation};
+use mluas_sim::dynamics::Q5;
+use mluas_sim::geometry::{IBETA, ITHETA, Point};
+use mluas_sim::simulation::{Sample, Simulation};
 
 /// The simulation as of one step.
 #[derive(Debug, Clone, PartialEq)]

@@ -2,6 +2,9 @@
 //! token, and the lockstep link to external controllers. Keys and payloads are documented in
 //! `mluas_protocol::streams`.
 //!
+//! **Owns:** the Zenoh session and everything declared on it. **Must not touch:** the simulation
+//! (it reads snapshots, hears notices and hands commands over) or another interface.
+//!
 //! Telemetry publishers drop on congestion and keep their latest sample for late joiners (zenoh-ext
 //! advanced publishers with a one-sample cache); events and lockstep requests block rather than
 //! drop. Telemetry is published at `zenoh.telemetry_rate` from the loop's snapshots, only when the
@@ -25,10 +28,14 @@ use zenoh::bytes::Encoding;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh_ext::{AdvancedPublisher, AdvancedPublisherBuilderExt, CacheConfig};
 
-use crate::config::ZenohConfig;
-use crate::http::problem::{ApiError, parse_json};
-use crate::realtime::{Command, Handle};
 use mluas_protocol::state::State;
+use prometheus_client::collector::Collector;
+use prometheus_client::encoding::DescriptorEncoder;
+
+use crate::config::ZenohConfig;
+use crate::metrics::{Metrics, counter};
+use crate::problem::{ApiError, parse_json};
+use crate::realtime::{Command, Handle, Heard};
 
 /// Longest the session may take to close at shutdown.
 const CLOSE_TIMEOUT: Duration = Duration::from_millis(500);
@@ -81,16 +88,19 @@ async fn telemetry_publisher<'a>(session: &'a Session, key: String) -> zenoh::Re
 }
 
 impl Streams {
-    /// Opens the session and starts every stream, queryable and the lockstep link.
+    /// Opens the session and starts every stream, queryable and the lockstep link; its counters
+    /// go to `metrics`.
     pub async fn start(
         cfg: &ZenohConfig,
         handle: Handle,
         requests: UnboundedReceiver<ControlRequest>,
+        metrics: &mut Metrics,
         shutdown: CancellationToken,
     ) -> anyhow::Result<Self> {
         let session = zenoh::open(session_config(cfg)?).await.map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
         let keys = Keys::new(&cfg.chain);
         let rejected = Arc::new(AtomicU64::new(0));
+        metrics.register(Box::new(ZenohCollector(rejected.clone())));
         let period = Duration::from_secs_f64(1.0 / cfg.telemetry_rate);
         let token = session
             .liveliness()
@@ -228,7 +238,7 @@ fn sim_clock(s: &State, seq: u64) -> SimClock {
 }
 
 async fn events(session: Session, keys: Keys, handle: Handle, shutdown: CancellationToken) {
-    let mut rx = handle.subscribe();
+    let mut notices = handle.notices(&shutdown);
     let publisher = session
         .declare_publisher(keys.events())
         .encoding(Encoding::APPLICATION_JSON)
@@ -240,21 +250,14 @@ async fn events(session: Session, keys: Keys, handle: Handle, shutdown: Cancella
         Ok(p) => p,
         Err(e) => return tracing::error!(error = %e, "zenoh events publisher"),
     };
-    loop {
-        let notice = tokio::select! {
-            n = rx.recv() => n,
-            () = shutdown.cancelled() => return,
-        };
-        match notice {
-            Ok(n) => {
+    while let Some(heard) = notices.next().await {
+        match heard {
+            Heard::Notice(n) => {
                 if let Err(e) = publisher.put(json(&n)).await {
                     tracing::warn!(error = %e, "zenoh event not published");
                 }
             }
-            Err(tokio::sync::broadcast::error::RecvError::Lagged(k)) => {
-                tracing::warn!(missed = k, "zenoh events fell behind");
-            }
-            Err(tokio::sync::broadcast::error::RecvError::Closed) => return,
+            Heard::Lagged(k) => tracing::warn!(missed = k, "zenoh events fell behind"),
         }
     }
 }
@@ -346,5 +349,16 @@ async fn lockstep(
         if let Err(e) = publisher.put(json(&req)).await {
             tracing::warn!(error = %e, "lockstep request not published");
         }
+    }
+}
+
+/// The Zenoh service's metric source.
+#[derive(Debug)]
+struct ZenohCollector(Arc<AtomicU64>);
+
+impl Collector for ZenohCollector {
+    fn encode(&self, mut e: DescriptorEncoder) -> std::fmt::Result {
+        let rejected = self.0.load(Ordering::Relaxed);
+        counter(&mut e, "zenoh_rejected", "Zenoh payloads dropped: bad JSON or wrong shape", rejected)
     }
 }

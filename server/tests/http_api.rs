@@ -1,8 +1,6 @@
 //! The HTTP API against a real server on an ephemeral loopback port: missions, simulation controls,
 //! event streams, the OpenAPI document, and every kind of bad input.
 
-mod common;
-
 use std::time::{Duration, Instant};
 
 use mluas_protocol::api::{Problem, SimStatus};
@@ -11,7 +9,8 @@ use mluas_protocol::state::{RunMode, State};
 use mluas_protocol::{ControllerKind, Phase};
 use mluas_server::config::Config;
 use mluas_server::serve::Server;
-use mluas_server::sim::scenario::Simulation;
+use mluas_sim::scenario::RunLength;
+use mluas_sim::simulation::{Simulation, StepOutcome};
 use serde_json::{Value, json};
 
 struct Api {
@@ -151,9 +150,10 @@ async fn pause_step_resume_reset_and_the_same_steps_give_the_same_numbers() {
     let s = api.state().await;
     assert_eq!(s.steps, 2501);
     // The served simulation is the headless one: same config, same steps, same numbers, bit for bit.
-    let mut sim = Simulation::new(Config::default().scenario, 100.0).unwrap();
+    let length = RunLength::settling(Config::default().serve.duration).unwrap();
+    let mut sim = Simulation::new(Config::default().scenario, length).unwrap();
     for _ in 0..2501 {
-        sim.step(&mut |_| {});
+        assert_eq!(sim.step(&mut |_| {}), StepOutcome::Stepped);
     }
     let q = sim.plant().state().q;
     assert_eq!([s.chain.position.x, s.chain.position.z], [q[0], q[1]]);
@@ -354,7 +354,8 @@ async fn a_full_queue_is_refused_at_once_and_garbage_never_hurts_the_server() {
     assert_eq!(s.steps, 20000 * ok, "exactly the accepted commands were applied");
     assert_eq!(s.loop_stats.commands_dropped, 20 - ok);
 
-    let mut rng = common::Rng(7);
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let alphabet = br#"{}[]":,.-+eE0123456789 abcxyzobjectcruise_speedaltitudetruefalsenull\"#;
     for _ in 0..200 {
         let n = (rng.next_u64() % 64) as usize;

@@ -208,7 +208,7 @@ def test_the_readme_on_a_clean_clone(runner: Runner):
             assert (out / "fig4_translation.png").stat().st_size > 10_000
         else:
             assert (out / "comparison.md").read_text().count("|") > 20
-    (inspect,) = take("sh", r"-- inspect --state examples/hover.json$")
+    (inspect,) = take("sh", r"-- inspect --state inputs/hover.json$")
     accel = json.loads(r.run(inspect).stdout)["accel"]
     assert max(abs(a) for a in accel) < 1e-12
 
@@ -221,16 +221,23 @@ def test_the_readme_on_a_clean_clone(runner: Runner):
         assert "time:" in r.run(f"{cmd} -- --quick", timeout=600).stdout
     (build,) = take("sh", r"^cargo build --release --bin mluas-server --examples$")
     r.run(build, timeout=900)
-    (realtime,) = take("sh", r"server/benches/realtime\.py")
+    (realtime,) = take("sh", r"benchmarks/realtime\.py")
     out = r.run(realtime.replace("--duration 60", "--duration 2").replace("--wrk 10", "--wrk 1"), timeout=60)
     assert "RTF over the window" in out.stdout
     (pacing,) = take("sh", r"pacing_baseline 60$")
     assert "p99" in r.run(pacing.replace(" 60", " 2"), timeout=30).stdout
-    for cmd in take("sh", r"server/benches/(zenoh|mavlink)_streams\.py --seconds 10$"):
+    for cmd in take("sh", r"benchmarks/(zenoh|mavlink)_streams\.py --seconds 10$"):
         out = r.run(cmd.replace("--seconds 10", "--seconds 2"), timeout=300)
         assert "/s" in out.stdout
         if "mavlink" in cmd:  # every configuration paired frames for a latency
             assert len(re.findall(r"latency p50 \d+ us", out.stdout)) == 2, out.stdout
+
+    # The Rust snippet of the architecture section is the crate's doctest (so `cargo test` runs it).
+    lib = (ROOT / "sim" / "src" / "lib.rs").read_text()
+    doctest = "\n".join(line.removeprefix("//!").removeprefix(" ") for line in lib.splitlines()
+                         if line.startswith("//!") and not line.startswith("//! #"))
+    rust_blocks = [body for lang, body in fenced_blocks(readme) if lang == "rust"]
+    assert rust_blocks and all(body.strip() in doctest for body in rust_blocks)
 
     unclaimed = [steps[k] for k in range(len(steps)) if k not in done]
     assert not unclaimed, f"README commands no step runs: {unclaimed}"

@@ -1,23 +1,24 @@
 //! The HTTP API (axum), versioned under `/api/v1`, and `/metrics`.
 //!
+//! **Owns:** the routes, their OpenAPI description and the HTTP side of errors. **Must not touch:**
+//! the simulation (handlers only read snapshots and queue commands through
+//! [`crate::realtime::Handle`], so no request can block or delay a step) or another interface.
+//!
 //! Every route is declared once, with its OpenAPI description (utoipa), and registered through
 //! `utoipa_axum::routes!`, so `GET /api/v1/openapi.json` lists exactly the routes the server
 //! serves. Reads are open; when an API token is configured, every mutating route needs
-//! `Authorization: Bearer <token>`. Every error is `application/problem+json` ([`problem`]).
-//! Handlers only read snapshots and queue commands ([`crate::realtime::Handle`]), so no request
-//! can block or delay a simulation step.
+//! `Authorization: Bearer <token>`. Every error is `application/problem+json`
+//! ([`crate::problem`], [`body`]).
 
-pub mod metrics;
-pub mod problem;
+pub mod body;
 
 use std::convert::Infallible;
 use std::pin::Pin;
 use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
-use axum::body::Bytes;
-use axum::extract::{FromRequest, RawQuery, Request, State};
-use axum::http::{HeaderMap, StatusCode, Uri, header};
+use axum::extract::{RawQuery, Request, State};
+use axum::http::{StatusCode, Uri, header};
 use axum::middleware::Next;
 use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
@@ -27,19 +28,21 @@ use mluas_protocol::api::{Health, Problem, SimStatus, StepRequest, TimeScaleRequ
 use mluas_protocol::mission::ActiveMission;
 use mluas_protocol::state::State as SimState;
 use mluas_protocol::{Event, MissionRequest};
-use serde::de::DeserializeOwned;
 use subtle::ConstantTimeEq;
-use tokio_stream::wrappers::errors::BroadcastStreamRecvError;
-use tokio_stream::wrappers::{BroadcastStream, IntervalStream};
+use tokio_stream::wrappers::IntervalStream;
 use tokio_util::sync::CancellationToken;
 use utoipa::OpenApi;
 use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
+use body::JsonBody;
+use mluas_protocol::streams::BusEvent;
+
 use crate::config::HttpConfig;
-use crate::realtime::{Command, Handle, Notice, Pace, TIME_SCALE_RANGE};
-use problem::{ApiError, PROBLEM_JSON, parse_body, too_large};
+use crate::metrics::Metrics;
+use crate::problem::{ApiError, PROBLEM_JSON};
+use crate::realtime::{Command, Handle, Heard, Pace};
 
 /// What every handler shares.
 #[derive(Clone)]
@@ -51,7 +54,7 @@ pub struct App {
     max_event_rate: f64,
     shutdown: CancellationToken,
     openapi: Arc<OnceLock<String>>,
-    metrics: Arc<metrics::Metrics>,
+    metrics: Arc<Metrics>,
 }
 
 #[derive(OpenApi)]
@@ -76,15 +79,15 @@ impl utoipa::Modify for BearerAuth {
     }
 }
 
-/// The router, with its state, for `cfg` (`mavlink`: the MAVLink counters for `/metrics`).
+/// The router, with its state, for `cfg`; `/metrics` encodes `metrics`.
 pub fn router(
     handle: Handle,
     cfg: &HttpConfig,
     shutdown: CancellationToken,
-    mavlink: Option<Arc<crate::mavlink::LinkStats>>,
+    metrics: Arc<Metrics>,
 ) -> Router {
     let app = App {
-        metrics: Arc::new(metrics::Metrics::new(handle.clone(), mavlink)),
+        metrics,
         handle,
         token: cfg.api_token.as_deref().map(Arc::from),
         started: Instant::now(),
@@ -107,7 +110,7 @@ pub fn router(
         .routes(routes!(get_mission))
         .routes(routes!(events))
         .routes(routes!(openapi))
-        .routes(routes!(metrics::metrics))
+        .routes(routes!(metrics_text))
         .merge(writes)
         .split_for_parts();
     let _ = app.openapi.set(api.to_pretty_json().unwrap_or_default());
@@ -131,28 +134,6 @@ async fn require_token(State(app): State<App>, req: Request, next: Next) -> Resp
         }
     }
     next.run(req).await
-}
-
-/// A JSON request body; an empty body means `T::default()` when `EMPTY_OK`.
-struct JsonBody<T, const EMPTY_OK: bool>(T);
-
-impl<T: DeserializeOwned + Default, const EMPTY_OK: bool> FromRequest<App> for JsonBody<T, EMPTY_OK> {
-    type Rejection = ApiError;
-
-    async fn from_request(req: Request, app: &App) -> Result<Self, ApiError> {
-        let headers: HeaderMap = req.headers().clone();
-        let body = Bytes::from_request(req, app).await.map_err(|e| {
-            if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-                too_large(app.body_limit)
-            } else {
-                ApiError::new(e.status(), "bad-body", "Unreadable body", e.body_text())
-            }
-        })?;
-        if body.is_empty() && !EMPTY_OK {
-            return Err(ApiError::invalid("body", "a JSON object is required"));
-        }
-        parse_body(&headers, &body, EMPTY_OK).map(JsonBody)
-    }
 }
 
 /// Liveness, with the sim time and mode.
@@ -254,12 +235,8 @@ async fn time_scale(
     State(app): State<App>,
     JsonBody(req): JsonBody<TimeScaleRequest, false>,
 ) -> Result<Json<SimStatus>, ApiError> {
-    let (lo, hi) = TIME_SCALE_RANGE;
     let pace = match (req.time_scale, req.free_running) {
-        (Some(s), None | Some(false)) if s.is_finite() && (lo..=hi).contains(&s) => Pace::Scaled(s),
-        (Some(s), None | Some(false)) => {
-            return Err(ApiError::invalid("time_scale", format!("must be in [{lo}, {hi}] (got {s})")));
-        }
+        (Some(s), None | Some(false)) => Pace::scaled(s)?,
         (None, Some(true)) => Pace::FreeRunning,
         (Some(_), Some(true)) => {
             return Err(ApiError::invalid(
@@ -293,9 +270,9 @@ async fn events(State(app): State<App>, RawQuery(query): RawQuery) -> Result<Res
         let h = handle.clone();
         async move { state_event(&h) }
     });
-    let notices = BroadcastStream::new(handle.subscribe()).map(|n| match n {
-        Ok(notice) => notice_event(&notice),
-        Err(BroadcastStreamRecvError::Lagged(k)) => SseEvent::default().event("lagged").data(k.to_string()),
+    let notices = handle.notices(&app.shutdown).into_stream().map(|heard| match heard {
+        Heard::Notice(notice) => notice_event(&notice),
+        Heard::Lagged(k) => SseEvent::default().event("lagged").data(k.to_string()),
     });
     type Events = Pin<Box<dyn Stream<Item = SseEvent> + Send>>;
     let states: Events = if rate > 0.0 {
@@ -342,11 +319,11 @@ fn state_event(handle: &Handle) -> SseEvent {
     json_event("state", &handle.snapshot().to_state())
 }
 
-fn notice_event(notice: &Notice) -> SseEvent {
+fn notice_event(notice: &BusEvent) -> SseEvent {
     match notice {
-        Notice::Run { event, .. } => json_event(event.kind(), event),
-        Notice::Mission { mission } => json_event("mission", mission),
-        failsafe @ Notice::Failsafe { .. } => json_event("failsafe", failsafe),
+        BusEvent::Run { event, .. } => json_event(event.kind(), event),
+        BusEvent::Mission { mission } => json_event("mission", mission),
+        failsafe @ BusEvent::Failsafe { .. } => json_event("failsafe", failsafe),
     }
 }
 
@@ -360,4 +337,12 @@ fn json_event(name: &str, data: &impl serde::Serialize) -> SseEvent {
 async fn openapi(State(app): State<App>) -> Response {
     let doc = app.openapi.get().cloned().unwrap_or_default();
     ([(header::CONTENT_TYPE, "application/json")], doc).into_response()
+}
+
+/// Prometheus/OpenMetrics exposition of the loop's statistics.
+#[utoipa::path(get, path = "/metrics", tag = "server",
+    responses((status = 200, description = "OpenMetrics text", content_type = "application/openmetrics-text", body = String)))]
+async fn metrics_text(State(app): State<App>) -> Response {
+    let ctype = "application/openmetrics-text; version=1.0.0; charset=utf-8";
+    ([(header::CONTENT_TYPE, ctype)], app.metrics.encode()).into_response()
 }

@@ -16,9 +16,9 @@ use ::mavlink::dialects::ardupilotmega as apm;
 use mluas_protocol::state::State;
 use mluas_protocol::{MissionRequest, ObjectLocation};
 
-use super::Link;
-use super::vehicle::Home;
-use crate::realtime::{Command, Handle, Refusal, RequestError};
+use super::Vehicles;
+use super::world::Home;
+use crate::realtime::{Command, Refusal, RequestError};
 
 /// One mission item, as it travels in MISSION_ITEM_INT.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -52,6 +52,35 @@ pub struct Plans {
     upload: Option<Upload>,
     /// The last plan accepted (`Some(empty)` after a clear); `None`: describe the active mission.
     stored: Option<Vec<Item>>,
+}
+
+/// The plans, as the handlers share them.
+#[derive(Debug, Default)]
+pub struct Missions {
+    plans: std::sync::Mutex<Plans>,
+}
+
+impl Missions {
+    fn plans(&self) -> std::sync::MutexGuard<'_, Plans> {
+        self.plans.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+}
+
+/// The deprecated MISSION_REQUEST as its INT form (it is answered the same way); any other
+/// message as it is.
+#[allow(deprecated)]
+pub fn as_int(msg: apm::MavMessage) -> apm::MavMessage {
+    match msg {
+        apm::MavMessage::MISSION_REQUEST(r) => {
+            apm::MavMessage::MISSION_REQUEST_INT(apm::MISSION_REQUEST_INT_DATA {
+                seq: r.seq,
+                target_system: r.target_system,
+                target_component: r.target_component,
+                mission_type: r.mission_type,
+            })
+        }
+        other => other,
+    }
 }
 
 /// The three items that describe the active mission.
@@ -147,7 +176,8 @@ fn request_item(seq: u16, to: (u8, u8)) -> apm::MavMessage {
 }
 
 /// Handles a mission-protocol message from `from` to vehicle `i`; true if it was one.
-pub async fn handle(link: &Link, handle: &Handle, i: usize, from: (u8, u8), msg: &apm::MavMessage) -> bool {
+pub async fn handle(v: &Vehicles, i: usize, from: (u8, u8), msg: &apm::MavMessage) -> bool {
+    let (link, handle) = (&v.link, &v.handle);
     use apm::MavMessage as M;
     use apm::MavMissionResult as R;
     let mission_type = match msg {
@@ -165,16 +195,16 @@ pub async fn handle(link: &Link, handle: &Handle, i: usize, from: (u8, u8), msg:
     let mt = apm::MavMissionType::MAV_MISSION_TYPE_MISSION;
     match msg {
         M::MISSION_COUNT(m) if m.count == 0 => {
-            link.plans().stored = Some(Vec::new());
+            v.missions.plans().stored = Some(Vec::new());
             link.send(i, &ack(from, R::MAV_MISSION_ACCEPTED, mt));
         }
         M::MISSION_COUNT(m) => {
-            link.plans().upload = Some(Upload { count: m.count, items: Vec::new(), vehicle: i, from });
+            v.missions.plans().upload = Some(Upload { count: m.count, items: Vec::new(), vehicle: i, from });
             link.send(i, &request_item(0, from));
         }
         M::MISSION_ITEM_INT(m) => {
             let (next, done) = {
-                let mut plans = link.plans();
+                let mut plans = v.missions.plans();
                 let Some(up) = plans.upload.as_mut().filter(|u| u.vehicle == i && u.from == from) else {
                     return true;
                 };
@@ -195,15 +225,15 @@ pub async fn handle(link: &Link, handle: &Handle, i: usize, from: (u8, u8), msg:
                 link.send(i, &request_item(seq, from));
             }
             if let Some(up) = done {
-                let req = request_of(&link.home, &up.items);
+                let req = request_of(&v.home, &up.items);
                 let result = match handle.request(|r| Command::Mission(req, r)).await {
                     Ok(_) => {
-                        link.plans().stored = Some(up.items);
+                        v.missions.plans().stored = Some(up.items);
                         R::MAV_MISSION_ACCEPTED
                     }
                     Err(RequestError::Refused(Refusal::Invalid { field, rule })) => {
                         let text = format!("mission {field}: {rule}");
-                        link.send_text(i, apm::MavSeverity::MAV_SEVERITY_ERROR, &text);
+                        v.send_text(i, apm::MavSeverity::MAV_SEVERITY_ERROR, &text);
                         R::MAV_MISSION_INVALID
                     }
                     Err(_) => R::MAV_MISSION_DENIED,
@@ -212,7 +242,7 @@ pub async fn handle(link: &Link, handle: &Handle, i: usize, from: (u8, u8), msg:
             }
         }
         M::MISSION_REQUEST_LIST(_) => {
-            let n = current_items(link, handle).len() as u16;
+            let n = current_items(v).len() as u16;
             let count = apm::MavMessage::MISSION_COUNT(apm::MISSION_COUNT_DATA {
                 count: n,
                 target_system: from.0,
@@ -223,14 +253,14 @@ pub async fn handle(link: &Link, handle: &Handle, i: usize, from: (u8, u8), msg:
             link.send(i, &count);
         }
         M::MISSION_REQUEST_INT(m) => {
-            let items = current_items(link, handle);
+            let items = current_items(v);
             match items.get(usize::from(m.seq)) {
                 Some(it) => link.send(i, &item_message(it, m.seq, from)),
                 None => link.send(i, &ack(from, R::MAV_MISSION_INVALID_SEQUENCE, mt)),
             }
         }
         M::MISSION_CLEAR_ALL(_) => {
-            link.plans().stored = Some(Vec::new());
+            v.missions.plans().stored = Some(Vec::new());
             link.send(i, &ack(from, R::MAV_MISSION_ACCEPTED, mt));
         }
         _ => {}
@@ -238,11 +268,11 @@ pub async fn handle(link: &Link, handle: &Handle, i: usize, from: (u8, u8), msg:
     true
 }
 
-fn current_items(link: &Link, handle: &Handle) -> Vec<Item> {
-    if let Some(items) = link.plans().stored.clone() {
+fn current_items(v: &Vehicles) -> Vec<Item> {
+    if let Some(items) = v.missions.plans().stored.clone() {
         return items;
     }
-    describe(&link.home, &handle.snapshot().to_state())
+    describe(&v.home, &v.handle.snapshot().to_state())
 }
 
 #[cfg(test)]
@@ -262,7 +292,11 @@ mod tests {
     }
 
     fn initial_state() -> State {
-        let sim = crate::sim::scenario::Simulation::new(Default::default(), 10.0).unwrap();
+        let sim = mluas_sim::simulation::Simulation::new(
+            Default::default(),
+            mluas_sim::scenario::RunLength::fixed(10.0).unwrap(),
+        )
+        .unwrap();
         let mission = crate::snapshot::active_mission(&sim, 1, mluas_protocol::mission::MissionStart::NewRun);
         let clock = crate::realtime::Pace::Scaled(1.0).clock();
         crate::snapshot::Snapshot::capture(

@@ -11,9 +11,11 @@
 //! | `MIS_DIP_T` | dip duration t_g, s |
 //! | `SIM_TIME_SCALE` | sim seconds per wall second (0: free-running, read-only as such) |
 
+use ::mavlink::dialects::ardupilotmega as apm;
 use mluas_protocol::state::State;
 use mluas_protocol::{MissionRequest, ObjectLocation};
 
+use super::Vehicles;
 use crate::realtime::{Command, Handle, Pace, RequestError};
 
 /// One parameter.
@@ -27,7 +29,7 @@ pub struct Param {
 /// What setting a parameter asks of the loop.
 enum Change {
     Mission(MissionRequest),
-    Pace(Pace),
+    TimeScale(f64),
 }
 
 fn mission(f: impl FnOnce(&mut MissionRequest)) -> Change {
@@ -59,7 +61,7 @@ pub const PARAMS: [Param; 6] = [
         get: |s| s.mission.dip_duration,
         set: |_, v| mission(|r| r.dip_duration = Some(v)),
     },
-    Param { name: "SIM_TIME_SCALE", get: |s| s.clock.time_scale, set: |_, v| Change::Pace(Pace::Scaled(v)) },
+    Param { name: "SIM_TIME_SCALE", get: |s| s.clock.time_scale, set: |_, v| Change::TimeScale(v) },
 ];
 
 /// The index of parameter `name`.
@@ -73,24 +75,74 @@ pub fn value(i: usize, s: &State) -> f64 {
 }
 
 /// Sets parameter `i` to `v`: `Err` carries the rule it broke.
-pub async fn set(handle: &Handle, i: usize, v: f64) -> Result<(), String> {
+async fn set_value(handle: &Handle, i: usize, v: f64) -> Result<(), String> {
+    let name = PARAMS[i].name;
     if !v.is_finite() {
-        return Err(format!("{}: must be finite", PARAMS[i].name));
+        return Err(format!("{name}: must be finite"));
     }
     let s = handle.snapshot().to_state();
     let r = match (PARAMS[i].set)(&s, v) {
         Change::Mission(req) => handle.request(|r| Command::Mission(req, r)).await.map(|_| ()),
-        Change::Pace(Pace::Scaled(x)) => {
-            let (lo, hi) = crate::realtime::TIME_SCALE_RANGE;
-            if !(lo..=hi).contains(&x) {
-                return Err(format!("{}: must be in [{lo}, {hi}]", PARAMS[i].name));
-            }
-            handle.request(|r| Command::SetPace(Pace::Scaled(x), r)).await.map(|_| ())
+        Change::TimeScale(x) => {
+            let pace = Pace::scaled(x).map_err(|r| r.renamed(name).to_string())?;
+            handle.request(|r| Command::SetPace(pace, r)).await.map(|_| ())
         }
-        Change::Pace(p) => handle.request(|r| Command::SetPace(p, r)).await.map(|_| ()),
     };
     r.map_err(|e| match e {
-        RequestError::Refused(refusal) => format!("{}: {refusal}", PARAMS[i].name),
+        RequestError::Refused(refusal) => format!("{name}: {refusal}"),
         other => other.to_string(),
     })
+}
+
+fn param_name(id: &::mavlink::types::CharArray<16>) -> Option<usize> {
+    find(id.to_str().ok()?.trim_end_matches('\0'))
+}
+
+fn param_value(k: usize, s: &State) -> apm::MavMessage {
+    apm::MavMessage::PARAM_VALUE(apm::PARAM_VALUE_DATA {
+        param_value: value(k, s) as f32,
+        param_count: PARAMS.len() as u16,
+        param_index: k as u16,
+        param_id: PARAMS[k].name.into(),
+        param_type: apm::MavParamType::MAV_PARAM_TYPE_REAL32,
+    })
+}
+
+/// PARAM_REQUEST_LIST: every parameter, from each vehicle addressed.
+pub fn list(v: &Vehicles, r: &apm::PARAM_REQUEST_LIST_DATA) {
+    let st = v.handle.snapshot().to_state();
+    for i in v.link.targets(r.target_system) {
+        for k in 0..PARAMS.len() {
+            v.link.send(i, &param_value(k, &st));
+        }
+    }
+}
+
+/// PARAM_REQUEST_READ: one parameter, by index or by name.
+pub fn read(v: &Vehicles, r: &apm::PARAM_REQUEST_READ_DATA) {
+    let k = if r.param_index >= 0 { Some(r.param_index as usize) } else { param_name(&r.param_id) };
+    if let Some(k) = k.filter(|&k| k < PARAMS.len()) {
+        let st = v.handle.snapshot().to_state();
+        for i in v.link.targets(r.target_system) {
+            v.link.send(i, &param_value(k, &st));
+        }
+    }
+}
+
+/// PARAM_SET: sets the parameter, then answers with the value now in force (the new one, or the
+/// old one and a STATUSTEXT with the rule if the set was refused).
+pub async fn set(v: &Vehicles, r: &apm::PARAM_SET_DATA) {
+    let vehicles = v.link.targets(r.target_system);
+    let Some(k) = param_name(&r.param_id) else { return };
+    if vehicles.is_empty() {
+        return;
+    }
+    let refusal = set_value(&v.handle, k, f64::from(r.param_value)).await.err();
+    let st = v.handle.snapshot().to_state();
+    for i in vehicles {
+        v.link.send(i, &param_value(k, &st));
+        if let Some(rule) = &refusal {
+            v.send_text(i, apm::MavSeverity::MAV_SEVERITY_ERROR, rule);
+        }
+    }
 }

@@ -16,8 +16,11 @@
 use std::sync::RwLock;
 
 use ::mavlink::consts::{MAX_FRAME_SIZE, v2::SIGNATURE_SIZE};
+use ::mavlink::dialects::ardupilotmega as apm;
 use ::mavlink::{MAVLinkMessageRaw, MAVLinkV2MessageRaw, SigningConfig, SigningData};
 use sha2::Digest;
+
+use super::Vehicles;
 
 /// The link id we sign our frames with.
 const LINK_ID: u8 = 0;
@@ -95,6 +98,16 @@ impl Signing {
     }
 }
 
+/// SETUP_SIGNING from `from` to one of our vehicles: the key for the whole interface (see the
+/// module documentation for who may set it).
+pub fn setup(v: &Vehicles, k: &apm::SETUP_SIGNING_DATA, from: (u8, u8)) {
+    if v.link.targets(k.target_system).is_empty() {
+        return;
+    }
+    v.link.signing.set_key(Some(k.secret_key));
+    tracing::info!(from = ?from, enabled = v.link.signing.enabled(), "mavlink: SETUP_SIGNING");
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -104,7 +117,7 @@ mod tests {
     fn heartbeat(signing: &Signing) -> MAVLinkMessageRaw {
         let h = MavHeader { system_id: 1, component_id: 1, sequence: 0 };
         let msg = apm::MavMessage::HEARTBEAT(apm::HEARTBEAT_DATA::default());
-        let mut bytes = super::super::encode(h, &msg, signing.enabled());
+        let mut bytes = super::super::link::encode(h, &msg, signing.enabled());
         signing.sign(&mut bytes);
         ::mavlink::MavlinkReader::new(&bytes[..]).read_any_raw_message::<apm::MavMessage>().unwrap()
     }

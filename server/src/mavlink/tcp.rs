@@ -20,14 +20,13 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream};
 use tokio_util::sync::CancellationToken;
 
-use super::{Link, commands};
-use crate::realtime::Handle;
+use super::{Vehicles, dispatch};
 
 /// Frames queued for one client before it starts losing them (about 2 s of default telemetry).
 const QUEUE: usize = 512;
 
 /// Accepts clients until shutdown.
-pub async fn listen(listener: TcpListener, link: Arc<Link>, handle: Handle, shutdown: CancellationToken) {
+pub async fn listen(listener: TcpListener, v: Arc<Vehicles>, shutdown: CancellationToken) {
     loop {
         let (stream, peer) = tokio::select! {
             r = listener.accept() => match r {
@@ -41,13 +40,13 @@ pub async fn listen(listener: TcpListener, link: Arc<Link>, handle: Handle, shut
             () = shutdown.cancelled() => return,
         };
         let (tx, rx) = tokio::sync::mpsc::channel(QUEUE);
-        if !link.add_tcp_client(tx) {
+        if !v.link.tcp.add(tx) {
             tracing::warn!(%peer, "mavlink tcp: too many clients, connection closed");
             continue;
         }
         tracing::info!(%peer, "mavlink tcp: client connected");
         let _ = stream.set_nodelay(true);
-        tokio::spawn(client(stream, peer, rx, link.clone(), handle.clone(), shutdown.clone()));
+        tokio::spawn(client(stream, peer, rx, v.clone(), shutdown.clone()));
     }
 }
 
@@ -76,10 +75,10 @@ async fn client(
     stream: TcpStream,
     peer: SocketAddr,
     mut outbox: tokio::sync::mpsc::Receiver<Arc<[u8]>>,
-    link: Arc<Link>,
-    handle: Handle,
+    v: Arc<Vehicles>,
     shutdown: CancellationToken,
 ) {
+    let link = &v.link;
     let (mut rd, mut wr) = stream.into_split();
     let send = async {
         while let Some(frame) = outbox.recv().await {
@@ -108,7 +107,7 @@ async fn client(
                     ::mavlink::MAVLinkMessageRaw::V2(f) => f.raw_bytes().len(),
                 } as u64;
                 if link.admit(&raw) {
-                    commands::handle_frame(&link, &handle, &raw).await;
+                    dispatch::handle_frame(&v, &raw).await;
                 }
             }
             let surely = (total - framed).saturating_sub(MAX_FRAME_SIZE as u64);

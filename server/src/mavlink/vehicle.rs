@@ -1,59 +1,11 @@
-//! The four MAVs as MAVLink vehicles: how the planar simulation maps onto the world (a home
-//! position and a heading: x along the heading, z up) and the telemetry messages of one MAV, built
-//! from the wire [`State`]. Pure functions of the state.
+//! The telemetry messages of one MAV, built from the wire [`State`]: pure functions of the state
+//! (and of the world mapping, [`super::world`]).
 
 use ::mavlink::dialects::ardupilotmega as apm;
 use mluas_protocol::state::{MavState, RunMode, State};
-use serde::{Deserialize, Serialize};
 
-/// Mean Earth radius used for the local flat-Earth mapping, m.
-const EARTH_RADIUS: f64 = 6_371_000.0;
-
-/// Where the sim's origin is in the world.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Home {
-    /// Latitude of the origin, deg.
-    pub lat: f64,
-    /// Longitude of the origin, deg.
-    pub lon: f64,
-    /// Altitude of the ground at the origin (AMSL), m.
-    pub alt: f64,
-    /// Direction of the sim's +x, deg clockwise from north.
-    pub heading: f64,
-}
-
-impl Default for Home {
-    fn default() -> Self {
-        // PX4 SITL's default home (Zürich), flying north.
-        Self { lat: 47.397742, lon: 8.545594, alt: 488.0, heading: 0.0 }
-    }
-}
-
-impl Home {
-    /// (lat, lon) in degrees of a point `x` m along the heading from the origin.
-    pub fn lat_lon(&self, x: f64) -> (f64, f64) {
-        let (s, c) = self.heading.to_radians().sin_cos();
-        let (north, east) = (x * c, x * s);
-        let lat = self.lat + (north / EARTH_RADIUS).to_degrees();
-        let lon = self.lon + (east / (EARTH_RADIUS * self.lat.to_radians().cos())).to_degrees();
-        (lat, lon)
-    }
-
-    /// The sim's x of a world (lat, lon), projected on the heading, m.
-    pub fn x_of(&self, lat: f64, lon: f64) -> f64 {
-        let north = (lat - self.lat).to_radians() * EARTH_RADIUS;
-        let east = (lon - self.lon).to_radians() * EARTH_RADIUS * self.lat.to_radians().cos();
-        let (s, c) = self.heading.to_radians().sin_cos();
-        north * c + east * s
-    }
-
-    /// North, east, down of a sim velocity (ẋ, ż), m/s.
-    pub fn ned_velocity(&self, vx: f64, vz: f64) -> (f64, f64, f64) {
-        let (s, c) = self.heading.to_radians().sin_cos();
-        (vx * c, vx * s, -vz)
-    }
-}
+use super::battery::{BatteryReading, CELLS};
+use super::world::Home;
 
 /// ArduCopter custom modes (pymavlink and MAVProxy decode GENERIC quadrotors with this table).
 pub mod modes {
@@ -61,6 +13,8 @@ pub mod modes {
     pub const AUTO: u32 = 3;
     /// Paused: holding.
     pub const BRAKE: u32 = 17;
+    /// Accepted as a pause, like BRAKE.
+    pub const LOITER: u32 = 5;
     /// The run has ended.
     pub const LAND: u32 = 9;
 }
@@ -69,7 +23,8 @@ fn clamp_i32(v: f64) -> i32 {
     if v.is_finite() { v.clamp(i32::MIN as f64, i32::MAX as f64) as i32 } else { 0 }
 }
 
-fn clamp_i16(v: f64) -> i16 {
+/// `v` as an i16, clamped (0 if not finite).
+pub(super) fn clamp_i16(v: f64) -> i16 {
     if v.is_finite() { v.clamp(i16::MIN as f64, i16::MAX as f64) as i16 } else { 0 }
 }
 
@@ -149,7 +104,7 @@ pub fn global_position(home: &Home, s: &State, m: &MavState) -> apm::MavMessage 
 /// ATTITUDE of MAV `m`: pitch = −θ_i (θ_i > 0 tilts the thrust forward, i.e. nose down), yaw = the
 /// heading; no roll.
 pub fn attitude(home: &Home, s: &State, m: &MavState) -> apm::MavMessage {
-    let yaw = crate::sim::attitude::wrap_angle(home.heading.to_radians());
+    let yaw = mluas_sim::attitude::wrap_angle(home.heading.to_radians());
     apm::MavMessage::ATTITUDE(apm::ATTITUDE_DATA {
         time_boot_ms: boot_ms(s),
         roll: 0.0,
@@ -242,76 +197,6 @@ pub fn thrust_output(s: &State, m: &MavState, f_max: f64) -> apm::MavMessage {
     })
 }
 
-/// A simple battery per MAV, documented in the README: a 4S LiPo of 5 Ah, drawing
-/// [`AMPS_PER_NEWTON`] per newton of thrust; its voltage falls linearly from 16.8 V full to 14.0 V
-/// empty. Charge is integrated over sim time, from full at the start of each run.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Battery {
-    run: u64,
-    last_time: f64,
-    /// Charge drawn so far, A·s.
-    pub consumed: f64,
-}
-
-/// Battery current per newton of thrust, A/N.
-pub const AMPS_PER_NEWTON: f64 = 1.5;
-/// Cells in series (4S).
-pub const CELLS: usize = 4;
-/// Battery capacity, A·s (5 Ah).
-pub const CAPACITY: f64 = 5.0 * 3600.0;
-
-/// One reading of a [`Battery`].
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BatteryReading {
-    /// State of charge, 0–1.
-    pub remaining: f64,
-    /// Voltage of each of the [`CELLS`] cells, mV.
-    pub cell_mv: f64,
-    /// Current drawn, A.
-    pub amps: f64,
-    /// Charge drawn since the run started, A·s.
-    pub consumed: f64,
-}
-
-impl Battery {
-    /// Integrates the draw of `m` up to `s.sim_time` (a new run starts full) and reads the battery.
-    pub fn update(&mut self, s: &State, m: &MavState) -> BatteryReading {
-        if self.run != s.run || s.sim_time < self.last_time {
-            *self = Battery { run: s.run, ..Default::default() };
-        }
-        let amps = AMPS_PER_NEWTON * m.thrust;
-        self.consumed += amps * (s.sim_time - self.last_time);
-        self.last_time = s.sim_time;
-        let remaining = (1.0 - self.consumed / CAPACITY).clamp(0.0, 1.0);
-        BatteryReading { remaining, cell_mv: 3500.0 + 700.0 * remaining, amps, consumed: self.consumed }
-    }
-}
-
-/// BATTERY_STATUS of battery reading `r`.
-pub fn battery_status(r: &BatteryReading) -> apm::MavMessage {
-    let mut voltages = [u16::MAX; 10];
-    voltages[..CELLS].fill(r.cell_mv as u16);
-    apm::MavMessage::BATTERY_STATUS(apm::BATTERY_STATUS_DATA {
-        current_consumed: (r.consumed / 3.6) as i32,
-        energy_consumed: -1,
-        temperature: i16::MAX,
-        voltages,
-        current_battery: clamp_i16(r.amps * 100.0),
-        id: 0,
-        battery_function: apm::MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
-        mavtype: apm::MavBatteryType::MAV_BATTERY_TYPE_LIPO,
-        battery_remaining: r.percent(),
-        ..Default::default()
-    })
-}
-
-impl BatteryReading {
-    /// State of charge, %.
-    fn percent(&self) -> i8 {
-        (self.remaining * 100.0).round() as i8
-    }
-}
-
 /// What every MAV reports in SYS_STATUS as present and enabled: the sensors and loops the sim has.
 pub const SENSORS: apm::MavSysStatusSensor = {
     use apm::MavSysStatusSensor as S;
@@ -385,23 +270,4 @@ pub fn mission_current(s: &State) -> apm::MavMessage {
         mission_state: state,
         ..Default::default()
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_world_mapping_round_trips_and_follows_the_heading() {
-        let home = Home { heading: 90.0, ..Home::default() };
-        let (lat, lon) = home.lat_lon(100.0);
-        assert!((lat - home.lat).abs() < 1e-9, "flying east keeps the latitude");
-        assert!(lon > home.lon);
-        assert!((home.x_of(lat, lon) - 100.0).abs() < 1e-6);
-        let (vn, ve, vd) = home.ned_velocity(2.0, 1.0);
-        assert!(vn.abs() < 1e-12 && (ve - 2.0).abs() < 1e-12 && vd == -1.0);
-        let north = Home::default();
-        let (lat, _) = north.lat_lon(111.195);
-        assert!((lat - north.lat - 0.001).abs() < 1e-6, "1 mdeg of latitude is 111.2 m");
-    }
 }

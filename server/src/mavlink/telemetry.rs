@@ -1,0 +1,188 @@
+//! The telemetry each vehicle streams: which messages, at which rates (`SET_MESSAGE_INTERVAL` and
+//! the legacy `REQUEST_DATA_STREAM` change them, for the four vehicles together: one rigid
+//! system), the scheduler that sends them from the latest snapshot, and the per-MAV batteries.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, PoisonError};
+use std::time::{Duration, Instant};
+
+use ::mavlink::MessageData;
+use ::mavlink::dialects::ardupilotmega as apm;
+use mluas_protocol::state::State;
+use tokio_util::sync::CancellationToken;
+
+use super::Vehicles;
+use super::battery::{Battery, battery_status};
+use super::vehicle;
+use super::world::Home;
+
+/// The scheduler's tick.
+pub const TICK: Duration = Duration::from_millis(10);
+
+/// Telemetry messages and their default rates, Hz.
+pub const DEFAULT_RATES: [(u32, f64); 14] = [
+    (apm::HEARTBEAT_DATA::ID, 1.0),
+    (apm::SYS_STATUS_DATA::ID, 1.0),
+    (apm::SYSTEM_TIME_DATA::ID, 1.0),
+    (apm::BATTERY_STATUS_DATA::ID, 1.0),
+    (apm::MISSION_CURRENT_DATA::ID, 1.0),
+    (apm::NAMED_VALUE_FLOAT_DATA::ID, 4.0), // THETA1..3, BETA1..3 (from MAV 1)
+    (apm::GPS_RAW_INT_DATA::ID, 5.0),
+    (apm::ATTITUDE_DATA::ID, 20.0),
+    (apm::LOCAL_POSITION_NED_DATA::ID, 10.0),
+    (apm::GLOBAL_POSITION_INT_DATA::ID, 10.0),
+    (apm::SERVO_OUTPUT_RAW_DATA::ID, 4.0), // thrust
+    (apm::VFR_HUD_DATA::ID, 4.0),
+    (apm::HOME_POSITION_DATA::ID, 0.5),
+    (apm::EXTENDED_SYS_STATE_DATA::ID, 1.0),
+];
+
+/// The rates in force and the batteries.
+pub struct Telemetry {
+    /// Message intervals (the same for the four vehicles), by message id.
+    intervals: Mutex<HashMap<u32, Duration>>,
+    batteries: Mutex<[Battery; 4]>,
+    f_max: f64,
+}
+
+/// The default interval of telemetry message `id`, if it is one.
+pub fn default_interval(id: u32) -> Option<Duration> {
+    DEFAULT_RATES.iter().find(|(m, _)| *m == id).map(|&(_, hz)| Duration::from_secs_f64(1.0 / hz))
+}
+
+/// Whether message `id` is a telemetry message we can stream.
+pub fn is_telemetry(id: u32) -> bool {
+    default_interval(id).is_some()
+}
+
+impl Telemetry {
+    /// The default rates; `f_max` scales the thrust outputs.
+    pub fn new(f_max: f64) -> Self {
+        let intervals =
+            DEFAULT_RATES.iter().filter_map(|&(id, _)| Some((id, default_interval(id)?))).collect();
+        Self { intervals: Mutex::new(intervals), batteries: Mutex::new(Default::default()), f_max }
+    }
+
+    /// Sets the interval of message `id` (`None`: stop sending it).
+    pub fn set_interval(&self, id: u32, interval: Option<Duration>) {
+        let mut map = self.intervals.lock().unwrap_or_else(PoisonError::into_inner);
+        match interval {
+            Some(d) => map.insert(id, d),
+            None => map.remove(&id),
+        };
+    }
+
+    /// The messages whose interval makes them due on tick `k` after the pass on tick `prev`.
+    fn due(&self, prev: Option<u64>, k: u64) -> Vec<u32> {
+        let intervals = self.intervals.lock().unwrap_or_else(PoisonError::into_inner);
+        intervals.iter().filter(|&(_, &every)| due_on(prev, k, every)).map(|(&id, _)| id).collect()
+    }
+
+    /// The telemetry messages `id` of vehicle `i` in state `s` (none, one, or for
+    /// NAMED_VALUE_FLOAT the chain's six values from MAV 1).
+    pub fn messages(&self, home: &Home, id: u32, s: &State, i: usize) -> Vec<apm::MavMessage> {
+        let m = &s.mavs[i];
+        let one = match id {
+            apm::NAMED_VALUE_FLOAT_DATA::ID if i == 0 => return vehicle::chain_values(s),
+            apm::NAMED_VALUE_FLOAT_DATA::ID => return Vec::new(),
+            apm::SYS_STATUS_DATA::ID | apm::BATTERY_STATUS_DATA::ID => {
+                let r = self.batteries.lock().unwrap_or_else(PoisonError::into_inner)[i].update(s, m);
+                if id == apm::SYS_STATUS_DATA::ID { vehicle::sys_status(s, &r) } else { battery_status(&r) }
+            }
+            apm::MISSION_CURRENT_DATA::ID => vehicle::mission_current(s),
+            apm::HEARTBEAT_DATA::ID => vehicle::heartbeat(s),
+            apm::SYSTEM_TIME_DATA::ID => vehicle::system_time(s),
+            apm::GPS_RAW_INT_DATA::ID => vehicle::gps_raw(home, s, m),
+            apm::ATTITUDE_DATA::ID => vehicle::attitude(home, s, m),
+            apm::LOCAL_POSITION_NED_DATA::ID => vehicle::local_position(home, s, m),
+            apm::GLOBAL_POSITION_INT_DATA::ID => vehicle::global_position(home, s, m),
+            apm::SERVO_OUTPUT_RAW_DATA::ID => vehicle::thrust_output(s, m, self.f_max),
+            apm::VFR_HUD_DATA::ID => vehicle::vfr_hud(home, m, self.f_max),
+            apm::HOME_POSITION_DATA::ID => vehicle::home_position(home, s),
+            apm::EXTENDED_SYS_STATE_DATA::ID => vehicle::extended_sys_state(s),
+            _ => return Vec::new(),
+        };
+        vec![one]
+    }
+}
+
+/// REQUEST_DATA_STREAM (legacy, MAVProxy still sends it): one rate for every stream but the
+/// HEARTBEAT (0 or stop: back to the defaults).
+#[allow(deprecated)]
+pub fn request_data_stream(v: &Vehicles, r: &apm::REQUEST_DATA_STREAM_DATA) {
+    if v.link.targets(r.target_system).is_empty() {
+        return;
+    }
+    for (id, hz) in DEFAULT_RATES {
+        let rate =
+            if r.start_stop == 0 || r.req_message_rate == 0 { hz } else { f64::from(r.req_message_rate) };
+        if id != apm::HEARTBEAT_DATA::ID {
+            v.telemetry.set_interval(id, Some(Duration::from_secs_f64(1.0 / rate)));
+        }
+    }
+}
+
+/// Whether a message sent every `every` is due on scheduler tick `k` when the previous pass was on
+/// tick `prev` (none: this is the first). Messages are due on the multiples of their interval in
+/// ticks, so those of equal interval always go out together, from one state, whatever ticks a
+/// stalled scheduler skips; a stall sends a late message once, not once per missed multiple.
+fn due_on(prev: Option<u64>, k: u64, every: Duration) -> bool {
+    let n = ((every.as_nanos() + TICK.as_nanos() / 2) / TICK.as_nanos()).max(1) as u64;
+    prev.is_none_or(|p| k / n > p / n)
+}
+
+/// The scheduler: every [`TICK`], the messages due go out from the latest snapshot, from each of
+/// the four vehicles.
+pub async fn stream(v: Arc<Vehicles>, shutdown: CancellationToken) {
+    let start = Instant::now();
+    let mut tick = tokio::time::interval(TICK);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut prev = None;
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {}
+            () = shutdown.cancelled() => return,
+        }
+        let k = (start.elapsed().as_nanos() / TICK.as_nanos()) as u64;
+        let due = v.telemetry.due(prev, k);
+        prev = Some(k);
+        if due.is_empty() {
+            continue;
+        }
+        let s = v.handle.snapshot().to_state();
+        for id in due {
+            for i in 0..4 {
+                for msg in v.telemetry.messages(&v.home, id, &s, i) {
+                    v.link.send(i, &msg);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn messages_are_due_on_the_multiples_of_their_interval_whatever_ticks_are_skipped() {
+        let (gps, pos, hb) = (Duration::from_millis(200), Duration::from_millis(100), Duration::from_secs(1));
+        let mut prev = None;
+        let mut sent = [0u32; 3];
+        // 10 s of ticks, with a stall of 0.35 s at 3 s and the scheduler waking one tick late now and then.
+        for k in (0..1000u64).filter(|k| !(300..335).contains(k) && k % 7 != 3) {
+            let due = [due_on(prev, k, gps), due_on(prev, k, pos), due_on(prev, k, hb)];
+            if due[0] {
+                assert!(due[1], "tick {k}: every 200 ms is also a 100 ms multiple, so from the same state");
+            }
+            for (n, d) in sent.iter_mut().zip(due) {
+                *n += u32::from(d);
+            }
+            prev = Some(k);
+        }
+        // The first pass sends everything; the stall costs the multiples inside it, once each.
+        assert_eq!(sent, [1 + 49 - 1, 1 + 99 - 3, 1 + 9], "{sent:?}");
+        assert!(!due_on(Some(5), 5, pos), "at most once per tick");
+        assert!(due_on(Some(5), 6, Duration::from_millis(1)), "faster than the tick: every tick");
+    }
+}

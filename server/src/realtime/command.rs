@@ -1,0 +1,207 @@
+//! The commands the services send the loop, their refusals, and one `apply` per command (as
+//! mini-redis's `cmd/`). Each command carries a one-shot reply, answered once the loop has applied
+//! it and published the state it left, so a read after the answer sees the change.
+
+use std::time::Instant;
+
+use mluas_protocol::MissionRequest;
+use mluas_protocol::api::SimStatus;
+use mluas_protocol::mission::{ActiveMission, MissionStart};
+use mluas_protocol::state::RunMode;
+use mluas_sim::control::ControllerKind;
+use mluas_sim::scenario::ConfigError;
+use mluas_sim::simulation::ReplanError;
+use tokio::sync::oneshot;
+
+use super::core::Core;
+use super::pacing::Pace;
+
+/// Most steps one `step` command may ask for.
+pub const MAX_STEPS_PER_COMMAND: u64 = 100_000;
+
+/// A command refused by the loop.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Refusal {
+    /// A field is invalid (HTTP 422).
+    #[error("{field}: {rule}")]
+    Invalid {
+        /// The field, as spelled on the wire.
+        field: String,
+        /// The rule it broke.
+        rule: String,
+    },
+    /// The command is not valid in the loop's current mode (HTTP 409).
+    #[error("{rule}")]
+    Conflict {
+        /// The field that asked for it, if one did.
+        field: Option<String>,
+        /// Why not now.
+        rule: String,
+    },
+}
+
+impl Refusal {
+    /// `field` breaks `rule`.
+    pub fn invalid(field: impl Into<String>, rule: impl Into<String>) -> Self {
+        Refusal::Invalid { field: field.into(), rule: rule.into() }
+    }
+
+    /// Not now, for `rule`.
+    pub fn conflict(rule: impl Into<String>) -> Self {
+        Refusal::Conflict { field: None, rule: rule.into() }
+    }
+
+    /// The same refusal about the field as another interface spells it (`time_scale` is
+    /// `serve.time_scale` in the file and `SIM_TIME_SCALE` over MAVLink).
+    #[must_use]
+    pub fn renamed(self, field: &str) -> Self {
+        match self {
+            Refusal::Invalid { rule, .. } => Refusal::Invalid { field: field.into(), rule },
+            Refusal::Conflict { rule, field: Some(_) } => {
+                Refusal::Conflict { field: Some(field.into()), rule }
+            }
+            c @ Refusal::Conflict { field: None, .. } => c,
+        }
+    }
+}
+
+impl From<ConfigError> for Refusal {
+    fn from(e: ConfigError) -> Self {
+        Refusal::Invalid { field: e.field(), rule: e.rule() }
+    }
+}
+
+/// The loop's one-shot answer to a command.
+pub type Reply<T> = oneshot::Sender<Result<T, Refusal>>;
+
+/// A command, applied at the next step boundary.
+#[derive(Debug)]
+pub enum Command {
+    /// Hold at a step boundary.
+    Pause(Reply<SimStatus>),
+    /// Continue stepping.
+    Resume(Reply<SimStatus>),
+    /// Take this many steps while paused.
+    Step(u64, Reply<SimStatus>),
+    /// Restart the active mission from the ground at t = 0 (a new run).
+    Reset(Reply<SimStatus>),
+    /// Change the pacing.
+    SetPace(Pace, Reply<SimStatus>),
+    /// Fly a mission: a new run if the run has ended or not begun, else a re-plan in flight.
+    Mission(MissionRequest, Reply<ActiveMission>),
+}
+
+impl Command {
+    /// Applies the command to the loop at `now` and answers it.
+    pub(super) fn apply(self, core: &mut Core, now: Instant) {
+        core.stats.commands += 1;
+        match self {
+            Command::Pause(reply) => {
+                let r = pause(core, now);
+                core.answer(reply, r, now);
+            }
+            Command::Resume(reply) => {
+                let r = resume(core, now);
+                core.answer(reply, r, now);
+            }
+            Command::Step(n, reply) => {
+                let r = step(core, n, now);
+                core.answer(reply, r, now);
+            }
+            Command::Reset(reply) => {
+                let cfg = *core.sim.config();
+                let r = core.start_run(cfg, now).map(|()| core.status());
+                core.answer(reply, r, now);
+            }
+            Command::SetPace(pace, reply) => {
+                core.pacer.set_pace(pace, now);
+                let status = core.status();
+                core.answer(reply, Ok(status), now);
+            }
+            Command::Mission(req, reply) => {
+                let r = mission(core, &req, now);
+                core.answer(reply, r, now);
+            }
+        }
+    }
+}
+
+const ENDED: &str = "the run has ended: send a mission or a reset";
+
+fn pause(core: &mut Core, now: Instant) -> Result<SimStatus, Refusal> {
+    match core.mode {
+        RunMode::Running | RunMode::Failsafe => {
+            core.set_mode(RunMode::Paused, now);
+            Ok(core.status())
+        }
+        RunMode::Paused => Err(Refusal::conflict("the simulation is already paused")),
+        RunMode::Ended => Err(Refusal::conflict(ENDED)),
+    }
+}
+
+fn resume(core: &mut Core, now: Instant) -> Result<SimStatus, Refusal> {
+    match core.mode {
+        RunMode::Paused => {
+            core.set_mode(RunMode::Running, now);
+            Ok(core.status())
+        }
+        RunMode::Running => Err(Refusal::conflict("the simulation is already running")),
+        RunMode::Failsafe => Err(Refusal::conflict(
+            "the simulation is running, held in the lockstep failsafe until the external controller answers",
+        )),
+        RunMode::Ended => Err(Refusal::conflict(ENDED)),
+    }
+}
+
+fn step(core: &mut Core, n: u64, now: Instant) -> Result<SimStatus, Refusal> {
+    if core.mode != RunMode::Paused {
+        return Err(Refusal::conflict("single-stepping needs the simulation paused"));
+    }
+    if core.sim.config().controller == ControllerKind::External {
+        return Err(Refusal::conflict(
+            "single-stepping is not available in lockstep: the external controller paces the steps",
+        ));
+    }
+    if !(1..=MAX_STEPS_PER_COMMAND).contains(&n) {
+        return Err(Refusal::invalid("steps", format!("must be in [1, {MAX_STEPS_PER_COMMAND}] (got {n})")));
+    }
+    for _ in 0..n {
+        core.step_once(now);
+        if core.mode == RunMode::Ended {
+            break;
+        }
+    }
+    Ok(core.status())
+}
+
+fn mission(core: &mut Core, req: &MissionRequest, now: Instant) -> Result<ActiveMission, Refusal> {
+    let current = *core.sim.config();
+    let mut cfg = current;
+    cfg.mission = req.apply(&current.mission);
+    cfg.controller = req.controller.unwrap_or(current.controller);
+    cfg.allocation.kind = req.allocation.unwrap_or(current.allocation.kind);
+    if core.mode == RunMode::Ended || core.sim.plant().steps() == 0 {
+        core.start_run(cfg, now)?;
+        return Ok(core.mission);
+    }
+    for (field, changed) in [
+        ("controller", cfg.controller != current.controller),
+        ("allocation", cfg.allocation.kind != current.allocation.kind),
+    ] {
+        if changed {
+            return Err(Refusal::Conflict {
+                field: Some(field.into()),
+                rule: format!(
+                    "`{field}` can only change on a new run: pause, reset, then send the mission \
+                     (or wait for the run to end)"
+                ),
+            });
+        }
+    }
+    core.sim.replan(cfg.mission).map_err(|e| match e {
+        ReplanError::Mission(m) => Refusal::Invalid { field: m.field, rule: m.rule },
+        other => Refusal::conflict(other.to_string()),
+    })?;
+    core.announce_mission(MissionStart::Replanned);
+    Ok(core.mission)
+}

@@ -1,0 +1,293 @@
+//! The real-time loop: one OS thread (not a tokio worker) that owns the
+//! [`Simulation`](mluas_sim::simulation::Simulation), paces it against absolute deadlines, applies
+//! commands at step boundaries, publishes a [`Snapshot`] after each step and measures itself.
+//!
+//! **What this folder owns:** the simulation while serving, and the only thread that touches it.
+//! **What it must not touch:** sockets, files or any service: services never touch the
+//! simulation. They read the latest snapshot (an `ArcSwap`: a reader never blocks the writer),
+//! hear [`BusEvent`]s ([`Handle::notices`]: a slow listener lags and is told so, the loop never
+//! waits), and send [`Command`]s through a bounded queue with `try_send`, so a full queue is refused
+//! at once instead of blocking anyone. An external controller's answers come through a one-slot
+//! channel of their own.
+//!
+//! - [`core`]: the state machine, with the clock injected (run lifecycle, the step, publishing).
+//! - [`command`]: the commands, their refusals, one `apply` each.
+//! - [`pacing`]: [`Pace`], the absolute-deadline clock and the lateness histogram.
+//! - [`meter`]: running wall time and the real-time factor.
+//! - [`lockstep`]: the external controller's side of the exchange, and the failsafe.
+//! - here: [`spawn`], the [`Handle`] services hold, the thread and its stop ([`LoopThread`], which
+//!   also stops the thread when dropped, so a test that panics leaves no 1 kHz thread behind).
+
+mod command;
+mod core;
+mod lockstep;
+mod meter;
+mod pacing;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use arc_swap::ArcSwap;
+use crossbeam_channel::{Receiver, Sender, TrySendError};
+use mluas_protocol::streams::{BusEvent, ControlCommand};
+use mluas_sim::scenario::{ConfigError, RunLength, ScenarioConfig};
+use tokio::sync::{broadcast, oneshot};
+use tokio_util::sync::CancellationToken;
+
+pub use command::{Command, MAX_STEPS_PER_COMMAND, Refusal, Reply};
+pub use lockstep::{LockstepLink, check_control_source};
+pub use pacing::{Pace, RESYNC_PERIODS, TIME_SCALE_RANGE};
+
+use self::core::{Core, Next};
+use crate::snapshot::Snapshot;
+
+/// Longest the loop waits at once, so that a stop is seen quickly.
+const MAX_WAIT: Duration = Duration::from_millis(20);
+/// Notices a listener may fall behind by before it lags (and is told how many it missed).
+pub const NOTICE_CAPACITY: usize = 1024;
+
+/// What the loop needs to start.
+#[derive(Debug, Clone)]
+pub struct LoopConfig {
+    /// The scenario of the first run (and what `reset` returns to, with the active mission).
+    pub scenario: ScenarioConfig,
+    /// When each run completes.
+    pub length: RunLength,
+    /// Pacing at start.
+    pub pace: Pace,
+    /// Start paused at t = 0.
+    pub start_paused: bool,
+    /// Capacity of the command queue.
+    pub queue: usize,
+    /// The link to external controllers, when Zenoh is on.
+    pub lockstep: Option<LockstepLink>,
+}
+
+/// Why a request could not be served.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RequestError {
+    /// The command queue (or the control slot) is full.
+    #[error("the command queue is full")]
+    QueueFull,
+    /// The loop has stopped.
+    #[error("the simulation loop has stopped")]
+    Stopped,
+    /// The loop refused the command.
+    #[error(transparent)]
+    Refused(#[from] Refusal),
+}
+
+/// The services' side of the loop: cheap to clone.
+#[derive(Clone)]
+pub struct Handle {
+    commands: Sender<Command>,
+    controls: Sender<ControlCommand>,
+    snapshot: Arc<ArcSwap<Snapshot>>,
+    notices: broadcast::Sender<BusEvent>,
+    dropped: Arc<AtomicU64>,
+}
+
+impl Handle {
+    /// The latest snapshot.
+    pub fn snapshot(&self) -> Arc<Snapshot> {
+        self.snapshot.load_full()
+    }
+
+    /// Hands an external controller's answer to the loop's one-slot control channel (no reply; a
+    /// full slot drops it, counted with the commands dropped).
+    pub fn send_control(&self, cmd: ControlCommand) -> Result<(), RequestError> {
+        self.controls.try_send(cmd).map_err(|e| self.refused(&e))
+    }
+
+    /// The notices from now on, until `shutdown`.
+    pub fn notices(&self, shutdown: &CancellationToken) -> Notices {
+        Notices { rx: self.notices.subscribe(), shutdown: shutdown.clone() }
+    }
+
+    /// Sends the command `make` builds around a reply, and waits for the loop's answer.
+    pub async fn request<T>(&self, make: impl FnOnce(Reply<T>) -> Command) -> Result<T, RequestError> {
+        let (tx, rx) = oneshot::channel();
+        self.commands.try_send(make(tx)).map_err(|e| self.refused(&e))?;
+        Ok(rx.await.map_err(|_| RequestError::Stopped)??)
+    }
+
+    fn refused<T>(&self, e: &TrySendError<T>) -> RequestError {
+        match e {
+            TrySendError::Full(_) => {
+                self.dropped.fetch_add(1, Ordering::Relaxed);
+                RequestError::QueueFull
+            }
+            TrySendError::Disconnected(_) => RequestError::Stopped,
+        }
+    }
+}
+
+/// What a listener hears.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Heard {
+    /// A notice.
+    Notice(BusEvent),
+    /// The listener fell behind and missed this many notices.
+    Lagged(u64),
+}
+
+/// The loop's notices, as one listener hears them (see [`Handle::notices`]).
+pub struct Notices {
+    rx: broadcast::Receiver<BusEvent>,
+    shutdown: CancellationToken,
+}
+
+impl Notices {
+    /// The next notice, or the count of those missed; `None` once the server shuts down.
+    pub async fn next(&mut self) -> Option<Heard> {
+        tokio::select! {
+            n = self.rx.recv() => match n {
+                Ok(n) => Some(Heard::Notice(n)),
+                Err(broadcast::error::RecvError::Lagged(k)) => Some(Heard::Lagged(k)),
+                Err(broadcast::error::RecvError::Closed) => None,
+            },
+            () = self.shutdown.cancelled() => None,
+        }
+    }
+
+    /// The same, as a stream.
+    pub fn into_stream(self) -> impl futures_util::Stream<Item = Heard> + Send {
+        futures_util::stream::unfold(self, |mut n| async move { n.next().await.map(|h| (h, n)) })
+    }
+}
+
+/// The loop's thread; stopping it returns the final snapshot, and dropping it stops it too.
+pub struct LoopThread {
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+    snapshot: Arc<ArcSwap<Snapshot>>,
+}
+
+impl LoopThread {
+    /// Asks the loop to stop, waits for it, and returns its last snapshot.
+    pub fn stop(mut self) -> Arc<Snapshot> {
+        self.join();
+        self.snapshot.load_full()
+    }
+
+    fn join(&mut self) {
+        self.stop.store(true, Ordering::Release);
+        if let Some(thread) = self.thread.take()
+            && thread.join().is_err()
+        {
+            tracing::error!("the simulation loop panicked");
+        }
+    }
+}
+
+impl Drop for LoopThread {
+    fn drop(&mut self) {
+        self.join();
+    }
+}
+
+/// An input of the loop.
+enum Input {
+    Command(Command),
+    Control(ControlCommand),
+}
+
+/// The loop's two input channels: the command queue and the control slot.
+struct Inputs {
+    commands: Receiver<Command>,
+    controls: Receiver<ControlCommand>,
+}
+
+impl Inputs {
+    /// An input that has arrived, without waiting.
+    fn try_recv(&self) -> Option<Input> {
+        self.controls
+            .try_recv()
+            .map(Input::Control)
+            .or_else(|_| self.commands.try_recv().map(Input::Command))
+            .ok()
+    }
+
+    /// The next input, waiting at most until `deadline`.
+    fn recv_deadline(&self, deadline: Instant) -> Option<Input> {
+        let input = crossbeam_channel::select_biased! {
+            recv(self.controls) -> c => c.map(Input::Control),
+            recv(self.commands) -> c => c.map(Input::Command),
+            default(deadline.saturating_duration_since(Instant::now())) => return None,
+        };
+        // Disconnected: every handle is gone (shutting down); wait out the deadline, don't spin.
+        input.map_err(|_| std::thread::sleep(deadline.saturating_duration_since(Instant::now()))).ok()
+    }
+}
+
+impl Core {
+    fn on_input(&mut self, input: Input, now: Instant) {
+        match input {
+            Input::Command(c) => c.apply(self, now),
+            Input::Control(c) => self.on_control(c, now),
+        }
+    }
+}
+
+/// Starts the loop on its own thread.
+pub fn spawn(cfg: LoopConfig) -> Result<(Handle, LoopThread), ConfigError> {
+    let (commands, commands_rx) = crossbeam_channel::bounded(cfg.queue.max(1));
+    let (controls, controls_rx) = crossbeam_channel::bounded(1);
+    let (notices, _) = broadcast::channel(NOTICE_CAPACITY);
+    let dropped = Arc::new(AtomicU64::new(0));
+    let mut core = Core::new(cfg, notices.clone(), dropped.clone(), Instant::now())?;
+    let snapshot = core.published();
+    let stop = Arc::new(AtomicBool::new(false));
+    let inputs = Inputs { commands: commands_rx, controls: controls_rx };
+    let thread = {
+        let stop = stop.clone();
+        std::thread::Builder::new()
+            .name("mluas-sim".into())
+            .spawn(move || {
+                set_timer_slack();
+                let now = Instant::now();
+                core.set_mode(core.mode, now);
+                core.pacer.reanchor(now);
+                run(&mut core, &inputs, &stop);
+            })
+            .expect("spawn the simulation thread")
+    };
+    let handle = Handle { commands, controls, snapshot: snapshot.clone(), notices, dropped };
+    Ok((handle, LoopThread { stop, thread: Some(thread), snapshot }))
+}
+
+/// The loop: every input that has arrived is applied (commands at step boundaries), then the core
+/// steps or the thread waits for input until the core's next deadline, at most [`MAX_WAIT`] so
+/// that the stop flag is seen.
+fn run(core: &mut Core, inputs: &Inputs, stop: &AtomicBool) {
+    while !stop.load(Ordering::Acquire) {
+        while let Some(input) = inputs.try_recv() {
+            core.on_input(input, Instant::now());
+        }
+        let now = Instant::now();
+        match core.next(now) {
+            Next::Step => core.step(now),
+            Next::Wait(until) => {
+                let until = until.map_or(now + MAX_WAIT, |t| t.min(now + MAX_WAIT));
+                if let Some(input) = inputs.recv_deadline(until) {
+                    core.on_input(input, Instant::now());
+                }
+            }
+        }
+    }
+}
+
+/// Asks Linux for the finest sleep granularity on this thread (the default timer slack of 50 µs
+/// would add that much lateness to every tick). Best effort: elsewhere it does nothing.
+fn set_timer_slack() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: PR_SET_TIMERSLACK takes one integer argument and only affects the calling thread.
+    unsafe {
+        libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong);
+    }
+}
+
+#[cfg(test)]
+mod tests;

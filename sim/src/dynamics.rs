@@ -1,0 +1,363 @@
+//! Equations of motion of the full 8-DOF chain from the Lagrangian of eqs (1)–(4), and the reduced
+//! 5-DOF model of eq (9) that the controllers use.
+//!
+//! The full model is `M(q) q̈ + b(q, q̇) = Q`, with `b = C(q,q̇)q̇ + G(q)` and `Q` the generalized forces
+//! (thrust, ERRATA §8, plus payload–link friction, ERRATA §5). It is assembled in closed form from
+//! mass-weighted sums of the body coefficients of [`crate::geometry`]:
+//! m_tot = Σ m_b, A_k = Σ m_b a_bk, B_kl = Σ m_b a_bk a_bl, P_kj = m_pj l_pj a_{p_j,k}, so that
+//!
+//! - M[ξ,ξ] = m_tot I, M[ξ,Θ_k] = A_k d′(Θ_k), M[ξ,β_j] = m_pj l_pj e′(β_j),
+//! - M[Θ_k,Θ_l] = B_kl cos(Θ_k − Θ_l) + I_l δ_kl (link inertia multiplies Θ̇: ERRATA §2),
+//! - M[Θ_k,β_j] = P_kj sin(Θ_k − β_j), M[β_j,β_j] = m_pj l_pj².
+//!
+//! An empty hook (m_pj = 0) would make row β_j zero. Its β_j is then not a degree of freedom: the row
+//! becomes the identity with zero bias and force, so β̈_j = 0 and the hook hangs plumb (β_j = 0) until
+//! it acquires an object ([`crate::plant`]). The printed eqs (5)–(8) equal this model once the
+//! errata are applied; `server/tests/paper_equations.rs` shows which printed terms differ.
+
+use nalgebra::{SMatrix, SVector};
+
+use crate::geometry::{BODIES, BodyKind, IBETA, ITHETA, IX, IZ, NQ, Q, rotor};
+use crate::params::PlantParams;
+
+/// 8×8 mass matrix.
+pub type Mass = SMatrix<f64, NQ, NQ>;
+/// Reduced coordinates q = [x, z, Θ1, Θ2, Θ3] of eq (9).
+pub type Q5 = SVector<f64, 5>;
+/// 5×5 reduced mass matrix of eq (9).
+pub type Mass5 = SMatrix<f64, 5, 5>;
+
+/// The inertial constants of the chain for a given load on each hook. Cheap to rebuild (no heap);
+/// rebuilt whenever a hook acquires or releases an object.
+#[derive(Debug, Clone, Copy)]
+pub struct ChainModel {
+    /// l_l, m.
+    pub l_l: f64,
+    /// l_pj, m.
+    pub l_p: [f64; 3],
+    /// γ_j, N m s/rad.
+    pub gamma: [f64; 3],
+    /// g, m/s².
+    pub g: f64,
+    /// Mass on each hook, kg (0 = empty hook).
+    pub loads: [f64; 3],
+    /// Mass of each body, kg, in the order of [`BODIES`].
+    pub body_mass: [f64; 10],
+    i_l: f64,
+    m_tot: f64,
+    a: [f64; 3],
+    b: [[f64; 3]; 3],
+    p: [[f64; 3]; 3],
+    lp: [f64; 3],
+    jp: [f64; 3],
+    rotor_a: [[f64; 3]; 4],
+}
+
+/// Sines and cosines of the six chain angles, computed once per evaluation.
+struct Trig {
+    st: [f64; 3],
+    ct: [f64; 3],
+    sb: [f64; 3],
+    cb: [f64; 3],
+}
+
+impl Trig {
+    fn new(q: &Q) -> Self {
+        let mut t = Trig { st: [0.0; 3], ct: [0.0; 3], sb: [0.0; 3], cb: [0.0; 3] };
+        for k in 0..3 {
+            (t.st[k], t.ct[k]) = q[ITHETA + k].sin_cos();
+            (t.sb[k], t.cb[k]) = q[IBETA + k].sin_cos();
+        }
+        t
+    }
+    /// cos(Θ_k − Θ_l)
+    fn c_tt(&self, k: usize, l: usize) -> f64 {
+        self.ct[k] * self.ct[l] + self.st[k] * self.st[l]
+    }
+    /// sin(Θ_k − Θ_l)
+    fn s_tt(&self, k: usize, l: usize) -> f64 {
+        self.st[k] * self.ct[l] - self.ct[k] * self.st[l]
+    }
+    /// cos(Θ_k − β_j)
+    fn c_tb(&self, k: usize, j: usize) -> f64 {
+        self.ct[k] * self.cb[j] + self.st[k] * self.sb[j]
+    }
+    /// sin(Θ_k − β_j)
+    fn s_tb(&self, k: usize, j: usize) -> f64 {
+        self.st[k] * self.cb[j] - self.ct[k] * self.sb[j]
+    }
+}
+
+impl ChainModel {
+    /// The chain with `loads[j]` kg on hook j (0 for an empty hook).
+    pub fn new(params: &PlantParams, loads: [f64; 3]) -> Self {
+        let l = params.l_l;
+        let mut body_mass = [0.0; 10];
+        let (mut m_tot, mut a, mut b, mut p) = (0.0, [0.0; 3], [[0.0; 3]; 3], [[0.0; 3]; 3]);
+        let (mut lp, mut jp) = ([0.0; 3], [0.0; 3]);
+        for (n, body) in BODIES.iter().enumerate() {
+            let m = match body.kind {
+                BodyKind::Rotor(_) => params.m_r,
+                BodyKind::Link(_) => params.m_l,
+                BodyKind::Payload(j) => loads[j],
+            };
+            body_mass[n] = m;
+            m_tot += m;
+            for k in 0..3 {
+                a[k] += m * body.a[k] * l;
+                for (kk, bkk) in b[k].iter_mut().enumerate() {
+                    *bkk += m * body.a[k] * body.a[kk] * l * l;
+                }
+            }
+            if let Some(j) = body.hook() {
+                lp[j] = m * params.l_p[j];
+                jp[j] = m * params.l_p[j] * params.l_p[j];
+                for (k, pk) in p.iter_mut().enumerate() {
+                    pk[j] = m * params.l_p[j] * body.a[k] * l;
+                }
+            }
+        }
+        let rotor_a = core::array::from_fn(|i| rotor(i).a.map(|c| c * l));
+        Self {
+            l_l: l,
+            l_p: params.l_p,
+            gamma: params.gamma,
+            g: params.g,
+            loads,
+            body_mass,
+            i_l: params.i_l,
+            m_tot,
+            a,
+            b,
+            p,
+            lp,
+            jp,
+            rotor_a,
+        }
+    }
+
+    /// Whether hook j carries an object (and so β_j is a degree of freedom).
+    pub fn loaded(&self, j: usize) -> bool {
+        self.loads[j] > 0.0
+    }
+
+    /// Total mass μ = 4m_r + 3m_l + Σ m_pj, kg (eq 5).
+    pub fn total_mass(&self) -> f64 {
+        self.m_tot
+    }
+
+    /// M(q) and b(q, q̇) = C(q,q̇)q̇ + G(q), so that M q̈ + b = Q.
+    pub fn mass_and_bias(&self, q: &Q, qd: &Q) -> (Mass, Q) {
+        self.mass_and_bias_with(&Trig::new(q), qd)
+    }
+
+    fn mass_and_bias_with(&self, t: &Trig, qd: &Q) -> (Mass, Q) {
+        let mut m = Mass::zeros();
+        let mut bias = Q::zeros();
+        let (td, bd) = (|k: usize| qd[ITHETA + k], |j: usize| qd[IBETA + j]);
+
+        m[(IX, IX)] = self.m_tot;
+        m[(IZ, IZ)] = self.m_tot;
+        bias[IZ] = self.g * self.m_tot;
+        for k in 0..3 {
+            let (ik, ak) = (ITHETA + k, self.a[k]);
+            // M[ξ,Θ_k] = A_k d′(Θ_k); centripetal −A_k d(Θ_k) Θ̇_k²; gravity −g A_k cos Θ_k.
+            m[(IX, ik)] = -ak * t.st[k];
+            m[(IZ, ik)] = -ak * t.ct[k];
+            let w2 = td(k) * td(k);
+            bias[IX] -= ak * t.ct[k] * w2;
+            bias[IZ] += ak * t.st[k] * w2;
+            bias[ik] -= self.g * ak * t.ct[k];
+            for l in 0..3 {
+                let il = ITHETA + l;
+                m[(ik, il)] = self.b[k][l] * t.c_tt(k, l);
+                // −B_kl sin(Θ_l − Θ_k) Θ̇_l² = B_kl sin(Θ_k − Θ_l) Θ̇_l²
+                bias[ik] += self.b[k][l] * t.s_tt(k, l) * td(l) * td(l);
+            }
+            m[(ik, ik)] += self.i_l;
+        }
+        for j in 0..3 {
+            let ij = IBETA + j;
+            if !self.loaded(j) {
+                m[(ij, ij)] = 1.0;
+                continue;
+            }
+            let v2 = bd(j) * bd(j);
+            // M[ξ,β_j] = m l e′(β_j); centripetal −m l e(β_j) β̇_j²; gravity g m l sin β_j.
+            m[(IX, ij)] = -self.lp[j] * t.cb[j];
+            m[(IZ, ij)] = self.lp[j] * t.sb[j];
+            bias[IX] += self.lp[j] * t.sb[j] * v2;
+            bias[IZ] += self.lp[j] * t.cb[j] * v2;
+            m[(ij, ij)] = self.jp[j];
+            bias[ij] += self.g * self.lp[j] * t.sb[j];
+            for k in 0..3 {
+                let ik = ITHETA + k;
+                m[(ik, ij)] = self.p[k][j] * t.s_tb(k, j);
+                bias[ik] -= self.p[k][j] * t.c_tb(k, j) * v2;
+                bias[ij] += self.p[k][j] * t.c_tb(k, j) * td(k) * td(k);
+            }
+        }
+        // Symmetric: fill the lower triangle from the upper one.
+        for r in 0..NQ {
+            for c in 0..r {
+                m[(r, c)] = m[(c, r)];
+            }
+        }
+        (m, bias)
+    }
+
+    /// Q_thrust = Σ_i J_riᵀ F_i with F_i = f_i [sin θ_i, cos θ_i] at rotor i (ERRATA §8):
+    /// Q_x = Σ f_i sin θ_i, Q_z = Σ f_i cos θ_i, Q_Θk = −Σ_i f_i a_ik cos(Θ_k − θ_i), Q_β = 0.
+    pub fn thrust_force(&self, q: &Q, thrust: &[f64; 4], attitude: &[f64; 4]) -> Q {
+        self.thrust_force_with(&Trig::new(q), thrust, attitude)
+    }
+
+    fn thrust_force_with(&self, t: &Trig, thrust: &[f64; 4], attitude: &[f64; 4]) -> Q {
+        let mut f = Q::zeros();
+        for i in 0..4 {
+            let (s, c) = attitude[i].sin_cos();
+            f[IX] += thrust[i] * s;
+            f[IZ] += thrust[i] * c;
+            for k in 0..3 {
+                let a = self.rotor_a[i][k];
+                if a != 0.0 {
+                    // d′(Θ_k)·[s, c] = −cos(Θ_k − θ_i)
+                    f[ITHETA + k] -= thrust[i] * a * (t.ct[k] * c + t.st[k] * s);
+                }
+            }
+        }
+        f
+    }
+
+    /// q̈ under thrusts `thrust` at MAV attitudes `attitude` plus friction: the plant's right-hand
+    /// side, with the trigonometry shared between M, b and Q.
+    pub fn accel_under_thrust(&self, q: &Q, qd: &Q, thrust: &[f64; 4], attitude: &[f64; 4]) -> Option<Q> {
+        let t = Trig::new(q);
+        let (m, bias) = self.mass_and_bias_with(&t, qd);
+        let force = self.thrust_force_with(&t, thrust, attitude) + self.friction_force(qd);
+        solve_spd(&m, &(force - bias))
+    }
+
+    /// Payload–link friction from the Rayleigh function ½ Σ γ_j (β̇_j − Θ̇_j)² (ERRATA §5):
+    /// +γ_j(β̇_j − Θ̇_j) on Θ_j and −γ_j(β̇_j − Θ̇_j) on β_j, for loaded hooks only.
+    pub fn friction_force(&self, qd: &Q) -> Q {
+        let mut f = Q::zeros();
+        for j in 0..3 {
+            if self.loaded(j) {
+                let tau = self.gamma[j] * (qd[IBETA + j] - qd[ITHETA + j]);
+                f[ITHETA + j] += tau;
+                f[IBETA + j] -= tau;
+            }
+        }
+        f
+    }
+
+    /// q̈ = M⁻¹ (Q − b). `None` only if M is not positive definite (never for valid parameters).
+    pub fn accel(&self, q: &Q, qd: &Q, force: &Q) -> Option<Q> {
+        let (m, bias) = self.mass_and_bias(q, qd);
+        solve_spd(&m, &(force - bias))
+    }
+
+    /// Kinetic energy of the chain ½ q̇ᵀ M q̇, J (rotor spin ½ I_r θ̇_i² excluded).
+    pub fn kinetic_energy(&self, q: &Q, qd: &Q) -> f64 {
+        let (m, _) = self.mass_and_bias(q, qd);
+        let mut qd = *qd;
+        for j in 0..3 {
+            if !self.loaded(j) {
+                qd[IBETA + j] = 0.0;
+            }
+        }
+        0.5 * qd.dot(&(m * qd))
+    }
+
+    /// Potential energy g Σ m_b z_b, J (zero at z = 0).
+    pub fn potential_energy(&self, q: &Q) -> f64 {
+        BODIES
+            .iter()
+            .zip(self.body_mass)
+            .map(|(b, m)| m * self.g * b.position(q, self.l_l, &self.l_p).y)
+            .sum()
+    }
+}
+
+/// The reduced model of eq (9) as printed, with α_c = α = l_l(m_r + m_l/2) (ERRATA §6) and the
+/// "l_j" of Cq̇ row 3 read as l_l (ERRATA §11): returns M(q) and C(q,q̇)q̇ + G(q) for
+/// q = [x, z, Θ1, Θ2, Θ3]. It equals the full model with massless payloads (tested).
+pub fn reduced(params: &PlantParams, q: &Q5, qd: &Q5) -> (Mass5, Q5) {
+    let (l, mr, ml, il, g) = (params.l_l, params.m_r, params.m_l, params.i_l, params.g);
+    let alpha = l * (mr + 0.5 * ml);
+    let (s1, c1) = q[2].sin_cos();
+    let (s3, c3) = q[4].sin_cos();
+    let (s12, c12) = (q[2] - q[3]).sin_cos();
+    let (s23, c23) = (q[3] - q[4]).sin_cos();
+    let m11 = 4.0 * mr + 3.0 * ml;
+    let m33 = l * l * (mr + 0.25 * ml) + il;
+    let m44 = l * l * (mr + 0.5 * ml) + il;
+    let m34 = 0.5 * l * alpha * c12;
+    let m45 = 0.5 * l * alpha * c23;
+    #[rustfmt::skip]
+    let m = Mass5::new(
+        m11, 0.0, alpha * s1, 0.0, -alpha * s3,
+        0.0, m11, alpha * c1, 0.0, -alpha * c3,
+        alpha * s1, alpha * c1, m33, m34, 0.0,
+        0.0, 0.0, m34, m44, m45,
+        -alpha * s3, -alpha * c3, 0.0, m45, m33,
+    );
+    let (w1, w2, w3) = (qd[2] * qd[2], qd[3] * qd[3], qd[4] * qd[4]);
+    let cqd = Q5::new(
+        alpha * (c1 * w1 - c3 * w3),
+        -alpha * (s1 * w1 - s3 * w3),
+        0.5 * l * alpha * s12 * w2,
+        -0.5 * l * alpha * (s12 * w1 - s23 * w3),
+        -0.5 * l * alpha * s23 * w2,
+    );
+    let grav = Q5::new(0.0, m11 * g, alpha * g * c1, 0.0, -alpha * g * c3);
+    (m, cqd + grav)
+}
+
+/// Solves `M x = b` for a symmetric positive-definite 8×8 `M` by an LDLᵀ factorization (no square
+/// roots), `None` if `M` is not positive definite. Written out for the fixed size: several times
+/// faster than nalgebra's generic Cholesky, which dominated the RK4 step.
+pub fn solve_spd(m: &Mass, b: &Q) -> Option<Q> {
+    const N: usize = NQ;
+    // Unit lower factor L (row-major) and the reciprocals of the pivots D.
+    let mut l = [[0.0f64; N]; N];
+    let mut inv_d = [0.0f64; N];
+    // w[k] = L[i][k]·D[k] for the row being factored.
+    for i in 0..N {
+        let mut w = [0.0f64; N];
+        for j in 0..i {
+            let mut v = m[(i, j)];
+            for k in 0..j {
+                v -= w[k] * l[j][k];
+            }
+            w[j] = v;
+            l[i][j] = v * inv_d[j];
+        }
+        let mut d = m[(i, i)];
+        for k in 0..i {
+            d -= w[k] * l[i][k];
+        }
+        if d.is_nan() || d <= 0.0 {
+            return None;
+        }
+        inv_d[i] = 1.0 / d;
+    }
+    let mut y = [0.0f64; N];
+    for i in 0..N {
+        let mut v = b[i];
+        for k in 0..i {
+            v -= l[i][k] * y[k];
+        }
+        y[i] = v;
+    }
+    let mut x = Q::zeros();
+    for i in (0..N).rev() {
+        let mut v = y[i] * inv_d[i];
+        for k in (i + 1)..N {
+            v -= l[k][i] * x[k];
+        }
+        x[i] = v;
+    }
+    Some(x)
+}

@@ -1,0 +1,197 @@
+//! Missions: what the chain is asked to pick up and how to fly there, their validation, and where
+//! the objects are placed.
+//!
+//! A mission is the object location (x_o, z_o), the cruise speed v_h and the cruise altitude A_z
+//! (Table I defaults), plus the dip duration t_g, the trajectory variant and the mass of the object
+//! waiting for each hook (0 = no object for that hook). Hook 2's object is at (x_o, z_o); the objects
+//! of hooks 1 and 3 lie at the same height, at the x their hooks have in the reference shape at the
+//! bottom of the dip, so one pass can pick all three (ERRATA §10: the outer hooks then pass 8.3 cm
+//! above their objects, inside the default capture radius).
+
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::{IBETA, Point, Q, payload};
+use crate::params::PlantParams;
+use crate::trajectory::{Start, Trajectory, TrajectorySpec};
+
+pub use mluas_protocol::mission::{Mission, ObjectLocation, TABLE_I_OBJECT_MASSES};
+
+/// Timing constants of the reference that are not part of a mission.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Timing {
+    /// Duration of the phase-1 climb to A_z, s (ERRATA §10 used 20).
+    pub climb_time: f64,
+    /// Duration of the speed ramp of the `smooth` reference, s.
+    pub ramp_time: f64,
+}
+
+impl Default for Timing {
+    fn default() -> Self {
+        Self { climb_time: 20.0, ramp_time: 10.0 }
+    }
+}
+
+/// A mission that failed validation: the field and the rule it broke.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field}: {rule}")]
+pub struct MissionError {
+    /// The field, as spelled on the wire (`object.x`, `cruise_speed`, ...).
+    pub field: String,
+    /// The rule, with the offending value.
+    pub rule: String,
+}
+
+/// Height of the dip bottom above the object that A_z must at least leave, m.
+pub const ALTITUDE_MARGIN: f64 = 0.5;
+/// Highest cruise speed accepted, m/s.
+pub const MAX_CRUISE_SPEED: f64 = 5.0;
+/// Highest cruise altitude accepted, m.
+pub const MAX_ALTITUDE: f64 = 120.0;
+/// Heaviest object accepted per hook, kg.
+pub const MAX_OBJECT_MASS: f64 = 2.0;
+
+fn err(field: &str, rule: String) -> MissionError {
+    MissionError { field: field.to_string(), rule }
+}
+
+/// The trajectory spec of mission `m` on a plant with `params`.
+pub fn spec(m: &Mission, params: &PlantParams, timing: &Timing) -> TrajectorySpec {
+    TrajectorySpec {
+        kind: m.trajectory,
+        x_o: m.object.x,
+        z_o: m.object.z,
+        v_h: m.cruise_speed,
+        a_z: m.altitude,
+        t_g: m.dip_duration,
+        climb_time: timing.climb_time,
+        ramp_time: timing.ramp_time,
+        l_p: params.l_p[1],
+        l_l: params.l_l,
+    }
+}
+
+/// Checks mission `m` and plans its reference from `start`.
+pub fn plan(
+    m: &Mission,
+    params: &PlantParams,
+    timing: &Timing,
+    start: Start,
+) -> Result<Trajectory, MissionError> {
+    let finite = [
+        ("object.x", m.object.x),
+        ("object.z", m.object.z),
+        ("cruise_speed", m.cruise_speed),
+        ("altitude", m.altitude),
+        ("dip_duration", m.dip_duration),
+        ("object_masses[0]", m.object_masses[0]),
+        ("object_masses[1]", m.object_masses[1]),
+        ("object_masses[2]", m.object_masses[2]),
+    ];
+    for (field, v) in finite {
+        if !v.is_finite() {
+            return Err(err(field, format!("must be a finite number (got {v})")));
+        }
+    }
+    if m.cruise_speed <= 0.0 || m.cruise_speed > MAX_CRUISE_SPEED {
+        return Err(err(
+            "cruise_speed",
+            format!("must be in (0, {MAX_CRUISE_SPEED}] m/s (got {})", m.cruise_speed),
+        ));
+    }
+    if m.object.z < 0.0 {
+        return Err(err("object.z", format!("must be at or above the ground, z ≥ 0 (got {})", m.object.z)));
+    }
+    let lowest = m.object.z + params.l_p[1] + ALTITUDE_MARGIN;
+    if m.altitude < lowest || m.altitude > MAX_ALTITUDE {
+        return Err(err(
+            "altitude",
+            format!(
+                "must be in [z_o + l_p + {ALTITUDE_MARGIN}, {MAX_ALTITUDE}] = [{lowest}, {MAX_ALTITUDE}] m (got {})",
+                m.altitude
+            ),
+        ));
+    }
+    if m.dip_duration <= 0.0 {
+        return Err(err("dip_duration", format!("must be positive (got {})", m.dip_duration)));
+    }
+    for (j, m) in m.object_masses.iter().enumerate() {
+        if !(0.0..=MAX_OBJECT_MASS).contains(m) {
+            return Err(err(
+                &format!("object_masses[{j}]"),
+                format!("must be in [0, {MAX_OBJECT_MASS}] kg (got {m})"),
+            ));
+        }
+    }
+    let tr = Trajectory::new(spec(m, params, timing), start);
+    let (t1, _) = tr.swoop_window();
+    if t1 < tr.earliest_swoop() {
+        let ahead = tr.earliest_swoop() - t1;
+        return Err(err(
+            "object.x",
+            format!(
+                "unreachable: the swoop would begin {ahead:.2} s before the chain has reached A_z and v_h; \
+                     the object must be at least {:.2} m further ahead (got {})",
+                ahead * m.cruise_speed,
+                m.object.x
+            ),
+        ));
+    }
+    Ok(tr)
+}
+
+/// Where each hook's object lies: hook j's x in the reference shape at the grasp time, at z_o.
+pub fn object_positions(tr: &Trajectory, params: &PlantParams) -> [Point; 3] {
+    let r = tr.at(tr.grasp_time());
+    let mut q = Q::zeros();
+    q.fixed_rows_mut::<5>(0).copy_from(&r.q);
+    q.fixed_rows_mut::<3>(IBETA).fill(0.0);
+    core::array::from_fn(|j| {
+        let hook = payload(j).position(&q, params.l_l, &params.l_p);
+        Point::new(hook.x, tr.spec().z_o)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plan_default(m: &Mission) -> Result<Trajectory, MissionError> {
+        plan(m, &PlantParams::default(), &Timing::default(), Start::default())
+    }
+
+    #[test]
+    fn the_wire_default_masses_are_table_one() {
+        assert_eq!(TABLE_I_OBJECT_MASSES, PlantParams::default().m_p);
+    }
+
+    #[test]
+    fn table_one_mission_is_valid_and_places_the_objects_under_the_hooks() {
+        let m = Mission::default();
+        let tr = plan_default(&m).unwrap();
+        let objects = object_positions(&tr, &PlantParams::default());
+        assert!((objects[1] - Point::new(12.5, 0.5)).norm() < 1e-9);
+        // The outer hooks are a chord of the U-shape apart: cos(0.1663)/2 + 1/2 ≈ 0.9931 m.
+        assert!((objects[2].x - 12.5 - 0.99310).abs() < 1e-4, "{}", objects[2].x);
+        assert!((objects[0].x - 12.5 + 0.99310).abs() < 1e-4);
+    }
+
+    #[test]
+    fn bad_missions_name_the_field() {
+        let cases = [
+            (Mission { cruise_speed: 0.0, ..Default::default() }, "cruise_speed"),
+            (Mission { cruise_speed: f64::NAN, ..Default::default() }, "cruise_speed"),
+            (Mission { altitude: 1.2, ..Default::default() }, "altitude"),
+            (Mission { object: ObjectLocation { x: 12.5, z: -1.0 }, ..Default::default() }, "object.z"),
+            (Mission { object: ObjectLocation { x: 3.0, z: 0.5 }, ..Default::default() }, "object.x"),
+            (Mission { object_masses: [0.3, -0.1, 0.0], ..Default::default() }, "object_masses[1]"),
+            (Mission { dip_duration: 0.0, ..Default::default() }, "dip_duration"),
+        ];
+        for (m, field) in cases {
+            assert_eq!(plan_default(&m).unwrap_err().field, field);
+        }
+        let e = plan_default(&Mission { object: ObjectLocation { x: 3.0, z: 0.5 }, ..Default::default() })
+            .unwrap_err();
+        assert!(e.rule.contains("unreachable"), "{e}");
+    }
+}

@@ -1,0 +1,212 @@
+//! The plant: the state of the chain and its four MAVs, the fixed-step RK4 integrator, and the hooks
+//! that acquire and release objects.
+//!
+//! State: q, q̇ (8 each, see [`crate::geometry`]) and the MAV attitudes θ_i, θ̇_i (4 each). The
+//! rotor attitudes obey I_r θ̈_i = u_di exactly and independently of the chain (ERRATA §2: a thrust
+//! applied at the rotor centre does no work on θ_i). Inputs (thrusts f_i and attitude torques u_di) are
+//! held constant over a step (zero-order hold). Plant time is `steps · dt`, never accumulated.
+//!
+//! Hooks: an empty hook hangs plumb (β_j = β̇_j = 0, not a degree of freedom). [`Plant::capture`]
+//! attaches an object at a step boundary as a plastic impact: generalized momentum is conserved,
+//! `M⁺ q̇⁺ = M⁻ q̇⁻ + J_oᵀ m_o v_o`. [`Plant::release`] drops it without an impulse.
+
+use crate::dynamics::{ChainModel, solve_spd};
+use crate::geometry::{IBETA, Point, Q, link, payload, rotor};
+use crate::params::PlantParams;
+
+/// Continuous state of the plant.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PlantState {
+    /// q = [x, z, Θ1, Θ2, Θ3, β1, β2, β3]: m and rad.
+    pub q: Q,
+    /// q̇: m/s and rad/s.
+    pub qd: Q,
+    /// θ_i: MAV attitudes, rad, clockwise-positive like Θ (thrust along [sin θ_i, cos θ_i]).
+    pub attitude: [f64; 4],
+    /// θ̇_i: MAV attitude rates, rad/s.
+    pub attitude_rate: [f64; 4],
+}
+
+/// Inputs of the plant, held over one step.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Actuation {
+    /// f_i: thrust of MAV i, N, along [sin θ_i, cos θ_i].
+    pub thrust: [f64; 4],
+    /// u_di: attitude torque of MAV i, N m (I_r θ̈_i = u_di).
+    pub torque: [f64; 4],
+}
+
+/// Why a step could not be taken.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum PlantError {
+    /// The state or the input became NaN or infinite.
+    #[error("state or input is not finite")]
+    NonFinite,
+    /// The mass matrix lost positive definiteness (cannot happen with valid parameters).
+    #[error("mass matrix is not positive definite")]
+    Singular,
+}
+
+impl PlantState {
+    fn axpy(&self, h: f64, k: &PlantState) -> PlantState {
+        PlantState {
+            q: self.q + k.q * h,
+            qd: self.qd + k.qd * h,
+            attitude: core::array::from_fn(|i| self.attitude[i] + h * k.attitude[i]),
+            attitude_rate: core::array::from_fn(|i| self.attitude_rate[i] + h * k.attitude_rate[i]),
+        }
+    }
+
+    /// Whether every component is finite.
+    pub fn is_finite(&self) -> bool {
+        self.q.iter().chain(self.qd.iter()).all(|v| v.is_finite())
+            && self.attitude.iter().chain(&self.attitude_rate).all(|v| v.is_finite())
+    }
+}
+
+/// The simulated ML-UAS: parameters, current loads, state and clock.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    params: PlantParams,
+    model: ChainModel,
+    state: PlantState,
+    dt: f64,
+    steps: u64,
+}
+
+impl Plant {
+    /// A plant at `state` with empty hooks, integrating with step `dt` seconds.
+    pub fn new(params: PlantParams, state: PlantState, dt: f64) -> Self {
+        Self { params, model: ChainModel::new(&params, [0.0; 3]), state, dt, steps: 0 }
+    }
+
+    /// The physical parameters.
+    pub fn params(&self) -> &PlantParams {
+        &self.params
+    }
+    /// The inertial model for the current loads.
+    pub fn model(&self) -> &ChainModel {
+        &self.model
+    }
+    /// The current state.
+    pub fn state(&self) -> &PlantState {
+        &self.state
+    }
+    /// Integration step, s.
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+    /// Steps taken since the start.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+    /// Plant time t = steps · dt, s.
+    pub fn time(&self) -> f64 {
+        self.steps as f64 * self.dt
+    }
+
+    /// Replaces the state (for example to start a run from chosen initial conditions).
+    pub fn set_state(&mut self, state: PlantState) {
+        self.state = state;
+    }
+
+    /// Time derivative of `s` under `u` (the right-hand side the integrator samples).
+    pub fn derivative(&self, s: &PlantState, u: &Actuation) -> Result<PlantState, PlantError> {
+        let qdd =
+            self.model.accel_under_thrust(&s.q, &s.qd, &u.thrust, &s.attitude).ok_or(PlantError::Singular)?;
+        Ok(PlantState {
+            q: s.qd,
+            qd: qdd,
+            attitude: s.attitude_rate,
+            attitude_rate: u.torque.map(|t| t / self.params.i_r),
+        })
+    }
+
+    /// Advances one step of classical RK4 with `u` held. On error the state is left unchanged.
+    pub fn step(&mut self, u: &Actuation) -> Result<(), PlantError> {
+        if !u.thrust.iter().chain(&u.torque).all(|v| v.is_finite()) {
+            return Err(PlantError::NonFinite);
+        }
+        let (s, h) = (self.state, self.dt);
+        let k1 = self.derivative(&s, u)?;
+        let k2 = self.derivative(&s.axpy(0.5 * h, &k1), u)?;
+        let k3 = self.derivative(&s.axpy(0.5 * h, &k2), u)?;
+        let k4 = self.derivative(&s.axpy(h, &k3), u)?;
+        // x + h/6 (k1 + 2 k2 + 2 k3 + k4), one axpy per stage.
+        let next = s.axpy(h / 6.0, &k1).axpy(h / 3.0, &k2).axpy(h / 3.0, &k3).axpy(h / 6.0, &k4);
+        if !next.is_finite() {
+            return Err(PlantError::NonFinite);
+        }
+        self.state = next;
+        self.steps += 1;
+        Ok(())
+    }
+
+    /// Attaches an object of `mass` kg moving at `velocity` (m/s) to hook j, at the hook's current
+    /// position, conserving generalized momentum (plastic capture). Does nothing if the hook is
+    /// already loaded or `mass` is not positive.
+    pub fn capture(&mut self, j: usize, mass: f64, velocity: Point) {
+        if self.model.loaded(j) || mass.is_nan() || mass <= 0.0 || mass.is_infinite() {
+            return;
+        }
+        let s = &mut self.state;
+        let (m_before, _) = self.model.mass_and_bias(&s.q, &s.qd);
+        let mut momentum = m_before * s.qd;
+        // An empty hook's β row is the identity, not momentum: the massless hook carries none.
+        momentum[IBETA + j] = 0.0;
+        let jac = payload(j).jacobian(&s.q, self.params.l_l, &self.params.l_p);
+        momentum += jac.transpose() * velocity * mass;
+        let mut loads = self.model.loads;
+        loads[j] = mass;
+        self.model = ChainModel::new(&self.params, loads);
+        let (m_after, _) = self.model.mass_and_bias(&s.q, &s.qd);
+        if let Some(qd) = solve_spd(&m_after, &momentum) {
+            s.qd = qd;
+        }
+    }
+
+    /// Releases the object on hook j without an impulse; the hook snaps back to plumb.
+    pub fn release(&mut self, j: usize) {
+        if !self.model.loaded(j) {
+            return;
+        }
+        let mut loads = self.model.loads;
+        loads[j] = 0.0;
+        self.model = ChainModel::new(&self.params, loads);
+        self.state.q[IBETA + j] = 0.0;
+        self.state.qd[IBETA + j] = 0.0;
+    }
+
+    /// Position of MAV i (0-based), m.
+    pub fn rotor_position(&self, i: usize) -> Point {
+        rotor(i).position(&self.state.q, self.params.l_l, &self.params.l_p)
+    }
+    /// Velocity of MAV i (0-based), m/s.
+    pub fn rotor_velocity(&self, i: usize) -> Point {
+        rotor(i).velocity(&self.state.q, &self.state.qd, self.params.l_l, &self.params.l_p)
+    }
+    /// Position of the centre of link j (0-based), m.
+    pub fn link_position(&self, j: usize) -> Point {
+        link(j).position(&self.state.q, self.params.l_l, &self.params.l_p)
+    }
+    /// Position of hook j (0-based): the payload if loaded, else the plumb end of the empty hook, m.
+    pub fn hook_position(&self, j: usize) -> Point {
+        payload(j).position(&self.state.q, self.params.l_l, &self.params.l_p)
+    }
+    /// Velocity of hook j (0-based), m/s.
+    pub fn hook_velocity(&self, j: usize) -> Point {
+        payload(j).velocity(&self.state.q, &self.state.qd, self.params.l_l, &self.params.l_p)
+    }
+
+    /// Total mechanical energy, J: chain kinetic + rotor spin + potential (g Σ m z).
+    pub fn energy(&self) -> f64 {
+        let s = &self.state;
+        let spin: f64 = s.attitude_rate.iter().map(|w| 0.5 * self.params.i_r * w * w).sum();
+        self.model.kinetic_energy(&s.q, &s.qd) + spin + self.model.potential_energy(&s.q)
+    }
+
+    /// Power dissipated by payload–link friction, W (≤ 0): Q_friction · q̇.
+    pub fn friction_power(&self) -> f64 {
+        self.model.friction_force(&self.state.qd).dot(&self.state.qd)
+    }
+}

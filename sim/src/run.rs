@@ -1,0 +1,229 @@
+//! Headless runs: a scenario stepped to its end, sampled every log period and summarised
+//! ([`Summary`]: exit status, picks, misses, per-phase errors, payload swing, saturation). The
+//! [`Recorder`] accumulates the summary step by step without keeping samples, so any stepper (a
+//! headless run, a campaign, the real-time loop) can summarise a run.
+
+use serde::Serialize;
+
+use crate::control::ControllerKind;
+use crate::dynamics::Q5;
+use crate::geometry::IBETA;
+use crate::scenario::{ConfigError, RunLength, ScenarioConfig};
+use crate::simulation::{Event, ExitStatus, Sample, Simulation, StepOutcome};
+use crate::trajectory::Phase;
+
+/// The five tracked channels, as named in files.
+pub const CHANNELS: [&str; 5] = ["x", "z", "theta1", "theta2", "theta3"];
+
+/// Per-channel figures keyed x, z, theta1, theta2, theta3.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct ChannelMap {
+    /// x, m.
+    pub x: f64,
+    /// z, m.
+    pub z: f64,
+    /// Θ1, rad.
+    pub theta1: f64,
+    /// Θ2, rad.
+    pub theta2: f64,
+    /// Θ3, rad.
+    pub theta3: f64,
+}
+
+impl From<Q5> for ChannelMap {
+    fn from(v: Q5) -> Self {
+        Self { x: v[0], z: v[1], theta1: v[2], theta2: v[3], theta3: v[4] }
+    }
+}
+
+/// Tracking-error statistics over one phase.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PhaseSummary {
+    /// Phase name.
+    pub name: &'static str,
+    /// First time in the phase, s.
+    pub t_start: f64,
+    /// Last time in the phase, s.
+    pub t_end: f64,
+    /// RMS tracking error per channel.
+    pub rms: ChannelMap,
+    /// Largest |error| per channel.
+    pub max: ChannelMap,
+}
+
+/// How a run went: what `summary.json` holds (with the wall time the caller measured).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    /// How the run ended (`None`: not yet).
+    pub exit_status: Option<ExitStatus>,
+    /// Controller name.
+    pub controller: &'static str,
+    /// Allocation name.
+    pub allocation: String,
+    /// Trajectory variant.
+    pub trajectory: String,
+    /// Every pick, in order.
+    pub picks: Vec<Event>,
+    /// Every miss.
+    pub misses: Vec<Event>,
+    /// Error statistics per phase, in order.
+    pub phases: Vec<PhaseSummary>,
+    /// Largest |β_j| while hook j was loaded, rad.
+    pub max_payload_swing: [f64; 3],
+    /// Largest |e_z| after the first pick, m (0 if nothing was picked).
+    pub max_z_error_after_first_pick: f64,
+    /// Steps each MAV spent at a thrust limit.
+    pub saturated_steps: [u64; 4],
+    /// Control ticks with a singular allocation.
+    pub singular_allocations: u64,
+    /// Final adaptive gains (AISMC).
+    pub final_gains: Option<ChannelMap>,
+    /// Physics steps taken.
+    pub steps: u64,
+    /// Simulated time, s.
+    pub sim_time_s: f64,
+}
+
+/// A finished run: its summary, the logged samples and every event.
+pub struct RunOutput {
+    /// The summary.
+    pub summary: Summary,
+    /// Samples every `log_period`.
+    pub samples: Vec<Sample>,
+    /// Every event in order.
+    pub events: Vec<Event>,
+}
+
+struct PhaseAcc {
+    phase: Phase,
+    t_start: f64,
+    t_end: f64,
+    sum_sq: Q5,
+    max: Q5,
+    n: u64,
+}
+
+impl PhaseAcc {
+    fn finish(&self) -> PhaseSummary {
+        let rms = (self.sum_sq / self.n.max(1) as f64).map(f64::sqrt);
+        PhaseSummary {
+            name: self.phase.name(),
+            t_start: self.t_start,
+            t_end: self.t_end,
+            rms: rms.into(),
+            max: self.max.into(),
+        }
+    }
+}
+
+/// A run's [`Summary`], accumulated step by step: [`Recorder::record`] after every step with that
+/// step's events, [`Recorder::summary`] at any time. Keeps no samples, and allocates only when a
+/// phase begins or an object is picked or missed.
+#[derive(Default)]
+pub struct Recorder {
+    phases: Vec<PhaseAcc>,
+    swing: [f64; 3],
+    first_pick: bool,
+    max_ez_after_pick: f64,
+    picks: Vec<Event>,
+    misses: Vec<Event>,
+}
+
+impl Recorder {
+    /// An empty record.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Takes in the step `sim` has just taken, whose events were `events`.
+    pub fn record(&mut self, sim: &Simulation, events: &[Event]) {
+        for e in events {
+            match e {
+                Event::Pick { .. } => {
+                    self.first_pick = true;
+                    self.picks.push(e.clone());
+                }
+                Event::Miss { .. } => self.misses.push(e.clone()),
+                _ => {}
+            }
+        }
+        let s = sim.plant().state();
+        let t = sim.plant().time();
+        let error = sim.error();
+        let phase = sim.trajectory().phase(t);
+        if self.phases.last().is_none_or(|p| p.phase != phase) {
+            self.phases.push(PhaseAcc {
+                phase,
+                t_start: t,
+                t_end: t,
+                sum_sq: Q5::zeros(),
+                max: Q5::zeros(),
+                n: 0,
+            });
+        }
+        let acc = self.phases.last_mut().expect("pushed above");
+        acc.t_end = t;
+        acc.sum_sq += error.component_mul(&error);
+        acc.max = acc.max.zip_map(&error, |m, e| m.max(e.abs()));
+        acc.n += 1;
+        for (j, w) in self.swing.iter_mut().enumerate() {
+            if sim.plant().model().loaded(j) {
+                *w = w.max(s.q[IBETA + j].abs());
+            }
+        }
+        if self.first_pick {
+            self.max_ez_after_pick = self.max_ez_after_pick.max(error[1].abs());
+        }
+    }
+
+    /// The summary of `sim` so far (`exit_status`: how it ended, if it has).
+    pub fn summary(&self, sim: &Simulation) -> Summary {
+        let c = sim.config();
+        Summary {
+            exit_status: sim.exit().cloned(),
+            controller: c.controller.name(),
+            allocation: format!("{:?}", c.allocation.kind).to_lowercase(),
+            trajectory: format!("{:?}", c.mission.trajectory).to_lowercase(),
+            picks: self.picks.clone(),
+            misses: self.misses.clone(),
+            phases: self.phases.iter().map(PhaseAcc::finish).collect(),
+            max_payload_swing: self.swing,
+            max_z_error_after_first_pick: self.max_ez_after_pick,
+            saturated_steps: sim.saturated_steps(),
+            singular_allocations: sim.singular_steps(),
+            final_gains: sim.sample().gains.map(ChannelMap::from),
+            steps: sim.plant().steps(),
+            sim_time_s: sim.plant().time(),
+        }
+    }
+}
+
+/// Runs `cfg` to its end (at `duration` s), logging a sample every `log_period` seconds (and the
+/// first and last states). The built-in controllers only: an external one needs a lockstep link.
+pub fn run(cfg: ScenarioConfig, duration: f64, log_period: f64) -> Result<RunOutput, ConfigError> {
+    if cfg.controller == ControllerKind::External {
+        return Err(ConfigError::Field {
+            field: "controller".into(),
+            rule: "`external` flies only under `serve` (lockstep over Zenoh)".into(),
+        });
+    }
+    let mut sim = Simulation::new(cfg, RunLength::fixed(duration)?)?;
+    let log_every = ((log_period / cfg.dt).round() as u64).max(1);
+    let mut samples = Vec::with_capacity((duration / log_period) as usize + 2);
+    let mut events = Vec::new();
+    let mut recorder = Recorder::new();
+    samples.push(sim.sample());
+    loop {
+        let before = events.len();
+        let outcome = sim.step(&mut |e| events.push(e));
+        recorder.record(&sim, &events[before..]);
+        let done = outcome != StepOutcome::Stepped;
+        if done || sim.plant().steps().is_multiple_of(log_every) {
+            samples.push(sim.sample());
+        }
+        if done {
+            break;
+        }
+    }
+    Ok(RunOutput { summary: recorder.summary(&sim), samples, events })
+}

@@ -1,0 +1,260 @@
+//! The scenario: everything a closed-loop run needs (the `[scenario]` part of the config file), its
+//! validation, and when a run ends ([`RunLength`]).
+//!
+//! A scenario is validated once, where it enters (a file, an HTTP or MAVLink or Zenoh mission); a
+//! [`crate::simulation::Simulation`] is only ever built from a valid one.
+
+use serde::{Deserialize, Serialize};
+
+use crate::allocation::AllocationConfig;
+use crate::attitude::AttitudeGains;
+use crate::control::{AismcConfig, ControllerKind, PdConfig};
+use crate::mission::{MissionError, Timing};
+use crate::params::{ParamError, PlantParams};
+use crate::trajectory::Trajectory;
+
+pub use crate::mission::Mission;
+
+/// When a run is declared lost.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Limits {
+    /// Largest |e_x|, |e_z| before the run has diverged, m.
+    pub max_position_error: f64,
+    /// Largest |e_Θj| before the run has diverged, rad.
+    pub max_angle_error: f64,
+    /// Largest MAV |θ_i| before the run has diverged (the MAV has flipped), rad.
+    pub max_attitude: f64,
+    /// Longest a MAV may stay at a thrust limit without a break, s.
+    pub max_saturation_time: f64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self { max_position_error: 5.0, max_angle_error: 1.2, max_attitude: 1.4, max_saturation_time: 2.0 }
+    }
+}
+
+/// Gaussian measurement noise on what the controller observes (zero by default).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Noise {
+    /// Standard deviation on x and z, m.
+    pub position_std: f64,
+    /// Standard deviation on Θ_j, rad.
+    pub angle_std: f64,
+    /// Standard deviation on every rate, m/s or rad/s.
+    pub rate_std: f64,
+    /// Seed of the noise generator: the same config and seed give the same run, bit for bit.
+    pub seed: u64,
+}
+
+impl Noise {
+    /// Whether any standard deviation is non-zero.
+    pub fn is_active(&self) -> bool {
+        self.position_std > 0.0 || self.angle_std > 0.0 || self.rate_std > 0.0
+    }
+}
+
+/// Everything a closed-loop run needs. Its TOML form is the `[scenario]` part of the config file.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ScenarioConfig {
+    /// Physics step, s (default 1 ms).
+    pub dt: f64,
+    /// Control period, s: a whole multiple of `dt` (default 1 ms).
+    pub control_period: f64,
+    /// Which built-in controller flies.
+    pub controller: ControllerKind,
+    /// Radius within which an empty hook acquires its object, m.
+    pub capture_radius: f64,
+    /// Plant parameters (Table I).
+    pub plant: PlantParams,
+    /// AISMC gains and options.
+    pub aismc: AismcConfig,
+    /// PD gains.
+    pub pd: PdConfig,
+    /// Thrust allocation and limits.
+    pub allocation: AllocationConfig,
+    /// MAV attitude loop.
+    pub attitude: AttitudeGains,
+    /// The mission flown from t = 0.
+    pub mission: Mission,
+    /// Reference timing constants.
+    pub timing: Timing,
+    /// Failure limits.
+    pub limits: Limits,
+    /// Measurement noise.
+    pub noise: Noise,
+}
+
+impl Default for ScenarioConfig {
+    fn default() -> Self {
+        Self {
+            dt: 1e-3,
+            control_period: 1e-3,
+            controller: ControllerKind::Aismc,
+            capture_radius: 0.15,
+            plant: PlantParams::default(),
+            aismc: AismcConfig::default(),
+            pd: PdConfig::default(),
+            allocation: AllocationConfig::default(),
+            attitude: AttitudeGains::default(),
+            mission: Mission::default(),
+            timing: Timing::default(),
+            limits: Limits::default(),
+            noise: Noise::default(),
+        }
+    }
+}
+
+/// A configuration that cannot be run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// A plant parameter is out of range.
+    #[error("plant.{0}")]
+    Plant(#[from] ParamError),
+    /// The mission is invalid.
+    #[error("mission.{0}")]
+    Mission(#[from] MissionError),
+    /// Another field is out of range.
+    #[error("{field}: {rule}")]
+    Field {
+        /// The field.
+        field: String,
+        /// The rule it broke.
+        rule: String,
+    },
+}
+
+impl ConfigError {
+    /// The same error with its field inside `prefix` (`duration` within `serve` is `serve.duration`).
+    #[must_use]
+    pub fn within(self, prefix: &str) -> Self {
+        match self {
+            ConfigError::Field { field, rule } => {
+                ConfigError::Field { field: format!("{prefix}.{field}"), rule }
+            }
+            other => other,
+        }
+    }
+
+    /// The field at fault, as spelled in the configuration (`plant.m_r`, `mission.altitude`, ...).
+    pub fn field(&self) -> String {
+        match self {
+            ConfigError::Plant(p) => format!("plant.{}", p.field),
+            ConfigError::Mission(m) => m.field.clone(),
+            ConfigError::Field { field, .. } => field.clone(),
+        }
+    }
+
+    /// The rule the field broke.
+    pub fn rule(&self) -> String {
+        match self {
+            ConfigError::Plant(p) => p.rule.clone(),
+            ConfigError::Mission(m) => m.rule.clone(),
+            ConfigError::Field { rule, .. } => rule.clone(),
+        }
+    }
+}
+
+/// A run completes this long after the end of its swoop at the earliest under `serve`, s: the
+/// chain has settled at A_z by then (the stabilise phase of Table II).
+pub const SETTLE_HOLD: f64 = 20.0;
+
+/// When a run completes: the end policy, owned by the simulation, which applies it to every plan
+/// (the first one and each re-plan).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunLength {
+    duration: f64,
+    settle_hold: Option<f64>,
+}
+
+impl RunLength {
+    /// Exactly `duration` seconds from the start of the reference (headless runs).
+    pub fn fixed(duration: f64) -> Result<Self, ConfigError> {
+        Self::new(duration, None)
+    }
+
+    /// At least `duration` seconds from the start of the reference and at least [`SETTLE_HOLD`]
+    /// after the swoop ends (served runs, whose missions may move the swoop).
+    pub fn settling(duration: f64) -> Result<Self, ConfigError> {
+        Self::new(duration, Some(SETTLE_HOLD))
+    }
+
+    fn new(duration: f64, settle_hold: Option<f64>) -> Result<Self, ConfigError> {
+        if !(duration.is_finite() && duration > 0.0) {
+            return Err(field_err("duration", "must be positive", duration));
+        }
+        Ok(Self { duration, settle_hold })
+    }
+
+    /// Shortest run, s.
+    pub fn duration(&self) -> f64 {
+        self.duration
+    }
+
+    /// The sim time at which a run flying `tr` completes, s.
+    pub fn end_time(&self, tr: &Trajectory) -> f64 {
+        let end = tr.start().t + self.duration;
+        match self.settle_hold {
+            Some(hold) => end.max(tr.swoop_window().1 + hold),
+            None => end,
+        }
+    }
+}
+
+fn field_err(field: &str, rule: &str, v: f64) -> ConfigError {
+    ConfigError::Field { field: field.into(), rule: format!("{rule} (got {v})") }
+}
+
+impl ScenarioConfig {
+    /// Checks the fields a run depends on.
+    pub fn validate(&self) -> Result<u64, ConfigError> {
+        self.plant.validate()?;
+        if !(self.dt.is_finite() && self.dt > 0.0 && self.dt <= 0.01) {
+            return Err(field_err("dt", "must be in (0, 0.01] s", self.dt));
+        }
+        let ratio = self.control_period / self.dt;
+        if !(ratio.is_finite() && ratio >= 1.0 - 1e-9 && (ratio - ratio.round()).abs() < 1e-6) {
+            return Err(field_err("control_period", "must be a whole multiple of dt", self.control_period));
+        }
+        if !(self.capture_radius.is_finite() && self.capture_radius > 0.0) {
+            return Err(field_err("capture_radius", "must be positive", self.capture_radius));
+        }
+        let a = &self.allocation;
+        if !(a.f_min.is_finite() && a.f_max.is_finite() && a.f_min >= 0.0 && a.f_max > a.f_min) {
+            return Err(field_err("allocation.f_max", "need 0 ≤ f_min < f_max, both finite", a.f_max));
+        }
+        if !(a.min_cos > 0.0 && a.min_cos < 1.0) {
+            return Err(field_err("allocation.min_cos", "must be in (0, 1)", a.min_cos));
+        }
+        let ac = &self.aismc;
+        for i in 0..5 {
+            for (name, v, positive) in [
+                ("aismc.lambda", ac.lambda[i], true),
+                ("aismc.eta0", ac.eta0[i], false),
+                ("aismc.alpha", ac.alpha[i], true),
+                ("aismc.boundary_layer", ac.boundary_layer[i], true),
+                ("pd.kp", self.pd.kp[i], false),
+                ("pd.kv", self.pd.kv[i], false),
+            ] {
+                if !v.is_finite() || v < 0.0 || (positive && v == 0.0) {
+                    let rule = if positive { "must be positive" } else { "must not be negative" };
+                    return Err(field_err(&format!("{name}[{i}]"), rule, v));
+                }
+            }
+        }
+        let n = self.noise;
+        for (name, v) in [
+            ("noise.position_std", n.position_std),
+            ("noise.angle_std", n.angle_std),
+            ("noise.rate_std", n.rate_std),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(field_err(name, "must be a finite, non-negative number", v));
+            }
+        }
+        Ok(ratio.round() as u64)
+    }
+}

@@ -1,0 +1,574 @@
+//! The closed-loop experiment of §V: plant, chain controller, thrust allocation, the four MAV
+//! attitude loops, the reference, and the objects waiting to be picked, stepped together.
+//!
+//! Per physics step of `dt`: at each control tick (every `control_period`) the control source
+//! ([`ControlSource`]: a built-in controller, or an external one answering in lockstep) turns the
+//! observed chain state and the reference into u, and the allocation into f_i and θ^d, both held
+//! until the next tick; every step the attitude loops compute u_di; the plant takes one RK4 step;
+//! empty hooks within `capture_radius` of their object acquire it (plastic capture); then phase
+//! changes, picks, misses and the exit conditions are checked. A run always ends with a named
+//! [`ExitStatus`], never with NaN, at the latest at the end time its [`RunLength`] gives the plan.
+
+use nalgebra::Vector2;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+pub use mluas_protocol::{Event, ExitStatus};
+
+use crate::allocation::{Allocated, allocate};
+use crate::attitude::{attitude_torque, wrap_angle};
+use crate::control::{Aismc, Controller, ControllerKind, Observation, Pd};
+use crate::dynamics::{Q5, reduced};
+use crate::geometry::{ITHETA, Point};
+use crate::mission::{Mission, MissionError, object_positions, plan};
+use crate::plant::{Actuation, Plant, PlantState};
+use crate::scenario::{ConfigError, RunLength, ScenarioConfig};
+use crate::trajectory::{Phase, Reference, Start, Trajectory};
+
+/// The input of one control tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlInput {
+    /// Sim time of the tick, s.
+    pub t: f64,
+    /// The control period, s.
+    pub period: f64,
+    /// What the controller observes.
+    pub obs: Observation,
+    /// The reference at `t`.
+    pub reference: Reference,
+}
+
+/// Why a mission could not be re-planned in flight.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ReplanError {
+    /// The mission is invalid.
+    #[error("{0}")]
+    Mission(#[from] MissionError),
+    /// The chain is in the swoop.
+    #[error("the chain is in the swoop phase; re-planning is possible in the reach and stabilise phases")]
+    Swooping,
+    /// The run has ended.
+    #[error("the run has ended")]
+    Ended,
+}
+
+/// One sample of everything worth logging or publishing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Plant time, s.
+    pub t: f64,
+    /// Reference phase.
+    pub phase: Phase,
+    /// Plant state.
+    pub state: PlantState,
+    /// Reference.
+    pub reference: Reference,
+    /// e = q − q^d over [x, z, Θ1, Θ2, Θ3].
+    pub error: Q5,
+    /// Generalized control u.
+    pub u: Q5,
+    /// Thrust allocation held this step.
+    pub allocation: Allocated,
+    /// Adaptive gains η (AISMC only).
+    pub gains: Option<Q5>,
+    /// Payload disturbance ρ = M q̈ + C q̇ + G − Q with the reduced model and the true thrust force
+    /// (ERRATA §7): what the payloads and friction do to the chain.
+    pub rho: Q5,
+    /// Mass on each hook, kg.
+    pub loads: [f64; 3],
+}
+
+/// Where the chain's generalized control u comes from: one role behind one small interface, as
+/// RotorPy's `controller.update` or ArduPilot's `SIM_JSON` being just another aircraft.
+pub enum ControlSource {
+    /// A controller in this process, asked at every control tick.
+    BuiltIn(Box<dyn Controller>),
+    /// A controller elsewhere (lockstep): each control tick is a request that waits for its answer.
+    External(Exchange),
+}
+
+/// The lockstep exchange with an external controller, one control tick at a time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Exchange {
+    /// No request is out; the last one was numbered `last`.
+    Idle {
+        /// Number of the last request.
+        last: u64,
+    },
+    /// Request `seq` (the input of the next control tick) is out: the next step waits for its answer.
+    Awaiting {
+        /// Its number.
+        seq: u64,
+        /// What the controller must answer for (the noise of this tick is sampled once, here).
+        input: ControlInput,
+    },
+    /// Request `seq` was answered with `u`, which the next control tick uses.
+    Answered {
+        /// Its number.
+        seq: u64,
+        /// The input it answered for.
+        input: ControlInput,
+        /// The answer.
+        u: Q5,
+    },
+}
+
+impl Exchange {
+    fn last_seq(&self) -> u64 {
+        match *self {
+            Exchange::Idle { last } => last,
+            Exchange::Awaiting { seq, .. } | Exchange::Answered { seq, .. } => seq,
+        }
+    }
+}
+
+/// An answer that does not answer the request out now (an older one, another run's, or none out).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("stale control: no request {seq} is waiting for an answer")]
+pub struct StaleControl {
+    /// The number the answer gave.
+    pub seq: u64,
+}
+
+/// What a call to [`Simulation::step`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StepOutcome {
+    /// One physics step was taken; the run goes on.
+    Stepped,
+    /// The run has ended (this step ended it, or it had ended before): see [`Simulation::exit`].
+    Ended,
+    /// Nothing was stepped: this control tick waits for the external controller's answer
+    /// ([`Simulation::lockstep_request`], [`Simulation::answer`]).
+    AwaitingControl,
+}
+
+/// A closed-loop run in progress.
+pub struct Simulation {
+    cfg: ScenarioConfig,
+    plant: Plant,
+    control: ControlSource,
+    trajectory: Trajectory,
+    objects: [Point; 3],
+    waiting: [bool; 3],
+    closest: [f64; 3],
+    reference: Reference,
+    u: Q5,
+    alloc: Allocated,
+    attitude_rate_d: f64,
+    phase: Phase,
+    saturated_since: [Option<f64>; 4],
+    saturated_steps: [u64; 4],
+    singular_steps: u64,
+    control_every: u64,
+    length: RunLength,
+    end_time: f64,
+    sensors: Sensors,
+    exit: Option<ExitStatus>,
+    airborne: bool,
+}
+
+/// What the controller observes of the plant: the chain's reduced state with the scenario's
+/// Gaussian noise (none by default), from a generator seeded by the scenario.
+struct Sensors {
+    active: bool,
+    /// Position, angle and rate noise.
+    noise: [Normal<f64>; 3],
+    rng: ChaCha8Rng,
+}
+
+impl Sensors {
+    fn new(noise: &crate::scenario::Noise) -> Self {
+        let normal = |s: f64| Normal::new(0.0, s).expect("validated standard deviation");
+        Self {
+            active: noise.is_active(),
+            noise: [normal(noise.position_std), normal(noise.angle_std), normal(noise.rate_std)],
+            rng: ChaCha8Rng::seed_from_u64(noise.seed),
+        }
+    }
+
+    /// The input of a control tick of `period` now: the observation (noise sampled once) and the
+    /// reference.
+    fn input(&mut self, plant: &Plant, trajectory: &Trajectory, period: f64) -> ControlInput {
+        let s = plant.state();
+        let mut obs = Observation { q: s.q.fixed_rows::<5>(0).into(), qd: s.qd.fixed_rows::<5>(0).into() };
+        if self.active {
+            for i in 0..5 {
+                obs.q[i] += self.noise[if i < 2 { 0 } else { 1 }].sample(&mut self.rng);
+                obs.qd[i] += self.noise[2].sample(&mut self.rng);
+            }
+        }
+        let t = plant.time();
+        ControlInput { t, period, obs, reference: trajectory.at(t) }
+    }
+}
+
+/// Height every MAV must pass before ground contact counts as a failure, m.
+pub const TAKEOFF_HEIGHT: f64 = 0.1;
+
+impl Simulation {
+    /// A run of `cfg`, from rest on the ground at the origin (as the paper), that completes when
+    /// `length` says.
+    pub fn new(cfg: ScenarioConfig, length: RunLength) -> Result<Self, ConfigError> {
+        let control_every = cfg.validate()?;
+        let trajectory = plan(&cfg.mission, &cfg.plant, &cfg.timing, Start::default())?;
+        let control = match cfg.controller {
+            ControllerKind::Aismc => ControlSource::BuiltIn(Box::new(Aismc::new(cfg.aismc, cfg.plant))),
+            ControllerKind::Pd => ControlSource::BuiltIn(Box::new(Pd::new(cfg.pd, cfg.plant))),
+            ControllerKind::External => ControlSource::External(Exchange::Idle { last: 0 }),
+        };
+        let objects = object_positions(&trajectory, &cfg.plant);
+        let reference = trajectory.at(0.0);
+        Ok(Self {
+            plant: Plant::new(cfg.plant, PlantState::default(), cfg.dt),
+            control,
+            objects,
+            waiting: cfg.mission.object_masses.map(|m| m > 0.0),
+            closest: [f64::INFINITY; 3],
+            phase: reference.phase,
+            reference,
+            trajectory,
+            u: Q5::zeros(),
+            alloc: Allocated::default(),
+            attitude_rate_d: 0.0,
+            saturated_since: [None; 4],
+            saturated_steps: [0; 4],
+            singular_steps: 0,
+            control_every,
+            length,
+            end_time: length.end_time(&trajectory),
+            sensors: Sensors::new(&cfg.noise),
+            exit: None,
+            airborne: false,
+            cfg,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ScenarioConfig {
+        &self.cfg
+    }
+    /// The plant.
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+    /// The planned reference.
+    pub fn trajectory(&self) -> &Trajectory {
+        &self.trajectory
+    }
+    /// Where each hook's object is (it stays there until picked).
+    pub fn objects(&self) -> &[Point; 3] {
+        &self.objects
+    }
+    /// How the run ended, once it has.
+    pub fn exit(&self) -> Option<&ExitStatus> {
+        self.exit.as_ref()
+    }
+    /// Steps each MAV spent at a thrust limit.
+    pub fn saturated_steps(&self) -> [u64; 4] {
+        self.saturated_steps
+    }
+    /// Control ticks whose allocation was singular.
+    pub fn singular_steps(&self) -> u64 {
+        self.singular_steps
+    }
+    /// Whether each hook's object is still waiting on the ground.
+    pub fn waiting(&self) -> [bool; 3] {
+        self.waiting
+    }
+    /// Sim time at which the run completes, s (its [`RunLength`] applied to the current plan).
+    pub fn end_time(&self) -> f64 {
+        self.end_time
+    }
+    /// Where u comes from.
+    pub fn control_source(&self) -> &ControlSource {
+        &self.control
+    }
+
+    /// Flies `mission` from now on: the new reference starts from the current reference's x, ẋ,
+    /// z, ż (no jump in position or rate), objects still waiting are moved to the new mission's
+    /// places, and hooks already carrying keep their load; the end time follows the new plan (at
+    /// least one step from now). A lockstep request out for the old reference is withdrawn (its
+    /// answer would be stale). Refused during the swoop (the reference's Θ^d is not zero there, so
+    /// a re-plan would jump).
+    pub fn replan(&mut self, mission: Mission) -> Result<(), ReplanError> {
+        if self.exit.is_some() {
+            return Err(ReplanError::Ended);
+        }
+        let t = self.plant.time();
+        if self.trajectory.phase(t) == Phase::Swoop {
+            return Err(ReplanError::Swooping);
+        }
+        let r = self.trajectory.at(t);
+        let start = Start { t, x: r.q[0], xd: r.qd[0], z: r.q[1], zd: r.qd[1] };
+        let trajectory = plan(&mission, &self.cfg.plant, &self.cfg.timing, start)?;
+        let loads = self.plant.model().loads;
+        self.objects = object_positions(&trajectory, &self.cfg.plant);
+        self.waiting = core::array::from_fn(|j| loads[j] == 0.0 && mission.object_masses[j] > 0.0);
+        self.closest = [f64::INFINITY; 3];
+        self.trajectory = trajectory;
+        self.end_time = self.length.end_time(&trajectory).max(t + self.cfg.dt);
+        if let ControlSource::External(x) = &mut self.control {
+            *x = Exchange::Idle { last: x.last_seq() };
+        }
+        self.cfg.mission = mission;
+        self.phase = trajectory.phase(t);
+        Ok(())
+    }
+
+    /// Whether the next step begins with a control tick (and the run has not ended).
+    pub fn is_control_tick(&self) -> bool {
+        self.exit.is_none() && self.plant.steps().is_multiple_of(self.control_every)
+    }
+
+    /// What the controller of the next control tick sees: the observation (its noise sampled
+    /// here) and the reference.
+    fn control_input(&mut self) -> ControlInput {
+        self.sensors.input(&self.plant, &self.trajectory, self.cfg.control_period)
+    }
+
+    /// Lockstep: the request the next step waits for, as (number, input), when the control source
+    /// is external and the next step is a control tick not yet answered. The first call for a tick
+    /// numbers it and samples its input; later calls return the same until it is answered.
+    pub fn lockstep_request(&mut self) -> Option<(u64, ControlInput)> {
+        if !self.is_control_tick() {
+            return None;
+        }
+        let last = match &self.control {
+            ControlSource::External(Exchange::Idle { last }) => *last,
+            ControlSource::External(Exchange::Awaiting { seq, input }) => return Some((*seq, *input)),
+            ControlSource::External(Exchange::Answered { .. }) | ControlSource::BuiltIn(_) => return None,
+        };
+        let input = self.control_input();
+        self.control = ControlSource::External(Exchange::Awaiting { seq: last + 1, input });
+        Some((last + 1, input))
+    }
+
+    /// Lockstep: answers request `seq` with `u`, which the next step applies. Refused unless
+    /// request `seq` is the one waiting and `u` is finite.
+    pub fn answer(&mut self, seq: u64, u: Q5) -> Result<(), StaleControl> {
+        match &mut self.control {
+            ControlSource::External(x @ Exchange::Awaiting { .. })
+                if x.last_seq() == seq && u.iter().all(|v| v.is_finite()) =>
+            {
+                if let Exchange::Awaiting { input, .. } = *x {
+                    *x = Exchange::Answered { seq, input, u };
+                }
+                Ok(())
+            }
+            _ => Err(StaleControl { seq }),
+        }
+    }
+
+    /// Lockstep: numbers this run's requests after `last` (a new run continues the previous run's
+    /// numbering, so that an answer to the old run can never pass for one to the new). Only before
+    /// the first request.
+    pub fn number_requests_after(&mut self, last: u64) {
+        if let ControlSource::External(x @ Exchange::Idle { last: 0 }) = &mut self.control {
+            *x = Exchange::Idle { last };
+        }
+    }
+
+    /// The number of the last lockstep request (0: none yet).
+    pub fn last_request(&self) -> u64 {
+        match &self.control {
+            ControlSource::External(x) => x.last_seq(),
+            ControlSource::BuiltIn(_) => 0,
+        }
+    }
+
+    /// The u of this control tick, or `None` when an external answer is still missing.
+    fn tick_control(&mut self) -> Option<(ControlInput, Q5)> {
+        match &mut self.control {
+            ControlSource::BuiltIn(c) => {
+                let input = self.sensors.input(&self.plant, &self.trajectory, self.cfg.control_period);
+                Some((input, c.control(&input.obs, &input.reference, input.period)))
+            }
+            ControlSource::External(x) => match *x {
+                Exchange::Answered { seq, input, u } => {
+                    *x = Exchange::Idle { last: seq };
+                    Some((input, u))
+                }
+                Exchange::Idle { .. } | Exchange::Awaiting { .. } => None,
+            },
+        }
+    }
+
+    fn control_tick(&mut self, input: ControlInput, u: Q5) {
+        let period = input.period;
+        self.reference = input.reference;
+        self.u = u;
+        let s = self.plant.state();
+        let theta = [s.q[ITHETA], s.q[ITHETA + 1], s.q[ITHETA + 2]];
+        let previous = self.alloc.attitude;
+        self.alloc = allocate(&self.cfg.allocation, &self.u, theta, self.cfg.plant.l_l);
+        // θ̇^d by a backward difference over the control period (zero on the first tick).
+        self.attitude_rate_d =
+            if self.plant.steps() == 0 { 0.0 } else { wrap_angle(self.alloc.attitude - previous) / period };
+        if self.alloc.singular {
+            self.singular_steps += 1;
+        }
+    }
+
+    /// Advances one physics step, reporting events to `on_event`. Once the run has ended it keeps
+    /// answering [`StepOutcome::Ended`] without stepping; with an external control source, a control
+    /// tick whose request is not answered yet is not stepped ([`StepOutcome::AwaitingControl`]).
+    pub fn step(&mut self, on_event: &mut dyn FnMut(Event)) -> StepOutcome {
+        if self.exit.is_some() {
+            return StepOutcome::Ended;
+        }
+        if self.plant.steps().is_multiple_of(self.control_every) {
+            let Some((input, u)) = self.tick_control() else { return StepOutcome::AwaitingControl };
+            self.control_tick(input, u);
+        }
+        let s = *self.plant.state();
+        let torque = core::array::from_fn(|i| {
+            attitude_torque(
+                &self.cfg.attitude,
+                s.attitude[i],
+                s.attitude_rate[i],
+                self.alloc.attitude,
+                self.attitude_rate_d,
+            )
+        });
+        let actuation = Actuation { thrust: self.alloc.thrust, torque };
+        if self.plant.step(&actuation).is_err() {
+            return self.finish(
+                ExitStatus::Diverged { t: self.plant.time(), reason: "plant state not finite".into() },
+                on_event,
+            );
+        }
+        let t = self.plant.time();
+        self.capture(t, on_event);
+        let phase = self.trajectory.phase(t);
+        if phase != self.phase {
+            on_event(Event::PhaseChange { t, from: self.phase, to: phase });
+            if self.phase == Phase::Swoop {
+                for j in 0..3 {
+                    if self.waiting[j] {
+                        on_event(Event::Miss { t, hook: j + 1, closest_distance: self.closest[j] });
+                    }
+                }
+            }
+            self.phase = phase;
+        }
+        if let Some(status) = self.check_limits(t) {
+            return self.finish(status, on_event);
+        }
+        if t >= self.end_time - 0.5 * self.cfg.dt {
+            return self.finish(ExitStatus::Completed { t }, on_event);
+        }
+        StepOutcome::Stepped
+    }
+
+    fn capture(&mut self, t: f64, on_event: &mut dyn FnMut(Event)) {
+        for j in 0..3 {
+            if !self.waiting[j] {
+                continue;
+            }
+            let d = (self.plant.hook_position(j) - self.objects[j]).norm();
+            self.closest[j] = self.closest[j].min(d);
+            if d <= self.cfg.capture_radius {
+                let relative_speed = self.plant.hook_velocity(j).norm();
+                self.plant.capture(j, self.cfg.mission.object_masses[j], Vector2::zeros());
+                self.waiting[j] = false;
+                on_event(Event::Pick { t, hook: j + 1, miss_distance: d, relative_speed });
+            }
+        }
+    }
+
+    fn check_limits(&mut self, t: f64) -> Option<ExitStatus> {
+        let lim = self.cfg.limits;
+        let s = *self.plant.state();
+        let e = self.error();
+        let names = ["x", "z", "theta1", "theta2", "theta3"];
+        for (i, name) in names.iter().enumerate() {
+            let bound = if i < 2 { lim.max_position_error } else { lim.max_angle_error };
+            if e[i].abs() > bound {
+                let reason = format!("|e_{name}| = {:.3} exceeds {bound}", e[i].abs());
+                return Some(ExitStatus::Diverged { t, reason });
+            }
+        }
+        for (i, th) in s.attitude.iter().enumerate() {
+            if th.abs() > lim.max_attitude {
+                let reason =
+                    format!("MAV {} attitude |θ| = {:.3} rad exceeds {}", i + 1, th.abs(), lim.max_attitude);
+                return Some(ExitStatus::Diverged { t, reason });
+            }
+        }
+        // The chain starts on the ground and the model has no ground contact: the ground is armed
+        // once every MAV has climbed above TAKEOFF_HEIGHT, so a chain that folds before taking off is
+        // reported as diverged (the cause), not as touching the ground it never left.
+        if !self.airborne {
+            self.airborne = (0..4).all(|i| self.plant.rotor_position(i).y > TAKEOFF_HEIGHT);
+        }
+        let ground = if self.airborne { 0.0 } else { f64::NEG_INFINITY };
+        for i in 0..4 {
+            if self.plant.rotor_position(i).y < ground {
+                return Some(ExitStatus::HitGround { t, body: format!("mav{}", i + 1) });
+            }
+        }
+        for j in 0..3 {
+            if self.plant.link_position(j).y < ground {
+                return Some(ExitStatus::HitGround { t, body: format!("link{}", j + 1) });
+            }
+            if self.plant.model().loaded(j) && self.plant.hook_position(j).y < ground {
+                return Some(ExitStatus::HitGround { t, body: format!("payload{}", j + 1) });
+            }
+        }
+        for i in 0..4 {
+            if self.alloc.saturated[i] {
+                self.saturated_steps[i] += 1;
+                let since = *self.saturated_since[i].get_or_insert(t);
+                if t - since > lim.max_saturation_time {
+                    return Some(ExitStatus::ThrustSaturated { t, mav: i + 1 });
+                }
+            } else {
+                self.saturated_since[i] = None;
+            }
+        }
+        None
+    }
+
+    fn finish(&mut self, status: ExitStatus, on_event: &mut dyn FnMut(Event)) -> StepOutcome {
+        on_event(Event::Exit { status: status.clone() });
+        self.exit = Some(status);
+        StepOutcome::Ended
+    }
+
+    /// e = q − q^d over [x, z, Θ1, Θ2, Θ3] against the reference of the last control tick.
+    pub fn error(&self) -> Q5 {
+        Q5::from_fn(|i, _| self.plant.state().q[i]) - self.reference.q
+    }
+
+    /// Everything worth logging about the current step.
+    pub fn sample(&self) -> Sample {
+        let s = *self.plant.state();
+        let q5: Q5 = s.q.fixed_rows::<5>(0).into();
+        let qd5: Q5 = s.qd.fixed_rows::<5>(0).into();
+        let torque = [0.0; 4];
+        let qdd = self
+            .plant
+            .derivative(&s, &Actuation { thrust: self.alloc.thrust, torque })
+            .map(|d| d.qd.fixed_rows::<5>(0).into())
+            .unwrap_or_else(|_| Q5::zeros());
+        let (m, bias) = reduced(&self.cfg.plant, &q5, &qd5);
+        let thrust_force: Q5 =
+            self.plant.model().thrust_force(&s.q, &self.alloc.thrust, &s.attitude).fixed_rows::<5>(0).into();
+        Sample {
+            t: self.plant.time(),
+            phase: self.trajectory.phase(self.plant.time()),
+            state: s,
+            reference: self.reference,
+            error: q5 - self.reference.q,
+            u: self.u,
+            allocation: self.alloc,
+            gains: match &self.control {
+                ControlSource::BuiltIn(c) => c.adaptive_gains(),
+                ControlSource::External(_) => None,
+            },
+            rho: m * qdd + bias - thrust_force,
+            loads: self.plant.model().loads,
+        }
+    }
+}
