@@ -254,16 +254,16 @@ fn serve_command(s: &Serve) -> anyhow::Result<()> {
     }
     let z = &mut cfg.zenoh;
     if let Some(c) = &s.chain {
-        z.chain = c.clone();
+        z.chain.clone_from(c);
     }
     if let Some(l) = &s.zenoh_listen {
-        z.listen = l.clone();
+        z.listen.clone_from(l);
     }
     if let Some(c) = &s.zenoh_connect {
-        z.connect = c.clone();
+        z.connect.clone_from(c);
     }
     if let Some(m) = &s.zenoh_mode {
-        z.mode = m.clone();
+        z.mode.clone_from(m);
     }
     if let Some(f) = &s.zenoh_config {
         z.config_file = Some(f.clone());
@@ -274,10 +274,10 @@ fn serve_command(s: &Serve) -> anyhow::Result<()> {
         m.udp_listen = a;
     }
     if let Some(o) = &s.mavlink_output {
-        m.outputs = o.clone();
+        m.outputs.clone_from(o);
     }
     if let Some(t) = &s.mavlink_tcp_listen {
-        m.tcp_listen = t.clone();
+        m.tcp_listen.clone_from(t);
     }
     if s.no_mavlink_tcp {
         m.tcp_listen.clear();

@@ -115,21 +115,21 @@ pub fn parse_json<T: DeserializeOwned>(body: &[u8]) -> Result<T, ApiError> {
         // serde would read a struct from an array too; every body of this API is an object.
         return Err(match serde_json::from_slice::<serde_json::Value>(body) {
             Ok(_) => ApiError::invalid("body", "must be a JSON object"),
-            Err(e) => json_error("body".into(), e),
+            Err(e) => json_error("body".into(), &e),
         });
     }
     let mut de = serde_json::Deserializer::from_slice(body);
     let value: T = serde_path_to_error::deserialize(&mut de).map_err(|e| {
         let path = e.path().to_string();
         let field = if path == "." { "body".to_string() } else { path };
-        json_error(field, e.into_inner())
+        json_error(field, &e.into_inner())
     })?;
-    de.end().map_err(|e| json_error("body".into(), e))?;
+    de.end().map_err(|e| json_error("body".into(), &e))?;
     Ok(value)
 }
 
 /// A serde_json error at `field`: 422 for a well-formed body of the wrong shape, else 400.
-fn json_error(field: String, e: serde_json::Error) -> ApiError {
+fn json_error(field: String, e: &serde_json::Error) -> ApiError {
     let message = strip_position(&e.to_string());
     if e.classify() == serde_json::error::Category::Data {
         return ApiError::invalid(field, message);

@@ -38,7 +38,7 @@ struct SummaryFile<'a> {
 pub fn csv_header() -> String {
     let mut cols: Vec<String> = vec!["t".into(), "phase".into()];
     let q = ["x", "z", "theta1", "theta2", "theta3", "beta1", "beta2", "beta3"];
-    cols.extend(q.iter().map(|s| s.to_string()));
+    cols.extend(q.iter().map(std::string::ToString::to_string));
     cols.extend(q.iter().map(|s| format!("{s}_dot")));
     cols.extend(CHANNELS.iter().map(|s| format!("{s}_ref")));
     cols.extend(CHANNELS.iter().map(|s| format!("{s}_dot_ref")));
@@ -62,7 +62,7 @@ pub fn write_timeseries(path: &Path, samples: &[Sample]) -> std::io::Result<()> 
         write!(w, "{},{}", s.t, s.phase.name())?;
         let st = &s.state;
         let r = &s.reference;
-        let gains = s.gains.map(|g| g.iter().map(|v| v.to_string()).collect::<Vec<_>>());
+        let gains = s.gains.map(|g| g.iter().map(std::string::ToString::to_string).collect::<Vec<_>>());
         let columns =
             st.q.iter()
                 .chain(st.qd.iter())

@@ -175,7 +175,7 @@ impl Server {
             steps = s.loop_stats.steps,
             mode = ?s.mode,
             phase = s.phase.name(),
-            exit = s.exit_status.as_ref().map(|e| e.name()).unwrap_or("none"),
+            exit = s.exit_status.as_ref().map(mluas_protocol::ExitStatus::name).unwrap_or("none"),
             x = s.chain.position.x,
             z = s.chain.position.z,
             real_time_factor = s.loop_stats.real_time_factor_total,

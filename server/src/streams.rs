@@ -77,7 +77,7 @@ fn json<T: Serialize>(v: &T) -> Vec<u8> {
     serde_json::to_vec(v).unwrap_or_default()
 }
 
-async fn telemetry_publisher<'a>(session: &'a Session, key: String) -> zenoh::Result<AdvancedPublisher<'a>> {
+async fn telemetry_publisher(session: &Session, key: String) -> zenoh::Result<AdvancedPublisher<'_>> {
     session
         .declare_publisher(key)
         .encoding(Encoding::APPLICATION_JSON)

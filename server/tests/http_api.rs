@@ -213,7 +213,12 @@ async fn a_mission_is_flown_picked_and_reported_on_the_event_stream() {
     assert!((after.reference.position.x - after.chain.position.x).abs() < 0.1, "no jump in x^d");
 
     let done = api.wait_for(Duration::from_secs(20), |s| s.mode == RunMode::Ended).await;
-    assert_eq!(done.exit_status.as_ref().map(|e| e.name()), Some("completed"), "{:?}", done.exit_status);
+    assert_eq!(
+        done.exit_status.as_ref().map(mluas_protocol::ExitStatus::name),
+        Some("completed"),
+        "{:?}",
+        done.exit_status
+    );
     assert_eq!(done.payloads.iter().filter(|p| p.attached).count(), 3);
 
     let mut text = String::new();
@@ -283,7 +288,7 @@ async fn bad_input_gets_a_problem_naming_the_field_and_loses_nothing() {
     for (body, field) in [
         (&br#"{"time_scale": 0}"#[..], "time_scale"),
         (br#"{"time_scale": 2, "free_running": true}"#, "free_running"),
-        (br#"{}"#, "time_scale"),
+        (br"{}", "time_scale"),
         (br#"{"scale": 2}"#, "scale"),
     ] {
         let p = problem(api.raw(put.clone(), "/api/v1/sim/time-scale", json, body.to_vec()).await, 422).await;

@@ -11,7 +11,7 @@ fn closed_loop(c: &mut Criterion) {
     c.bench_function("closed_loop_step_aismc", |b| {
         b.iter(|| {
             sim.step(&mut |_| {});
-        })
+        });
     });
     let mut group = c.benchmark_group("scenario");
     group.sample_size(10);
@@ -20,7 +20,7 @@ fn closed_loop(c: &mut Criterion) {
             let mut sim = Simulation::new(cfg, RunLength::fixed(100.0).unwrap()).unwrap();
             while sim.step(&mut |_| {}) == StepOutcome::Stepped {}
             sim.plant().steps()
-        })
+        });
     });
     group.finish();
 }

@@ -22,7 +22,7 @@ fn plant_step(c: &mut Criterion) {
         b.iter(|| {
             plant.set_state(std::hint::black_box(state));
             plant.step(std::hint::black_box(&u)).unwrap();
-        })
+        });
     });
 }
 

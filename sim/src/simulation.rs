@@ -80,7 +80,10 @@ pub struct Sample {
 }
 
 /// Where the chain's generalized control u comes from: one role behind one small interface, as
-/// RotorPy's `controller.update` or ArduPilot's `SIM_JSON` being just another aircraft.
+/// RotorPy's `controller.update` or ArduPilot's `SIM_JSON` being just another aircraft. (The
+/// exchange is not boxed, though larger than the box: it changes state on every control tick, and
+/// boxing would allocate each time.)
+#[allow(clippy::large_enum_variant)]
 pub enum ControlSource {
     /// A controller in this process, asked at every control tick.
     BuiltIn(Box<dyn Controller>),
@@ -194,7 +197,7 @@ impl Sensors {
         let mut obs = Observation { q: s.q.fixed_rows::<5>(0).into(), qd: s.qd.fixed_rows::<5>(0).into() };
         if self.active {
             for i in 0..5 {
-                obs.q[i] += self.noise[if i < 2 { 0 } else { 1 }].sample(&mut self.rng);
+                obs.q[i] += self.noise[usize::from(i >= 2)].sample(&mut self.rng);
                 obs.qd[i] += self.noise[2].sample(&mut self.rng);
             }
         }

@@ -51,7 +51,7 @@ async fn main() -> Result<(), mluas_client::Error> {
     println!(
         "run ended at t = {:.1} s: {:?}, {picks} picks",
         end.sim_time,
-        end.exit_status.as_ref().map(|e| e.name())
+        end.exit_status.as_ref().map(mluas_protocol::events::ExitStatus::name)
     );
     Ok(())
 }

@@ -112,7 +112,7 @@ pub async fn handle(v: &Vehicles, msg_id: u32, payload: &[u8], from: (u8, u8)) {
     }
 }
 
-fn refused(e: RequestError) -> Ack {
+fn refused(e: &RequestError) -> Ack {
     match e {
         RequestError::Refused(Refusal::Invalid { .. }) => Ack::Denied,
         RequestError::Refused(Refusal::Conflict { .. }) | RequestError::QueueFull => Ack::TemporarilyRejected,
@@ -123,7 +123,7 @@ fn refused(e: RequestError) -> Ack {
 async fn mission(handle: &Handle, req: MissionRequest) -> Ack {
     match handle.request(|r| Command::Mission(req, r)).await {
         Ok(_) => Ack::Accepted,
-        Err(e) => refused(e),
+        Err(e) => refused(&e),
     }
 }
 
@@ -135,7 +135,7 @@ async fn pause_or_resume(handle: &Handle, resume: bool) -> Ack {
         Err(RequestError::Refused(Refusal::Conflict { rule, .. })) if rule.contains("already") => {
             Ack::Accepted
         }
-        Err(e) => refused(e),
+        Err(e) => refused(&e),
     }
 }
 

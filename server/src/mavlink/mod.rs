@@ -101,7 +101,8 @@ impl Mavlink {
                 .map_err(|e| anyhow::anyhow!("mavlink.tcp_listen: cannot bind {addr}: {e}"))?;
             tcp_listeners.push(l);
         }
-        let tcp_local = tcp_listeners.iter().map(|l| l.local_addr()).collect::<Result<Vec<_>, _>>()?;
+        let tcp_local =
+            tcp_listeners.iter().map(tokio::net::TcpListener::local_addr).collect::<Result<Vec<_>, _>>()?;
         let signing =
             signing::Signing::new(cfg.signing_passphrase.as_deref().map(signing::key_from_passphrase));
         let link = Link::new(socket, cfg.outputs.clone(), cfg.system_id_base, signing, tlog);

@@ -60,17 +60,17 @@ impl Signing {
         let data = key
             .filter(|k| k.iter().any(|&b| b != 0))
             .map(|k| SigningData::from_config(SigningConfig::new(k, LINK_ID, true, false)));
-        *self.data.write().unwrap_or_else(|e| e.into_inner()) = data;
+        *self.data.write().unwrap_or_else(std::sync::PoisonError::into_inner) = data;
     }
 
     /// Whether signing is on.
     pub fn enabled(&self) -> bool {
-        self.data.read().unwrap_or_else(|e| e.into_inner()).is_some()
+        self.data.read().unwrap_or_else(std::sync::PoisonError::into_inner).is_some()
     }
 
     /// Checks a received frame against the policy.
     pub fn check(&self, raw: &MAVLinkMessageRaw) -> Verdict {
-        let guard = self.data.read().unwrap_or_else(|e| e.into_inner());
+        let guard = self.data.read().unwrap_or_else(std::sync::PoisonError::into_inner);
         let Some(data) = guard.as_ref() else { return Verdict::Accept };
         match raw {
             MAVLinkMessageRaw::V1(_) => Verdict::Unsigned,
@@ -87,7 +87,7 @@ impl Signing {
     /// Signs `frame` (a MAVLink 2 frame built with [`super::frame`]`(.., signed = true)`, its
     /// signature bytes still zero) in place. Without a key the frame is left as it is.
     pub fn sign(&self, frame: &mut [u8]) {
-        let guard = self.data.read().unwrap_or_else(|e| e.into_inner());
+        let guard = self.data.read().unwrap_or_else(std::sync::PoisonError::into_inner);
         let Some(data) = guard.as_ref() else { return };
         let mut buf = [0u8; MAX_FRAME_SIZE];
         buf[..frame.len()].copy_from_slice(frame);

@@ -114,13 +114,12 @@ impl Core {
                 None => Wait::Silent(now + Duration::from_secs(1)),
             };
             return match wait {
-                Wait::Until(t) => Next::Wait(Some(t)),
                 Wait::Silent(_) if !failsafe => {
                     let timeout = self.lockstep.as_ref().map_or(Duration::ZERO, Lockstep::timeout);
                     self.set_failsafe(true, &format!("no command for request {seq} within {timeout:?}"), now);
                     self.next(now) // in the failsafe now: the request goes out again at once
                 }
-                Wait::Silent(t) => Next::Wait(Some(t)),
+                Wait::Until(t) | Wait::Silent(t) => Next::Wait(Some(t)),
             };
         }
         match self.pacer.deadline(self.sim.config().dt) {
