@@ -1,6 +1,9 @@
 //! Serde types that cross mluas's wire. Every interface (the `inspect` command, the HTTP API, Zenoh,
-//! and later the MAVLink bridge) speaks these types, so clients reuse them instead of
+//! the MAVLink bridge's mission mapping) speaks these types, so clients reuse them instead of
 //! re-declaring them. Each type also derives its OpenAPI schema (utoipa).
+//!
+//! **Owns:** the shape of every message. **Must not touch:** behaviour (no I/O, no validation
+//! beyond what serde enforces; the server and the simulation decide what is valid).
 //!
 //! - [`inspect`]: input and output of `mluas-server inspect`.
 //! - [`mission`]: missions, the requests that change them, and the controller/allocation choices.
