@@ -9,8 +9,9 @@ use crate::state::{Clock, RunMode};
 /// `GET /api/v1/health`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Health {
-    /// Always `ok` when the server answers.
-    pub status: String,
+    /// `ok`; `degraded` (answered with 503: the loop is off its pace or a service task is down) or
+    /// `failed` (503: the simulation loop has stopped).
+    pub status: HealthStatus,
     /// Server version.
     pub version: String,
     /// Seconds since the server started.
@@ -19,6 +20,54 @@ pub struct Health {
     pub sim_time: f64,
     /// Whether the loop is stepping.
     pub mode: RunMode,
+    /// The simulation loop's liveness.
+    pub simulation: LoopHealth,
+    /// Every supervised service task.
+    pub tasks: Vec<TaskHealth>,
+    /// What is wrong, one sentence each (empty when `ok`).
+    pub problems: Vec<String>,
+}
+
+/// The server's overall health.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum HealthStatus {
+    /// Everything runs.
+    Ok,
+    /// The server answers, but the loop is off its pace or a service task is down.
+    Degraded,
+    /// The simulation loop has stopped: nothing will move again.
+    Failed,
+}
+
+/// The simulation loop's liveness: its thread wakes at least every 20 ms and steps at its pace.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct LoopHealth {
+    /// The loop's thread is running and woke within the last second.
+    pub alive: bool,
+    /// Seconds since the loop's thread last woke.
+    pub heartbeat_age: f64,
+    /// Seconds since the last step (`null` before the first).
+    pub last_step_age: Option<f64>,
+    /// Running built-in control and stepping at its pace (the last step within 50 periods or
+    /// 0.5 s, whichever is longer); true when not meant to step (paused, ended, or held by an
+    /// external controller).
+    pub on_pace: bool,
+}
+
+/// One supervised service task.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+pub struct TaskHealth {
+    /// Which task (`mavlink.receive`, `zenoh.telemetry`, ...).
+    pub name: String,
+    /// Running now (false while it waits to be restarted).
+    pub up: bool,
+    /// Restarts after a panic or an early end.
+    pub restarts: u64,
+    /// Panics.
+    pub panics: u64,
+    /// The last failure, if any.
+    pub last_failure: Option<String>,
 }
 
 /// `PUT /api/v1/sim/time-scale`: exactly one of the two fields.

@@ -77,6 +77,13 @@ pub struct HttpConfig {
     pub body_limit: usize,
     /// Highest state rate a `GET /api/v1/events` client may ask for, Hz.
     pub max_event_rate: f64,
+    /// Most `GET /api/v1/events` streams open at once (one more is refused with 503).
+    pub max_event_streams: usize,
+    /// Most connections served at once (one more is answered 503 and closed).
+    pub max_connections: usize,
+    /// Longest a client may take to send a request's headers, and longest a kept-alive
+    /// connection may sit idle, s.
+    pub header_read_timeout: f64,
 }
 
 impl Default for HttpConfig {
@@ -86,6 +93,9 @@ impl Default for HttpConfig {
             api_token: None,
             body_limit: 16 * 1024,
             max_event_rate: 100.0,
+            max_event_streams: 64,
+            max_connections: 256,
+            header_read_timeout: 10.0,
         }
     }
 }
@@ -170,6 +180,8 @@ pub struct MavlinkConfig {
     /// QGroundControl write them: each frame after its 8-byte big-endian Unix time in µs).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tlog: Option<std::path::PathBuf>,
+    /// The telemetry log is rotated before it passes this size (three old logs are kept), bytes.
+    pub tlog_max_bytes: u64,
 }
 
 impl Default for MavlinkConfig {
@@ -183,6 +195,7 @@ impl Default for MavlinkConfig {
             signing_passphrase: None,
             home: Home::default(),
             tlog: None,
+            tlog_max_bytes: 256 << 20,
         }
     }
 }
@@ -213,6 +226,21 @@ impl Config {
             "http.max_event_rate: must be in (0, 1000] Hz (got {})",
             h.max_event_rate
         );
+        anyhow::ensure!(
+            (1..=4096).contains(&h.max_event_streams),
+            "http.max_event_streams: must be in [1, 4096] (got {})",
+            h.max_event_streams
+        );
+        anyhow::ensure!(
+            (1..=65_536).contains(&h.max_connections) && h.max_event_streams < h.max_connections,
+            "http.max_connections: must be in [1, 65536] and above http.max_event_streams (got {})",
+            h.max_connections
+        );
+        anyhow::ensure!(
+            h.header_read_timeout.is_finite() && (0.1..=3600.0).contains(&h.header_read_timeout),
+            "http.header_read_timeout: must be in [0.1, 3600] s (got {})",
+            h.header_read_timeout
+        );
         if let Some(t) = &h.api_token {
             anyhow::ensure!(!t.trim().is_empty(), "http.api_token: must not be empty when set");
         }
@@ -238,6 +266,30 @@ impl Config {
             "zenoh.lockstep_timeout: must be in [0.01, 3600] s (got {})",
             z.lockstep_timeout
         );
+        let home = &self.mavlink.home;
+        for (name, v, lo, hi) in [
+            ("mavlink.home.lat", home.lat, -85.0, 85.0),
+            ("mavlink.home.lon", home.lon, -180.0, 180.0),
+            ("mavlink.home.alt", home.alt, -500.0, 9000.0),
+            ("mavlink.home.heading", home.heading, -360.0, 360.0),
+        ] {
+            anyhow::ensure!(
+                v.is_finite() && (lo..=hi).contains(&v),
+                "{name}: must be in [{lo}, {hi}] (got {v})"
+            );
+        }
+        let m = &self.mavlink;
+        anyhow::ensure!(
+            (1 << 16..=1 << 40).contains(&m.tlog_max_bytes),
+            "mavlink.tlog_max_bytes: must be in [64 KiB, 1 TiB] (got {})",
+            m.tlog_max_bytes
+        );
+        if let Some(p) = &m.signing_passphrase {
+            anyhow::ensure!(
+                !p.is_empty(),
+                "mavlink.signing_passphrase: must not be empty (its SHA-256 would be a key everyone knows)"
+            );
+        }
         let base = self.mavlink.system_id_base;
         anyhow::ensure!(
             (1..=251).contains(&base),

@@ -10,6 +10,8 @@
 //! - [`snapshot`]: what the loop publishes after each step, and its wire form.
 //! - [`problem`]: problem bodies and strict JSON parsing, shared by every interface.
 //! - [`metrics`]: the registry each service adds its metric source to.
+//! - [`supervise`]: service tasks under supervision (a panic is logged, counted and restarted).
+//! - [`health`]: what the server says of its own health.
 //! - [`http`]: the HTTP API and `/metrics`.
 //! - [`mavlink`]: the MAVLink ground-station interface (four vehicles on one UDP endpoint, and TCP).
 //! - [`streams`]: the Zenoh telemetry, queryables, liveliness and lockstep link.
@@ -18,6 +20,7 @@
 //!   the model at one state).
 
 pub mod config;
+pub mod health;
 pub mod http;
 pub mod inspect;
 pub mod mavlink;
@@ -29,3 +32,4 @@ pub mod run;
 pub mod serve;
 pub mod snapshot;
 pub mod streams;
+pub mod supervise;

@@ -3,8 +3,10 @@
 //! (a list of metric sources, read on each scrape). The HTTP service only encodes it.
 
 use prometheus_client::collector::Collector;
+use prometheus_client::encoding::EncodeLabelSet;
 use prometheus_client::encoding::{DescriptorEncoder, EncodeMetric};
-use prometheus_client::metrics::counter::ConstCounter;
+use prometheus_client::metrics::counter::{ConstCounter, Counter};
+use prometheus_client::metrics::family::Family;
 use prometheus_client::metrics::gauge::ConstGauge;
 use prometheus_client::registry::{Registry, Unit};
 
@@ -38,6 +40,11 @@ impl Metrics {
 }
 
 struct LoopCollector(Handle);
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct ListenerLabel {
+    listener: &'static str,
+}
 
 impl std::fmt::Debug for LoopCollector {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -87,6 +94,16 @@ impl Collector for LoopCollector {
         counter(&mut e, "resyncs", "Clock re-anchors after falling far behind", s.resyncs)?;
         counter(&mut e, "commands", "Commands applied", s.commands)?;
         counter(&mut e, "commands_dropped", "Commands refused: queue full", s.commands_dropped)?;
+        let missed = Family::<ListenerLabel, Counter>::default();
+        for (listener, n) in self.0.notices_missed() {
+            missed.get_or_create(&ListenerLabel { listener: listener.name() }).inc_by(n);
+        }
+        missed.encode(e.encode_descriptor(
+            "notices_missed",
+            "Notices (events, missions, failsafes) a listener missed by falling 1024 behind",
+            None,
+            missed.metric_type(),
+        )?)?;
         Ok(())
     }
 }

@@ -14,29 +14,39 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
-use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
 use mluas_protocol::streams::BusEvent;
 
 use crate::config::Config;
+use crate::http::{self, server::HttpStats};
 use crate::mavlink::Mavlink;
 use crate::metrics::Metrics;
-use crate::realtime::{self, Handle, Heard, LoopConfig, LoopThread};
+use crate::realtime::{self, Handle, Heard, Listener, LoopConfig, LoopThread};
 use crate::snapshot::Snapshot;
 use crate::streams::Streams;
+use crate::supervise::Supervisor;
 
 /// Longest the HTTP server may take to finish its requests at shutdown.
 pub const DRAIN_TIMEOUT: Duration = Duration::from_millis(500);
+/// Requests the loop may have out to the Zenoh service at once (it has one out at a time; a full
+/// channel drops a re-send, and the failsafe re-sends again a timeout later).
+const LOCKSTEP_REQUESTS: usize = 4;
+
+/// Why `serve` stopped without being asked to: the simulation loop's thread ended. This is the one
+/// fatal failure (services are restarted by their supervisor; the loop cannot be without losing
+/// the run). `mluas-server serve` then exits with status 1.
+#[derive(Debug, thiserror::Error)]
+#[error("the simulation loop stopped unexpectedly (it panicked, see the log); the server shut down")]
+pub struct LoopDied;
 
 /// A running server.
 pub struct Server {
     http_addr: SocketAddr,
     handle: Handle,
-    shutdown: CancellationToken,
-    http: JoinHandle<std::io::Result<()>>,
-    logger: JoinHandle<()>,
+    supervisor: Supervisor,
     thread: LoopThread,
+    fatal: CancellationToken,
     streams: Option<Streams>,
     mavlink: Option<Mavlink>,
     zenoh_listen: Vec<String>,
@@ -47,7 +57,7 @@ impl Server {
     /// runtime.
     pub async fn start(cfg: Config) -> anyhow::Result<Self> {
         cfg.validate()?;
-        let (requests_tx, requests_rx) = tokio::sync::mpsc::unbounded_channel();
+        let (requests_tx, requests_rx) = tokio::sync::mpsc::channel(LOCKSTEP_REQUESTS);
         let lockstep = cfg.zenoh.enabled.then(|| realtime::LockstepLink {
             requests: requests_tx,
             timeout: Duration::from_secs_f64(cfg.zenoh.lockstep_timeout),
@@ -60,48 +70,59 @@ impl Server {
             queue: cfg.serve.command_queue,
             lockstep,
         })?;
-        let shutdown = CancellationToken::new();
-        // The services, in order; if one cannot start, those started stop with the loop.
+        let supervisor = Supervisor::new(CancellationToken::new());
+        // The services, in order; if one cannot start, those started stop with the loop (the
+        // thread stops when dropped).
         let services = async {
             let listener = tokio::net::TcpListener::bind(cfg.http.listen)
                 .await
                 .map_err(|e| anyhow::anyhow!("http.listen: cannot listen on {}: {e}", cfg.http.listen))?;
             let http_addr = listener.local_addr()?;
             let mut metrics = Metrics::new(handle.clone());
+            metrics.register(supervisor.collector());
             let mavlink = if cfg.mavlink.enabled {
                 let f_max = cfg.scenario.allocation.f_max;
-                Some(
-                    Mavlink::start(&cfg.mavlink, handle.clone(), f_max, &mut metrics, shutdown.clone())
-                        .await?,
-                )
+                Some(Mavlink::start(&cfg.mavlink, handle.clone(), f_max, &mut metrics, &supervisor).await?)
             } else {
                 None
             };
             let streams = if cfg.zenoh.enabled {
                 Some(
-                    Streams::start(&cfg.zenoh, handle.clone(), requests_rx, &mut metrics, shutdown.clone())
+                    Streams::start(&cfg.zenoh, handle.clone(), requests_rx, &mut metrics, &supervisor)
                         .await?,
                 )
             } else {
                 None
             };
-            let router = crate::http::router(handle.clone(), &cfg.http, shutdown.clone(), Arc::new(metrics));
-            let http = tokio::spawn(
-                axum::serve(listener, router)
-                    .with_graceful_shutdown(shutdown.clone().cancelled_owned())
-                    .into_future(),
-            );
-            let logger = tokio::spawn(log_notices(handle.clone(), shutdown.clone()));
-            anyhow::Ok((http_addr, mavlink, http, logger, streams))
+            let stats = Arc::new(HttpStats::default());
+            metrics.register(Box::new(HttpCollector(stats.clone())));
+            let router =
+                crate::http::router(handle.clone(), &cfg.http, supervisor.clone(), Arc::new(metrics))
+                    .layer(http::server::catch_panic(stats.panics.clone()));
+            let limits = http::server::Limits {
+                max_connections: cfg.http.max_connections,
+                header_read_timeout: Duration::from_secs_f64(cfg.http.header_read_timeout),
+            };
+            let listener = Arc::new(listener);
+            let shutdown = supervisor.shutdown().clone();
+            supervisor.spawn("http.accept", move || {
+                let (l, r, s, stop) = (listener.clone(), router.clone(), stats.clone(), shutdown.clone());
+                http::server::serve(l, r, limits, s, stop, DRAIN_TIMEOUT)
+            });
+            let (h, stop) = (handle.clone(), supervisor.shutdown().clone());
+            supervisor.spawn("logger", move || log_notices(h.clone(), stop.clone()));
+            anyhow::Ok((http_addr, mavlink, streams))
         };
-        let (http_addr, mavlink, http, logger, streams) = match services.await {
+        let (http_addr, mavlink, streams) = match services.await {
             Ok(s) => s,
             Err(e) => {
-                shutdown.cancel();
-                thread.stop();
+                supervisor.shutdown().cancel();
                 return Err(e);
             }
         };
+        let fatal = CancellationToken::new();
+        let (h, f, stop) = (handle.clone(), fatal.clone(), supervisor.shutdown().clone());
+        supervisor.spawn("loop.watchdog", move || watch_loop(h.clone(), f.clone(), stop.clone()));
         let m = handle.snapshot().mission;
         tracing::info!(
             http = %http_addr,
@@ -115,14 +136,24 @@ impl Server {
         Ok(Self {
             http_addr,
             handle,
-            shutdown,
-            http,
-            logger,
+            supervisor,
             thread,
+            fatal,
             streams,
             mavlink,
             zenoh_listen: cfg.zenoh.listen.clone(),
         })
+    }
+
+    /// Cancelled when the simulation loop has died: the server can only shut down.
+    pub fn fatal(&self) -> &CancellationToken {
+        &self.fatal
+    }
+
+    /// Stops the simulation loop and leaves the services running (health then reports the loop
+    /// stopped, and the watchdog ends the server as for a loop that died).
+    pub fn stop_loop(&self) {
+        self.thread.request_stop();
     }
 
     /// Where the HTTP API listens.
@@ -152,19 +183,13 @@ impl Server {
 
     /// Stops the services, then the loop; returns the final snapshot.
     pub async fn shutdown(self) -> Arc<Snapshot> {
-        self.shutdown.cancel();
-        match tokio::time::timeout(DRAIN_TIMEOUT, self.http).await {
-            Ok(Ok(Ok(()))) => {}
-            Ok(Ok(Err(e))) => tracing::warn!(error = %e, "http server error at shutdown"),
-            Ok(Err(e)) => tracing::warn!(error = %e, "http task failed"),
-            Err(_) => tracing::warn!("http connections still open after {DRAIN_TIMEOUT:?}; closing"),
-        }
-        self.logger.abort();
+        self.supervisor.shutdown().cancel();
+        self.supervisor.join(DRAIN_TIMEOUT * 2).await;
         if let Some(streams) = self.streams {
             streams.close().await;
         }
         if let Some(m) = self.mavlink {
-            m.close().await;
+            m.close();
         }
         let thread = self.thread;
         let last = tokio::task::spawn_blocking(move || thread.stop()).await.expect("join the loop thread");
@@ -187,9 +212,62 @@ impl Server {
     }
 }
 
+/// Ends the server when the simulation loop's thread has ended while the server was not shutting
+/// down (the fatal failure): logs it and cancels `fatal`.
+async fn watch_loop(handle: Handle, fatal: CancellationToken, shutdown: CancellationToken) {
+    let mut tick = tokio::time::interval(Duration::from_millis(100));
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {}
+            () = shutdown.cancelled() => return,
+        }
+        if handle.liveness().finished {
+            tracing::error!("the simulation loop has stopped: shutting the server down");
+            fatal.cancel();
+            return shutdown.cancelled().await; // done: not to be restarted before the shutdown
+        }
+    }
+}
+
+/// The HTTP listener's metric source.
+#[derive(Debug)]
+struct HttpCollector(Arc<HttpStats>);
+
+impl prometheus_client::collector::Collector for HttpCollector {
+    fn encode(&self, mut e: prometheus_client::encoding::DescriptorEncoder) -> std::fmt::Result {
+        use std::sync::atomic::Ordering::Relaxed;
+        let s = &self.0;
+        crate::metrics::gauge(
+            &mut e,
+            "http_connections",
+            "HTTP connections open",
+            None,
+            s.open.load(Relaxed) as f64,
+        )?;
+        crate::metrics::counter(
+            &mut e,
+            "http_connections_refused",
+            "HTTP connections refused: max_connections open",
+            s.refused.load(Relaxed),
+        )?;
+        crate::metrics::counter(
+            &mut e,
+            "http_header_timeouts",
+            "HTTP connections closed by the header-read or idle timeout",
+            s.timed_out.load(Relaxed),
+        )?;
+        crate::metrics::counter(
+            &mut e,
+            "http_handler_panics",
+            "HTTP handlers that panicked (answered 500)",
+            s.panics.load(Relaxed),
+        )
+    }
+}
+
 /// One log line per mission, phase change, pick, miss and exit status.
 async fn log_notices(handle: Handle, shutdown: CancellationToken) {
-    let mut notices = handle.notices(&shutdown);
+    let mut notices = handle.notices(&shutdown, Listener::Logger);
     while let Some(heard) = notices.next().await {
         match heard {
             Heard::Notice(BusEvent::Mission { mission: m }) => tracing::info!(
@@ -215,7 +293,8 @@ async fn log_notices(handle: Handle, shutdown: CancellationToken) {
     }
 }
 
-/// Runs `cfg` until SIGINT or SIGTERM; prints one JSON line on stdout once serving.
+/// Runs `cfg` until SIGINT or SIGTERM (or the loop dies: [`LoopDied`]); prints one JSON line on
+/// stdout once serving.
 pub async fn run_until_signal(cfg: Config) -> anyhow::Result<()> {
     let server = Server::start(cfg).await?;
     let ready = serde_json::json!({
@@ -226,10 +305,13 @@ pub async fn run_until_signal(cfg: Config) -> anyhow::Result<()> {
         "mavlink_tcp": server.mavlink_tcp_addrs().iter().map(|a| format!("tcp://{a}")).collect::<Vec<_>>(),
     });
     println!("{ready}");
-    wait_for_signal().await;
-    tracing::info!("signal received, stopping");
+    let fatal = server.fatal().clone();
+    tokio::select! {
+        () = wait_for_signal() => tracing::info!("signal received, stopping"),
+        () = fatal.cancelled() => {}
+    }
     server.shutdown().await;
-    Ok(())
+    if fatal.is_cancelled() { Err(LoopDied.into()) } else { Ok(()) }
 }
 
 async fn wait_for_signal() {

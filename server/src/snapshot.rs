@@ -42,6 +42,8 @@ pub struct Snapshot {
     pub stats: LoopStats,
     /// Unix time of the capture, s.
     pub wall_clock: f64,
+    /// The physics step, s.
+    pub dt: f64,
 }
 
 /// The active mission of `sim`, as the wire reports it.
@@ -92,6 +94,7 @@ impl Snapshot {
             wall_clock: std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(0.0, |d| d.as_secs_f64()),
+            dt: sim.config().dt,
         }
     }
 

@@ -20,8 +20,7 @@ use mluas_protocol::streams::{
     ChainTelemetry, ControlCommand, ControlRequest, Keys, MavTelemetry, PayloadTelemetry, SimClock,
 };
 use serde::Serialize;
-use tokio::sync::mpsc::UnboundedReceiver;
-use tokio::task::JoinHandle;
+use tokio::sync::mpsc::Receiver;
 use tokio_util::sync::CancellationToken;
 use zenoh::Session;
 use zenoh::bytes::Encoding;
@@ -35,7 +34,8 @@ use prometheus_client::encoding::DescriptorEncoder;
 use crate::config::ZenohConfig;
 use crate::metrics::{Metrics, counter};
 use crate::problem::{ApiError, parse_json};
-use crate::realtime::{Command, Handle, Heard};
+use crate::realtime::{Command, Handle, Heard, Listener};
+use crate::supervise::Supervisor;
 
 /// Longest the session may take to close at shutdown.
 const CLOSE_TIMEOUT: Duration = Duration::from_millis(500);
@@ -68,9 +68,26 @@ fn to_json5<T: Serialize + ?Sized>(v: &T) -> String {
 /// The running Zenoh service.
 pub struct Streams {
     session: Session,
-    tasks: Vec<JoinHandle<()>>,
+    token: zenoh::liveliness::LivelinessToken,
+}
+
+/// The service's counters.
+#[derive(Debug, Default)]
+struct ZenohStats {
     /// Payloads that could not be read (bad JSON, wrong shape), dropped.
-    pub rejected: Arc<AtomicU64>,
+    rejected: AtomicU64,
+    /// Telemetry and event puts that failed.
+    put_errors: AtomicU64,
+}
+
+impl ZenohStats {
+    /// Counts a failed put, logging the first and every thousandth.
+    fn put_failed(&self, what: &str, e: &zenoh::Error) {
+        let n = self.put_errors.fetch_add(1, Ordering::Relaxed);
+        if n % 1000 == 0 {
+            tracing::warn!(error = %e, failed = n + 1, "zenoh: {what} not published");
+        }
+    }
 }
 
 fn json<T: Serialize>(v: &T) -> Vec<u8> {
@@ -93,53 +110,54 @@ impl Streams {
     pub async fn start(
         cfg: &ZenohConfig,
         handle: Handle,
-        requests: UnboundedReceiver<ControlRequest>,
+        requests: Receiver<ControlRequest>,
         metrics: &mut Metrics,
-        shutdown: CancellationToken,
+        supervisor: &Supervisor,
     ) -> anyhow::Result<Self> {
         let session = zenoh::open(session_config(cfg)?).await.map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
         let keys = Keys::new(&cfg.chain);
-        let rejected = Arc::new(AtomicU64::new(0));
-        metrics.register(Box::new(ZenohCollector(rejected.clone())));
-        let period = Duration::from_secs_f64(1.0 / cfg.telemetry_rate);
+        let stats = Arc::new(ZenohStats::default());
+        metrics.register(Box::new(ZenohCollector(stats.clone())));
+        let period = Duration::try_from_secs_f64(1.0 / cfg.telemetry_rate)
+            .map_err(|_| anyhow::anyhow!("zenoh.telemetry_rate: must be positive"))?;
         let token = session
             .liveliness()
             .declare_token(keys.alive())
             .await
             .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
-        let (h, k, stop) = (&handle, &keys, &shutdown);
-        let tasks = vec![
-            tokio::spawn(telemetry(session.clone(), k.clone(), h.clone(), period, stop.clone())),
-            tokio::spawn(events(session.clone(), k.clone(), h.clone(), stop.clone())),
-            tokio::spawn(queryables(session.clone(), k.clone(), h.clone(), rejected.clone(), stop.clone())),
-            tokio::spawn(lockstep(
-                session.clone(),
-                k.clone(),
-                h.clone(),
-                requests,
-                rejected.clone(),
-                stop.clone(),
-            )),
-            tokio::spawn(async move {
-                shutdown.cancelled().await;
-                let _ = token.undeclare().await;
-            }),
-        ];
+        let stop = supervisor.shutdown().clone();
+        let ctx = Ctx { session: session.clone(), keys, handle, stats, shutdown: stop };
+        let c = ctx.clone();
+        supervisor.spawn("zenoh.telemetry", move || telemetry(c.clone(), period));
+        let c = ctx.clone();
+        supervisor.spawn("zenoh.events", move || events(c.clone()));
+        let c = ctx.clone();
+        supervisor.spawn("zenoh.queryables", move || queryables(c.clone()));
+        // The receiver outlives a restart of the task that reads it.
+        let requests = Arc::new(tokio::sync::Mutex::new(requests));
+        supervisor.spawn("zenoh.lockstep", move || lockstep(ctx.clone(), requests.clone()));
         tracing::info!(chain = %cfg.chain, mode = %cfg.mode, listen = ?cfg.listen, connect = ?cfg.connect, "zenoh session open");
-        Ok(Self { session, tasks, rejected })
+        Ok(Self { session, token })
     }
 
-    /// Waits for the tasks (the shutdown token must be cancelled), then closes the session.
+    /// Undeclares the liveliness token and closes the session (the tasks have stopped with the
+    /// supervisor).
     pub async fn close(self) {
-        for t in self.tasks {
-            if tokio::time::timeout(CLOSE_TIMEOUT, t).await.is_err() {
-                tracing::warn!("a zenoh task did not stop in time");
-            }
-        }
+        let _ = tokio::time::timeout(CLOSE_TIMEOUT, self.token.undeclare()).await;
         if tokio::time::timeout(CLOSE_TIMEOUT, self.session.close()).await.is_err() {
             tracing::warn!("the zenoh session did not close within {CLOSE_TIMEOUT:?}");
         }
     }
+}
+
+/// What every task of the service shares.
+#[derive(Clone)]
+struct Ctx {
+    session: Session,
+    keys: Keys,
+    handle: Handle,
+    stats: Arc<ZenohStats>,
+    shutdown: CancellationToken,
 }
 
 /// Per-stream publication counters.
@@ -151,56 +169,60 @@ struct Seqs {
     clock: u64,
 }
 
-async fn telemetry(
-    session: Session,
-    keys: Keys,
-    handle: Handle,
-    period: Duration,
-    shutdown: CancellationToken,
-) {
-    let result: zenoh::Result<()> = async {
+/// The telemetry streams at `period`, from the snapshots, only when the simulation has stepped. A
+/// put that fails is counted and the stream goes on; failing to declare the publishers ends the
+/// task (its supervisor restarts it).
+async fn telemetry(c: Ctx, period: Duration) {
+    let declared: zenoh::Result<_> = async {
         let mut mavs = Vec::new();
         for i in 1..=4 {
-            mavs.push(telemetry_publisher(&session, keys.mav_telemetry(i)).await?);
+            mavs.push(telemetry_publisher(&c.session, c.keys.mav_telemetry(i)).await?);
         }
-        let chain = telemetry_publisher(&session, keys.chain_state()).await?;
+        let chain = telemetry_publisher(&c.session, c.keys.chain_state()).await?;
         let mut payloads = Vec::new();
         for j in 1..=3 {
-            payloads.push(telemetry_publisher(&session, keys.payload_state(j)).await?);
+            payloads.push(telemetry_publisher(&c.session, c.keys.payload_state(j)).await?);
         }
-        let clock = telemetry_publisher(&session, keys.clock()).await?;
-        let mut tick = tokio::time::interval(period);
-        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-        let mut seq = Seqs::default();
-        let mut last = (0, u64::MAX);
-        loop {
-            tokio::select! {
-                _ = tick.tick() => {}
-                () = shutdown.cancelled() => return Ok(()),
-            }
-            let snap = handle.snapshot();
-            if (snap.run, snap.steps) == last {
-                continue; // not stepped since: nothing new
-            }
-            last = (snap.run, snap.steps);
-            let s = snap.to_state();
-            for (i, p) in mavs.iter().enumerate() {
-                seq.mav[i] += 1;
-                p.put(json(&mav_telemetry(&s, i, seq.mav[i]))).await?;
-            }
-            seq.chain += 1;
-            chain.put(json(&chain_telemetry(&s, seq.chain))).await?;
-            for (j, p) in payloads.iter().enumerate() {
-                seq.payload[j] += 1;
-                p.put(json(&payload_telemetry(&s, j, seq.payload[j]))).await?;
-            }
-            seq.clock += 1;
-            clock.put(json(&sim_clock(&s, seq.clock))).await?;
-        }
+        let clock = telemetry_publisher(&c.session, c.keys.clock()).await?;
+        Ok((mavs, chain, payloads, clock))
     }
     .await;
-    if let Err(e) = result {
-        tracing::error!(error = %e, "zenoh telemetry stopped");
+    let (mavs, chain, payloads, clock) = match declared {
+        Ok(p) => p,
+        Err(e) => return tracing::error!(error = %e, "zenoh telemetry publishers"),
+    };
+    let put = |r: zenoh::Result<()>| {
+        if let Err(e) = r {
+            c.stats.put_failed("telemetry", &e);
+        }
+    };
+    let mut tick = tokio::time::interval(period);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut seq = Seqs::default();
+    let mut last = (0, u64::MAX);
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {}
+            () = c.shutdown.cancelled() => return,
+        }
+        let snap = c.handle.snapshot();
+        if (snap.run, snap.steps) == last {
+            continue; // not stepped since: nothing new
+        }
+        last = (snap.run, snap.steps);
+        let s = snap.to_state();
+        for (i, p) in mavs.iter().enumerate() {
+            seq.mav[i] += 1;
+            put(p.put(json(&mav_telemetry(&s, i, seq.mav[i]))).await);
+        }
+        seq.chain += 1;
+        put(chain.put(json(&chain_telemetry(&s, seq.chain))).await);
+        for (j, p) in payloads.iter().enumerate() {
+            seq.payload[j] += 1;
+            put(p.put(json(&payload_telemetry(&s, j, seq.payload[j]))).await);
+        }
+        seq.clock += 1;
+        put(clock.put(json(&sim_clock(&s, seq.clock))).await);
     }
 }
 
@@ -237,10 +259,13 @@ fn sim_clock(s: &State, seq: u64) -> SimClock {
     }
 }
 
-async fn events(session: Session, keys: Keys, handle: Handle, shutdown: CancellationToken) {
-    let mut notices = handle.notices(&shutdown);
-    let publisher = session
-        .declare_publisher(keys.events())
+/// Every notice of the loop on the `events` key: published with blocking congestion control (a
+/// slow subscriber slows this task, never the loop); notices this task misses by falling 1024
+/// behind the loop are counted (`mluas_notices_missed_total{listener="zenoh"}`).
+async fn events(c: Ctx) {
+    let publisher = c
+        .session
+        .declare_publisher(c.keys.events())
         .encoding(Encoding::APPLICATION_JSON)
         .congestion_control(CongestionControl::Block)
         .cache(CacheConfig::default().max_samples(16))
@@ -250,11 +275,12 @@ async fn events(session: Session, keys: Keys, handle: Handle, shutdown: Cancella
         Ok(p) => p,
         Err(e) => return tracing::error!(error = %e, "zenoh events publisher"),
     };
+    let mut notices = c.handle.notices(&c.shutdown, Listener::Zenoh);
     while let Some(heard) = notices.next().await {
         match heard {
             Heard::Notice(n) => {
                 if let Err(e) = publisher.put(json(&n)).await {
-                    tracing::warn!(error = %e, "zenoh event not published");
+                    c.stats.put_failed("event", &e);
                 }
             }
             Heard::Lagged(k) => tracing::warn!(missed = k, "zenoh events fell behind"),
@@ -262,16 +288,11 @@ async fn events(session: Session, keys: Keys, handle: Handle, shutdown: Cancella
     }
 }
 
-async fn queryables(
-    session: Session,
-    keys: Keys,
-    handle: Handle,
-    rejected: Arc<AtomicU64>,
-    shutdown: CancellationToken,
-) {
+/// The `state` and `mission` queryables.
+async fn queryables(c: Ctx) {
     let (state_q, mission_q) = match (
-        session.declare_queryable(keys.state()).await,
-        session.declare_queryable(keys.mission()).await,
+        c.session.declare_queryable(c.keys.state()).await,
+        c.session.declare_queryable(c.keys.mission()).await,
     ) {
         (Ok(s), Ok(m)) => (s, m),
         (Err(e), _) | (_, Err(e)) => return tracing::error!(error = %e, "zenoh queryables"),
@@ -280,15 +301,15 @@ async fn queryables(
         tokio::select! {
             q = state_q.recv_async() => {
                 let Ok(q) = q else { return };
-                let body = json(&handle.snapshot().to_state());
+                let body = json(&c.handle.snapshot().to_state());
                 let _ = q.reply(q.key_expr().clone(), body).encoding(Encoding::APPLICATION_JSON).await;
             }
             q = mission_q.recv_async() => {
                 let Ok(q) = q else { return };
                 let answer = match q.payload() {
-                    None => Ok(json(&handle.snapshot().mission)),
-                    Some(p) => submit_mission(&handle, &p.to_bytes()).await.map_err(|e| {
-                        rejected.fetch_add(1, Ordering::Relaxed);
+                    None => Ok(json(&c.handle.snapshot().mission)),
+                    Some(p) => submit_mission(&c.handle, &p.to_bytes()).await.map_err(|e| {
+                        c.stats.rejected.fetch_add(1, Ordering::Relaxed);
                         json(&e.0)
                     }),
                 };
@@ -297,7 +318,7 @@ async fn queryables(
                     Err(problem) => q.reply_err(problem).encoding(Encoding::APPLICATION_JSON).await,
                 };
             }
-            () = shutdown.cancelled() => return,
+            () = c.shutdown.cancelled() => return,
         }
     }
 }
@@ -309,56 +330,66 @@ async fn submit_mission(handle: &Handle, payload: &[u8]) -> Result<Vec<u8>, ApiE
     Ok(json(&accepted))
 }
 
-async fn lockstep(
-    session: Session,
-    keys: Keys,
-    handle: Handle,
-    mut requests: UnboundedReceiver<ControlRequest>,
-    rejected: Arc<AtomicU64>,
-    shutdown: CancellationToken,
-) {
-    let publisher = session
-        .declare_publisher(keys.control_request())
+/// The lockstep link: the loop's requests published, the controllers' answers put into the loop's
+/// control slot.
+async fn lockstep(c: Ctx, requests: Arc<tokio::sync::Mutex<Receiver<ControlRequest>>>) {
+    let publisher = c
+        .session
+        .declare_publisher(c.keys.control_request())
         .encoding(Encoding::APPLICATION_JSON)
         .congestion_control(CongestionControl::Block)
         .priority(Priority::RealTime)
         .express(true)
         .await;
-    let commands = session
-        .declare_subscriber(keys.control_command())
+    let (handle, stats) = (c.handle.clone(), c.stats.clone());
+    let commands = c
+        .session
+        .declare_subscriber(c.keys.control_command())
         .callback(move |sample| match parse_json::<ControlCommand>(&sample.payload().to_bytes()) {
             Ok(cmd) => {
                 let _ = handle.send_control(cmd);
             }
             Err(e) => {
-                rejected.fetch_add(1, Ordering::Relaxed);
+                stats.rejected.fetch_add(1, Ordering::Relaxed);
                 tracing::debug!(problem = %e.0.detail, "lockstep command dropped");
             }
         })
         .await;
     let (publisher, _commands) = match (publisher, commands) {
-        (Ok(p), Ok(c)) => (p, c),
+        (Ok(p), Ok(s)) => (p, s),
         (Err(e), _) | (_, Err(e)) => return tracing::error!(error = %e, "zenoh lockstep link"),
     };
+    let mut requests = requests.lock().await;
     loop {
         let req = tokio::select! {
             r = requests.recv() => r,
-            () = shutdown.cancelled() => return,
+            () = c.shutdown.cancelled() => return,
         };
-        let Some(req) = req else { return };
+        let Some(req) = req else { return c.shutdown.cancelled().await };
         if let Err(e) = publisher.put(json(&req)).await {
-            tracing::warn!(error = %e, "lockstep request not published");
+            c.stats.put_failed("lockstep request", &e);
         }
     }
 }
 
 /// The Zenoh service's metric source.
 #[derive(Debug)]
-struct ZenohCollector(Arc<AtomicU64>);
+struct ZenohCollector(Arc<ZenohStats>);
 
 impl Collector for ZenohCollector {
     fn encode(&self, mut e: DescriptorEncoder) -> std::fmt::Result {
-        let rejected = self.0.load(Ordering::Relaxed);
-        counter(&mut e, "zenoh_rejected", "Zenoh payloads dropped: bad JSON or wrong shape", rejected)
+        let s = &self.0;
+        counter(
+            &mut e,
+            "zenoh_rejected",
+            "Zenoh payloads dropped: bad JSON or wrong shape",
+            s.rejected.load(Ordering::Relaxed),
+        )?;
+        counter(
+            &mut e,
+            "zenoh_put_errors",
+            "Zenoh telemetry, event and request puts that failed",
+            s.put_errors.load(Ordering::Relaxed),
+        )
     }
 }

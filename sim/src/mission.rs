@@ -50,6 +50,12 @@ pub const MAX_CRUISE_SPEED: f64 = 5.0;
 pub const MAX_ALTITUDE: f64 = 120.0;
 /// Heaviest object accepted per hook, kg.
 pub const MAX_OBJECT_MASS: f64 = 2.0;
+/// Farthest object accepted, |x_o|, m.
+pub const MAX_OBJECT_DISTANCE: f64 = 10_000.0;
+/// Longest dip accepted, s.
+pub const MAX_DIP_DURATION: f64 = 3600.0;
+/// Latest a plan may grasp, after its start, s: a plan that needs longer is refused as absurd.
+pub const MAX_PLAN_HORIZON: f64 = 86_400.0;
 
 fn err(field: &str, rule: String) -> MissionError {
     MissionError { field: field.to_string(), rule }
@@ -99,6 +105,12 @@ pub fn plan(
             format!("must be in (0, {MAX_CRUISE_SPEED}] m/s (got {})", m.cruise_speed),
         ));
     }
+    if m.object.x.abs() > MAX_OBJECT_DISTANCE {
+        return Err(err(
+            "object.x",
+            format!("must be within ±{MAX_OBJECT_DISTANCE} m of the origin (got {})", m.object.x),
+        ));
+    }
     if m.object.z < 0.0 {
         return Err(err("object.z", format!("must be at or above the ground, z ≥ 0 (got {})", m.object.z)));
     }
@@ -112,8 +124,11 @@ pub fn plan(
             ),
         ));
     }
-    if m.dip_duration <= 0.0 {
-        return Err(err("dip_duration", format!("must be positive (got {})", m.dip_duration)));
+    if m.dip_duration <= 0.0 || m.dip_duration > MAX_DIP_DURATION {
+        return Err(err(
+            "dip_duration",
+            format!("must be in (0, {MAX_DIP_DURATION}] s (got {})", m.dip_duration),
+        ));
     }
     for (j, m) in m.object_masses.iter().enumerate() {
         if !(0.0..=MAX_OBJECT_MASS).contains(m) {
@@ -124,7 +139,19 @@ pub fn plan(
         }
     }
     let tr = Trajectory::new(spec(m, params, timing), start);
-    let (t1, _) = tr.swoop_window();
+    // The outcome, not only the fields: every time of the plan finite, the grasp within the horizon.
+    let (t1, t2) = tr.swoop_window();
+    let horizon = tr.grasp_time() - start.t;
+    if !(t1.is_finite() && t2.is_finite() && horizon.is_finite()) || horizon > MAX_PLAN_HORIZON {
+        return Err(err(
+            "object.x",
+            format!(
+                "unreachable: at {} m/s the grasp would come {horizon:.3e} s after the plan starts \
+                 (at most {MAX_PLAN_HORIZON} s)",
+                m.cruise_speed
+            ),
+        ));
+    }
     if t1 < tr.earliest_swoop() {
         let ahead = tr.earliest_swoop() - t1;
         return Err(err(
@@ -186,6 +213,9 @@ mod tests {
             (Mission { object: ObjectLocation { x: 3.0, z: 0.5 }, ..Default::default() }, "object.x"),
             (Mission { object_masses: [0.3, -0.1, 0.0], ..Default::default() }, "object_masses[1]"),
             (Mission { dip_duration: 0.0, ..Default::default() }, "dip_duration"),
+            (Mission { dip_duration: 1e300, ..Default::default() }, "dip_duration"),
+            (Mission { object: ObjectLocation { x: 1e308, z: 0.5 }, ..Default::default() }, "object.x"),
+            (Mission { cruise_speed: 1e-300, ..Default::default() }, "object.x"),
         ];
         for (m, field) in cases {
             assert_eq!(plan_default(&m).unwrap_err().field, field);

@@ -245,6 +245,31 @@ impl ScenarioConfig {
                 }
             }
         }
+        let t = self.timing;
+        for (name, v, lo_open, hi) in [
+            ("timing.climb_time", t.climb_time, true, 3600.0),
+            ("timing.ramp_time", t.ramp_time, false, 3600.0),
+        ] {
+            let low_ok = if lo_open { v > 0.0 } else { v >= 0.0 };
+            if !(v.is_finite() && low_ok && v <= hi) {
+                let lo = if lo_open { "(0" } else { "[0" };
+                return Err(field_err(name, &format!("must be in {lo}, {hi}] s"), v));
+            }
+        }
+        let l = self.limits;
+        let g = self.attitude;
+        for (name, v) in [
+            ("limits.max_position_error", l.max_position_error),
+            ("limits.max_angle_error", l.max_angle_error),
+            ("limits.max_attitude", l.max_attitude),
+            ("limits.max_saturation_time", l.max_saturation_time),
+            ("attitude.kp", g.kp),
+            ("attitude.kv", g.kv),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(field_err(name, "must be a finite, positive number", v));
+            }
+        }
         let n = self.noise;
         for (name, v) in [
             ("noise.position_std", n.position_std),

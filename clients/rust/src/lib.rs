@@ -85,9 +85,14 @@ impl Client {
         Ok(resp.error_for_status()?.json().await?)
     }
 
-    /// `GET /health`.
+    /// `GET /health`: the server's health, `ok` or not (a degraded or failed server answers 503
+    /// with the same body, which this returns too).
     pub async fn health(&self) -> Result<Health, Error> {
-        self.call(reqwest::Method::GET, "/health", None).await
+        let resp = self.http.get(format!("{}/api/v1/health", self.base)).send().await?;
+        if resp.status() == reqwest::StatusCode::SERVICE_UNAVAILABLE {
+            return Ok(resp.json().await?);
+        }
+        Ok(resp.error_for_status()?.json().await?)
     }
 
     /// `GET /state`: the full snapshot.

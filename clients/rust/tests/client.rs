@@ -25,7 +25,7 @@ async fn a_mission_flies_to_three_picks_and_completes() {
         c.serve.paused = true;
     })
     .await;
-    assert_eq!(sim.health().await.unwrap().status, "ok");
+    assert_eq!(sim.health().await.unwrap().status, mluas_protocol::api::HealthStatus::Ok);
     let req = MissionRequest {
         object: Some(ObjectLocation { x: 12.0, z: 0.4 }),
         cruise_speed: Some(0.3),

@@ -11,9 +11,11 @@
 //! ([`crate::problem`], [`body`]).
 
 pub mod body;
+pub mod server;
 
 use std::convert::Infallible;
 use std::pin::Pin;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
@@ -24,7 +26,7 @@ use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::{Json, Router};
 use futures_util::{Stream, StreamExt};
-use mluas_protocol::api::{Health, Problem, SimStatus, StepRequest, TimeScaleRequest};
+use mluas_protocol::api::{Health, HealthStatus, Problem, SimStatus, StepRequest, TimeScaleRequest};
 use mluas_protocol::mission::ActiveMission;
 use mluas_protocol::state::State as SimState;
 use mluas_protocol::{Event, MissionRequest};
@@ -42,7 +44,8 @@ use mluas_protocol::streams::BusEvent;
 use crate::config::HttpConfig;
 use crate::metrics::Metrics;
 use crate::problem::{ApiError, PROBLEM_JSON};
-use crate::realtime::{Command, Handle, Heard, Pace};
+use crate::realtime::{Command, Handle, Heard, Listener, Pace};
+use crate::supervise::Supervisor;
 
 /// What every handler shares.
 #[derive(Clone)]
@@ -55,6 +58,10 @@ pub struct App {
     shutdown: CancellationToken,
     openapi: Arc<OnceLock<String>>,
     metrics: Arc<Metrics>,
+    supervisor: Supervisor,
+    states: Arc<StateCache>,
+    streams_open: Arc<AtomicUsize>,
+    max_event_streams: usize,
 }
 
 #[derive(OpenApi)]
@@ -79,15 +86,13 @@ impl utoipa::Modify for BearerAuth {
     }
 }
 
-/// The router, with its state, for `cfg`; `/metrics` encodes `metrics`.
-pub fn router(
-    handle: Handle,
-    cfg: &HttpConfig,
-    shutdown: CancellationToken,
-    metrics: Arc<Metrics>,
-) -> Router {
+/// The router, with its state, for `cfg`; `/metrics` encodes `metrics`; health reads the
+/// supervisor's tasks; event streams end with its shutdown.
+pub fn router(handle: Handle, cfg: &HttpConfig, supervisor: Supervisor, metrics: Arc<Metrics>) -> Router {
+    let shutdown = supervisor.shutdown().clone();
     let app = App {
         metrics,
+        supervisor,
         handle,
         token: cfg.api_token.as_deref().map(Arc::from),
         started: Instant::now(),
@@ -95,6 +100,9 @@ pub fn router(
         max_event_rate: cfg.max_event_rate,
         shutdown,
         openapi: Arc::new(OnceLock::new()),
+        states: Arc::default(),
+        streams_open: Arc::default(),
+        max_event_streams: cfg.max_event_streams,
     };
     let writes = OpenApiRouter::new()
         .routes(routes!(post_mission))
@@ -136,25 +144,45 @@ async fn require_token(State(app): State<App>, req: Request, next: Next) -> Resp
     next.run(req).await
 }
 
-/// Liveness, with the sim time and mode.
+/// Liveness and readiness: the simulation loop (alive, on its pace) and every service task.
 #[utoipa::path(get, path = "/api/v1/health", tag = "server",
-    responses((status = 200, description = "The server is up", body = Health)))]
-async fn health(State(app): State<App>) -> Json<Health> {
-    let snap = app.handle.snapshot();
-    Json(Health {
-        status: "ok".into(),
-        version: env!("CARGO_PKG_VERSION").into(),
-        uptime: app.started.elapsed().as_secs_f64(),
-        sim_time: snap.sim_time(),
-        mode: snap.mode,
-    })
+    responses((status = 200, description = "Everything runs", body = Health),
+        (status = 503, description = "Degraded (off pace, a task down) or failed (the loop has stopped)", body = Health)))]
+async fn health(State(app): State<App>) -> Response {
+    let h = crate::health::assess(&app.handle, &app.supervisor, app.started);
+    let status = if h.status == HealthStatus::Ok { StatusCode::OK } else { StatusCode::SERVICE_UNAVAILABLE };
+    (status, Json(h)).into_response()
 }
 
 /// The full snapshot of the latest step.
 #[utoipa::path(get, path = "/api/v1/state", tag = "simulation",
     responses((status = 200, description = "The latest snapshot", body = SimState)))]
-async fn state(State(app): State<App>) -> Json<SimState> {
-    Json(app.handle.snapshot().to_state())
+async fn state(State(app): State<App>) -> Response {
+    let json = app.states.json(&app.handle);
+    ([(header::CONTENT_TYPE, "application/json")], json.to_string()).into_response()
+}
+
+/// The latest snapshot's wire form, serialised once per published snapshot for every reader
+/// (`GET /api/v1/state` and every event stream), not once per request.
+#[derive(Default)]
+pub struct StateCache {
+    last: std::sync::Mutex<Option<(Arc<crate::snapshot::Snapshot>, Arc<str>)>>,
+}
+
+impl StateCache {
+    /// The JSON of `handle`'s latest snapshot.
+    pub fn json(&self, handle: &Handle) -> Arc<str> {
+        let snap = handle.snapshot();
+        let mut last = self.last.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some((s, json)) = last.as_ref()
+            && Arc::ptr_eq(s, &snap)
+        {
+            return json.clone();
+        }
+        let json: Arc<str> = serde_json::to_string(&snap.to_state()).unwrap_or_default().into();
+        *last = Some((snap, json.clone()));
+        json
+    }
 }
 
 /// The mission being flown.
@@ -254,69 +282,104 @@ async fn time_scale(
     control(&app, |r| Command::SetPace(pace, r)).await
 }
 
-/// Server-sent events: `state` (the full snapshot) at `rate` Hz (default 10; 0 = none; at most the
-/// configured maximum), one immediately on connect, and every notice as it happens: `phase_change`,
-/// `pick`, `miss`, `exit` (data: the event), `mission` (data: the active mission), `failsafe`
-/// (lockstep: the external controller went silent or came back), and `lagged`
-/// (data: how many notices this client missed by reading too slowly).
+/// Server-sent events: `state` (the full snapshot) at `rate` Hz (default 10; 0 = none; else at
+/// least 0.1 and at most the configured maximum), one immediately on connect, and every notice as
+/// it happens: `phase_change`, `pick`, `miss`, `exit` (data: the event), `mission` (data: the active
+/// mission), `failsafe` (lockstep: the external controller went silent or came back), and `lagged`
+/// (data: how many notices this client missed by reading too slowly). At most
+/// `http.max_event_streams` streams are open at once; one more is refused with 503.
 #[utoipa::path(get, path = "/api/v1/events", tag = "simulation",
-    params(("rate" = Option<f64>, Query, description = "State events per second, in [0, max_event_rate]")),
+    params(("rate" = Option<f64>, Query, minimum = 0, description = "State events per second: 0 (none), or in [0.1, max_event_rate]")),
     responses((status = 200, description = "An event stream", content_type = "text/event-stream", body = String),
-        (status = 422, body = Problem, content_type = PROBLEM_JSON)))]
+        (status = 422, body = Problem, content_type = PROBLEM_JSON),
+        (status = 503, description = "Too many event streams open", body = Problem, content_type = PROBLEM_JSON)))]
 async fn events(State(app): State<App>, RawQuery(query): RawQuery) -> Result<Response, ApiError> {
-    let rate = event_rate(query.as_deref(), app.max_event_rate)?;
-    let handle = app.handle.clone();
+    let period = event_period(query.as_deref(), app.max_event_rate)?;
+    let slot = StreamSlot::take(&app.streams_open, app.max_event_streams)?;
+    let (handle, states) = (app.handle.clone(), app.states.clone());
     let first = futures_util::stream::once({
-        let h = handle.clone();
-        async move { state_event(&h) }
+        let (h, c) = (handle.clone(), states.clone());
+        async move { state_event(&c, &h) }
     });
-    let notices = handle.notices(&app.shutdown).into_stream().map(|heard| match heard {
+    let notices = handle.notices(&app.shutdown, Listener::Sse).into_stream().map(|heard| match heard {
         Heard::Notice(notice) => notice_event(&notice),
         Heard::Lagged(k) => SseEvent::default().event("lagged").data(k.to_string()),
     });
     type Events = Pin<Box<dyn Stream<Item = SseEvent> + Send>>;
-    let states: Events = if rate > 0.0 {
-        let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / rate));
-        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-        tick.reset();
-        Box::pin(IntervalStream::new(tick).map(move |_| state_event(&handle)))
-    } else {
-        Box::pin(futures_util::stream::pending())
+    let ticks: Events = match period {
+        Some(period) => {
+            let mut tick = tokio::time::interval(period);
+            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+            tick.reset();
+            Box::pin(IntervalStream::new(tick).map(move |_| state_event(&states, &handle)))
+        }
+        None => Box::pin(futures_util::stream::pending()),
     };
     let stream = first
-        .chain(futures_util::stream::select(notices, states))
-        .map(Ok::<_, Infallible>)
+        .chain(futures_util::stream::select(notices, ticks))
+        // The slot is freed when the stream is dropped (the client has gone, or shutdown).
+        .map(move |e| {
+            let _held = &slot;
+            Ok::<_, Infallible>(e)
+        })
         .take_until(app.shutdown.clone().cancelled_owned());
     Ok(Sse::new(stream).keep_alive(KeepAlive::default()).into_response())
 }
 
-fn event_rate(query: Option<&str>, max: f64) -> Result<f64, ApiError> {
+/// Lowest non-zero state rate of an event stream, Hz.
+const MIN_EVENT_RATE: f64 = 0.1;
+
+/// The period of a stream's state events asked for by `query` (`None`: no state events).
+fn event_period(query: Option<&str>, max: f64) -> Result<Option<Duration>, ApiError> {
+    let pairs: Vec<(String, String)> = serde_urlencoded::from_str(query.unwrap_or(""))
+        .map_err(|e| ApiError::invalid("query", format!("must be a URL-encoded query string: {e}")))?;
     let mut rate = 10.0_f64.min(max);
-    for pair in query.unwrap_or("").split('&').filter(|p| !p.is_empty()) {
-        let (key, value) = pair.split_once('=').unwrap_or((pair, ""));
-        match key {
-            "rate" => {
-                rate = value
-                    .parse::<f64>()
-                    .ok()
-                    .filter(|r| r.is_finite() && (0.0..=max).contains(r))
-                    .ok_or_else(|| {
-                        ApiError::invalid(
-                            "rate",
-                            format!("must be a number in [0, {max}] Hz (got {value:?})"),
-                        )
-                    })?;
-            }
-            other => {
-                return Err(ApiError::invalid(other, "unknown query parameter (the only one is `rate`)"));
-            }
+    for (key, value) in pairs {
+        if key != "rate" {
+            return Err(ApiError::invalid(key, "unknown query parameter (the only one is `rate`)"));
         }
+        rate = value
+            .parse::<f64>()
+            .ok()
+            .filter(|r| *r == 0.0 || (MIN_EVENT_RATE..=max).contains(r))
+            .ok_or_else(|| {
+                ApiError::invalid(
+                    "rate",
+                    format!("must be 0 or a number in [{MIN_EVENT_RATE}, {max}] Hz (got {value:?})"),
+                )
+            })?;
     }
-    Ok(rate)
+    Ok((rate > 0.0).then(|| Duration::try_from_secs_f64(1.0 / rate).unwrap_or(Duration::from_secs(10))))
 }
 
-fn state_event(handle: &Handle) -> SseEvent {
-    json_event("state", &handle.snapshot().to_state())
+/// One open event stream's place among the `http.max_event_streams`.
+struct StreamSlot(Arc<AtomicUsize>);
+
+impl StreamSlot {
+    fn take(open: &Arc<AtomicUsize>, max: usize) -> Result<Self, ApiError> {
+        if open.fetch_add(1, Ordering::AcqRel) >= max {
+            open.fetch_sub(1, Ordering::AcqRel);
+            let mut p = ApiError::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                "too-many-streams",
+                "Too many event streams",
+                format!("the server serves at most {max} event streams at once; retry shortly"),
+            );
+            p.0.rule = Some(format!("at most {max} event streams (http.max_event_streams)"));
+            return Err(p);
+        }
+        Ok(Self(open.clone()))
+    }
+}
+
+impl Drop for StreamSlot {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::AcqRel);
+    }
+}
+
+fn state_event(states: &StateCache, handle: &Handle) -> SseEvent {
+    SseEvent::default().event("state").data(states.json(handle).as_ref())
 }
 
 fn notice_event(notice: &BusEvent) -> SseEvent {

@@ -18,14 +18,12 @@
 //! A mission change is validated exactly as `POST /api/v1/mission`: an invalid value is DENIED, a
 //! change not possible now (during the swoop) TEMPORARILY_REJECTED.
 
-use std::time::Duration;
-
 use ::mavlink::MessageData;
 use ::mavlink::dialects::ardupilotmega as apm;
 use mluas_protocol::{MissionRequest, ObjectLocation};
 
-use super::Vehicles;
-use super::telemetry::{default_interval, is_telemetry};
+use super::telemetry::{is_telemetry, requested_interval};
+use super::{Asker, Vehicles};
 use crate::realtime::{Command, Handle, Refusal, RequestError};
 
 /// MAV_RESULT values.
@@ -55,6 +53,12 @@ pub struct RawCommand {
     pub target_system: u8,
     /// Target component.
     pub target_component: u8,
+}
+
+/// `v` as a whole number of type `T`, if it is one (a command parameter that names a message id
+/// or a mode; 3.5, NaN and 1e30 are not).
+pub fn whole<T: TryFrom<i64>>(v: f64) -> Option<T> {
+    if v.is_finite() && v.fract() == 0.0 && v.abs() < 9.0e15 { T::try_from(v as i64).ok() } else { None }
 }
 
 fn f32_at(p: &[u8], i: usize) -> f64 {
@@ -91,7 +95,7 @@ pub fn read_command(msg_id: u32, payload: &[u8]) -> Option<RawCommand> {
 
 /// Handles a COMMAND_LONG or COMMAND_INT (message `msg_id`) from `from` (system, component):
 /// runs it if it is addressed to one of ours and acks it from each vehicle addressed.
-pub async fn handle(v: &Vehicles, msg_id: u32, payload: &[u8], from: (u8, u8)) {
+pub async fn handle(v: &Vehicles, asker: &Asker, msg_id: u32, payload: &[u8], from: (u8, u8)) {
     let Some(cmd) = read_command(msg_id, payload) else { return };
     let vehicles = v.link.targets(cmd.target_system);
     if vehicles.is_empty() || !(cmd.target_component == 0 || cmd.target_component == 1) {
@@ -105,9 +109,11 @@ pub async fn handle(v: &Vehicles, msg_id: u32, payload: &[u8], from: (u8, u8)) {
         ack[2] = result as u8;
         ack[8] = from.0;
         ack[9] = from.1;
-        v.link.send_raw(i, apm::COMMAND_ACK_DATA::ID, &ack);
+        if asker.spend(ack.len() + 12) {
+            v.link.deliver_raw(i, apm::COMMAND_ACK_DATA::ID, &ack, Some(asker.key));
+        }
         if let Some(msg) = &reply {
-            v.link.send(i, msg);
+            v.reply(asker, i, msg);
         }
     }
 }
@@ -179,7 +185,7 @@ async fn execute(v: &Vehicles, command: &RawCommand) -> (Ack, Option<apm::MavMes
     let sysid = link.sysid(vehicle);
     match command.id {
         cmd::ARM_DISARM => (pause_or_resume(handle, p[0] >= 0.5).await, None),
-        cmd::SET_MODE => match p[1] as u32 {
+        cmd::SET_MODE => match whole::<u32>(p[1]).unwrap_or(u32::MAX) {
             super::vehicle::modes::AUTO => (pause_or_resume(handle, true).await, None),
             super::vehicle::modes::BRAKE | super::vehicle::modes::LOITER => {
                 (pause_or_resume(handle, false).await, None)
@@ -200,7 +206,7 @@ async fn execute(v: &Vehicles, command: &RawCommand) -> (Ack, Option<apm::MavMes
         }
         cmd::GET_HOME_POSITION => (Ack::Accepted, Some(super::vehicle::home_position(&v.home, &state()))),
         cmd::REQUEST_CAPABILITIES => (Ack::Accepted, Some(autopilot_version(sysid))),
-        cmd::REQUEST_MESSAGE => match p[0] as u32 {
+        cmd::REQUEST_MESSAGE => match whole::<u32>(p[0]).unwrap_or(u32::MAX) {
             apm::AUTOPILOT_VERSION_DATA::ID => (Ack::Accepted, Some(autopilot_version(sysid))),
             id if is_telemetry(id) => {
                 let s = state();
@@ -209,16 +215,11 @@ async fn execute(v: &Vehicles, command: &RawCommand) -> (Ack, Option<apm::MavMes
             _ => (Ack::Unsupported, None),
         },
         cmd::SET_MESSAGE_INTERVAL => {
-            let id = p[0] as u32;
+            let Some(id) = whole::<u32>(p[0]) else { return (Ack::Denied, None) };
             if !is_telemetry(id) {
                 return (Ack::Unsupported, None);
             }
-            let interval = match p[1] {
-                us if us < 0.0 => None,
-                0.0 => default_interval(id),
-                us if us.is_finite() && us >= 1000.0 => Some(Duration::from_secs_f64(us * 1e-6)),
-                _ => return (Ack::Denied, None),
-            };
+            let Ok(interval) = requested_interval(id, p[1]) else { return (Ack::Denied, None) };
             v.telemetry.set_interval(id, interval);
             (Ack::Accepted, None)
         }
@@ -229,6 +230,15 @@ async fn execute(v: &Vehicles, command: &RawCommand) -> (Ack, Option<apm::MavMes
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn parameters_that_name_ids_must_be_whole_numbers() {
+        assert_eq!(whole::<u32>(33.0), Some(33));
+        for bad in [33.5, -1.0, f64::NAN, f64::INFINITY, 1e30, 4.3e9] {
+            assert_eq!(whole::<u32>(bad), None, "{bad}");
+        }
+        assert_eq!(whole::<i16>(-5.0), Some(-5));
+    }
 
     #[test]
     fn commands_are_read_from_raw_payloads_even_with_unknown_ids() {

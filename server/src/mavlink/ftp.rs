@@ -4,12 +4,12 @@
 
 use ::mavlink::dialects::ardupilotmega as apm;
 
-use super::Vehicles;
+use super::{Asker, Vehicles};
 
 /// Answers an FTP request from `from` (system, component).
-pub fn refuse(v: &Vehicles, request: &apm::FILE_TRANSFER_PROTOCOL_DATA, from: (u8, u8)) {
+pub fn refuse(v: &Vehicles, asker: &Asker, request: &apm::FILE_TRANSFER_PROTOCOL_DATA, from: (u8, u8)) {
     for i in v.link.targets(request.target_system) {
-        v.link.send(i, &ftp_nak(request, from));
+        v.reply(asker, i, &ftp_nak(request, from));
     }
 }
 

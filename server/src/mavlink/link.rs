@@ -1,14 +1,14 @@
 //! The link: how frames leave and arrive. One UDP socket for every UDP peer, the TCP clients'
-//! queues, one sequence counter per vehicle, signing, the telemetry log and the link's counters.
+//! queues ([`super::peers`]), signing, the telemetry log and the link's counters.
 //!
-//! A frame is serialised once, with its vehicle's next sequence number, signed when signing is on,
-//! and the same bytes go to every peer (ground stations count loss per system id, so each vehicle
-//! numbers its own frames). Sending never waits: a full socket buffer or client queue drops the
-//! frame, as UDP would.
+//! A message is serialised once; each peer gets it framed with its own next sequence number for
+//! the sending vehicle (ground stations count loss per system id), signed when signing is on. A
+//! broadcast goes to every peer; a reply ([`Link::send_to`]) to the asker alone. Sending never
+//! waits: a full socket buffer or client queue drops the frame, as UDP would, and counts it.
 
 use std::net::SocketAddr;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
 
 use ::mavlink::dialects::ardupilotmega as apm;
 use ::mavlink::{MAVLinkMessageRaw, MavHeader, MavlinkVersion, Message};
@@ -16,7 +16,7 @@ use prometheus_client::collector::Collector;
 use prometheus_client::encoding::DescriptorEncoder;
 use tokio::net::UdpSocket;
 
-use super::peers::{TcpClients, UdpPeers};
+use super::peers::{Delivery, PeerKey, Peers};
 use super::signing::{Signing, Verdict};
 use super::tlog::Tlog;
 use crate::metrics::counter;
@@ -34,24 +34,28 @@ pub struct LinkStats {
     pub tcp_discarded_bytes: AtomicU64,
     /// Frames dropped for a TCP client whose send queue was full (a slow reader).
     pub tcp_dropped: AtomicU64,
+    /// Frames dropped for a UDP peer: the socket's send buffer was full.
+    pub udp_dropped: AtomicU64,
+    /// Replies not sent: the datagram that asked had used its reply budget.
+    pub replies_dropped: AtomicU64,
+    /// Datagrams dropped: their peer's command worker had a full queue.
+    pub worker_dropped: AtomicU64,
+    /// Peers forgotten after [`super::peers::PEER_TIMEOUT`] of silence.
+    pub peers_expired: AtomicU64,
+    /// TCP clients refused: a full house, none of them idle.
+    pub tcp_refused: AtomicU64,
     /// Frames dropped with signing on: MAVLink 1 or unsigned MAVLink 2.
     pub unsigned_rejected: AtomicU64,
     /// Frames dropped with signing on: a wrong signature or a replayed timestamp.
     pub bad_signature: AtomicU64,
 }
 
-/// The socket, the peers and the per-vehicle sequence counters.
+/// The socket, the peers, signing and the log.
 pub struct Link {
     /// The UDP socket.
     pub socket: UdpSocket,
-    outputs: Vec<SocketAddr>,
-    /// UDP peers: every address that has sent a valid frame.
-    pub peers: UdpPeers,
-    /// TCP clients' send queues.
-    pub tcp: TcpClients,
-    /// The per-vehicle sequence counters. Held while a frame is numbered, signed and sent, so
-    /// frames leave in sequence and signature-timestamp order.
-    seq: Mutex<[u8; 4]>,
+    /// Everyone who gets frames, each numbering them itself.
+    pub peers: Peers,
     /// MAVLink 2 signing.
     pub signing: Signing,
     base: u8,
@@ -94,25 +98,16 @@ pub fn encode(header: MavHeader, msg: &apm::MavMessage, signed: bool) -> Vec<u8>
 }
 
 impl Link {
-    /// A link on `socket` for the four vehicles from system id `base`.
+    /// A link on `socket` for the four vehicles from system id `base`, sending to `outputs` and
+    /// to every peer it hears from.
     pub fn new(
         socket: UdpSocket,
-        outputs: Vec<SocketAddr>,
+        outputs: &[SocketAddr],
         base: u8,
         signing: Signing,
         tlog: Option<Tlog>,
     ) -> Self {
-        Self {
-            socket,
-            outputs,
-            peers: UdpPeers::default(),
-            tcp: TcpClients::default(),
-            seq: Mutex::new([0; 4]),
-            signing,
-            base,
-            stats: Arc::new(LinkStats::default()),
-            tlog,
-        }
+        Self { socket, peers: Peers::with_outputs(outputs), signing, base, stats: Arc::default(), tlog }
     }
 
     /// The vehicle index 0..4 of system id `sysid`, if it is one of ours.
@@ -132,33 +127,59 @@ impl Link {
 
     /// Sends `msg` from vehicle `i` to every output and peer.
     pub fn send(&self, i: usize, msg: &apm::MavMessage) {
-        let mut payload = [0u8; 255];
-        let n = msg.ser(MavlinkVersion::V2, &mut payload);
-        self.send_raw(i, msg.message_id(), &payload[..n]);
+        self.deliver(i, msg, None);
     }
 
-    /// Sends a raw payload of message `msg_id` from vehicle `i`: numbered with the vehicle's next
-    /// sequence number, signed when signing is on, and sent to every output and peer without
+    /// Sends `msg` from vehicle `i` to peer `to` alone (a reply to what it asked).
+    pub fn send_to(&self, to: PeerKey, i: usize, msg: &apm::MavMessage) {
+        self.deliver(i, msg, Some(to));
+    }
+
+    fn deliver(&self, i: usize, msg: &apm::MavMessage, to: Option<PeerKey>) {
+        let mut payload = [0u8; 255];
+        let n = msg.ser(MavlinkVersion::V2, &mut payload);
+        self.deliver_raw(i, msg.message_id(), &payload[..n], to);
+    }
+
+    /// Sends a raw payload of message `msg_id` from vehicle `i` to every peer (`to`: `None`) or to
+    /// one: framed for each with its next sequence number, signed when signing is on, without
     /// waiting.
-    pub fn send_raw(&self, i: usize, msg_id: u32, payload: &[u8]) {
-        let mut seq = self.seq.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        let header = MavHeader { system_id: u32::from(self.sysid(i)), component_id: 1, sequence: seq[i] };
-        seq[i] = seq[i].wrapping_add(1);
+    pub fn deliver_raw(&self, i: usize, msg_id: u32, payload: &[u8], to: Option<PeerKey>) {
         let signed = self.signing.enabled();
-        let mut bytes = frame(header, msg_id, payload, signed);
-        if signed {
-            self.signing.sign(&mut bytes);
-        }
+        let build = |seq: u8| {
+            let header = MavHeader { system_id: u32::from(self.sysid(i)), component_id: 1, sequence: seq };
+            let mut bytes = frame(header, msg_id, payload, signed);
+            if signed {
+                self.signing.sign(&mut bytes);
+            }
+            bytes
+        };
         self.stats.sent.fetch_add(1, Ordering::Relaxed);
-        self.log(&bytes);
-        for addr in self.outputs.iter().chain(self.peers.list().iter()) {
-            // Best effort, as UDP: a ground station that is not there yet loses nothing of ours.
-            let _ = self.socket.try_send_to(&bytes, *addr);
-        }
-        let dropped = self.tcp.send(bytes);
-        if dropped > 0 {
-            self.stats.tcp_dropped.fetch_add(dropped, Ordering::Relaxed);
-        }
+        let mut log = |seq: u8| {
+            if let Some(tlog) = &self.tlog {
+                tlog.write(&build(seq));
+            }
+        };
+        self.peers.each(
+            i,
+            to,
+            |seq, delivery| match delivery {
+                // Best effort, as UDP: a ground station that is not there yet loses nothing of ours.
+                Delivery::Udp(addr) => {
+                    if let Err(e) = self.socket.try_send_to(&build(seq), addr)
+                        && e.kind() == std::io::ErrorKind::WouldBlock
+                    {
+                        self.stats.udp_dropped.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+                Delivery::Tcp(outbox) => {
+                    if outbox.try_send(build(seq).into()).is_err() {
+                        self.stats.tcp_dropped.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            },
+            self.tlog.is_some().then_some(&mut log as &mut dyn FnMut(u8)),
+        );
     }
 
     /// Admits a received frame: logs it, and checks it against the signing policy. `false`:
@@ -177,30 +198,28 @@ impl Link {
         admitted
     }
 
-    /// Makes `addr` a UDP peer, unless it is an output already.
-    pub fn add_peer(&self, addr: SocketAddr) {
-        if !self.outputs.contains(&addr) {
-            self.peers.add(addr);
-        }
-    }
-
     fn log(&self, frame: &[u8]) {
         if let Some(tlog) = &self.tlog {
             tlog.write(frame);
         }
     }
 
-    /// Flushes the telemetry log, if there is one.
-    pub fn flush_log(&self) {
+    /// Writes out and closes the telemetry log, if there is one.
+    pub fn close_log(&self) {
         if let Some(tlog) = &self.tlog {
-            tlog.flush();
+            tlog.close();
         }
+    }
+
+    /// The counter of records the telemetry log dropped (its queue was full).
+    pub fn log_dropped(&self) -> Arc<AtomicU64> {
+        self.tlog.as_ref().map_or_else(Arc::default, |t| t.dropped.clone())
     }
 }
 
-/// The link's metric source.
+/// The link's metric source: its counters, and the telemetry log's dropped records.
 #[derive(Debug)]
-pub struct LinkCollector(pub Arc<LinkStats>);
+pub struct LinkCollector(pub Arc<LinkStats>, pub Arc<AtomicU64>);
 
 impl Collector for LinkCollector {
     fn encode(&self, mut e: DescriptorEncoder) -> std::fmt::Result {
@@ -227,6 +246,42 @@ impl Collector for LinkCollector {
             "mavlink_bad_signature",
             "Frames dropped with signing on: wrong signature or replayed timestamp",
             get(&m.bad_signature),
+        )?;
+        counter(
+            &mut e,
+            "mavlink_udp_dropped",
+            "Frames dropped: a UDP send buffer was full",
+            get(&m.udp_dropped),
+        )?;
+        counter(
+            &mut e,
+            "mavlink_replies_dropped",
+            "Replies not sent: the asking datagram had used its reply budget",
+            get(&m.replies_dropped),
+        )?;
+        counter(
+            &mut e,
+            "mavlink_worker_dropped",
+            "Datagrams dropped: their peer's command queue was full",
+            get(&m.worker_dropped),
+        )?;
+        counter(
+            &mut e,
+            "mavlink_peers_expired",
+            "Peers forgotten after 30 s of silence",
+            get(&m.peers_expired),
+        )?;
+        counter(
+            &mut e,
+            "mavlink_tcp_refused",
+            "TCP clients refused: a full house, none idle",
+            get(&m.tcp_refused),
+        )?;
+        counter(
+            &mut e,
+            "mavlink_tlog_dropped",
+            "Telemetry-log records dropped: its queue was full",
+            self.1.load(Ordering::Relaxed),
         )?;
         Ok(())
     }

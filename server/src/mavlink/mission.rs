@@ -10,15 +10,20 @@
 //! Other items are kept (and downloaded back) but do not change the mission. An uploaded plan is
 //! validated as a whole: MISSION_ACK `ACCEPTED`, `INVALID` (a value breaks a rule) or `DENIED` (not
 //! now: during the swoop). A download without an upload describes the active mission in those three
-//! items. Only `mission_type` MISSION is handled; fence and rally get `UNSUPPORTED`.
+//! items. Only `mission_type` MISSION is handled; fence and rally get `UNSUPPORTED`. A plan holds
+//! at most [`MAX_ITEMS`] items. Every answer goes to the asker alone.
 
 use ::mavlink::dialects::ardupilotmega as apm;
 use mluas_protocol::state::State;
 use mluas_protocol::{MissionRequest, ObjectLocation};
 
-use super::Vehicles;
 use super::world::Home;
+use super::{Asker, Vehicles};
 use crate::realtime::{Command, Refusal, RequestError};
+
+/// Most items an uploaded plan may have (the mission needs three); a longer one is refused with
+/// MISSION_ACK `NO_SPACE`.
+pub const MAX_ITEMS: usize = 64;
 
 /// One mission item, as it travels in MISSION_ITEM_INT.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -176,8 +181,8 @@ fn request_item(seq: u16, to: (u8, u8)) -> apm::MavMessage {
 }
 
 /// Handles a mission-protocol message from `from` to vehicle `i`; true if it was one.
-pub async fn handle(v: &Vehicles, i: usize, from: (u8, u8), msg: &apm::MavMessage) -> bool {
-    let (link, handle) = (&v.link, &v.handle);
+pub async fn handle(v: &Vehicles, asker: &Asker, i: usize, from: (u8, u8), msg: &apm::MavMessage) -> bool {
+    let handle = &v.handle;
     use apm::MavMessage as M;
     use apm::MavMissionResult as R;
     let mission_type = match msg {
@@ -189,18 +194,21 @@ pub async fn handle(v: &Vehicles, i: usize, from: (u8, u8), msg: &apm::MavMessag
         _ => return false,
     };
     if mission_type != apm::MavMissionType::MAV_MISSION_TYPE_MISSION {
-        link.send(i, &ack(from, R::MAV_MISSION_UNSUPPORTED, mission_type));
+        v.reply(asker, i, &ack(from, R::MAV_MISSION_UNSUPPORTED, mission_type));
         return true;
     }
     let mt = apm::MavMissionType::MAV_MISSION_TYPE_MISSION;
     match msg {
         M::MISSION_COUNT(m) if m.count == 0 => {
             v.missions.plans().stored = Some(Vec::new());
-            link.send(i, &ack(from, R::MAV_MISSION_ACCEPTED, mt));
+            v.reply(asker, i, &ack(from, R::MAV_MISSION_ACCEPTED, mt));
+        }
+        M::MISSION_COUNT(m) if usize::from(m.count) > MAX_ITEMS => {
+            v.reply(asker, i, &ack(from, R::MAV_MISSION_NO_SPACE, mt));
         }
         M::MISSION_COUNT(m) => {
             v.missions.plans().upload = Some(Upload { count: m.count, items: Vec::new(), vehicle: i, from });
-            link.send(i, &request_item(0, from));
+            v.reply(asker, i, &request_item(0, from));
         }
         M::MISSION_ITEM_INT(m) => {
             let (next, done) = {
@@ -222,7 +230,7 @@ pub async fn handle(v: &Vehicles, i: usize, from: (u8, u8), msg: &apm::MavMessag
                 if n < up.count { (Some(n), None) } else { (None, plans.upload.take()) }
             };
             if let Some(seq) = next {
-                link.send(i, &request_item(seq, from));
+                v.reply(asker, i, &request_item(seq, from));
             }
             if let Some(up) = done {
                 let req = request_of(&v.home, &up.items);
@@ -233,12 +241,12 @@ pub async fn handle(v: &Vehicles, i: usize, from: (u8, u8), msg: &apm::MavMessag
                     }
                     Err(RequestError::Refused(Refusal::Invalid { field, rule })) => {
                         let text = format!("mission {field}: {rule}");
-                        v.send_text(i, apm::MavSeverity::MAV_SEVERITY_ERROR, &text);
+                        v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_ERROR, &text);
                         R::MAV_MISSION_INVALID
                     }
                     Err(_) => R::MAV_MISSION_DENIED,
                 };
-                link.send(i, &ack(from, result, mt));
+                v.reply(asker, i, &ack(from, result, mt));
             }
         }
         M::MISSION_REQUEST_LIST(_) => {
@@ -250,18 +258,18 @@ pub async fn handle(v: &Vehicles, i: usize, from: (u8, u8), msg: &apm::MavMessag
                 mission_type: mt,
                 opaque_id: 0,
             });
-            link.send(i, &count);
+            v.reply(asker, i, &count);
         }
         M::MISSION_REQUEST_INT(m) => {
             let items = current_items(v);
             match items.get(usize::from(m.seq)) {
-                Some(it) => link.send(i, &item_message(it, m.seq, from)),
-                None => link.send(i, &ack(from, R::MAV_MISSION_INVALID_SEQUENCE, mt)),
+                Some(it) => v.reply(asker, i, &item_message(it, m.seq, from)),
+                None => v.reply(asker, i, &ack(from, R::MAV_MISSION_INVALID_SEQUENCE, mt)),
             }
         }
         M::MISSION_CLEAR_ALL(_) => {
             v.missions.plans().stored = Some(Vec::new());
-            link.send(i, &ack(from, R::MAV_MISSION_ACCEPTED, mt));
+            v.reply(asker, i, &ack(from, R::MAV_MISSION_ACCEPTED, mt));
         }
         _ => {}
     }

@@ -40,17 +40,18 @@ pub mod world;
 
 use std::net::SocketAddr;
 use std::sync::Arc;
-use std::sync::atomic::Ordering;
-use std::time::Duration;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
 
+use ::mavlink::Message;
 use ::mavlink::dialects::ardupilotmega as apm;
 use tokio::net::UdpSocket;
-use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
 use crate::config::MavlinkConfig;
 use crate::metrics::Metrics;
 use crate::realtime::Handle;
+use crate::supervise::Supervisor;
 use link::{Link, LinkCollector};
 use world::Home;
 
@@ -71,29 +72,98 @@ pub struct Vehicles {
     pub handle: Handle,
 }
 
+/// Replies one datagram (or one TCP read) may draw, bytes, at least: a full parameter list of the
+/// four vehicles is 0.9 KiB (1.2 KiB signed).
+pub const REPLY_BUDGET: usize = 2048;
+/// ...and at most this many times its own size beyond that.
+pub const REPLY_FACTOR: usize = 4;
+/// Datagrams a UDP peer may have waiting for its command worker.
+const WORKER_QUEUE: usize = 32;
+
+/// Who sent the frames being handled, and how many bytes of replies they may still draw: at most
+/// max([`REPLY_BUDGET`], [`REPLY_FACTOR`] × the datagram's size), so that one datagram packed with
+/// requests cannot make the server send many times its size (replies past it are dropped and
+/// counted).
+#[derive(Debug)]
+pub struct Asker {
+    /// The peer, to reply to.
+    pub key: peers::PeerKey,
+    budget: AtomicUsize,
+}
+
+impl Asker {
+    /// The sender of `len` bytes.
+    pub fn new(key: peers::PeerKey, len: usize) -> Self {
+        Self { key, budget: AtomicUsize::new(REPLY_BUDGET.max(REPLY_FACTOR.saturating_mul(len))) }
+    }
+
+    /// Takes `bytes` from the budget; false (and nothing taken) if it does not hold them.
+    fn spend(&self, bytes: usize) -> bool {
+        self.budget.fetch_update(Ordering::Relaxed, Ordering::Relaxed, |b| b.checked_sub(bytes)).is_ok()
+    }
+}
+
+/// A datagram's admitted frames, for its peer's command worker.
+pub struct Job {
+    /// The frames, in order.
+    pub frames: Vec<::mavlink::MAVLinkMessageRaw>,
+    /// Who sent them.
+    pub asker: Asker,
+}
+
+/// The size on the wire of `msg` (signed when signing is on), bytes.
+fn wire_size(msg: &apm::MavMessage, signed: bool) -> usize {
+    let mut payload = [0u8; 255];
+    msg.ser(::mavlink::MavlinkVersion::V2, &mut payload) + 12 + if signed { 13 } else { 0 }
+}
+
+impl Vehicles {
+    /// Sends `msg` from vehicle `i` to the asker alone, if its budget holds it.
+    pub fn reply(&self, asker: &Asker, i: usize, msg: &apm::MavMessage) {
+        if self.charge(asker, msg) {
+            self.link.send_to(asker.key, i, msg);
+        }
+    }
+
+    /// Sends `msg` from vehicle `i` to every peer (a change every ground station should see),
+    /// charged to the asker's budget like a reply.
+    pub fn announce(&self, asker: &Asker, i: usize, msg: &apm::MavMessage) {
+        if self.charge(asker, msg) {
+            self.link.send(i, msg);
+        }
+    }
+
+    fn charge(&self, asker: &Asker, msg: &apm::MavMessage) -> bool {
+        let ok = asker.spend(wire_size(msg, self.link.signing.enabled()));
+        if !ok {
+            self.link.stats.replies_dropped.fetch_add(1, Ordering::Relaxed);
+        }
+        ok
+    }
+}
+
 /// The running MAVLink interface.
 pub struct Mavlink {
     vehicles: Arc<Vehicles>,
     local: SocketAddr,
     tcp_local: Vec<SocketAddr>,
-    tasks: Vec<JoinHandle<()>>,
 }
 
 impl Mavlink {
-    /// Binds the sockets and starts the telemetry, receive, status-text and TCP tasks; the link's
-    /// counters go to `metrics`.
+    /// Binds the sockets and starts the telemetry, receive, status-text and TCP tasks under
+    /// `supervisor`; the link's counters go to `metrics`.
     pub async fn start(
         cfg: &MavlinkConfig,
         handle: Handle,
         f_max: f64,
         metrics: &mut Metrics,
-        shutdown: CancellationToken,
+        supervisor: &Supervisor,
     ) -> anyhow::Result<Self> {
         let socket = UdpSocket::bind(cfg.udp_listen)
             .await
             .map_err(|e| anyhow::anyhow!("mavlink.udp_listen: cannot bind {}: {e}", cfg.udp_listen))?;
         let local = socket.local_addr()?;
-        let tlog = cfg.tlog.as_deref().map(tlog::Tlog::create).transpose()?;
+        let tlog = cfg.tlog.as_deref().map(|p| tlog::Tlog::create(p, cfg.tlog_max_bytes)).transpose()?;
         let mut tcp_listeners = Vec::new();
         for addr in &cfg.tcp_listen {
             let l = tokio::net::TcpListener::bind(addr)
@@ -105,8 +175,8 @@ impl Mavlink {
             tcp_listeners.iter().map(tokio::net::TcpListener::local_addr).collect::<Result<Vec<_>, _>>()?;
         let signing =
             signing::Signing::new(cfg.signing_passphrase.as_deref().map(signing::key_from_passphrase));
-        let link = Link::new(socket, cfg.outputs.clone(), cfg.system_id_base, signing, tlog);
-        metrics.register(Box::new(LinkCollector(link.stats.clone())));
+        let link = Link::new(socket, &cfg.outputs, cfg.system_id_base, signing, tlog);
+        metrics.register(Box::new(LinkCollector(link.stats.clone(), link.log_dropped())));
         let vehicles = Arc::new(Vehicles {
             link,
             telemetry: telemetry::Telemetry::new(f_max),
@@ -115,18 +185,22 @@ impl Mavlink {
             home: cfg.home,
             handle,
         });
-        let mut tasks = vec![
-            tokio::spawn(telemetry::stream(vehicles.clone(), shutdown.clone())),
-            tokio::spawn(receive(vehicles.clone(), shutdown.clone())),
-            tokio::spawn(statustext::stream(vehicles.clone(), shutdown.clone())),
-        ];
-        for l in tcp_listeners {
-            tasks.push(tokio::spawn(tcp::listen(l, vehicles.clone(), shutdown.clone())));
+        let stop = supervisor.shutdown();
+        let (v, s) = (vehicles.clone(), stop.clone());
+        supervisor.spawn("mavlink.telemetry", move || telemetry::stream(v.clone(), s.clone()));
+        let (v, sup) = (vehicles.clone(), supervisor.clone());
+        supervisor.spawn("mavlink.receive", move || receive(v.clone(), sup.clone()));
+        let (v, s) = (vehicles.clone(), stop.clone());
+        supervisor.spawn("mavlink.statustext", move || statustext::stream(v.clone(), s.clone()));
+        for (k, l) in tcp_listeners.into_iter().enumerate() {
+            let (l, v, sup) = (Arc::new(l), vehicles.clone(), supervisor.clone());
+            supervisor
+                .spawn(format!("mavlink.tcp{k}"), move || tcp::listen(l.clone(), v.clone(), sup.clone()));
         }
         tracing::info!(udp = %local, tcp = ?tcp_local, outputs = ?cfg.outputs,
             system_ids = ?(cfg.system_id_base..cfg.system_id_base + 4),
             signing = vehicles.link.signing.enabled(), "mavlink up");
-        Ok(Self { vehicles, local, tcp_local, tasks })
+        Ok(Self { vehicles, local, tcp_local })
     }
 
     /// The local UDP address.
@@ -139,18 +213,19 @@ impl Mavlink {
         &self.tcp_local
     }
 
-    /// Waits for the tasks (the shutdown token must be cancelled), then flushes the telemetry log.
-    pub async fn close(self) {
-        for t in self.tasks {
-            let _ = tokio::time::timeout(Duration::from_millis(200), t).await;
-        }
-        self.vehicles.link.flush_log();
+    /// Writes out and closes the telemetry log (the tasks have stopped with the supervisor).
+    pub fn close(self) {
+        self.vehicles.link.close_log();
     }
 }
 
-/// The UDP receive task: every frame of every datagram admitted (signing) is handled; a datagram
-/// with no valid frame is counted; a sender with an admitted frame becomes a peer.
-async fn receive(v: Arc<Vehicles>, shutdown: CancellationToken) {
+/// The UDP receive task: every frame of every datagram checked against the signing policy; a
+/// datagram with no valid frame is counted; the admitted frames of the others go to their peer's
+/// command worker, which handles them in order. So the receive path never waits on the loop: a
+/// slow command holds up its own ground station, not the others (a full worker queue drops the
+/// datagram, counted).
+async fn receive(v: Arc<Vehicles>, supervisor: Supervisor) {
+    let shutdown = supervisor.shutdown().clone();
     let mut buf = vec![0u8; 2048];
     loop {
         let (n, from) = tokio::select! {
@@ -161,18 +236,41 @@ async fn receive(v: Arc<Vehicles>, shutdown: CancellationToken) {
             () = shutdown.cancelled() => return,
         };
         let mut reader = ::mavlink::MavlinkReader::new(&buf[..n]);
-        let (mut frames, mut admitted) = (0, 0);
+        let (mut frames, mut admitted) = (0, Vec::new());
         while let Ok(raw) = reader.read_any_raw_message::<apm::MavMessage>() {
             frames += 1;
             if v.link.admit(&raw) {
-                admitted += 1;
-                dispatch::handle_frame(&v, &raw).await;
+                admitted.push(raw);
             }
         }
         if frames == 0 {
             v.link.stats.malformed.fetch_add(1, Ordering::Relaxed);
-        } else if admitted > 0 {
-            v.link.add_peer(from);
+        }
+        if admitted.is_empty() {
+            continue;
+        }
+        let worker = v.link.peers.heard_udp(from, Instant::now(), || {
+            let (tx, rx) = tokio::sync::mpsc::channel(WORKER_QUEUE);
+            supervisor.watch("mavlink.peer_worker", work(v.clone(), rx, shutdown.clone()));
+            tx
+        });
+        let job = Job { frames: admitted, asker: Asker::new(peers::PeerKey::Udp(from), n) };
+        if worker.try_send(job).is_err() {
+            v.link.stats.worker_dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+/// A UDP peer's command worker: its datagrams' frames, handled in order.
+async fn work(v: Arc<Vehicles>, mut jobs: tokio::sync::mpsc::Receiver<Job>, shutdown: CancellationToken) {
+    loop {
+        let job = tokio::select! {
+            j = jobs.recv() => j,
+            () = shutdown.cancelled() => return,
+        };
+        let Some(job) = job else { return }; // the peer was forgotten
+        for raw in &job.frames {
+            dispatch::handle_frame(&v, &job.asker, raw).await;
         }
     }
 }

@@ -15,7 +15,7 @@ use ::mavlink::dialects::ardupilotmega as apm;
 use mluas_protocol::state::State;
 use mluas_protocol::{MissionRequest, ObjectLocation};
 
-use super::Vehicles;
+use super::{Asker, Vehicles};
 use crate::realtime::{Command, Handle, Pace, RequestError};
 
 /// One parameter.
@@ -108,30 +108,30 @@ fn param_value(k: usize, s: &State) -> apm::MavMessage {
     })
 }
 
-/// PARAM_REQUEST_LIST: every parameter, from each vehicle addressed.
-pub fn list(v: &Vehicles, r: &apm::PARAM_REQUEST_LIST_DATA) {
+/// PARAM_REQUEST_LIST: every parameter, from each vehicle addressed, to the asker.
+pub fn list(v: &Vehicles, asker: &Asker, r: &apm::PARAM_REQUEST_LIST_DATA) {
     let st = v.handle.snapshot().to_state();
     for i in v.link.targets(r.target_system) {
         for k in 0..PARAMS.len() {
-            v.link.send(i, &param_value(k, &st));
+            v.reply(asker, i, &param_value(k, &st));
         }
     }
 }
 
-/// PARAM_REQUEST_READ: one parameter, by index or by name.
-pub fn read(v: &Vehicles, r: &apm::PARAM_REQUEST_READ_DATA) {
+/// PARAM_REQUEST_READ: one parameter, by index or by name, to the asker.
+pub fn read(v: &Vehicles, asker: &Asker, r: &apm::PARAM_REQUEST_READ_DATA) {
     let k = if r.param_index >= 0 { Some(r.param_index as usize) } else { param_name(&r.param_id) };
     if let Some(k) = k.filter(|&k| k < PARAMS.len()) {
         let st = v.handle.snapshot().to_state();
         for i in v.link.targets(r.target_system) {
-            v.link.send(i, &param_value(k, &st));
+            v.reply(asker, i, &param_value(k, &st));
         }
     }
 }
 
-/// PARAM_SET: sets the parameter, then answers with the value now in force (the new one, or the
-/// old one and a STATUSTEXT with the rule if the set was refused).
-pub async fn set(v: &Vehicles, r: &apm::PARAM_SET_DATA) {
+/// PARAM_SET: sets the parameter, then announces the value now in force to every ground station
+/// (the new one; or, refused, the old one, with a STATUSTEXT giving the rule to the asker).
+pub async fn set(v: &Vehicles, asker: &Asker, r: &apm::PARAM_SET_DATA) {
     let vehicles = v.link.targets(r.target_system);
     let Some(k) = param_name(&r.param_id) else { return };
     if vehicles.is_empty() {
@@ -140,9 +140,9 @@ pub async fn set(v: &Vehicles, r: &apm::PARAM_SET_DATA) {
     let refusal = set_value(&v.handle, k, f64::from(r.param_value)).await.err();
     let st = v.handle.snapshot().to_state();
     for i in vehicles {
-        v.link.send(i, &param_value(k, &st));
+        v.announce(asker, i, &param_value(k, &st));
         if let Some(rule) = &refusal {
-            v.send_text(i, apm::MavSeverity::MAV_SEVERITY_ERROR, rule);
+            v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_ERROR, rule);
         }
     }
 }

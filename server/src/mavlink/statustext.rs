@@ -10,8 +10,8 @@ use mluas_protocol::streams::BusEvent;
 use mluas_protocol::{Event, Phase};
 use tokio_util::sync::CancellationToken;
 
-use super::Vehicles;
-use crate::realtime::Heard;
+use super::{Asker, Vehicles};
+use crate::realtime::{Heard, Listener};
 
 /// STATUSTEXT's text field, bytes.
 const TEXT_LEN: usize = 50;
@@ -69,10 +69,10 @@ impl Texts {
 }
 
 impl Vehicles {
-    /// Sends `text` from vehicle `i` as STATUSTEXT.
-    pub fn send_text(&self, i: usize, severity: apm::MavSeverity, text: &str) {
+    /// Sends `text` from vehicle `i` to the asker as STATUSTEXT (a refusal's rule).
+    pub fn reply_text(&self, asker: &Asker, i: usize, severity: apm::MavSeverity, text: &str) {
         for msg in self.texts.status_text(severity, text) {
-            self.link.send(i, &msg);
+            self.reply(asker, i, &msg);
         }
     }
 }
@@ -118,7 +118,7 @@ fn notice_text(notice: &BusEvent) -> (apm::MavSeverity, String) {
 /// Every notice of the loop as STATUSTEXT from each vehicle; reaching the swoop completes the
 /// plan's item 1 and its end item 2 (see [`super::mission`]), sent as MISSION_ITEM_REACHED.
 pub async fn stream(v: Arc<Vehicles>, shutdown: CancellationToken) {
-    let mut notices = v.handle.notices(&shutdown);
+    let mut notices = v.handle.notices(&shutdown, Listener::Mavlink);
     while let Some(heard) = notices.next().await {
         let Heard::Notice(notice) = heard else { continue };
         let (severity, text) = notice_text(&notice);

@@ -6,12 +6,14 @@
 //! no valid frame are counted in `mluas_mavlink_tcp_discarded_bytes_total`: as a lower bound while
 //! the stream is open (the last 280 bytes may still be a frame in progress), exactly at its close.
 //! Each client has a bounded send queue; a client too slow to drain it loses frames (counted), never
-//! the others' or the loop's time.
+//! the others' or the loop's time. The clients are a bounded set ([`super::peers`]): idle ones time
+//! out and give way to new ones.
 
 use std::io::Read;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
+use std::time::Instant;
 
 use ::mavlink::MavlinkReader;
 use ::mavlink::consts::MAX_FRAME_SIZE;
@@ -20,13 +22,18 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream};
 use tokio_util::sync::CancellationToken;
 
-use super::{Vehicles, dispatch};
+use super::peers::PeerKey;
+use super::{Asker, Vehicles, dispatch};
+use crate::supervise::Supervisor;
 
 /// Frames queued for one client before it starts losing them (about 2 s of default telemetry).
 const QUEUE: usize = 512;
 
-/// Accepts clients until shutdown.
-pub async fn listen(listener: TcpListener, v: Arc<Vehicles>, shutdown: CancellationToken) {
+/// Accepts clients until shutdown. A full house ([`super::peers::MAX_PEERS`]) gives way to a new
+/// client only if one has been idle for [`super::peers::IDLE_EVICT`]; otherwise the new one is
+/// closed at once (and counted).
+pub async fn listen(listener: Arc<TcpListener>, v: Arc<Vehicles>, supervisor: Supervisor) {
+    let shutdown = supervisor.shutdown().clone();
     loop {
         let (stream, peer) = tokio::select! {
             r = listener.accept() => match r {
@@ -40,13 +47,15 @@ pub async fn listen(listener: TcpListener, v: Arc<Vehicles>, shutdown: Cancellat
             () = shutdown.cancelled() => return,
         };
         let (tx, rx) = tokio::sync::mpsc::channel(QUEUE);
-        if !v.link.tcp.add(tx) {
-            tracing::warn!(%peer, "mavlink tcp: too many clients, connection closed");
+        let close = shutdown.child_token();
+        let Ok(key) = v.link.peers.add_tcp(tx, close.clone(), Instant::now()) else {
+            v.link.stats.tcp_refused.fetch_add(1, Ordering::Relaxed);
+            tracing::warn!(%peer, "mavlink tcp: a full house of clients, none idle; connection closed");
             continue;
-        }
+        };
         tracing::info!(%peer, "mavlink tcp: client connected");
         let _ = stream.set_nodelay(true);
-        tokio::spawn(client(stream, peer, rx, v.clone(), shutdown.clone()));
+        supervisor.watch("mavlink.tcp_client", client(stream, peer, key, rx, v.clone(), close));
     }
 }
 
@@ -71,15 +80,19 @@ impl Read for Received {
     }
 }
 
+/// One client: its queue written out, what it sends read and handled in order (each read with its
+/// own reply budget), until it closes, is closed (idle for [`super::peers::PEER_TIMEOUT`], or
+/// giving way) or the server stops.
 async fn client(
     stream: TcpStream,
     peer: SocketAddr,
+    key: PeerKey,
     mut outbox: tokio::sync::mpsc::Receiver<Arc<[u8]>>,
     v: Arc<Vehicles>,
-    shutdown: CancellationToken,
+    close: CancellationToken,
 ) {
-    let link = &v.link;
     let (mut rd, mut wr) = stream.into_split();
+    let link = &v.link;
     let send = async {
         while let Some(frame) = outbox.recv().await {
             if wr.write_all(&frame).await.is_err() {
@@ -101,13 +114,19 @@ async fn client(
             src.bytes.clear();
             src.at = 0;
             src.bytes.extend_from_slice(&buf[..n]);
+            let asker = Asker::new(key, n);
+            let mut heard = false;
             while let Ok(raw) = reader.read_any_raw_message::<apm::MavMessage>() {
                 framed += match &raw {
                     ::mavlink::MAVLinkMessageRaw::V1(f) => f.raw_bytes().len(),
                     ::mavlink::MAVLinkMessageRaw::V2(f) => f.raw_bytes().len(),
                 } as u64;
                 if link.admit(&raw) {
-                    dispatch::handle_frame(&v, &raw).await;
+                    if !heard {
+                        link.peers.heard(key, Instant::now());
+                        heard = true;
+                    }
+                    dispatch::handle_frame(&v, &asker, &raw).await;
                 }
             }
             let surely = (total - framed).saturating_sub(MAX_FRAME_SIZE as u64);
@@ -120,8 +139,9 @@ async fn client(
     tokio::select! {
         () = send => {}
         () = receive => {}
-        () = shutdown.cancelled() => {}
+        () = close.cancelled() => {}
     }
+    link.peers.remove(key);
     link.stats.tcp_discarded_bytes.fetch_add((total - framed).saturating_sub(discarded), Ordering::Relaxed);
     tracing::info!(%peer, "mavlink tcp: client gone");
 }

@@ -18,6 +18,12 @@ use super::world::Home;
 
 /// The scheduler's tick.
 pub const TICK: Duration = Duration::from_millis(10);
+/// Fastest rate of one message that SET_MESSAGE_INTERVAL may ask for, Hz (faster is clamped).
+pub const MAX_RATE_HZ: f64 = 50.0;
+/// Fastest rate REQUEST_DATA_STREAM may set for every stream at once, Hz (faster is clamped).
+pub const MAX_LEGACY_RATE_HZ: f64 = 10.0;
+/// Slowest interval a message may be given (slower is clamped).
+pub const MAX_INTERVAL: Duration = Duration::from_secs(3600);
 
 /// Telemetry messages and their default rates, Hz.
 pub const DEFAULT_RATES: [(u32, f64); 14] = [
@@ -106,16 +112,37 @@ impl Telemetry {
     }
 }
 
+/// The interval SET_MESSAGE_INTERVAL's param 2 asks for, µs: `Ok(None)` stops the message (−1),
+/// `Ok(Some)` is the default (0) or the interval clamped to [1/[`MAX_RATE_HZ`],
+/// [`MAX_INTERVAL`]]; `Err` for anything else (not finite, or negative other than −1).
+pub fn requested_interval(id: u32, us: f64) -> Result<Option<Duration>, ()> {
+    if us == -1.0 {
+        return Ok(None);
+    }
+    if us == 0.0 {
+        return Ok(default_interval(id));
+    }
+    if !(us.is_finite() && us > 0.0) {
+        return Err(());
+    }
+    let fastest = Duration::from_secs_f64(1.0 / MAX_RATE_HZ);
+    let asked = Duration::try_from_secs_f64(us * 1e-6).unwrap_or(MAX_INTERVAL);
+    Ok(Some(asked.clamp(fastest, MAX_INTERVAL)))
+}
+
 /// REQUEST_DATA_STREAM (legacy, MAVProxy still sends it): one rate for every stream but the
-/// HEARTBEAT (0 or stop: back to the defaults).
+/// HEARTBEAT, at most [`MAX_LEGACY_RATE_HZ`] (0 or stop: back to the defaults).
 #[allow(deprecated)]
 pub fn request_data_stream(v: &Vehicles, r: &apm::REQUEST_DATA_STREAM_DATA) {
     if v.link.targets(r.target_system).is_empty() {
         return;
     }
     for (id, hz) in DEFAULT_RATES {
-        let rate =
-            if r.start_stop == 0 || r.req_message_rate == 0 { hz } else { f64::from(r.req_message_rate) };
+        let rate = if r.start_stop == 0 || r.req_message_rate == 0 {
+            hz
+        } else {
+            f64::from(r.req_message_rate).min(MAX_LEGACY_RATE_HZ)
+        };
         if id != apm::HEARTBEAT_DATA::ID {
             v.telemetry.set_interval(id, Some(Duration::from_secs_f64(1.0 / rate)));
         }
@@ -132,18 +159,24 @@ fn due_on(prev: Option<u64>, k: u64, every: Duration) -> bool {
 }
 
 /// The scheduler: every [`TICK`], the messages due go out from the latest snapshot, from each of
-/// the four vehicles.
+/// the four vehicles; once a second, peers silent too long are forgotten.
 pub async fn stream(v: Arc<Vehicles>, shutdown: CancellationToken) {
     let start = Instant::now();
     let mut tick = tokio::time::interval(TICK);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut prev = None;
+    let mut last_sweep = start;
     loop {
         tokio::select! {
             _ = tick.tick() => {}
             () = shutdown.cancelled() => return,
         }
         let k = (start.elapsed().as_nanos() / TICK.as_nanos()) as u64;
+        if last_sweep.elapsed() >= Duration::from_secs(1) {
+            last_sweep = Instant::now();
+            let gone = v.link.peers.expire(last_sweep) as u64;
+            v.link.stats.peers_expired.fetch_add(gone, std::sync::atomic::Ordering::Relaxed);
+        }
         let due = v.telemetry.due(prev, k);
         prev = Some(k);
         if due.is_empty() {
@@ -163,6 +196,19 @@ pub async fn stream(v: Arc<Vehicles>, shutdown: CancellationToken) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn requested_intervals_are_checked_and_clamped() {
+        let att = apm::ATTITUDE_DATA::ID;
+        assert_eq!(requested_interval(att, -1.0), Ok(None));
+        assert_eq!(requested_interval(att, 0.0), Ok(default_interval(att)));
+        assert_eq!(requested_interval(att, 100_000.0), Ok(Some(Duration::from_millis(100))));
+        assert_eq!(requested_interval(att, 1.0), Ok(Some(Duration::from_millis(20))), "at most 50 Hz");
+        assert_eq!(requested_interval(att, 1e30), Ok(Some(MAX_INTERVAL)), "at most an hour apart");
+        for bad in [f64::NAN, f64::INFINITY, -2.0, -1e30] {
+            assert_eq!(requested_interval(att, bad), Err(()), "{bad}");
+        }
+    }
 
     #[test]
     fn messages_are_due_on_the_multiples_of_their_interval_whatever_ticks_are_skipped() {

@@ -4,10 +4,10 @@
 
 use ::mavlink::dialects::ardupilotmega as apm;
 
-use super::Vehicles;
+use super::{Asker, Vehicles};
 
 /// Answers a TIMESYNC request from `from` (system, component).
-pub fn answer(v: &Vehicles, t: &apm::TIMESYNC_DATA, from: (u8, u8)) {
+pub fn answer(v: &Vehicles, asker: &Asker, t: &apm::TIMESYNC_DATA, from: (u8, u8)) {
     if t.tc1 != 0 {
         return; // an answer, not a request
     }
@@ -20,6 +20,6 @@ pub fn answer(v: &Vehicles, t: &apm::TIMESYNC_DATA, from: (u8, u8)) {
         target_component: from.1,
     });
     for i in v.link.targets(t.target_system) {
-        v.link.send(i, &reply);
+        v.reply(asker, i, &reply);
     }
 }

@@ -1,39 +1,171 @@
 //! The telemetry log (`.tlog`, as MAVProxy and QGroundControl write them): every frame sent and
 //! received, each after its 8-byte big-endian Unix time in µs.
+//!
+//! Written by a thread of its own (never on the tokio workers): records are queued (at most
+//! [`QUEUE`]; past that they are dropped and counted), and written out in whole records at least
+//! every [`FLUSH_EVERY`], so a SIGKILL loses at most the last second. A log that would pass
+//! `mavlink.tlog_max_bytes` is rotated first: `x.tlog` becomes `x.tlog.1` (and so on, the oldest
+//! of [`KEEP`] old files going), so the logs take at most (`KEEP` + 1) × the cap on disk.
 
 use std::io::Write;
-use std::path::Path;
-use std::sync::{Mutex, PoisonError};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{Receiver, RecvTimeoutError, Sender};
+
+/// Records queued for the writer at most.
+pub const QUEUE: usize = 16_384;
+/// The longest a record waits before it is written out.
+pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
+/// Written out sooner once this much is buffered, bytes.
+const BUFFER: usize = 64 * 1024;
+/// Old logs kept beside the current one.
+pub const KEEP: usize = 3;
 
 /// An open telemetry log.
 pub struct Tlog {
-    w: Mutex<std::io::BufWriter<std::fs::File>>,
+    tx: Mutex<Option<Sender<Vec<u8>>>>,
+    thread: Mutex<Option<JoinHandle<()>>>,
+    /// Records dropped: the writer's queue was full.
+    pub dropped: Arc<AtomicU64>,
 }
 
 impl Tlog {
-    /// Creates (or truncates) the log at `path`.
-    pub fn create(path: &Path) -> anyhow::Result<Self> {
+    /// Creates (or truncates) the log at `path`, rotated at `max_bytes`, and starts its writer.
+    pub fn create(path: &Path, max_bytes: u64) -> anyhow::Result<Self> {
         let file = std::fs::File::create(path)
             .map_err(|e| anyhow::anyhow!("mavlink.tlog: cannot create {}: {e}", path.display()))?;
-        Ok(Self { w: Mutex::new(std::io::BufWriter::new(file)) })
+        let (tx, rx) = crossbeam_channel::bounded(QUEUE);
+        let mut writer = Writer { path: path.to_path_buf(), file, written: 0, max_bytes, buf: Vec::new() };
+        let thread = std::thread::Builder::new()
+            .name("mluas-tlog".into())
+            .spawn(move || writer.run(&rx))
+            .map_err(|e| anyhow::anyhow!("mavlink.tlog: cannot start its writer: {e}"))?;
+        Ok(Self { tx: Mutex::new(Some(tx)), thread: Mutex::new(Some(thread)), dropped: Arc::default() })
     }
 
-    /// Appends one frame, stamped now.
+    /// Appends one frame, stamped now (queued; never waits).
     pub fn write(&self, frame: &[u8]) {
         let us = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_micros() as u64);
-        let mut w = self.w.lock().unwrap_or_else(PoisonError::into_inner);
-        if w.write_all(&us.to_be_bytes()).and_then(|()| w.write_all(frame)).is_err() {
-            tracing::warn!("mavlink tlog: write failed");
+            .map_or(0, |d| u64::try_from(d.as_micros()).unwrap_or(u64::MAX));
+        let mut record = Vec::with_capacity(8 + frame.len());
+        record.extend_from_slice(&us.to_be_bytes());
+        record.extend_from_slice(frame);
+        let tx = self.tx.lock().unwrap_or_else(PoisonError::into_inner);
+        if tx.as_ref().is_none_or(|t| t.try_send(record).is_err()) {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
         }
     }
 
-    /// Writes out what is buffered.
-    pub fn flush(&self) {
-        let mut w = self.w.lock().unwrap_or_else(PoisonError::into_inner);
-        if let Err(e) = w.flush() {
-            tracing::warn!(error = %e, "mavlink tlog: flush failed");
+    /// Writes out everything queued and stops the writer (later writes are dropped).
+    pub fn close(&self) {
+        self.tx.lock().unwrap_or_else(PoisonError::into_inner).take();
+        if let Some(t) = self.thread.lock().unwrap_or_else(PoisonError::into_inner).take()
+            && t.join().is_err()
+        {
+            tracing::warn!("mavlink tlog: the writer panicked");
         }
+    }
+}
+
+impl Drop for Tlog {
+    fn drop(&mut self) {
+        self.close();
+    }
+}
+
+/// The writer thread's file.
+struct Writer {
+    path: PathBuf,
+    file: std::fs::File,
+    written: u64,
+    max_bytes: u64,
+    buf: Vec<u8>,
+}
+
+impl Writer {
+    fn run(&mut self, rx: &Receiver<Vec<u8>>) {
+        let mut due = Instant::now() + FLUSH_EVERY;
+        loop {
+            match rx.recv_timeout(due.saturating_duration_since(Instant::now())) {
+                Ok(record) => {
+                    if self.written + (self.buf.len() + record.len()) as u64 > self.max_bytes {
+                        self.write_out();
+                        self.rotate();
+                    }
+                    self.buf.extend_from_slice(&record);
+                    if self.buf.len() >= BUFFER {
+                        self.write_out();
+                    }
+                }
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => return self.write_out(),
+            }
+            if Instant::now() >= due {
+                self.write_out();
+                due = Instant::now() + FLUSH_EVERY;
+            }
+        }
+    }
+
+    /// Writes the whole records buffered, in one write.
+    fn write_out(&mut self) {
+        if self.buf.is_empty() {
+            return;
+        }
+        match self.file.write_all(&self.buf) {
+            Ok(()) => self.written += self.buf.len() as u64,
+            Err(e) => tracing::warn!(error = %e, "mavlink tlog: write failed"),
+        }
+        self.buf.clear();
+    }
+
+    /// `x.tlog` → `x.tlog.1` → … → `x.tlog.KEEP` (dropped), and a new `x.tlog`.
+    fn rotate(&mut self) {
+        let name = |k: usize| PathBuf::from(format!("{}.{k}", self.path.display()));
+        for k in (1..KEEP).rev() {
+            let _ = std::fs::rename(name(k), name(k + 1));
+        }
+        let _ = std::fs::rename(&self.path, name(1));
+        match std::fs::File::create(&self.path) {
+            Ok(f) => {
+                self.file = f;
+                self.written = 0;
+            }
+            Err(e) => tracing::warn!(error = %e, "mavlink tlog: cannot start a new log after rotating"),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn records_are_written_whole_within_a_second_and_the_log_rotates_at_its_cap() {
+        let dir = std::env::temp_dir().join(format!("mluas-tlog-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("x.tlog");
+        let log = Tlog::create(&path, 1000).unwrap();
+        log.write(&[0xFD; 20]);
+        std::thread::sleep(FLUSH_EVERY + Duration::from_millis(300));
+        assert_eq!(std::fs::metadata(&path).unwrap().len(), 28, "on disk within a second, whole");
+        for _ in 0..100 {
+            log.write(&[0xFD; 42]); // 50 bytes a record
+        }
+        log.close();
+        let sizes: Vec<u64> = std::iter::once(path.clone())
+            .chain((1..=KEEP).map(|k| PathBuf::from(format!("{}.{k}", path.display()))))
+            .map(|p| std::fs::metadata(p).map_or(0, |m| m.len()))
+            .collect();
+        assert!(sizes.iter().all(|&n| n <= 1000 && (n == 0 || n % 50 == 0 || n % 50 == 28)), "{sizes:?}");
+        assert_eq!(sizes[0] % 50, 0, "the current log holds whole records");
+        assert!(sizes[KEEP] > 0, "three old logs kept: {sizes:?}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -18,6 +18,8 @@ use super::pacing::Pace;
 
 /// Most steps one `step` command may ask for.
 pub const MAX_STEPS_PER_COMMAND: u64 = 100_000;
+/// A `step` command checks for a stop every this many steps (about 1 ms of work).
+const STEP_CHUNK: u64 = 1000;
 
 /// A command refused by the loop.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -165,7 +167,11 @@ fn step(core: &mut Core, n: u64, now: Instant) -> Result<SimStatus, Refusal> {
     if !(1..=MAX_STEPS_PER_COMMAND).contains(&n) {
         return Err(Refusal::invalid("steps", format!("must be in [1, {MAX_STEPS_PER_COMMAND}] (got {n})")));
     }
-    for _ in 0..n {
+    // In chunks, between which a stop is seen: a stop during 100 000 steps stops within one chunk.
+    for k in 0..n {
+        if k % STEP_CHUNK == 0 && core.stopping() {
+            break;
+        }
         core.step_once(now);
         if core.mode == RunMode::Ended {
             break;

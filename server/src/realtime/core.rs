@@ -18,11 +18,12 @@ use mluas_sim::scenario::{ConfigError, RunLength, ScenarioConfig};
 use mluas_sim::simulation::{Simulation, StepOutcome};
 use tokio::sync::broadcast;
 
-use super::LoopConfig;
 use super::command::{Refusal, Reply};
+use super::liveness::Liveness;
 use super::lockstep::{Lockstep, Wait, check_control_source};
 use super::meter::Meter;
 use super::pacing::{Histogram, Pacer, RESYNC_PERIODS};
+use super::{LoopConfig, Shared};
 use crate::snapshot::{Snapshot, active_mission};
 
 /// Paced at a period of at least this, the loop publishes a snapshot after every step, s.
@@ -55,17 +56,14 @@ pub struct Core {
     pub(super) stats: LoopStats,
     meter: Meter,
     dropped: Arc<AtomicU64>,
+    liveness: Arc<Liveness>,
+    stop: Arc<std::sync::atomic::AtomicBool>,
     last_publish: Instant,
 }
 
 impl Core {
     /// The loop of `cfg` at `now`, its first snapshot published.
-    pub fn new(
-        cfg: LoopConfig,
-        notices: broadcast::Sender<BusEvent>,
-        dropped: Arc<AtomicU64>,
-        now: Instant,
-    ) -> Result<Self, ConfigError> {
+    pub fn new(cfg: LoopConfig, shared: Shared, now: Instant) -> Result<Self, ConfigError> {
         check_control_source(cfg.scenario.controller, cfg.lockstep.is_some())?;
         let sim = Simulation::new(cfg.scenario, cfg.length)?;
         let mission = active_mission(&sim, 1, MissionStart::NewRun);
@@ -79,13 +77,15 @@ impl Core {
             mode,
             pacer: Pacer::new(cfg.pace, now),
             lockstep: cfg.lockstep.map(Lockstep::new),
-            notices,
+            notices: shared.notices,
             published: Arc::new(ArcSwap::from_pointee(first)),
             events: Vec::with_capacity(16),
             histogram: Histogram::default(),
             stats: LoopStats::default(),
             meter: Meter::new(!cfg.start_paused, now),
-            dropped,
+            dropped: shared.dropped,
+            liveness: shared.liveness,
+            stop: shared.stop,
             last_publish: now,
         })
     }
@@ -168,6 +168,7 @@ impl Core {
         }
         self.stats.steps += 1;
         self.stats.sim_time += self.sim.config().dt;
+        self.liveness.stepped(now);
         for event in events.drain(..) {
             let _ = self.notices.send(BusEvent::Run { run: self.run, event });
         }
@@ -269,6 +270,11 @@ impl Core {
         self.stats.real_time_factor_total = self.meter.real_time_factor_total(self.stats.sim_time, now);
         self.stats.commands_dropped = self.dropped.load(Ordering::Relaxed);
         Snapshot::capture(&self.sim, self.run, self.mode, self.pacer.pace.clock(), self.mission, self.stats)
+    }
+
+    /// Whether the loop has been asked to stop (a long command checks it between chunks).
+    pub(super) fn stopping(&self) -> bool {
+        self.stop.load(std::sync::atomic::Ordering::Acquire)
     }
 
     /// Publishes the snapshot of `now`.

@@ -18,8 +18,9 @@ use mluas_sim::simulation::ControlInput;
 /// The loop's side of the lockstep link to an external controller.
 #[derive(Debug, Clone)]
 pub struct LockstepLink {
-    /// Where the loop sends each control request (the Zenoh service publishes them).
-    pub requests: tokio::sync::mpsc::UnboundedSender<ControlRequest>,
+    /// Where the loop sends each control request (the Zenoh service publishes them); bounded,
+    /// and never waited on: a full channel drops the send (the failsafe re-sends a timeout later).
+    pub requests: tokio::sync::mpsc::Sender<ControlRequest>,
     /// How long the loop waits for an answer before the failsafe.
     pub timeout: Duration,
 }
@@ -85,14 +86,14 @@ impl Lockstep {
             Some(o) if o.request.seq == seq => o,
             _ => {
                 let request = control_request(seq, run, cfg, input);
-                let _ = self.link.requests.send(request);
+                let _ = self.link.requests.try_send(request);
                 let o = Outstanding { request, since: now, sent: now };
                 self.out = Some(o);
                 return Wait::Until(now + timeout);
             }
         };
         if failsafe && now - out.sent >= timeout {
-            let _ = self.link.requests.send(out.request);
+            let _ = self.link.requests.try_send(out.request);
             self.out = Some(Outstanding { sent: now, ..out });
             return Wait::Silent(now + timeout);
         }

@@ -15,14 +15,17 @@
 //! - [`pacing`]: [`Pace`], the absolute-deadline clock and the lateness histogram.
 //! - [`meter`]: running wall time and the real-time factor.
 //! - [`lockstep`]: the external controller's side of the exchange, and the failsafe.
+//! - [`priority`]: the thread's real-time scheduling while paced.
 //! - here: [`spawn`], the [`Handle`] services hold, the thread and its stop ([`LoopThread`], which
 //!   also stops the thread when dropped, so a test that panics leaves no 1 kHz thread behind).
 
 mod command;
 mod core;
+mod liveness;
 mod lockstep;
 mod meter;
 mod pacing;
+mod priority;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -37,10 +40,12 @@ use tokio::sync::{broadcast, oneshot};
 use tokio_util::sync::CancellationToken;
 
 pub use command::{Command, MAX_STEPS_PER_COMMAND, Refusal, Reply};
+pub use liveness::{HEARTBEAT_LIMIT, Reading as LoopReading};
 pub use lockstep::{LockstepLink, check_control_source};
 pub use pacing::{Pace, RESYNC_PERIODS, TIME_SCALE_RANGE};
 
 use self::core::{Core, Next};
+use self::liveness::{FinishGuard, Liveness};
 use crate::snapshot::Snapshot;
 
 /// Longest the loop waits at once, so that a stop is seen quickly.
@@ -87,9 +92,56 @@ pub struct Handle {
     snapshot: Arc<ArcSwap<Snapshot>>,
     notices: broadcast::Sender<BusEvent>,
     dropped: Arc<AtomicU64>,
+    liveness: Arc<Liveness>,
+    missed: Arc<[AtomicU64; Listener::ALL.len()]>,
+}
+
+/// Who listens to the loop's notices, so that what each misses is counted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Listener {
+    /// `GET /api/v1/events` streams (each also tells its client with a `lagged` event).
+    Sse,
+    /// MAVLink STATUSTEXT and MISSION_ITEM_REACHED.
+    Mavlink,
+    /// The Zenoh `events` key.
+    Zenoh,
+    /// The log.
+    Logger,
+}
+
+impl Listener {
+    /// Every listener, in counter order.
+    pub const ALL: [Listener; 4] = [Listener::Sse, Listener::Mavlink, Listener::Zenoh, Listener::Logger];
+
+    /// Its name in `/metrics`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Listener::Sse => "sse",
+            Listener::Mavlink => "mavlink",
+            Listener::Zenoh => "zenoh",
+            Listener::Logger => "logger",
+        }
+    }
+}
+
+/// What the loop shares with the services, besides its channels.
+pub(crate) struct Shared {
+    /// The loop's notices.
+    pub notices: broadcast::Sender<BusEvent>,
+    /// Commands refused because the queue was full.
+    pub dropped: Arc<AtomicU64>,
+    /// When the loop's thread last woke and stepped.
+    pub liveness: Arc<Liveness>,
+    /// Set to stop the loop.
+    pub stop: Arc<AtomicBool>,
 }
 
 impl Handle {
+    /// The loop's liveness now.
+    pub fn liveness(&self) -> LoopReading {
+        self.liveness.read(Instant::now())
+    }
+
     /// The latest snapshot.
     pub fn snapshot(&self) -> Arc<Snapshot> {
         self.snapshot.load_full()
@@ -101,9 +153,19 @@ impl Handle {
         self.controls.try_send(cmd).map_err(|e| self.refused(&e))
     }
 
-    /// The notices from now on, until `shutdown`.
-    pub fn notices(&self, shutdown: &CancellationToken) -> Notices {
-        Notices { rx: self.notices.subscribe(), shutdown: shutdown.clone() }
+    /// The notices from now on, until `shutdown`, for `listener` (what it misses is counted).
+    pub fn notices(&self, shutdown: &CancellationToken, listener: Listener) -> Notices {
+        Notices {
+            rx: self.notices.subscribe(),
+            shutdown: shutdown.clone(),
+            missed: self.missed.clone(),
+            listener,
+        }
+    }
+
+    /// Notices each listener has missed by falling behind, by [`Listener::ALL`].
+    pub fn notices_missed(&self) -> [(Listener, u64); Listener::ALL.len()] {
+        std::array::from_fn(|k| (Listener::ALL[k], self.missed[k].load(Ordering::Relaxed)))
     }
 
     /// Sends the command `make` builds around a reply, and waits for the loop's answer.
@@ -137,6 +199,8 @@ pub enum Heard {
 pub struct Notices {
     rx: broadcast::Receiver<BusEvent>,
     shutdown: CancellationToken,
+    missed: Arc<[AtomicU64; Listener::ALL.len()]>,
+    listener: Listener,
 }
 
 impl Notices {
@@ -145,7 +209,10 @@ impl Notices {
         tokio::select! {
             n = self.rx.recv() => match n {
                 Ok(n) => Some(Heard::Notice(n)),
-                Err(broadcast::error::RecvError::Lagged(k)) => Some(Heard::Lagged(k)),
+                Err(broadcast::error::RecvError::Lagged(k)) => {
+                    self.missed[self.listener as usize].fetch_add(k, Ordering::Relaxed);
+                    Some(Heard::Lagged(k))
+                }
                 Err(broadcast::error::RecvError::Closed) => None,
             },
             () = self.shutdown.cancelled() => None,
@@ -166,6 +233,17 @@ pub struct LoopThread {
 }
 
 impl LoopThread {
+    /// Asks the loop to stop without waiting for it (the services keep running; health then
+    /// reports the loop stopped).
+    pub fn request_stop(&self) {
+        self.stop.store(true, Ordering::Release);
+    }
+
+    /// Whether the loop's thread has ended (stopped, or panicked).
+    pub fn is_finished(&self) -> bool {
+        self.thread.as_ref().is_none_or(JoinHandle::is_finished)
+    }
+
     /// Asks the loop to stop, waits for it, and returns its last snapshot.
     pub fn stop(mut self) -> Arc<Snapshot> {
         self.join();
@@ -236,37 +314,48 @@ pub fn spawn(cfg: LoopConfig) -> Result<(Handle, LoopThread), ConfigError> {
     let (commands, commands_rx) = crossbeam_channel::bounded(cfg.queue.max(1));
     let (controls, controls_rx) = crossbeam_channel::bounded(1);
     let (notices, _) = broadcast::channel(NOTICE_CAPACITY);
-    let dropped = Arc::new(AtomicU64::new(0));
-    let mut core = Core::new(cfg, notices.clone(), dropped.clone(), Instant::now())?;
+    let shared = Shared {
+        notices: notices.clone(),
+        dropped: Arc::new(AtomicU64::new(0)),
+        liveness: Arc::new(Liveness::default()),
+        stop: Arc::new(AtomicBool::new(false)),
+    };
+    let (dropped, liveness, stop) = (shared.dropped.clone(), shared.liveness.clone(), shared.stop.clone());
+    let mut core = Core::new(cfg, shared, Instant::now())?;
     let snapshot = core.published();
-    let stop = Arc::new(AtomicBool::new(false));
     let inputs = Inputs { commands: commands_rx, controls: controls_rx };
     let thread = {
-        let stop = stop.clone();
+        let (stop, liveness) = (stop.clone(), liveness.clone());
         std::thread::Builder::new()
             .name("mluas-sim".into())
             .spawn(move || {
+                let _finished = FinishGuard(&liveness);
                 set_timer_slack();
                 let now = Instant::now();
                 core.set_mode(core.mode, now);
                 core.pacer.reanchor(now);
-                run(&mut core, &inputs, &stop);
+                run(&mut core, &inputs, &stop, &liveness);
             })
             .expect("spawn the simulation thread")
     };
-    let handle = Handle { commands, controls, snapshot: snapshot.clone(), notices, dropped };
+    let missed = Arc::new(std::array::from_fn(|_| AtomicU64::new(0)));
+    let handle =
+        Handle { commands, controls, snapshot: snapshot.clone(), notices, dropped, liveness, missed };
     Ok((handle, LoopThread { stop, thread: Some(thread), snapshot }))
 }
 
 /// The loop: every input that has arrived is applied (commands at step boundaries), then the core
 /// steps or the thread waits for input until the core's next deadline, at most [`MAX_WAIT`] so
 /// that the stop flag is seen.
-fn run(core: &mut Core, inputs: &Inputs, stop: &AtomicBool) {
+fn run(core: &mut Core, inputs: &Inputs, stop: &AtomicBool, liveness: &Liveness) {
+    let mut scheduling = priority::Scheduling::default();
     while !stop.load(Ordering::Acquire) {
         while let Some(input) = inputs.try_recv() {
             core.on_input(input, Instant::now());
         }
+        scheduling.apply(core.pacer.pace != Pace::FreeRunning);
         let now = Instant::now();
+        liveness.beat(now);
         match core.next(now) {
             Next::Step => core.step(now),
             Next::Wait(until) => {

@@ -1,7 +1,7 @@
 //! The loop's state machine driven with instants of the tests' own: no thread, no sleeping.
 
 use std::sync::Arc;
-use std::sync::atomic::AtomicU64;
+use std::sync::atomic::{AtomicBool, AtomicU64};
 use std::time::{Duration, Instant};
 
 use mluas_protocol::MissionRequest;
@@ -13,7 +13,7 @@ use mluas_sim::scenario::{RunLength, ScenarioConfig};
 use tokio::sync::{broadcast, mpsc, oneshot};
 
 use super::core::{Core, Next};
-use super::{Command, LockstepLink, LoopConfig, Pace, Refusal};
+use super::{Command, LockstepLink, LoopConfig, Pace, Refusal, Shared};
 
 const MS: Duration = Duration::from_millis(1);
 
@@ -21,12 +21,12 @@ struct Rig {
     core: Core,
     t0: Instant,
     notices: broadcast::Receiver<BusEvent>,
-    requests: Option<mpsc::UnboundedReceiver<ControlRequest>>,
+    requests: Option<mpsc::Receiver<ControlRequest>>,
 }
 
 fn rig(pace: Pace, paused: bool, external: bool) -> Rig {
     let mut scenario = ScenarioConfig::default();
-    let (tx, rx) = mpsc::unbounded_channel();
+    let (tx, rx) = mpsc::channel(4);
     let lockstep = external.then(|| LockstepLink { requests: tx, timeout: Duration::from_millis(100) });
     if external {
         scenario.controller = ControllerKind::External;
@@ -41,7 +41,13 @@ fn rig(pace: Pace, paused: bool, external: bool) -> Rig {
     };
     let (notices, rx_notices) = broadcast::channel(64);
     let t0 = Instant::now();
-    let core = Core::new(cfg, notices, Arc::new(AtomicU64::new(0)), t0).unwrap();
+    let shared = Shared {
+        notices,
+        dropped: Arc::new(AtomicU64::new(0)),
+        liveness: Arc::default(),
+        stop: Arc::new(AtomicBool::new(false)),
+    };
+    let core = Core::new(cfg, shared, t0).unwrap();
     Rig { core, t0, notices: rx_notices, requests: external.then_some(rx) }
 }
 

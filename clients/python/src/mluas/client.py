@@ -85,8 +85,13 @@ class Client:
 
     # Reads.
     def health(self) -> dict[str, Any]:
-        """`GET /health`: status, version, uptime, sim time, mode."""
-        return self._call("GET", "/health")
+        """`GET /health`: status (`ok`, `degraded`, `failed`), version, uptime, sim time, mode, the
+        loop's liveness, the service tasks and the problems. A server that is not `ok` answers 503
+        with the same body, which this returns too."""
+        r = self._http.get("/api/v1/health")
+        if r.status_code != 503:
+            r.raise_for_status()
+        return r.json()
 
     def state(self) -> State:
         """`GET /state`: the full snapshot."""
