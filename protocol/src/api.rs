@@ -70,7 +70,9 @@ pub struct TaskHealth {
     pub last_failure: Option<String>,
 }
 
-/// `PUT /api/v1/sim/time-scale`: exactly one of the two fields.
+/// `PUT /api/v1/sim/time-scale`: exactly one of the two fields (its schema says so with a `oneOf`:
+/// `{"time_scale": x}` or `{"free_running": true}`, the other field absent, `null` or, for
+/// `free_running`, `false`; see [`TimeScaleRequest::exact_schema`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TimeScaleRequest {
@@ -82,12 +84,40 @@ pub struct TimeScaleRequest {
     pub free_running: Option<bool>,
 }
 
-/// `POST /api/v1/sim/step` (optional body): how many physics steps to take while paused.
+impl TimeScaleRequest {
+    /// The body's exact JSON Schema, which the derived one cannot say: a `oneOf` of the two forms.
+    pub fn exact_schema() -> serde_json::Value {
+        serde_json::json!({
+            "description": "Exactly one of `time_scale` (sim seconds per wall second, 1 = real time) and `free_running: true`.",
+            "oneOf": [
+                {
+                    "type": "object",
+                    "required": ["time_scale"],
+                    "properties": {
+                        "time_scale": {"type": "number", "minimum": 0.01, "maximum": 1000.0},
+                        "free_running": {"enum": [false, null]}
+                    },
+                    "additionalProperties": false
+                },
+                {
+                    "type": "object",
+                    "required": ["free_running"],
+                    "properties": {"free_running": {"const": true}, "time_scale": {"type": "null"}},
+                    "additionalProperties": false
+                }
+            ]
+        })
+    }
+}
+
+/// `POST /api/v1/sim/step` (optional body; empty or `null` is one step): how many physics steps to
+/// take while paused.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct StepRequest {
     /// Steps, in [1, 100000] (default 1).
     #[serde(default = "one")]
+    #[schema(minimum = 1, maximum = 100_000)]
     pub steps: u64,
 }
 

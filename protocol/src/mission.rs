@@ -10,9 +10,11 @@ use utoipa::ToSchema;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ObjectLocation {
-    /// x_o: along the flight direction, m.
+    /// x_o: along the flight direction, m: within ±10 km of the origin.
+    #[schema(minimum = -10000.0, maximum = 10000.0)]
     pub x: f64,
     /// z_o: height above the ground, m.
+    #[schema(minimum = 0.0, maximum = 120.0)]
     pub z: f64,
 }
 
@@ -106,15 +108,19 @@ pub struct MissionRequest {
     pub object: Option<ObjectLocation>,
     /// v_h, m/s: (0, 5].
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(exclusive_minimum = 0.0, maximum = 5.0)]
     pub cruise_speed: Option<f64>,
     /// A_z, m: [z_o + l_p + 0.5, 120].
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 0.0, maximum = 120.0)]
     pub altitude: Option<f64>,
-    /// t_g, s: positive.
+    /// t_g, s: (0, 3600].
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(exclusive_minimum = 0.0, maximum = 3600.0)]
     pub dip_duration: Option<f64>,
-    /// Mass of the object waiting for each hook, kg: each in [0, 2].
+    /// Mass of the object waiting for each hook, kg: three, each in [0, 2].
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(min_items = 3, max_items = 3)]
     pub object_masses: Option<[f64; 3]>,
     /// Reference variant.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -175,7 +181,7 @@ pub struct ActiveMission {
     /// Sim time the run completes if nothing fails first, s.
     pub end_time: f64,
     /// Where each hook's object waits, m (x, z).
-    pub objects: [ObjectLocation; 3],
+    pub objects: [crate::state::Vec2; 3],
 }
 
 #[cfg(test)]

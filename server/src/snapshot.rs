@@ -3,11 +3,11 @@
 //! (HTTP, MAVLink and Zenoh) reads. Snapshots are plain values: a reader holds one as long as it
 //! likes without touching the loop.
 
+use mluas_protocol::ExitStatus;
 use mluas_protocol::mission::{ActiveMission, MissionStart};
 use mluas_protocol::state::{
     ChainState, ChainVector, Clock, LoopStats, MavState, PayloadState, ReferenceState, RunMode, State, Vec2,
 };
-use mluas_protocol::{ExitStatus, ObjectLocation};
 
 use mluas_sim::dynamics::Q5;
 use mluas_sim::geometry::{IBETA, ITHETA, Point};
@@ -62,7 +62,7 @@ pub fn active_mission(sim: &Simulation, run: u64, start: MissionStart) -> Active
         swoop_end,
         grasp_time: tr.grasp_time(),
         end_time: sim.end_time(),
-        objects: sim.objects().map(|p| ObjectLocation { x: p.x, z: p.y }),
+        objects: sim.objects().map(vec2),
     }
 }
 

@@ -56,6 +56,11 @@ pub const MAX_OBJECT_DISTANCE: f64 = 10_000.0;
 pub const MAX_DIP_DURATION: f64 = 3600.0;
 /// Latest a plan may grasp, after its start, s: a plan that needs longer is refused as absurd.
 pub const MAX_PLAN_HORIZON: f64 = 86_400.0;
+/// Largest vertical acceleration the reference may demand, m/s²: g (the chain cannot be asked to
+/// dive faster than it falls, nor to climb that hard).
+pub const MAX_REFERENCE_ACCEL: f64 = 9.81;
+/// Instants at which a plan's reference is checked.
+const CHECK_SAMPLES: usize = 400;
 
 fn err(field: &str, rule: String) -> MissionError {
     MissionError { field: field.to_string(), rule }
@@ -152,6 +157,7 @@ pub fn plan(
             ),
         ));
     }
+    check_reference(&tr, m)?;
     if t1 < tr.earliest_swoop() {
         let ahead = tr.earliest_swoop() - t1;
         return Err(err(
@@ -165,6 +171,47 @@ pub fn plan(
         ));
     }
     Ok(tr)
+}
+
+/// The reference of plan `tr` of mission `m`: sampled from its start to the end of its swoop,
+/// every value finite; the vertical acceleration of the climb (sampled) and of the dip (its peak,
+/// exactly) at most [`MAX_REFERENCE_ACCEL`]: in the climb `altitude` is at fault, in the dip
+/// `dip_duration`, with the shortest dip that would do.
+fn check_reference(tr: &Trajectory, m: &Mission) -> Result<(), MissionError> {
+    let (t0, (t1, t2)) = (tr.start().t, tr.swoop_window());
+    let mut climb = 0.0f64;
+    for k in 0..=CHECK_SAMPLES {
+        let t = t0 + (t2 - t0) * k as f64 / CHECK_SAMPLES as f64;
+        let r = tr.at(t);
+        if !r.q.iter().chain(r.qd.iter()).chain(r.qdd.iter()).all(|v| v.is_finite()) {
+            return Err(err("object.x", format!("the planned reference is not finite at t = {t:.3} s")));
+        }
+        if t < t1 {
+            climb = climb.max(r.qdd[1].abs());
+        }
+    }
+    if climb > MAX_REFERENCE_ACCEL {
+        return Err(err(
+            "altitude",
+            format!(
+                "the climb to {} m would demand {climb:.3} m/s² vertically, more than {MAX_REFERENCE_ACCEL}",
+                m.altitude
+            ),
+        ));
+    }
+    let dip = tr.peak_dip_accel();
+    if !(dip <= MAX_REFERENCE_ACCEL) {
+        let shortest = tr.shortest_dip(MAX_REFERENCE_ACCEL);
+        return Err(err(
+            "dip_duration",
+            format!(
+                "a dip of {} s from {} m would demand {dip:.3e} m/s² vertically, more than {MAX_REFERENCE_ACCEL}: \
+                 it must last at least {shortest:.2} s",
+                m.dip_duration, m.altitude
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// Where each hook's object lies: hook j's x in the reference shape at the grasp time, at z_o.
@@ -216,6 +263,8 @@ mod tests {
             (Mission { dip_duration: 1e300, ..Default::default() }, "dip_duration"),
             (Mission { object: ObjectLocation { x: 1e308, z: 0.5 }, ..Default::default() }, "object.x"),
             (Mission { cruise_speed: 1e-300, ..Default::default() }, "object.x"),
+            (Mission { dip_duration: 5e-324, ..Default::default() }, "dip_duration"),
+            (Mission { dip_duration: 2.0, ..Default::default() }, "dip_duration"),
         ];
         for (m, field) in cases {
             assert_eq!(plan_default(&m).unwrap_err().field, field);

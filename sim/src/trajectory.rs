@@ -182,6 +182,25 @@ impl Trajectory {
         self.spec.a_z - (self.spec.l_p + self.spec.z_o)
     }
 
+    /// The largest |z̈^d| of the dip, m/s²: A (π/t_g)² for `paper` (a cosine), 4 A (π/t_g)² for
+    /// `smooth` (sin⁴'s second derivative peaks at 4 ω²).
+    pub fn peak_dip_accel(&self) -> f64 {
+        let w = std::f64::consts::PI / self.spec.t_g;
+        self.dip_shape() * self.dip_depth().abs() * w * w
+    }
+
+    /// The shortest dip whose |z̈^d| stays within `max_accel`, s.
+    pub fn shortest_dip(&self, max_accel: f64) -> f64 {
+        std::f64::consts::PI * (self.dip_shape() * self.dip_depth().abs() / max_accel).sqrt()
+    }
+
+    fn dip_shape(&self) -> f64 {
+        match self.spec.kind {
+            TrajectoryKind::Paper => 1.0,
+            TrajectoryKind::Smooth => 4.0,
+        }
+    }
+
     /// The phase at time t.
     pub fn phase(&self, t: f64) -> Phase {
         let (t1, t2) = self.swoop_window();

@@ -23,7 +23,7 @@ impl IntoResponse for ApiError {
     }
 }
 
-/// A JSON request body; an empty body means `T::default()` when `EMPTY_OK`.
+/// A JSON request body; an empty body (or `null`) means `T::default()` when `EMPTY_OK`.
 pub struct JsonBody<T, const EMPTY_OK: bool>(pub T);
 
 impl<T: DeserializeOwned + Default, const EMPTY_OK: bool> FromRequest<App> for JsonBody<T, EMPTY_OK> {
@@ -40,6 +40,9 @@ impl<T: DeserializeOwned + Default, const EMPTY_OK: bool> FromRequest<App> for J
         })?;
         if body.is_empty() && !EMPTY_OK {
             return Err(ApiError::invalid("body", "a JSON object is required"));
+        }
+        if EMPTY_OK && body.trim_ascii() == b"null" && is_json(&headers) {
+            return Ok(JsonBody(T::default())); // an optional body given as `null`: none
         }
         parse_body(&headers, &body, EMPTY_OK).map(JsonBody)
     }

@@ -11,6 +11,7 @@
 //! ([`crate::problem`], [`body`]).
 
 pub mod body;
+pub mod openapi;
 pub mod server;
 
 use std::convert::Infallible;
@@ -26,15 +27,14 @@ use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::{Json, Router};
 use futures_util::{Stream, StreamExt};
+use mluas_protocol::MissionRequest;
 use mluas_protocol::api::{Health, HealthStatus, Problem, SimStatus, StepRequest, TimeScaleRequest};
 use mluas_protocol::mission::ActiveMission;
 use mluas_protocol::state::State as SimState;
-use mluas_protocol::{Event, MissionRequest};
 use subtle::ConstantTimeEq;
 use tokio_stream::wrappers::IntervalStream;
 use tokio_util::sync::CancellationToken;
 use utoipa::OpenApi;
-use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
@@ -46,6 +46,7 @@ use crate::metrics::Metrics;
 use crate::problem::{ApiError, PROBLEM_JSON};
 use crate::realtime::{Command, Handle, Heard, Listener, Pace};
 use crate::supervise::Supervisor;
+use openapi::{BodyProblems, CommandProblems};
 
 /// What every handler shares.
 #[derive(Clone)]
@@ -62,28 +63,6 @@ pub struct App {
     states: Arc<StateCache>,
     streams_open: Arc<AtomicUsize>,
     max_event_streams: usize,
-}
-
-#[derive(OpenApi)]
-#[openapi(
-    info(
-        title = "mluas",
-        description = "Co-simulation server for the ML-UAS flying kinematic chain: missions, \
-                       simulation controls, state and events. Errors are application/problem+json \
-                       (RFC 9457) naming the field and the rule."
-    ),
-    modifiers(&BearerAuth),
-    components(schemas(Event, Problem))
-)]
-struct ApiDoc;
-
-struct BearerAuth;
-
-impl utoipa::Modify for BearerAuth {
-    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
-        let components = openapi.components.get_or_insert_with(Default::default);
-        components.add_security_scheme("bearer", SecurityScheme::Http(Http::new(HttpAuthScheme::Bearer)));
-    }
 }
 
 /// The router, with its state, for `cfg`; `/metrics` encodes `metrics`; health reads the
@@ -112,7 +91,7 @@ pub fn router(handle: Handle, cfg: &HttpConfig, supervisor: Supervisor, metrics:
         .routes(routes!(step))
         .routes(routes!(time_scale))
         .route_layer(axum::middleware::from_fn_with_state(app.clone(), require_token));
-    let (router, api) = OpenApiRouter::with_openapi(ApiDoc::openapi())
+    let (router, api) = OpenApiRouter::with_openapi(openapi::ApiDoc::openapi())
         .routes(routes!(health))
         .routes(routes!(state))
         .routes(routes!(get_mission))
@@ -121,7 +100,7 @@ pub fn router(handle: Handle, cfg: &HttpConfig, supervisor: Supervisor, metrics:
         .routes(routes!(metrics_text))
         .merge(writes)
         .split_for_parts();
-    let _ = app.openapi.set(api.to_pretty_json().unwrap_or_default());
+    let _ = app.openapi.set(openapi::document(&api, cfg.max_event_rate));
     router
         .fallback(|uri: Uri| async move { ApiError::not_found(uri.path()) })
         .method_not_allowed_fallback(|| async { ApiError::method_not_allowed() })
@@ -200,13 +179,8 @@ async fn get_mission(State(app): State<App>) -> Json<ActiveMission> {
     security((), ("bearer" = [])),
     responses(
         (status = 202, description = "Accepted and planned", body = ActiveMission),
-        (status = 400, description = "Malformed JSON", body = Problem, content_type = PROBLEM_JSON),
-        (status = 401, description = "Missing or wrong token", body = Problem, content_type = PROBLEM_JSON),
         (status = 409, description = "Not valid now", body = Problem, content_type = PROBLEM_JSON),
-        (status = 413, description = "Body too large", body = Problem, content_type = PROBLEM_JSON),
-        (status = 415, description = "Body is not JSON", body = Problem, content_type = PROBLEM_JSON),
-        (status = 422, description = "Invalid field", body = Problem, content_type = PROBLEM_JSON),
-        (status = 503, description = "Command queue full", body = Problem, content_type = PROBLEM_JSON)))]
+        BodyProblems, CommandProblems))]
 async fn post_mission(
     State(app): State<App>,
     JsonBody(req): JsonBody<MissionRequest, false>,
@@ -224,21 +198,25 @@ async fn control(
 
 /// Holds the simulation at the next step boundary (409 unless running).
 #[utoipa::path(post, path = "/api/v1/sim/pause", tag = "simulation", security((), ("bearer" = [])),
-    responses((status = 200, body = SimStatus), (status = 409, body = Problem, content_type = PROBLEM_JSON)))]
+    responses((status = 200, body = SimStatus), (status = 409, body = Problem, content_type = PROBLEM_JSON),
+        CommandProblems))]
 async fn pause(State(app): State<App>) -> Result<Json<SimStatus>, ApiError> {
     control(&app, Command::Pause).await
 }
 
 /// Continues stepping (409 unless paused).
 #[utoipa::path(post, path = "/api/v1/sim/resume", tag = "simulation", security((), ("bearer" = [])),
-    responses((status = 200, body = SimStatus), (status = 409, body = Problem, content_type = PROBLEM_JSON)))]
+    responses((status = 200, body = SimStatus), (status = 409, body = Problem, content_type = PROBLEM_JSON),
+        CommandProblems))]
 async fn resume(State(app): State<App>) -> Result<Json<SimStatus>, ApiError> {
     control(&app, Command::Resume).await
 }
 
 /// Restarts the active mission from the ground at t = 0 as a new run (paused stays paused).
 #[utoipa::path(post, path = "/api/v1/sim/reset", tag = "simulation", security((), ("bearer" = [])),
-    responses((status = 200, body = SimStatus)))]
+    responses((status = 200, body = SimStatus),
+        (status = 422, description = "The scenario cannot run now", body = Problem, content_type = PROBLEM_JSON),
+        CommandProblems))]
 async fn reset(State(app): State<App>) -> Result<Json<SimStatus>, ApiError> {
     control(&app, Command::Reset).await
 }
@@ -247,7 +225,7 @@ async fn reset(State(app): State<App>) -> Result<Json<SimStatus>, ApiError> {
 #[utoipa::path(post, path = "/api/v1/sim/step", tag = "simulation", request_body(content = Option<StepRequest>),
     security((), ("bearer" = [])),
     responses((status = 200, body = SimStatus), (status = 409, body = Problem, content_type = PROBLEM_JSON),
-        (status = 422, body = Problem, content_type = PROBLEM_JSON)))]
+        BodyProblems, CommandProblems))]
 async fn step(
     State(app): State<App>,
     JsonBody(req): JsonBody<StepRequest, true>,
@@ -258,7 +236,7 @@ async fn step(
 /// Sets the pacing: `{"time_scale": 10}` (1 = real time) or `{"free_running": true}`.
 #[utoipa::path(put, path = "/api/v1/sim/time-scale", tag = "simulation", request_body = TimeScaleRequest,
     security((), ("bearer" = [])),
-    responses((status = 200, body = SimStatus), (status = 422, body = Problem, content_type = PROBLEM_JSON)))]
+    responses((status = 200, body = SimStatus), BodyProblems, CommandProblems))]
 async fn time_scale(
     State(app): State<App>,
     JsonBody(req): JsonBody<TimeScaleRequest, false>,
@@ -327,7 +305,7 @@ async fn events(State(app): State<App>, RawQuery(query): RawQuery) -> Result<Res
 }
 
 /// Lowest non-zero state rate of an event stream, Hz.
-const MIN_EVENT_RATE: f64 = 0.1;
+pub const MIN_EVENT_RATE: f64 = 0.1;
 
 /// The period of a stream's state events asked for by `query` (`None`: no state events).
 fn event_period(query: Option<&str>, max: f64) -> Result<Option<Duration>, ApiError> {
