@@ -332,7 +332,8 @@ pub fn load(path: Option<&Path>) -> anyhow::Result<Config> {
 
 /// Parses and validates a configuration document.
 pub fn parse(text: &str) -> anyhow::Result<Config> {
-    let mut table: toml::Table = toml::from_str(text).map_err(|e| anyhow::anyhow!("{}", e.message()))?;
+    // A document that is not TOML: the parser's whole message, which shows the line at fault.
+    let mut table: toml::Table = toml::from_str(text).map_err(|e| anyhow::anyhow!("{e}"))?;
     fn service<T: serde::de::DeserializeOwned>(table: &mut toml::Table, name: &str) -> anyhow::Result<T> {
         let value = table.remove(name).unwrap_or_else(|| toml::Value::Table(Default::default()));
         value.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("[{name}]: {}", e.message()))

@@ -84,7 +84,7 @@ impl ZenohStats {
     /// Counts a failed put, logging the first and every thousandth.
     fn put_failed(&self, what: &str, e: &zenoh::Error) {
         let n = self.put_errors.fetch_add(1, Ordering::Relaxed);
-        if n % 1000 == 0 {
+        if n.is_multiple_of(1000) {
             tracing::warn!(error = %e, failed = n + 1, "zenoh: {what} not published");
         }
     }

@@ -69,6 +69,22 @@ impl Api {
     }
 
     /// Polls the state until `done` holds or `timeout` passes.
+    /// Polls `/api/v1/health` (answered 200 or 503) until `done`.
+    async fn wait_for_health(&self, timeout: Duration, done: impl Fn(&Value) -> bool) -> Value {
+        let until = Instant::now() + timeout;
+        loop {
+            let r = self.get("/api/v1/health").await;
+            let status = r.status().as_u16();
+            let h: Value = r.json().await.unwrap();
+            assert_eq!(status == 200, h["status"] == "ok", "200 exactly when ok: {h}");
+            if done(&h) {
+                return h;
+            }
+            assert!(Instant::now() < until, "health never got there: {h}");
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+
     async fn wait_for(&self, timeout: Duration, done: impl Fn(&State) -> bool) -> State {
         let until = Instant::now() + timeout;
         loop {
@@ -384,4 +400,23 @@ async fn a_service_that_cannot_start_fails_the_start_and_names_its_setting() {
     // A failed start leaves nothing behind that stops the next: the same config on a free port starts.
     cfg.http.listen = "127.0.0.1:0".parse().unwrap();
     Server::start(cfg).await.unwrap().shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn health_tells_the_truth_when_the_loop_stops_and_the_server_ends() {
+    let api = Api::start(|_| {}).await;
+    let ok = api.get("/api/v1/health").await;
+    assert_eq!(ok.status(), 200);
+    let h: Value = ok.json().await.unwrap();
+    assert_eq!(h["status"], "ok");
+    assert!(h["simulation"]["alive"].as_bool().unwrap() && h["simulation"]["on_pace"].as_bool().unwrap());
+    assert!(h["tasks"].as_array().unwrap().iter().any(|t| t["name"] == "http.accept" && t["up"] == true));
+    api.server.stop_loop();
+    let failed = api.wait_for_health(Duration::from_secs(2), |h| h["status"] == "failed").await;
+    assert_eq!(failed["simulation"]["alive"], false);
+    assert!(failed["problems"].to_string().contains("the simulation loop has stopped"), "{failed}");
+    tokio::time::timeout(Duration::from_secs(2), api.server.fatal().cancelled())
+        .await
+        .expect("the loop's death ends the server");
+    api.server.shutdown().await;
 }

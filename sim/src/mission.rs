@@ -194,13 +194,15 @@ fn check_reference(tr: &Trajectory, m: &Mission) -> Result<(), MissionError> {
         return Err(err(
             "altitude",
             format!(
-                "the climb to {} m would demand {climb:.3} m/s² vertically, more than {MAX_REFERENCE_ACCEL}",
-                m.altitude
+                "the climb to {} m in {} s (timing.climb_time) would demand {climb:.3} m/s² vertically, more \
+                 than {MAX_REFERENCE_ACCEL}: lower the altitude or lengthen the climb",
+                m.altitude,
+                tr.spec().climb_time
             ),
         ));
     }
     let dip = tr.peak_dip_accel();
-    if !(dip <= MAX_REFERENCE_ACCEL) {
+    if dip.is_nan() || dip > MAX_REFERENCE_ACCEL {
         let shortest = tr.shortest_dip(MAX_REFERENCE_ACCEL);
         return Err(err(
             "dip_duration",

@@ -133,6 +133,10 @@ impl PlantParams {
     }
 }
 
+/// The largest value any parameter may take (in its SI unit: kg, kg m², m, m/s², N m s/rad), so
+/// that products of parameters in the model stay far from overflow.
+pub const MAX_PARAM: f64 = 1e4;
+
 fn check(name: &str, v: f64, rule: Rule) -> Result<(), ParamError> {
     let fail = |rule: &str| Err(ParamError { field: name.to_string(), rule: format!("{rule} (got {v})") });
     if !v.is_finite() {
@@ -141,6 +145,7 @@ fn check(name: &str, v: f64, rule: Rule) -> Result<(), ParamError> {
     match rule {
         Rule::Positive if v <= 0.0 => fail("must be positive"),
         Rule::NonNegative if v < 0.0 => fail("must not be negative"),
+        _ if v > MAX_PARAM => fail(&format!("must be at most {MAX_PARAM}")),
         _ => Ok(()),
     }
 }
@@ -177,6 +182,7 @@ mod tests {
         let e = p.set("l_p4", 1.0).unwrap_err();
         assert!(e.rule.contains("unknown parameter"), "{e}");
         assert!(p.set("g", f64::NAN).unwrap_err().rule.contains("finite"));
+        assert!(p.set("m_l", 1e308).unwrap_err().rule.contains("at most"));
     }
 
     #[test]

@@ -113,10 +113,10 @@ impl Default for ScenarioConfig {
 pub enum ConfigError {
     /// A plant parameter is out of range.
     #[error("plant.{0}")]
-    Plant(#[from] ParamError),
+    Plant(ParamError),
     /// The mission is invalid.
     #[error("mission.{0}")]
-    Mission(#[from] MissionError),
+    Mission(MissionError),
     /// Another field is out of range.
     #[error("{field}: {rule}")]
     Field {
@@ -125,6 +125,20 @@ pub enum ConfigError {
         /// The rule it broke.
         rule: String,
     },
+}
+
+// Not `#[from]`: that would make the inner error the source too, and a report of the chain
+// (`{:#}`) would say it twice.
+impl From<ParamError> for ConfigError {
+    fn from(e: ParamError) -> Self {
+        ConfigError::Plant(e)
+    }
+}
+
+impl From<MissionError> for ConfigError {
+    fn from(e: MissionError) -> Self {
+        ConfigError::Mission(e)
+    }
 }
 
 impl ConfigError {
@@ -209,7 +223,8 @@ fn field_err(field: &str, rule: &str, v: f64) -> ConfigError {
 }
 
 impl ScenarioConfig {
-    /// Checks the fields a run depends on.
+    /// Checks the fields a run depends on, and that its mission plans; the number of physics steps
+    /// per control period.
     pub fn validate(&self) -> Result<u64, ConfigError> {
         self.plant.validate()?;
         if !(self.dt.is_finite() && self.dt > 0.0 && self.dt <= 0.01) {
@@ -246,15 +261,11 @@ impl ScenarioConfig {
             }
         }
         let t = self.timing;
-        for (name, v, lo_open, hi) in [
-            ("timing.climb_time", t.climb_time, true, 3600.0),
-            ("timing.ramp_time", t.ramp_time, false, 3600.0),
-        ] {
-            let low_ok = if lo_open { v > 0.0 } else { v >= 0.0 };
-            if !(v.is_finite() && low_ok && v <= hi) {
-                let lo = if lo_open { "(0" } else { "[0" };
-                return Err(field_err(name, &format!("must be in {lo}, {hi}] s"), v));
-            }
+        if !(t.climb_time.is_finite() && (1.0..=3600.0).contains(&t.climb_time)) {
+            return Err(field_err("timing.climb_time", "must be in [1, 3600] s", t.climb_time));
+        }
+        if !(t.ramp_time == 0.0 || (1.0..=3600.0).contains(&t.ramp_time)) {
+            return Err(field_err("timing.ramp_time", "must be 0 (no ramp) or in [1, 3600] s", t.ramp_time));
         }
         let l = self.limits;
         let g = self.attitude;
@@ -280,6 +291,8 @@ impl ScenarioConfig {
                 return Err(field_err(name, "must be a finite, non-negative number", v));
             }
         }
+        // The outcome too: the mission must plan (a finite reference within its limits).
+        crate::mission::plan(&self.mission, &self.plant, &self.timing, crate::trajectory::Start::default())?;
         Ok(ratio.round() as u64)
     }
 }

@@ -422,6 +422,11 @@ impl Simulation {
         }
         if self.plant.steps().is_multiple_of(self.control_every) {
             let Some((input, u)) = self.tick_control() else { return StepOutcome::AwaitingControl };
+            if !u.iter().all(|v| v.is_finite()) {
+                // Kept out of the record: the last finite u stays the logged one.
+                let reason = "the controller's u is not finite".to_string();
+                return self.finish(ExitStatus::Diverged { t: self.plant.time(), reason }, on_event);
+            }
             self.control_tick(input, u);
         }
         let s = *self.plant.state();

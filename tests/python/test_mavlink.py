@@ -13,7 +13,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")  # pymavlink speaks MAVLink 2 from its first frame
 from pymavlink import mavutil  # noqa: E402
 
-from conftest import free_port  # noqa: E402
+from mavlink_helpers import collect, command, free_udp_port, mserve, statustexts  # noqa: E402
 
 HOME_LAT, HOME_LON = 47.397742, 8.545594
 _S = mavutil.mavlink
@@ -24,58 +24,6 @@ SENSORS = (_S.MAV_SYS_STATUS_SENSOR_3D_GYRO | _S.MAV_SYS_STATUS_SENSOR_3D_ACCEL 
            | _S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | _S.MAV_SYS_STATUS_SENSOR_BATTERY | CONTROL_LOOPS)
 #: What MAVProxy and QGroundControl read as healthy (a geofence not breached among them).
 HEALTHY = SENSORS | _S.MAV_SYS_STATUS_GEOFENCE
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def mserve(serve, *args):
-    """A server sending MAVLink to a fresh ground-station port; returns (server, gcs connection, server port)."""
-    gcs_port, srv_port = free_udp_port(), free_udp_port()
-    srv = serve(*args, "--mavlink-listen", f"127.0.0.1:{srv_port}", "--mavlink-output", f"127.0.0.1:{gcs_port}",
-                mavlink=True)
-    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255, source_component=190)
-    return srv, gcs, srv_port
-
-
-def collect(gcs, seconds: float, types=None) -> list:
-    out, until = [], time.monotonic() + seconds
-    while time.monotonic() < until:
-        m = gcs.recv_match(type=types, blocking=True, timeout=0.2)
-        if m is not None and m.get_type() != "BAD_DATA":
-            out.append(m)
-    return out
-
-
-def statustexts(got: list) -> list[str]:
-    """The text of every STATUSTEXT in `got`, chunked ones (MAVLink 2 `id`, `chunk_seq`) put back
-    together as MAVProxy does: a chunk shorter than 50 characters is the last."""
-    out, pending = [], {}
-    for m in got:
-        if m.get_type() != "STATUSTEXT":
-            continue
-        if m.id == 0:
-            out.append(m.text)
-            continue
-        parts = pending.setdefault((m.get_srcSystem(), m.id), {})
-        parts[m.chunk_seq] = m.text
-        if len(m.text) < 50:
-            assert sorted(parts) == list(range(len(parts))), f"chunks lost: {sorted(parts)}"
-            out.append("".join(parts[k] for k in sorted(parts)))
-    return out
-
-
-def command(gcs, sysid: int, cmd: int, *params: float, replies: list | None = None) -> list:
-    """Sends a COMMAND_LONG; returns its ACKs, and appends everything else received to `replies`."""
-    p = list(params) + [0.0] * (7 - len(params))
-    gcs.mav.command_long_send(sysid, 1, cmd, 0, *p)
-    got = collect(gcs, 0.8)
-    if replies is not None:
-        replies.extend(m for m in got if m.get_type() != "COMMAND_ACK")
-    return [m for m in got if m.get_type() == "COMMAND_ACK" and m.command == cmd]
 
 
 def test_four_vehicles_heartbeat_with_no_sequence_gaps(serve):

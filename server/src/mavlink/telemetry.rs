@@ -112,10 +112,14 @@ impl Telemetry {
     }
 }
 
+/// An interval that is none: not finite, or negative other than −1.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BadInterval;
+
 /// The interval SET_MESSAGE_INTERVAL's param 2 asks for, µs: `Ok(None)` stops the message (−1),
 /// `Ok(Some)` is the default (0) or the interval clamped to [1/[`MAX_RATE_HZ`],
 /// [`MAX_INTERVAL`]]; `Err` for anything else (not finite, or negative other than −1).
-pub fn requested_interval(id: u32, us: f64) -> Result<Option<Duration>, ()> {
+pub fn requested_interval(id: u32, us: f64) -> Result<Option<Duration>, BadInterval> {
     if us == -1.0 {
         return Ok(None);
     }
@@ -123,7 +127,7 @@ pub fn requested_interval(id: u32, us: f64) -> Result<Option<Duration>, ()> {
         return Ok(default_interval(id));
     }
     if !(us.is_finite() && us > 0.0) {
-        return Err(());
+        return Err(BadInterval);
     }
     let fastest = Duration::from_secs_f64(1.0 / MAX_RATE_HZ);
     let asked = Duration::try_from_secs_f64(us * 1e-6).unwrap_or(MAX_INTERVAL);
@@ -206,7 +210,7 @@ mod tests {
         assert_eq!(requested_interval(att, 1.0), Ok(Some(Duration::from_millis(20))), "at most 50 Hz");
         assert_eq!(requested_interval(att, 1e30), Ok(Some(MAX_INTERVAL)), "at most an hour apart");
         for bad in [f64::NAN, f64::INFINITY, -2.0, -1e30] {
-            assert_eq!(requested_interval(att, bad), Err(()), "{bad}");
+            assert_eq!(requested_interval(att, bad), Err(BadInterval), "{bad}");
         }
     }
 

@@ -18,6 +18,7 @@ use super::{Command, LockstepLink, LoopConfig, Pace, Refusal, Shared};
 const MS: Duration = Duration::from_millis(1);
 
 struct Rig {
+    stop: Arc<AtomicBool>,
     core: Core,
     t0: Instant,
     notices: broadcast::Receiver<BusEvent>,
@@ -41,14 +42,15 @@ fn rig(pace: Pace, paused: bool, external: bool) -> Rig {
     };
     let (notices, rx_notices) = broadcast::channel(64);
     let t0 = Instant::now();
+    let stop = Arc::new(AtomicBool::new(false));
     let shared = Shared {
         notices,
         dropped: Arc::new(AtomicU64::new(0)),
         liveness: Arc::default(),
-        stop: Arc::new(AtomicBool::new(false)),
+        stop: stop.clone(),
     };
     let core = Core::new(cfg, shared, t0).unwrap();
-    Rig { core, t0, notices: rx_notices, requests: external.then_some(rx) }
+    Rig { stop, core, t0, notices: rx_notices, requests: external.then_some(rx) }
 }
 
 impl Rig {
@@ -207,4 +209,14 @@ fn a_replan_withdraws_the_request_out_for_the_old_reference() {
     r.core.on_control(ControlCommand { seq: 2, u: [0.0; 5] }, r.at(5));
     assert_eq!(r.core.stats.stale_controls, 1, "the withdrawn request's answer is stale");
     assert!(matches!(r.core.next(r.at(6)), Next::Wait(_)));
+}
+
+#[test]
+fn a_long_step_command_stops_within_a_chunk_when_the_loop_is_asked_to_stop() {
+    let mut r = rig(Pace::Scaled(1.0), true, false);
+    let st = r.command(|t| Command::Step(2500, t), 0).unwrap();
+    assert_eq!(st.steps, 2500, "all of them, when nothing asks to stop");
+    r.stop.store(true, std::sync::atomic::Ordering::Release);
+    let st = r.command(|t| Command::Step(100_000, t), 1).unwrap();
+    assert_eq!(st.steps, 2500, "a stop is seen before the next chunk of 1000");
 }
