@@ -357,15 +357,17 @@ mod tests {
 
     #[test]
     fn partial_files_override_defaults_and_errors_name_the_field() {
-        let cfg = parse("controller = \"pd\"\n[mission]\ncruise_speed = 0.5\n[plant]\nm_r = 0.7\n").unwrap();
+        let cfg = parse("controller = \"pd\"\n[mission]\ncruise_speed = 0.2\n[plant]\nm_r = 0.7\n").unwrap();
         let s = cfg.scenario;
         assert_eq!(s.controller, ControllerKind::Pd);
-        assert_eq!(s.mission.cruise_speed, 0.5);
+        assert_eq!(s.mission.cruise_speed, 0.2);
         assert_eq!(s.mission.altitude, 7.0);
         assert_eq!(s.plant.m_r, 0.7);
         let err = |text: &str| parse(text).unwrap_err().to_string();
         assert!(err("[plant]\nm_r = -1\n").contains("plant.m_r"));
         assert!(err("[aismc]\nlambda = [2, 2, 0, 2, 2]\n").contains("aismc.lambda[2]"));
+        // What the numbers make together: at 0.5 m/s the swoop would begin before the climb ends.
+        assert!(err("[mission]\ncruise_speed = 0.5\n").contains("mission.object.x: unreachable"));
         assert!(err("[mission]\nspeed = 1\n").contains("unknown field `speed`"));
         assert!(err("control_period = 0.0015\n").contains("control_period"));
         assert!(err("[serve]\ntime_scale = 0\n").contains("serve.time_scale"));

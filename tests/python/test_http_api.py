@@ -178,11 +178,11 @@ def test_sigint_stops_within_a_second_and_logs_the_final_state(serve):
 
 def test_print_config_shows_flags_over_environment_over_file(tmp_path):
     cfg = tmp_path / "mluas.toml"
-    cfg.write_text('[serve]\ntime_scale = 2.0\n[mission]\ncruise_speed = 0.4\n[http]\nlisten = "127.0.0.1:9999"\n')
+    cfg.write_text('[serve]\ntime_scale = 2.0\n[mission]\ncruise_speed = 0.2\n[http]\nlisten = "127.0.0.1:9999"\n')
     env = {"MLUAS_TIME_SCALE": "3", "PATH": "/usr/bin:/bin"}
     out = subprocess.run([str(BINARY), "serve", "--config", str(cfg), "--print-config"], env=env,
                          capture_output=True, text=True, check=True).stdout
-    assert "time_scale = 3.0" in out and "cruise_speed = 0.4" in out and 'listen = "127.0.0.1:9999"' in out
+    assert "time_scale = 3.0" in out and "cruise_speed = 0.2" in out and 'listen = "127.0.0.1:9999"' in out
     out = subprocess.run([str(BINARY), "serve", "--config", str(cfg), "--time-scale", "4", "--print-config"],
                          env=env, capture_output=True, text=True, check=True).stdout
     assert "time_scale = 4.0" in out
