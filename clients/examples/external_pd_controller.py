@@ -7,15 +7,19 @@ For every control request on `mluas/v1/{chain}/control/request` it answers on
     u = -K_P (q - q^d) - K_V (q̇ - q̇^d) + M(q^d) q̈^d + C(q^d, q̇^d) q̇^d + G(q^d)
 
 using the reduced model the server sends at the reference (`model_ref`). With the default gains it
-flies exactly as the built-in `pd` controller.
+flies exactly as the built-in `pd` controller. Each answer names the controller (`controller`): the
+server binds a run to the first controller that answers it and refuses any other. Against a
+protected server, give a Zenoh user and a file with its password.
 
     python3 clients/examples/external_pd_controller.py --connect tcp/127.0.0.1:7447 [--chain default]
+        [--user pilot --password-file pilot.pass]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import threading
 import time
 
@@ -40,18 +44,23 @@ def pd_law(req: dict, kp=KP, kv=KV) -> list[float]:
     return u
 
 
-def open_session(connect: str) -> zenoh.Session:
+def open_session(connect: str, user: str | None = None, password: str | None = None) -> zenoh.Session:
     conf = zenoh.Config()
     conf.insert_json5("mode", '"client"')
     conf.insert_json5("connect/endpoints", json.dumps([connect]))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    if user is not None:  # Zenoh user/password authentication (a protected server)
+        conf.insert_json5("transport/auth/usrpwd/user", json.dumps(user))
+        conf.insert_json5("transport/auth/usrpwd/password", json.dumps(password or ""))
     return zenoh.open(conf)
 
 
 class Controller:
     """Answers every request; counts them and keeps each observed state if `record`."""
 
-    def __init__(self, session: zenoh.Session, chain: str = "default", record: bool = False):
+    def __init__(self, session: zenoh.Session, chain: str = "default", record: bool = False,
+                 name: str | None = None):
+        self.name = name or f"external_pd_controller-{os.getpid()}"
         self.answered = 0
         self.states: list[tuple[float, list[float], list[float]]] = []
         self.last_seq = 0
@@ -75,7 +84,7 @@ class Controller:
         with self._lock:
             if self._closed:
                 return
-            self._pub.put(json.dumps({"seq": req["seq"], "u": u}))
+            self._pub.put(json.dumps({"seq": req["seq"], "u": u, "controller": self.name}))
             self.answered += 1
             self.last_seq = req["seq"]
             if self._record:
@@ -95,8 +104,11 @@ def main() -> None:
     ap.add_argument("--connect", default="tcp/127.0.0.1:7447", help="the server's Zenoh endpoint")
     ap.add_argument("--chain", default="default")
     ap.add_argument("--seconds", type=float, default=0.0, help="stop after this long (0: run until Ctrl-C)")
+    ap.add_argument("--user", help="the Zenoh user to authenticate as (a protected server)")
+    ap.add_argument("--password-file", help="a file whose first line is that user's password")
     args = ap.parse_args()
-    with open_session(args.connect) as session:
+    password = open(args.password_file).readline().rstrip("\n") if args.password_file else None
+    with open_session(args.connect, args.user, password) as session:
         ctl = Controller(session, args.chain)
         t0 = time.monotonic()
         try:

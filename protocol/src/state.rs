@@ -95,6 +95,9 @@ pub struct LoopStats {
     /// Lockstep: commands refused: answering no pending request (late, duplicated, unexpected) or
     /// carrying a non-finite u.
     pub stale_controls: u64,
+    /// Lockstep: commands refused because they came from another controller than the one the run
+    /// is bound to.
+    pub foreign_controls: u64,
 }
 
 /// The chain's generalized coordinates [x, z, Θ1, Θ2, Θ3] or anything shaped like them.

@@ -186,7 +186,7 @@ pub struct ReducedModel {
 
 /// Lockstep, server → controller: the state of this control period. The server holds until it
 /// gets the [`ControlCommand`] with the same `seq`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct ControlRequest {
     /// Request number, from 1 (per server start), with no gaps.
     pub seq: u64,
@@ -210,18 +210,29 @@ pub struct ControlRequest {
     pub model: ReducedModel,
     /// The reduced model at the reference (q^d, q̇^d).
     pub model_ref: ReducedModel,
+    /// The controller this run is bound to: the first that answered one of its requests (absent
+    /// until one has). The server refuses the answers of any other.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controller: Option<String>,
 }
 
 /// Lockstep, controller → server: the generalized control u = [u_x, u_z, u_Θ1, u_Θ2, u_Θ3] (N,
 /// N·m) for request `seq`; the server allocates it to the MAVs exactly as for its own controllers.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ControlCommand {
     /// The request answered.
     pub seq: u64,
     /// u, finite.
     pub u: [f64; 5],
+    /// Who answers: any name of at most [`MAX_CONTROLLER_NAME`] bytes, the same on every answer
+    /// (a run is bound to the first controller that answers it; absent: the anonymous controller).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controller: Option<String>,
 }
+
+/// The longest controller name, bytes.
+pub const MAX_CONTROLLER_NAME: usize = 64;
 
 /// The JSON Schema (2020-12, as OpenAPI 3.1 components) of every Zenoh payload, by type name.
 pub fn schemas() -> Vec<(String, utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>)> {

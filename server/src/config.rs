@@ -8,6 +8,10 @@
 //! - `[http]`: the HTTP API ([`HttpConfig`]).
 //! - `[zenoh]`: the Zenoh session, its streams and the lockstep link ([`ZenohConfig`]).
 //! - `[mavlink]`: the ground-station interface ([`MavlinkConfig`]).
+//! - `[access]`: who may change the simulation ([`AccessConfig`], [`crate::access`]).
+//!
+//! Secrets (the API token, the signing passphrase, the Zenoh password) may be given as files
+//! (`*_file`: a secrets file's first line, as Docker and Kubernetes mount them), read at start.
 //!
 //! Every value is checked once, here, by the same checks the interfaces use at run time (the time
 //! scale by [`Pace::scaled`], a run's length by [`RunLength`], the control source by
@@ -17,12 +21,13 @@
 //! `serve --print-config` prints the result.
 
 use std::net::SocketAddr;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
 use mluas_sim::scenario::{RunLength, ScenarioConfig};
 
+use crate::access::AccessConfig;
 use crate::mavlink::world::Home;
 use crate::realtime::{Pace, check_control_source};
 
@@ -73,6 +78,9 @@ pub struct HttpConfig {
     /// Bearer token required on every mutating endpoint when set.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub api_token: Option<String>,
+    /// A file holding the token (a secrets file: its first line), read at start.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub api_token_file: Option<PathBuf>,
     /// Largest request body, bytes.
     pub body_limit: usize,
     /// Highest state rate a `GET /api/v1/events` client may ask for, Hz.
@@ -91,6 +99,7 @@ impl Default for HttpConfig {
         Self {
             listen: SocketAddr::from(([127, 0, 0, 1], 8080)),
             api_token: None,
+            api_token_file: None,
             body_limit: 16 * 1024,
             max_event_rate: 100.0,
             max_event_streams: 64,
@@ -123,6 +132,15 @@ pub struct ZenohConfig {
     pub telemetry_rate: f64,
     /// Lockstep: how long to wait for the external controller before the failsafe, s.
     pub lockstep_timeout: f64,
+    /// The user this session authenticates as (Zenoh user/password authentication), if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub user: Option<String>,
+    /// A file holding that user's password (a secrets file: its first line), read at start.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub password_file: Option<PathBuf>,
+    /// The password, as read from `password_file` (never written out).
+    #[serde(skip)]
+    pub password: Option<String>,
 }
 
 impl Default for ZenohConfig {
@@ -137,6 +155,9 @@ impl Default for ZenohConfig {
             config_file: None,
             telemetry_rate: 100.0,
             lockstep_timeout: 1.0,
+            user: None,
+            password_file: None,
+            password: None,
         }
     }
 }
@@ -154,6 +175,8 @@ pub struct Config {
     pub zenoh: ZenohConfig,
     /// `[mavlink]`.
     pub mavlink: MavlinkConfig,
+    /// `[access]`: who may change the simulation.
+    pub access: AccessConfig,
 }
 
 /// The MAVLink interface (`[mavlink]`).
@@ -174,6 +197,9 @@ pub struct MavlinkConfig {
     /// station sends SETUP_SIGNING.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub signing_passphrase: Option<String>,
+    /// A file holding the passphrase (a secrets file: its first line), read at start.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub signing_passphrase_file: Option<PathBuf>,
     /// Where the sim's origin is in the world, and its heading.
     pub home: Home,
     /// Write every frame sent and received to this telemetry log (`.tlog`, as MAVProxy and
@@ -193,6 +219,7 @@ impl Default for MavlinkConfig {
             outputs: vec![SocketAddr::from(([127, 0, 0, 1], 14550))],
             tcp_listen: vec![SocketAddr::from(([127, 0, 0, 1], 5760))],
             signing_passphrase: None,
+            signing_passphrase_file: None,
             home: Home::default(),
             tlog: None,
             tlog_max_bytes: 256 << 20,
@@ -201,9 +228,43 @@ impl Default for MavlinkConfig {
 }
 
 /// The top-level tables that belong to services rather than to the scenario.
-const SERVICE_TABLES: [&str; 4] = ["serve", "http", "zenoh", "mavlink"];
+const SERVICE_TABLES: [&str; 5] = ["serve", "http", "zenoh", "mavlink", "access"];
+
+/// The first line of the secrets file `path` (for `field`): not empty.
+fn read_secret(field: &str, path: &Path) -> anyhow::Result<String> {
+    let text =
+        std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{field}: cannot read {}: {e}", path.display()))?;
+    let secret = text.lines().next().unwrap_or("").trim_end_matches('\r').to_string();
+    anyhow::ensure!(!secret.is_empty(), "{field}: {} holds no secret on its first line", path.display());
+    Ok(secret)
+}
+
+/// `value`, or the secret in `file` (not both).
+fn secret(field: &str, value: &mut Option<String>, file: Option<&Path>) -> anyhow::Result<()> {
+    if let Some(path) = file {
+        anyhow::ensure!(value.is_none(), "{field}: give the secret or its file, not both");
+        *value = Some(read_secret(field, path)?);
+    }
+    Ok(())
+}
 
 impl Config {
+    /// Reads the secrets that are given as files (token, signing passphrase, Zenoh password); then
+    /// checks the access model (returning the warnings to log at start).
+    pub fn resolve_secrets(&mut self) -> anyhow::Result<Vec<String>> {
+        secret("http.api_token_file", &mut self.http.api_token, self.http.api_token_file.as_deref())?;
+        let m = &mut self.mavlink;
+        secret("mavlink.signing_passphrase_file", &mut m.signing_passphrase, m.signing_passphrase_file.as_deref())?;
+        let z = &mut self.zenoh;
+        secret("zenoh.password_file", &mut z.password, z.password_file.as_deref())?;
+        anyhow::ensure!(
+            z.password.is_none() || z.user.is_some(),
+            "zenoh.user: a password needs its user"
+        );
+        self.validate()?;
+        crate::access::check(self)
+    }
+
     /// Checks what the scenario does not check itself.
     pub fn validate(&self) -> anyhow::Result<()> {
         self.scenario.validate()?;
@@ -314,6 +375,7 @@ impl Config {
             mavlink.signing_passphrase = Some("<redacted>".into());
         }
         table.insert("mavlink".into(), toml::Value::try_from(mavlink)?);
+        table.insert("access".into(), toml::Value::try_from(self.access)?);
         Ok(toml::to_string(&table)?)
     }
 }
@@ -338,12 +400,13 @@ pub fn parse(text: &str) -> anyhow::Result<Config> {
         let value = table.remove(name).unwrap_or_else(|| toml::Value::Table(Default::default()));
         value.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("[{name}]: {}", e.message()))
     }
-    let [serve, http, zenoh, mavlink] = SERVICE_TABLES;
+    let [serve, http, zenoh, mavlink, access] = SERVICE_TABLES;
     let cfg = Config {
         serve: service(&mut table, serve)?,
         http: service(&mut table, http)?,
         zenoh: service(&mut table, zenoh)?,
         mavlink: service(&mut table, mavlink)?,
+        access: service(&mut table, access)?,
         scenario: table.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("{}", e.message()))?,
     };
     cfg.validate()?;

@@ -6,6 +6,7 @@
 //! commands; no service imports another.
 //!
 //! - [`config`]: the TOML configuration file, every service's table in one place.
+//! - [`access`]: who may change the simulation, over every interface.
 //! - [`realtime`]: the real-time loop thread that owns the simulation during `serve`.
 //! - [`snapshot`]: what the loop publishes after each step, and its wire form.
 //! - [`problem`]: problem bodies and strict JSON parsing, shared by every interface.
@@ -19,6 +20,7 @@
 //! - [`run`], [`plots`], [`inspect`]: the headless commands (runs with their files, the figures,
 //!   the model at one state).
 
+pub mod access;
 pub mod config;
 pub mod health;
 pub mod http;

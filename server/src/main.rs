@@ -97,8 +97,25 @@ enum Command {
         scenario: Scenario,
     },
     /// Serve the simulation in real time: HTTP API on 127.0.0.1:8080 by default.
+    #[command(long_about = ACCESS)]
     Serve(Box<Serve>),
 }
+
+/// Who may change the simulation: the statement `serve --help` prints (README, Access).
+const ACCESS: &str = "Serve the simulation in real time: HTTP API on 127.0.0.1:8080, MAVLink on UDP 14560 \
+(out to 14550) and TCP 5760, Zenoh on 7447, every listener on loopback by default.
+
+Who may change the simulation (missions, commands, pace, parameters, plans, signing, rates, lockstep):
+  open (default)  HTTP: anyone, or with --api-token the bearer token. MAVLink: anyone, or with a
+                  signing key only signed frames. Zenoh: anyone who can connect.
+  --protected     every door closed: HTTP the bearer token (required); MAVLink frames signed with the
+                  configured key (required), unsigned changes refused with DENIED and a STATUSTEXT,
+                  unsigned reads answered (access.mavlink_unsigned_reads); Zenoh only sessions its
+                  user/password authentication admits, as its access control list allows (required
+                  in the Zenoh configuration).
+Reads (state, telemetry, events) stay open in both modes. A run is bound to the first external
+controller that answers it. An open server with a listener beyond loopback refuses to start unless
+--expose-open (then it warns for each exposed listener).";
 
 /// Options of `serve`; each overrides the configuration file, and each has an `MLUAS_*`
 /// environment variable (a flag wins over the variable).
@@ -115,6 +132,15 @@ struct Serve {
     /// Bearer token required on mutating endpoints.
     #[arg(long, value_name = "TOKEN", env = "MLUAS_API_TOKEN", hide_env_values = true)]
     api_token: Option<String>,
+    /// A file whose first line is the bearer token (a secrets file).
+    #[arg(long, value_name = "FILE", env = "MLUAS_API_TOKEN_FILE")]
+    api_token_file: Option<PathBuf>,
+    /// Protected access: every interface's door closed (see above).
+    #[arg(long, env = "MLUAS_PROTECTED")]
+    protected: bool,
+    /// Open access: start even with listeners beyond loopback (a warning for each).
+    #[arg(long, env = "MLUAS_EXPOSE_OPEN")]
+    expose_open: bool,
     /// Sim seconds per wall second (1 = real time).
     #[arg(long, value_name = "X", env = "MLUAS_TIME_SCALE")]
     time_scale: Option<f64>,
@@ -160,6 +186,15 @@ struct Serve {
     /// MAVLink 2 signing passphrase (the key is its SHA-256, as in QGroundControl and MAVProxy).
     #[arg(long, value_name = "PASSPHRASE", env = "MLUAS_MAVLINK_SIGNING_PASSPHRASE", hide_env_values = true)]
     mavlink_signing_passphrase: Option<String>,
+    /// A file whose first line is the signing passphrase (a secrets file).
+    #[arg(long, value_name = "FILE", env = "MLUAS_MAVLINK_SIGNING_PASSPHRASE_FILE")]
+    mavlink_signing_passphrase_file: Option<PathBuf>,
+    /// The Zenoh user this server authenticates as (to a router or peer that requires it).
+    #[arg(long, value_name = "USER", env = "MLUAS_ZENOH_USER")]
+    zenoh_user: Option<String>,
+    /// A file whose first line is that user's Zenoh password (a secrets file).
+    #[arg(long, value_name = "FILE", env = "MLUAS_ZENOH_PASSWORD_FILE")]
+    zenoh_password_file: Option<PathBuf>,
     /// System id of MAV 1 (MAVs 1–4 get this and the next three).
     #[arg(long, value_name = "ID", env = "MLUAS_SYSTEM_ID_BASE")]
     system_id_base: Option<u8>,
@@ -186,7 +221,9 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("mluas-server: {e:#}");
-            ExitCode::from(2)
+            // 1: the server ran and its simulation loop died (serve::LoopDied); 2: it could not
+            // start (a bad configuration, a port taken).
+            ExitCode::from(if e.is::<mluas_server::serve::LoopDied>() { 1 } else { 2 })
         }
     }
 }
@@ -244,6 +281,13 @@ fn serve_command(s: &Serve) -> anyhow::Result<()> {
     if let Some(t) = &s.api_token {
         cfg.http.api_token = Some(t.clone());
     }
+    if let Some(f) = &s.api_token_file {
+        cfg.http.api_token_file = Some(f.clone());
+    }
+    if s.protected {
+        cfg.access.mode = mluas_server::access::AccessMode::Protected;
+    }
+    cfg.access.expose_open |= s.expose_open;
     if let Some(x) = s.time_scale {
         cfg.serve.time_scale = x;
     }
@@ -268,6 +312,12 @@ fn serve_command(s: &Serve) -> anyhow::Result<()> {
     if let Some(f) = &s.zenoh_config {
         z.config_file = Some(f.clone());
     }
+    if let Some(u) = &s.zenoh_user {
+        z.user = Some(u.clone());
+    }
+    if let Some(f) = &s.zenoh_password_file {
+        z.password_file = Some(f.clone());
+    }
     z.enabled &= !s.no_zenoh;
     let m = &mut cfg.mavlink;
     if let Some(a) = s.mavlink_listen {
@@ -284,6 +334,9 @@ fn serve_command(s: &Serve) -> anyhow::Result<()> {
     }
     if let Some(p) = &s.mavlink_signing_passphrase {
         m.signing_passphrase = Some(p.clone());
+    }
+    if let Some(f) = &s.mavlink_signing_passphrase_file {
+        m.signing_passphrase_file = Some(f.clone());
     }
     if let Some(b) = s.system_id_base {
         m.system_id_base = b;

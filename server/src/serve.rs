@@ -55,8 +55,10 @@ pub struct Server {
 impl Server {
     /// Starts the loop and the services of `cfg`. Must be called inside a multi-thread tokio
     /// runtime.
-    pub async fn start(cfg: Config) -> anyhow::Result<Self> {
-        cfg.validate()?;
+    pub async fn start(mut cfg: Config) -> anyhow::Result<Self> {
+        for warning in cfg.resolve_secrets()? {
+            tracing::warn!("{warning}");
+        }
         let (requests_tx, requests_rx) = tokio::sync::mpsc::channel(LOCKSTEP_REQUESTS);
         let lockstep = cfg.zenoh.enabled.then(|| realtime::LockstepLink {
             requests: requests_tx,
@@ -82,7 +84,7 @@ impl Server {
             metrics.register(supervisor.collector());
             let mavlink = if cfg.mavlink.enabled {
                 let f_max = cfg.scenario.allocation.f_max;
-                Some(Mavlink::start(&cfg.mavlink, handle.clone(), f_max, &mut metrics, &supervisor).await?)
+                Some(Mavlink::start(&cfg.mavlink, handle.clone(), f_max, cfg.access, &mut metrics, &supervisor).await?)
             } else {
                 None
             };

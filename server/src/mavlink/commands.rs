@@ -93,16 +93,44 @@ pub fn read_command(msg_id: u32, payload: &[u8]) -> Option<RawCommand> {
     Some(RawCommand { id, params, target_system, target_component })
 }
 
-/// Handles a COMMAND_LONG or COMMAND_INT (message `msg_id`) from `from` (system, component):
-/// runs it if it is addressed to one of ours and acks it from each vehicle addressed.
-pub async fn handle(v: &Vehicles, asker: &Asker, msg_id: u32, payload: &[u8], from: (u8, u8)) {
-    let Some(cmd) = read_command(msg_id, payload) else { return };
-    let vehicles = v.link.targets(cmd.target_system);
-    if vehicles.is_empty() || !(cmd.target_component == 0 || cmd.target_component == 1) {
-        return; // not addressed to us
+/// Whether command `id` asks for a change (everything but asking for a message).
+pub fn changes(id: u16) -> bool {
+    !matches!(id, cmd::REQUEST_MESSAGE | cmd::REQUEST_CAPABILITIES | cmd::GET_HOME_POSITION)
+}
+
+/// Handles a command from `from` (system, component): runs it if it is addressed to one of ours
+/// and acks it from each vehicle addressed.
+pub async fn handle(v: &Vehicles, asker: &Asker, cmd: &RawCommand, from: (u8, u8)) {
+    if !addressed(v, cmd) {
+        return;
     }
-    let (result, reply) = execute(v, &cmd).await;
-    for &i in &vehicles {
+    let (result, reply) = execute(v, cmd).await;
+    answer(v, asker, cmd, from, result, reply.as_ref(), None);
+}
+
+/// Refuses a command addressed to one of ours: DENIED from each vehicle addressed, and `why` as a
+/// STATUSTEXT.
+pub fn refuse(v: &Vehicles, asker: &Asker, cmd: &RawCommand, from: (u8, u8), why: &str) {
+    if addressed(v, cmd) {
+        answer(v, asker, cmd, from, Ack::Denied, None, Some(why));
+    }
+}
+
+fn addressed(v: &Vehicles, cmd: &RawCommand) -> bool {
+    !v.link.targets(cmd.target_system).is_empty() && (cmd.target_component == 0 || cmd.target_component == 1)
+}
+
+/// The COMMAND_ACK of `cmd` from each vehicle addressed, then `reply`, then `text`, to the asker.
+fn answer(
+    v: &Vehicles,
+    asker: &Asker,
+    cmd: &RawCommand,
+    from: (u8, u8),
+    result: Ack,
+    reply: Option<&apm::MavMessage>,
+    text: Option<&str>,
+) {
+    for i in v.link.targets(cmd.target_system) {
         // Written raw: the command id is any u16, ids the dialect does not know included.
         let mut ack = [0u8; 10];
         ack[..2].copy_from_slice(&cmd.id.to_le_bytes());
@@ -112,8 +140,11 @@ pub async fn handle(v: &Vehicles, asker: &Asker, msg_id: u32, payload: &[u8], fr
         if asker.spend(ack.len() + 12) {
             v.link.deliver_raw(i, apm::COMMAND_ACK_DATA::ID, &ack, Some(asker.key));
         }
-        if let Some(msg) = &reply {
+        if let Some(msg) = reply {
             v.reply(asker, i, msg);
+        }
+        if let Some(t) = text {
+            v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_WARNING, t);
         }
     }
 }

@@ -6,18 +6,35 @@
 use ::mavlink::dialects::ardupilotmega as apm;
 use ::mavlink::{MAVLinkMessageRaw, Message, MessageData};
 
+use std::sync::atomic::Ordering;
+
+use super::link::Admission;
 use super::{Asker, Vehicles, commands, ftp, mission, params, signing, telemetry, timesync};
 
-/// Handles one admitted frame from `asker`.
-pub async fn handle_frame(v: &Vehicles, asker: &Asker, raw: &MAVLinkMessageRaw) {
+/// What a refused unsigned change is told (with the ACK or echo its protocol has).
+pub const SIGNING_REQUIRED: &str =
+    "signing required: this server takes changes only in frames signed with its key (MAVProxy: signing setup)";
+
+/// Handles one admitted frame from `asker`; a frame that may only read (`admission`) and asks for
+/// a change is refused instead ([`refuse_unsigned`]).
+pub async fn handle_frame(v: &Vehicles, asker: &Asker, raw: &MAVLinkMessageRaw, admission: Admission) {
     let from = (raw.system_id() as u8, raw.component_id());
     let msg_id = raw.message_id();
+    let read_only = admission == Admission::ReadOnly;
     if matches!(msg_id, apm::COMMAND_LONG_DATA::ID | apm::COMMAND_INT_DATA::ID) {
         // Read raw: the command id is any u16, so ids the dialect does not know are acked too.
-        return commands::handle(v, asker, msg_id, raw.payload(), from).await;
+        let Some(cmd) = commands::read_command(msg_id, raw.payload()) else { return };
+        if read_only && commands::changes(cmd.id) {
+            v.link.stats.unsigned_changes_refused.fetch_add(1, Ordering::Relaxed);
+            return commands::refuse(v, asker, &cmd, from, SIGNING_REQUIRED);
+        }
+        return commands::handle(v, asker, &cmd, from).await;
     }
     let Ok(msg) = apm::MavMessage::parse(raw.version(), msg_id, raw.payload()) else { return };
     let msg = mission::as_int(msg);
+    if read_only && changes(&msg) {
+        return refuse_unsigned(v, asker, &msg, from);
+    }
     if let Some(i) = msg.target_system_id().and_then(|t| v.link.vehicle(t))
         && mission::handle(v, asker, i, from, &msg).await
     {
@@ -25,7 +42,7 @@ pub async fn handle_frame(v: &Vehicles, asker: &Asker, raw: &MAVLinkMessageRaw) 
     }
     #[allow(deprecated)] // MAVProxy still sends REQUEST_DATA_STREAM.
     match &msg {
-        apm::MavMessage::SETUP_SIGNING(k) => signing::setup(v, k, from),
+        apm::MavMessage::SETUP_SIGNING(k) => signing::setup(v, asker, k, from),
         apm::MavMessage::TIMESYNC(t) => timesync::answer(v, asker, t, from),
         apm::MavMessage::FILE_TRANSFER_PROTOCOL(f) => ftp::refuse(v, asker, f, from),
         apm::MavMessage::REQUEST_DATA_STREAM(r) => telemetry::request_data_stream(v, r),
@@ -33,5 +50,38 @@ pub async fn handle_frame(v: &Vehicles, asker: &Asker, raw: &MAVLinkMessageRaw) 
         apm::MavMessage::PARAM_REQUEST_READ(r) => params::read(v, asker, r),
         apm::MavMessage::PARAM_SET(r) => params::set(v, asker, r).await,
         _ => {}
+    }
+}
+
+/// Whether `msg` asks for a change (other than a command, which [`commands::changes`] judges): a
+/// plan uploaded or cleared, a parameter set, the signing key, the stream rates.
+#[allow(deprecated)]
+fn changes(msg: &apm::MavMessage) -> bool {
+    use apm::MavMessage as M;
+    matches!(
+        msg,
+        M::MISSION_COUNT(_)
+            | M::MISSION_ITEM_INT(_)
+            | M::MISSION_ITEM(_)
+            | M::MISSION_CLEAR_ALL(_)
+            | M::MISSION_SET_CURRENT(_)
+            | M::PARAM_SET(_)
+            | M::SETUP_SIGNING(_)
+            | M::REQUEST_DATA_STREAM(_)
+    )
+}
+
+/// Refuses an unsigned change, counted: each vehicle addressed answers as its protocol answers a
+/// refusal (MISSION_ACK DENIED; the parameter's value unchanged), and says why in a STATUSTEXT.
+fn refuse_unsigned(v: &Vehicles, asker: &Asker, msg: &apm::MavMessage, from: (u8, u8)) {
+    use apm::MavMessage as M;
+    v.link.stats.unsigned_changes_refused.fetch_add(1, Ordering::Relaxed);
+    for i in v.link.targets(msg.target_system_id().unwrap_or(0)) {
+        match msg {
+            M::MISSION_COUNT(_) | M::MISSION_ITEM_INT(_) | M::MISSION_CLEAR_ALL(_) => mission::deny(v, asker, i, from),
+            M::PARAM_SET(r) => params::echo(v, asker, i, r),
+            _ => {}
+        }
+        v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_WARNING, SIGNING_REQUIRED);
     }
 }

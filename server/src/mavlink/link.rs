@@ -11,7 +11,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use ::mavlink::dialects::ardupilotmega as apm;
-use ::mavlink::{MAVLinkMessageRaw, MavHeader, MavlinkVersion, Message};
+use ::mavlink::{MAVLinkMessageRaw, MavHeader, MavlinkVersion, Message, MessageData};
 use prometheus_client::collector::Collector;
 use prometheus_client::encoding::DescriptorEncoder;
 use tokio::net::UdpSocket;
@@ -44,10 +44,21 @@ pub struct LinkStats {
     pub peers_expired: AtomicU64,
     /// TCP clients refused: a full house, none of them idle.
     pub tcp_refused: AtomicU64,
+    /// Protected access: unsigned frames that asked for a change, refused.
+    pub unsigned_changes_refused: AtomicU64,
     /// Frames dropped with signing on: MAVLink 1 or unsigned MAVLink 2.
     pub unsigned_rejected: AtomicU64,
     /// Frames dropped with signing on: a wrong signature or a replayed timestamp.
     pub bad_signature: AtomicU64,
+}
+
+/// What an admitted frame may do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Admission {
+    /// Anything (signed with the key, or no key is set in open access).
+    Trusted,
+    /// Protected access, an unsigned frame: what changes nothing is handled, a change refused.
+    ReadOnly,
 }
 
 /// The socket, the peers, signing and the log.
@@ -62,6 +73,10 @@ pub struct Link {
     /// Counters (shared with `/metrics`).
     pub stats: Arc<LinkStats>,
     tlog: Option<Tlog>,
+    /// Protected access (signing cannot be turned off; unsigned frames may only read).
+    pub protected: bool,
+    /// Protected: unsigned frames that change nothing are handled.
+    unsigned_reads: bool,
 }
 
 /// Frames `payload` of message `msg_id` as MAVLink 2 from `header`. With `signed`, the signed
@@ -106,8 +121,18 @@ impl Link {
         base: u8,
         signing: Signing,
         tlog: Option<Tlog>,
+        access: crate::access::AccessConfig,
     ) -> Self {
-        Self { socket, peers: Peers::with_outputs(outputs), signing, base, stats: Arc::default(), tlog }
+        Self {
+            socket,
+            peers: Peers::with_outputs(outputs),
+            signing,
+            base,
+            stats: Arc::default(),
+            tlog,
+            protected: access.protected(),
+            unsigned_reads: access.mavlink_unsigned_reads,
+        }
     }
 
     /// The vehicle index 0..4 of system id `sysid`, if it is one of ours.
@@ -182,20 +207,28 @@ impl Link {
         );
     }
 
-    /// Admits a received frame: logs it, and checks it against the signing policy. `false`:
-    /// dropped and counted, not to be handled.
-    pub fn admit(&self, raw: &MAVLinkMessageRaw) -> bool {
-        self.log(match raw {
+    /// Admits a received frame: logs it (SETUP_SIGNING excepted: it carries the key), and checks
+    /// it against the signing policy of the access model ([`crate::access`]). `None`: dropped and
+    /// counted, not to be handled.
+    pub fn admit(&self, raw: &MAVLinkMessageRaw) -> Option<Admission> {
+        let bytes = match raw {
             MAVLinkMessageRaw::V1(f) => f.raw_bytes(),
             MAVLinkMessageRaw::V2(f) => f.raw_bytes(),
-        });
-        let (counter, admitted) = match self.signing.check(raw) {
-            Verdict::Accept => (&self.stats.received, true),
-            Verdict::Unsigned => (&self.stats.unsigned_rejected, false),
-            Verdict::BadSignature => (&self.stats.bad_signature, false),
+        };
+        if raw.message_id() != apm::SETUP_SIGNING_DATA::ID {
+            self.log(bytes);
+        }
+        let (counter, admission) = match self.signing.check(raw) {
+            Verdict::Signed => (&self.stats.received, Some(Admission::Trusted)),
+            Verdict::Unsigned if !self.signing.enabled() => (&self.stats.received, Some(Admission::Trusted)),
+            Verdict::Unsigned if self.protected && self.unsigned_reads => {
+                (&self.stats.received, Some(Admission::ReadOnly))
+            }
+            Verdict::Unsigned => (&self.stats.unsigned_rejected, None),
+            Verdict::BadSignature => (&self.stats.bad_signature, None),
         };
         counter.fetch_add(1, Ordering::Relaxed);
-        admitted
+        admission
     }
 
     fn log(&self, frame: &[u8]) {
@@ -276,6 +309,12 @@ impl Collector for LinkCollector {
             "mavlink_tcp_refused",
             "TCP clients refused: a full house, none idle",
             get(&m.tcp_refused),
+        )?;
+        counter(
+            &mut e,
+            "mavlink_unsigned_changes_refused",
+            "Protected access: unsigned frames that asked for a change, refused",
+            get(&m.unsigned_changes_refused),
         )?;
         counter(
             &mut e,

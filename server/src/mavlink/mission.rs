@@ -161,6 +161,12 @@ fn item_message(it: &Item, seq: u16, to: (u8, u8)) -> apm::MavMessage {
     })
 }
 
+/// MISSION_ACK DENIED from vehicle `i` to the asker (an upload or clear that may not be).
+pub fn deny(v: &Vehicles, asker: &Asker, i: usize, from: (u8, u8)) {
+    let mt = apm::MavMissionType::MAV_MISSION_TYPE_MISSION;
+    v.reply(asker, i, &ack(from, apm::MavMissionResult::MAV_MISSION_DENIED, mt));
+}
+
 fn ack(to: (u8, u8), result: apm::MavMissionResult, mission_type: apm::MavMissionType) -> apm::MavMessage {
     apm::MavMessage::MISSION_ACK(apm::MISSION_ACK_DATA {
         target_system: to.0,

@@ -48,6 +48,7 @@ use ::mavlink::dialects::ardupilotmega as apm;
 use tokio::net::UdpSocket;
 use tokio_util::sync::CancellationToken;
 
+use crate::access::AccessConfig;
 use crate::config::MavlinkConfig;
 use crate::metrics::Metrics;
 use crate::realtime::Handle;
@@ -105,8 +106,8 @@ impl Asker {
 
 /// A datagram's admitted frames, for its peer's command worker.
 pub struct Job {
-    /// The frames, in order.
-    pub frames: Vec<::mavlink::MAVLinkMessageRaw>,
+    /// The frames, in order, with what each may do.
+    pub frames: Vec<(::mavlink::MAVLinkMessageRaw, link::Admission)>,
     /// Who sent them.
     pub asker: Asker,
 }
@@ -156,6 +157,7 @@ impl Mavlink {
         cfg: &MavlinkConfig,
         handle: Handle,
         f_max: f64,
+        access: AccessConfig,
         metrics: &mut Metrics,
         supervisor: &Supervisor,
     ) -> anyhow::Result<Self> {
@@ -175,7 +177,7 @@ impl Mavlink {
             tcp_listeners.iter().map(tokio::net::TcpListener::local_addr).collect::<Result<Vec<_>, _>>()?;
         let signing =
             signing::Signing::new(cfg.signing_passphrase.as_deref().map(signing::key_from_passphrase));
-        let link = Link::new(socket, &cfg.outputs, cfg.system_id_base, signing, tlog);
+        let link = Link::new(socket, &cfg.outputs, cfg.system_id_base, signing, tlog, access);
         metrics.register(Box::new(LinkCollector(link.stats.clone(), link.log_dropped())));
         let vehicles = Arc::new(Vehicles {
             link,
@@ -239,8 +241,8 @@ async fn receive(v: Arc<Vehicles>, supervisor: Supervisor) {
         let (mut frames, mut admitted) = (0, Vec::new());
         while let Ok(raw) = reader.read_any_raw_message::<apm::MavMessage>() {
             frames += 1;
-            if v.link.admit(&raw) {
-                admitted.push(raw);
+            if let Some(admission) = v.link.admit(&raw) {
+                admitted.push((raw, admission));
             }
         }
         if frames == 0 {
@@ -269,8 +271,8 @@ async fn work(v: Arc<Vehicles>, mut jobs: tokio::sync::mpsc::Receiver<Job>, shut
             () = shutdown.cancelled() => return,
         };
         let Some(job) = job else { return }; // the peer was forgotten
-        for raw in &job.frames {
-            dispatch::handle_frame(&v, &job.asker, raw).await;
+        for (raw, admission) in &job.frames {
+            dispatch::handle_frame(&v, &job.asker, raw, *admission).await;
         }
     }
 }

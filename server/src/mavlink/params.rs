@@ -129,6 +129,13 @@ pub fn read(v: &Vehicles, asker: &Asker, r: &apm::PARAM_REQUEST_READ_DATA) {
     }
 }
 
+/// Answers a PARAM_SET that may not be with the parameter's value, unchanged, from vehicle `i`.
+pub fn echo(v: &Vehicles, asker: &Asker, i: usize, r: &apm::PARAM_SET_DATA) {
+    if let Some(k) = param_name(&r.param_id) {
+        v.reply(asker, i, &param_value(k, &v.handle.snapshot().to_state()));
+    }
+}
+
 /// PARAM_SET: sets the parameter, then announces the value now in force to every ground station
 /// (the new one; or, refused, the old one, with a STATUSTEXT giving the rule to the asker).
 pub async fn set(v: &Vehicles, asker: &Asker, r: &apm::PARAM_SET_DATA) {

@@ -121,12 +121,12 @@ async fn client(
                     ::mavlink::MAVLinkMessageRaw::V1(f) => f.raw_bytes().len(),
                     ::mavlink::MAVLinkMessageRaw::V2(f) => f.raw_bytes().len(),
                 } as u64;
-                if link.admit(&raw) {
+                if let Some(admission) = link.admit(&raw) {
                     if !heard {
                         link.peers.heard(key, Instant::now());
                         heard = true;
                     }
-                    dispatch::handle_frame(&v, &asker, &raw).await;
+                    dispatch::handle_frame(&v, &asker, &raw, admission).await;
                 }
             }
             let surely = (total - framed).saturating_sub(MAX_FRAME_SIZE as u64);

@@ -181,9 +181,17 @@ impl Core {
 
     /// An external controller's answer.
     pub fn on_control(&mut self, cmd: ControlCommand, now: Instant) {
+        let controller = cmd.controller.as_deref();
+        if self.lockstep.as_ref().is_some_and(|l| !l.may_answer(controller)) {
+            self.stats.foreign_controls += 1;
+            return;
+        }
         if self.sim.answer(cmd.seq, Q5::from(cmd.u)).is_err() {
             self.stats.stale_controls += 1;
             return;
+        }
+        if let Some(l) = self.lockstep.as_mut() {
+            l.answered_by(controller);
         }
         if self.mode == RunMode::Failsafe {
             self.set_failsafe(false, "the external controller answered again", now);
@@ -245,6 +253,9 @@ impl Core {
         sim.number_requests_after(self.sim.last_request());
         self.sim = sim;
         self.run += 1;
+        if let Some(l) = self.lockstep.as_mut() {
+            l.new_run();
+        }
         self.announce_mission(MissionStart::NewRun);
         if self.mode == RunMode::Failsafe {
             self.set_failsafe(false, "a new run started", now);

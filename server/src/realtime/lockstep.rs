@@ -40,7 +40,7 @@ pub fn check_control_source(kind: ControllerKind, have_link: bool) -> Result<(),
 }
 
 /// The request out now, and when it left.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 struct Outstanding {
     request: ControlRequest,
     /// When it was first sent (the failsafe counts from here).
@@ -58,16 +58,35 @@ pub enum Wait {
     Silent(Instant),
 }
 
-/// The lockstep link and the request out on it.
+/// The lockstep link, the request out on it, and the controller the run is bound to.
 pub struct Lockstep {
     link: LockstepLink,
     out: Option<Outstanding>,
+    /// The first controller that answered this run (`Some("")`: the anonymous one).
+    owner: Option<String>,
 }
 
 impl Lockstep {
     /// A link with no request out.
     pub fn new(link: LockstepLink) -> Self {
-        Self { link, out: None }
+        Self { link, out: None, owner: None }
+    }
+
+    /// A new run: bound to no controller yet.
+    pub fn new_run(&mut self) {
+        self.owner = None;
+    }
+
+    /// Whether an answer from `controller` may be taken: the run is bound to no one yet, or to it.
+    pub fn may_answer(&self, controller: Option<&str>) -> bool {
+        self.owner.as_deref().is_none_or(|o| o == controller.unwrap_or(""))
+    }
+
+    /// `controller` answered this run: the run is bound to it, if it was to no one.
+    pub fn answered_by(&mut self, controller: Option<&str>) {
+        if self.owner.is_none() {
+            self.owner = Some(controller.unwrap_or("").to_string());
+        }
     }
 
     /// The next step waits for request `seq` of `input`: sends it the first time it is seen, and
@@ -82,18 +101,18 @@ impl Lockstep {
         now: Instant,
     ) -> Wait {
         let timeout = self.link.timeout;
-        let out = match self.out {
-            Some(o) if o.request.seq == seq => o,
+        let out = match &self.out {
+            Some(o) if o.request.seq == seq => o.clone(),
             _ => {
-                let request = control_request(seq, run, cfg, input);
-                let _ = self.link.requests.try_send(request);
-                let o = Outstanding { request, since: now, sent: now };
-                self.out = Some(o);
+                let mut request = control_request(seq, run, cfg, input);
+                request.controller.clone_from(&self.owner);
+                let _ = self.link.requests.try_send(request.clone());
+                self.out = Some(Outstanding { request, since: now, sent: now });
                 return Wait::Until(now + timeout);
             }
         };
         if failsafe && now - out.sent >= timeout {
-            let _ = self.link.requests.try_send(out.request);
+            let _ = self.link.requests.try_send(out.request.clone());
             self.out = Some(Outstanding { sent: now, ..out });
             return Wait::Silent(now + timeout);
         }
@@ -132,5 +151,6 @@ fn control_request(seq: u64, run: u64, cfg: &ScenarioConfig, input: &ControlInpu
         qdd_ref: r.qdd.into(),
         model: model(&input.obs.q, &input.obs.qd),
         model_ref: model(&r.q, &r.qd),
+        controller: None,
     }
 }
