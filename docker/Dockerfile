@@ -29,8 +29,9 @@ COPY --from=build /out/mluas-server /usr/local/bin/mluas-server
 COPY docker/mluas.toml /etc/mluas/mluas.toml
 USER mluas
 WORKDIR /var/lib/mluas
-# HTTP API, Zenoh, MAVLink UDP (ground stations send here and are answered), MAVLink TCP.
-EXPOSE 8080/tcp 7447/tcp 14560/udp 5760/tcp
+# HTTP API, MAVLink UDP (ground stations send here and are answered), MAVLink TCP. (Zenoh goes
+# through the router of docker/compose.yaml; the secrets are mounted under /run/secrets.)
+EXPOSE 8080/tcp 14560/udp 5760/tcp
 HEALTHCHECK --interval=10s --timeout=3s --start-period=5s --retries=3 \
     CMD curl -fsS http://127.0.0.1:8080/api/v1/health || exit 1
 ENTRYPOINT ["mluas-server"]

@@ -1,15 +1,26 @@
-# mluas-server beside a Zenoh router. From the repository root:
+# mluas-server beside a Zenoh router, protected (README, Access). From the repository root:
 #
+#   sh docker/make-secrets.sh                  # once: ./secrets/{api_token,signing_passphrase,zenoh_*}
 #   docker compose -f docker/compose.yaml up --build
 #
-# Then: HTTP on localhost:8080, MAVLink on udp 14560 and tcp 5760 (e.g.
-# `mavproxy.py --master=tcp:127.0.0.1:5760`), Zenoh through the router on localhost:7447.
+# Then: HTTP on localhost:8080 (changes with `Authorization: Bearer $(cat secrets/api_token)`),
+# MAVLink on udp 14560 and tcp 5760 (changes signed with the passphrase in
+# secrets/signing_passphrase, e.g. MAVProxy's `signing key <passphrase>`), Zenoh through the
+# router on localhost:7447 as user `viewer` or `operator` with the password in secrets/zenoh_<user>.
 name: mluas
 
 services:
   zenohd:
     image: eclipse/zenoh:1.10.2
-    command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
+    command:
+      - "--config=/etc/zenoh/protected.json5"
+      - "--cfg=transport/auth/usrpwd/dictionary_file:\"/run/secrets/zenoh_users\""
+      - "--listen=tcp/0.0.0.0:7447"
+      - "--no-multicast-scouting"
+    volumes:
+      - "../docs/zenoh/protected.json5:/etc/zenoh/protected.json5:ro"
+    secrets:
+      - zenoh_users
     ports:
       - "7447:7447/tcp"
     restart: unless-stopped
@@ -22,6 +33,10 @@ services:
     command: ["serve", "--config", "/etc/mluas/mluas.toml", "--zenoh-connect", "tcp/zenohd:7447"]
     environment:
       MLUAS_LOG: info
+    secrets:
+      - api_token
+      - signing_passphrase
+      - zenoh_server
     depends_on:
       - zenohd
     ports:
@@ -35,3 +50,15 @@ services:
       start_period: 5s
       retries: 3
     restart: unless-stopped
+
+# Bind-mounted from ./secrets (compose keeps the files' modes: make-secrets.sh makes them readable
+# in a directory only its owner can enter, so the container's unprivileged user can read them).
+secrets:
+  api_token:
+    file: ../secrets/api_token
+  signing_passphrase:
+    file: ../secrets/signing_passphrase
+  zenoh_server:
+    file: ../secrets/zenoh_server
+  zenoh_users:
+    file: ../secrets/zenoh_users

@@ -1,6 +1,8 @@
 #!/usr/bin/env sh
 # Makes the secrets of a protected deployment (README, Access) in DIR (default: ./secrets), each a
-# file whose first line is the secret, readable by its owner only:
+# file whose first line is the secret. DIR is entered by its owner only; the files in it are
+# readable (mode 644) so that docker compose, which bind-mounts them with their modes, lets the
+# container's unprivileged user read them:
 #   api_token            the HTTP bearer token
 #   signing_passphrase   the MAVLink 2 signing passphrase (the key is its SHA-256)
 #   zenoh_users          Zenoh's user/password dictionary (user:password lines) for the users
@@ -11,7 +13,7 @@ set -eu
 dir=${1:-secrets}
 mkdir -p "$dir"
 chmod 700 "$dir"
-umask 077
+umask 022
 secret() { head -c 24 /dev/urandom | od -An -tx1 | tr -d ' \n'; }
 for name in api_token signing_passphrase zenoh_server zenoh_operator zenoh_viewer; do
     [ -s "$dir/$name" ] || { secret > "$dir/$name"; echo >> "$dir/$name"; }

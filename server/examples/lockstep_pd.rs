@@ -47,7 +47,11 @@ fn main() -> anyhow::Result<()> {
         .declare_subscriber(keys.control_request())
         .callback(move |s| {
             if let Ok(r) = serde_json::from_slice::<ControlRequest>(&s.payload().to_bytes()) {
-                let cmd = ControlCommand { seq: r.seq, u: pd(&r), controller: Some(format!("lockstep_pd-{}", std::process::id())) };
+                let cmd = ControlCommand {
+                    seq: r.seq,
+                    u: pd(&r),
+                    controller: Some(format!("lockstep_pd-{}", std::process::id())),
+                };
                 let _ = publisher.put(serde_json::to_vec(&cmd).unwrap_or_default()).wait();
                 count.fetch_add(1, Ordering::Relaxed);
             }

@@ -232,8 +232,8 @@ const SERVICE_TABLES: [&str; 5] = ["serve", "http", "zenoh", "mavlink", "access"
 
 /// The first line of the secrets file `path` (for `field`): not empty.
 fn read_secret(field: &str, path: &Path) -> anyhow::Result<String> {
-    let text =
-        std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{field}: cannot read {}: {e}", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| anyhow::anyhow!("{field}: cannot read {}: {e}", path.display()))?;
     let secret = text.lines().next().unwrap_or("").trim_end_matches('\r').to_string();
     anyhow::ensure!(!secret.is_empty(), "{field}: {} holds no secret on its first line", path.display());
     Ok(secret)
@@ -254,13 +254,14 @@ impl Config {
     pub fn resolve_secrets(&mut self) -> anyhow::Result<Vec<String>> {
         secret("http.api_token_file", &mut self.http.api_token, self.http.api_token_file.as_deref())?;
         let m = &mut self.mavlink;
-        secret("mavlink.signing_passphrase_file", &mut m.signing_passphrase, m.signing_passphrase_file.as_deref())?;
+        secret(
+            "mavlink.signing_passphrase_file",
+            &mut m.signing_passphrase,
+            m.signing_passphrase_file.as_deref(),
+        )?;
         let z = &mut self.zenoh;
         secret("zenoh.password_file", &mut z.password, z.password_file.as_deref())?;
-        anyhow::ensure!(
-            z.password.is_none() || z.user.is_some(),
-            "zenoh.user: a password needs its user"
-        );
+        anyhow::ensure!(z.password.is_none() || z.user.is_some(), "zenoh.user: a password needs its user");
         self.validate()?;
         crate::access::check(self)
     }

@@ -207,6 +207,10 @@ struct Serve {
     /// Print the effective configuration (TOML) and exit.
     #[arg(long)]
     print_config: bool,
+    /// Check the configuration, read its secrets files and check its access model, then exit
+    /// (status 0: `serve` would start with it, ports permitting; 2: it would not, and why).
+    #[arg(long)]
+    check_config: bool,
 }
 
 fn main() -> ExitCode {
@@ -350,8 +354,18 @@ fn serve_command(s: &Serve) -> anyhow::Result<()> {
         print!("{}", cfg.to_toml()?);
         return Ok(());
     }
+    if s.check_config {
+        for warning in cfg.resolve_secrets()? {
+            eprintln!("mluas-server: warning: {warning}");
+        }
+        println!("configuration ok: access {}", if cfg.access.protected() { "protected" } else { "open" });
+        return Ok(());
+    }
+    // Zenoh logs its whole configuration, the session's password with it, at debug on this
+    // target: it is held at info whatever MLUAS_LOG asks, so secrets never reach the log.
     let filter = tracing_subscriber::EnvFilter::try_from_env("MLUAS_LOG")
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"))
+        .add_directive("zenoh::api::session=info".parse()?);
     let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
     tracing_subscriber::fmt().with_env_filter(filter).with_ansi(ansi).with_writer(std::io::stderr).init();
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;

@@ -94,6 +94,12 @@ impl Collector for LoopCollector {
         counter(&mut e, "resyncs", "Clock re-anchors after falling far behind", s.resyncs)?;
         counter(&mut e, "commands", "Commands applied", s.commands)?;
         counter(&mut e, "commands_dropped", "Commands refused: queue full", s.commands_dropped)?;
+        counter(
+            &mut e,
+            "lockstep_foreign_controls",
+            "Lockstep commands refused: from a controller other than the run's",
+            s.foreign_controls,
+        )?;
         let missed = Family::<ListenerLabel, Counter>::default();
         for (listener, n) in self.0.notices_missed() {
             missed.get_or_create(&ListenerLabel { listener: listener.name() }).inc_by(n);

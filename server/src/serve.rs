@@ -84,7 +84,17 @@ impl Server {
             metrics.register(supervisor.collector());
             let mavlink = if cfg.mavlink.enabled {
                 let f_max = cfg.scenario.allocation.f_max;
-                Some(Mavlink::start(&cfg.mavlink, handle.clone(), f_max, cfg.access, &mut metrics, &supervisor).await?)
+                Some(
+                    Mavlink::start(
+                        &cfg.mavlink,
+                        handle.clone(),
+                        f_max,
+                        cfg.access,
+                        &mut metrics,
+                        &supervisor,
+                    )
+                    .await?,
+                )
             } else {
                 None
             };

@@ -17,7 +17,8 @@ use std::time::Duration;
 
 use mluas_protocol::MissionRequest;
 use mluas_protocol::streams::{
-    ChainTelemetry, ControlCommand, ControlRequest, Keys, MAX_CONTROLLER_NAME, MavTelemetry, PayloadTelemetry, SimClock,
+    ChainTelemetry, ControlCommand, ControlRequest, Keys, MAX_CONTROLLER_NAME, MavTelemetry,
+    PayloadTelemetry, SimClock,
 };
 use serde::Serialize;
 use tokio::sync::mpsc::Receiver;
@@ -59,7 +60,9 @@ pub fn session_config(cfg: &ZenohConfig) -> anyhow::Result<zenoh::Config> {
     }
     // The session's credentials (Zenoh user/password authentication), when given here rather
     // than in the JSON5 file. (The error never repeats the value: it may be the password.)
-    for (key, value) in [("transport/auth/usrpwd/user", &cfg.user), ("transport/auth/usrpwd/password", &cfg.password)] {
+    for (key, value) in
+        [("transport/auth/usrpwd/user", &cfg.user), ("transport/auth/usrpwd/password", &cfg.password)]
+    {
         if let Some(v) = value {
             c.insert_json5(key, &to_json5(v)).map_err(|e| anyhow::anyhow!("zenoh config {key}: {e}"))?;
         }
@@ -69,7 +72,10 @@ pub fn session_config(cfg: &ZenohConfig) -> anyhow::Result<zenoh::Config> {
 
 /// The JSON of `key` in `c`, if it is set (not `null`).
 fn setting(c: &zenoh::Config, key: &str) -> Option<serde_json::Value> {
-    c.get_json(key).ok().and_then(|j| serde_json::from_str(&j).ok()).filter(|v: &serde_json::Value| !v.is_null())
+    c.get_json(key)
+        .ok()
+        .and_then(|j| serde_json::from_str(&j).ok())
+        .filter(|v: &serde_json::Value| !v.is_null())
 }
 
 /// Whether the Zenoh side of `cfg` is closed, as protected access requires: a session that accepts
@@ -82,7 +88,7 @@ pub fn check_protected(cfg: &ZenohConfig) -> anyhow::Result<()> {
         anyhow::ensure!(
             setting(&c, "transport/auth/usrpwd/dictionary_file").is_some(),
             "zenoh.config_file: protected access needs transport.auth.usrpwd.dictionary_file, so that only \
-             sessions with a user and password connect (README, Access; docs/zenoh/protected-peer.json5)"
+             sessions with a user and password connect (README, Access; docs/zenoh/protected.json5)"
         );
         anyhow::ensure!(
             setting(&c, "access_control/enabled") == Some(serde_json::Value::Bool(true))
@@ -93,7 +99,8 @@ pub fn check_protected(cfg: &ZenohConfig) -> anyhow::Result<()> {
     }
     if !cfg.connect.is_empty() {
         anyhow::ensure!(
-            setting(&c, "transport/auth/usrpwd/user").is_some() && setting(&c, "transport/auth/usrpwd/password").is_some(),
+            setting(&c, "transport/auth/usrpwd/user").is_some()
+                && setting(&c, "transport/auth/usrpwd/password").is_some(),
             "zenoh.user: protected access needs this session's credentials to connect with (zenoh.user and \
              zenoh.password_file, or transport.auth.usrpwd in zenoh.config_file)"
         );
@@ -391,7 +398,7 @@ async fn lockstep(c: Ctx, requests: Arc<tokio::sync::Mutex<Receiver<ControlReque
                 stats.rejected.fetch_add(1, Ordering::Relaxed);
             }
             Ok(cmd) => {
-                let _ = handle.send_control(cmd);
+                handle.send_control(cmd);
             }
             Err(e) => {
                 stats.rejected.fetch_add(1, Ordering::Relaxed);

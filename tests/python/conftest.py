@@ -57,6 +57,15 @@ class Server:
         return time.monotonic() - t0
 
 
+def metric(srv: "Server", name: str, labels: str = "") -> float:
+    """The value of OpenMetrics sample `name{labels}` in the server's /metrics."""
+    text = srv.client.get("/metrics").text
+    for line in text.splitlines():
+        if line.startswith(f"{name}{{{labels}}} " if labels else f"{name} "):
+            return float(line.split()[-1])
+    raise AssertionError(f"{name}{{{labels}}} not in /metrics")
+
+
 def free_port() -> int:
     """A TCP port free on 127.0.0.1 right now."""
     with socket.socket() as s:
@@ -64,10 +73,11 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def start_server(*args: str, env: dict | None = None, zenoh: bool = False, mavlink: bool = False) -> Server:
+def start_server(*args: str, env: dict | None = None, zenoh: bool = False, mavlink: bool = False,
+                 cwd: Path | None = None) -> Server:
     """Starts `mluas-server serve` on a free loopback port and waits for its ready line. Without
     `zenoh`, the Zenoh session is off (so servers never compete for a Zenoh port); with it, the
-    caller passes the Zenoh endpoints. The same for MAVLink."""
+    caller passes the Zenoh endpoints. The same for MAVLink. `cwd`: where it runs (relative paths)."""
     assert BINARY.exists(), f"build the server first: {BINARY}"
     full_env = {k: v for k, v in os.environ.items() if not k.startswith("MLUAS_")}
     full_env.update(env or {})
@@ -78,7 +88,7 @@ def start_server(*args: str, env: dict | None = None, zenoh: bool = False, mavli
         cmd.append("--no-mavlink")
     elif "--mavlink-tcp-listen" not in args:
         cmd += ["--mavlink-tcp-listen", f"127.0.0.1:{free_port()}"]  # never the shared 5760
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=full_env)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=full_env, cwd=cwd)
     stderr: list[str] = []
     threading.Thread(target=lambda: stderr.extend(proc.stderr), daemon=True).start()
     line = proc.stdout.readline()
@@ -96,8 +106,9 @@ def serve() -> Iterator:
     """A factory: `serve("--time-scale", "20")` starts a server, stopped at teardown."""
     started: list[Server] = []
 
-    def factory(*args: str, env: dict | None = None, zenoh: bool = False, mavlink: bool = False) -> Server:
-        s = start_server(*args, env=env, zenoh=zenoh, mavlink=mavlink)
+    def factory(*args: str, env: dict | None = None, zenoh: bool = False, mavlink: bool = False,
+                cwd: Path | None = None) -> Server:
+        s = start_server(*args, env=env, zenoh=zenoh, mavlink=mavlink, cwd=cwd)
         started.append(s)
         return s
 

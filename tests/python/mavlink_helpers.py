@@ -3,6 +3,7 @@ status texts put back together, and commands with their ACKs."""
 
 from __future__ import annotations
 
+import hashlib
 import os
 import socket
 import time
@@ -61,3 +62,11 @@ def command(gcs, sysid: int, cmd: int, *params: float, replies: list | None = No
     if replies is not None:
         replies.extend(m for m in got if m.get_type() != "COMMAND_ACK")
     return [m for m in got if m.get_type() == "COMMAND_ACK" and m.command == cmd]
+
+
+def signed_gcs(gcs_port: int, passphrase: str | None):
+    """A ground station on `gcs_port` signing with the key of `passphrase` (SHA-256, as MAVProxy), if any."""
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255, source_component=190)
+    if passphrase is not None:
+        gcs.setup_signing(hashlib.sha256(passphrase.encode()).digest(), sign_outgoing=True)
+    return gcs

@@ -35,23 +35,39 @@ def dockerfile() -> list[tuple[str, str]]:
     return out
 
 
-def container_config(command: list[str]) -> dict:
-    """The effective configuration the container's command gives, from the real binary."""
-    args = [str(DOCKER / "mluas.toml") if a == "/etc/mluas/mluas.toml" else a for a in command]
+def container_files(tmp: Path) -> Path:
+    """The container's configuration file, as the container sees it but with its secrets (made by
+    docker/make-secrets.sh, as the README says) where /run/secrets is; returns its path."""
+    secrets = tmp / "secrets"
+    subprocess.run(["sh", str(DOCKER / "make-secrets.sh"), str(secrets)], check=True, capture_output=True)
+    text = (DOCKER / "mluas.toml").read_text().replace("/run/secrets/", f"{secrets}/")
+    (tmp / "mluas.toml").write_text(text)
+    return tmp / "mluas.toml"
+
+
+def container_config(command: list[str], tmp: Path) -> dict:
+    """The effective configuration the container's command gives, from the real binary, after the
+    binary has checked it would start with it (secrets read, access model satisfied)."""
+    config = container_files(tmp)
+    args = [str(config) if a == "/etc/mluas/mluas.toml" else a for a in command]
+    check = subprocess.run([str(BINARY), *args, "--check-config"], capture_output=True, text=True, timeout=30)
+    assert check.returncode == 0 and "configuration ok: access protected" in check.stdout, check.stderr
     out = subprocess.run([str(BINARY), *args, "--print-config"], capture_output=True, text=True, timeout=30)
     assert out.returncode == 0, out.stderr
     return tomllib.loads(out.stdout)
 
 
-def test_compose_runs_the_server_against_the_router_with_its_ports_published():
+def test_compose_runs_the_server_against_the_router_with_its_ports_published(tmp_path):
     c = compose()
     server, router = c["services"]["server"], c["services"]["zenohd"]
     assert (ROOT / server["build"]["dockerfile"]).resolve() == (DOCKER / "Dockerfile").resolve()
     assert (DOCKER / server["build"]["context"]).resolve() == ROOT.resolve()
     assert "zenohd" in server["depends_on"]
-    cfg = container_config(server["command"])
+    cfg = container_config(server["command"], tmp_path)
     assert cfg["zenoh"]["connect"] == ["tcp/zenohd:7447"]
     assert any(e.endswith(":7447") for e in router["command"]) and "--no-multicast-scouting" in router["command"]
+    assert cfg["access"]["mode"] == "protected" and cfg["zenoh"]["listen"] == []
+    assert cfg["zenoh"]["user"] == "server"
     published = {p.split(":", 1)[1] for p in server["ports"]}
     http_port = cfg["http"]["listen"].rsplit(":", 1)[1]
     assert cfg["http"]["listen"].startswith("0.0.0.0:")
@@ -67,7 +83,7 @@ def test_compose_runs_the_server_against_the_router_with_its_ports_published():
         assert check.returncode == 0, check.stderr
 
 
-def test_the_dockerfile_builds_in_stages_and_runs_unprivileged():
+def test_the_dockerfile_builds_in_stages_and_runs_unprivileged(tmp_path):
     ins = dockerfile()
     froms = [a for i, a in ins if i == "FROM"]
     assert len(froms) == 2 and froms[0].endswith(" AS build") and "slim" in froms[1]
@@ -89,4 +105,23 @@ def test_the_dockerfile_builds_in_stages_and_runs_unprivileged():
     health = next(a for i, a in run_stage if i == "HEALTHCHECK")
     assert "http://127.0.0.1:8080/api/v1/health" in health
     cmd = next(a for i, a in run_stage if i == "CMD")
-    assert container_config(json.loads(cmd))["mavlink"]["outputs"] == []
+    assert container_config(json.loads(cmd), tmp_path)["mavlink"]["outputs"] == []
+
+
+def test_compose_mounts_every_secret_the_configuration_names_and_the_router_is_protected(tmp_path):
+    c = compose()
+    server, router = c["services"]["server"], c["services"]["zenohd"]
+    named = set(re.findall(r"/run/secrets/(\w+)", (DOCKER / "mluas.toml").read_text()))
+    assert named == {"api_token", "signing_passphrase", "zenoh_server"} and named <= set(server["secrets"])
+    assert router["secrets"] == ["zenoh_users"]
+    # Every secret compose mounts is one make-secrets.sh makes, at the path compose reads it from.
+    made = tmp_path / "secrets"
+    subprocess.run(["sh", str(DOCKER / "make-secrets.sh"), str(made)], check=True, capture_output=True)
+    for name, spec in c["secrets"].items():
+        assert (DOCKER / spec["file"]).resolve() == (ROOT / "secrets" / name).resolve()
+        assert (made / name).read_text().strip(), name
+    # The router runs the ACL file the README documents, with the mounted dictionary.
+    mounts = {v.split(":")[1]: (DOCKER / v.split(":")[0]).resolve() for v in router["volumes"]}
+    config = next(a.split("=", 1)[1] for a in router["command"] if a.startswith("--config="))
+    assert mounts[config] == (ROOT / "docs" / "zenoh" / "protected.json5").resolve()
+    assert '--cfg=transport/auth/usrpwd/dictionary_file:"/run/secrets/zenoh_users"' in router["command"]

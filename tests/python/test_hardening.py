@@ -15,22 +15,13 @@ import time
 import httpx
 import pytest
 
-from conftest import BINARY, EventStream, free_port
+from conftest import BINARY, EventStream, free_port, metric
 from mavlink_helpers import collect, command, mserve
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 _M = mavutil.mavlink
-
-
-def metric(srv, name: str, labels: str = "") -> float:
-    """The value of OpenMetrics sample `name{labels}` in /metrics."""
-    text = srv.client.get("/metrics").text
-    for line in text.splitlines():
-        if line.startswith(f"{name}{{{labels}}} " if labels else f"{name} "):
-            return float(line.split()[-1])
-    raise AssertionError(f"{name}{{{labels}}} not in /metrics")
 
 
 def tasks_healthy(srv) -> dict:

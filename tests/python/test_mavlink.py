@@ -13,7 +13,8 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")  # pymavlink speaks MAVLink 2 from its first frame
 from pymavlink import mavutil  # noqa: E402
 
-from mavlink_helpers import collect, command, free_udp_port, mserve, statustexts  # noqa: E402
+from conftest import metric  # noqa: E402
+from mavlink_helpers import collect, command, free_udp_port, mserve, signed_gcs, statustexts  # noqa: E402
 
 HOME_LAT, HOME_LON = 47.397742, 8.545594
 _S = mavutil.mavlink
@@ -320,11 +321,6 @@ def test_the_tlog_holds_every_frame_and_pymavlink_reads_it(serve, tmp_path):
     assert all(m._timestamp > 1.6e9 for m in frames[:10])
 
 
-def metric(srv, name: str) -> int:
-    text = srv.client.get("/metrics").text
-    return int(next(line.split()[1] for line in text.splitlines() if line.startswith(f"mluas_{name}_total")))
-
-
 def test_tcp_clients_each_get_every_stream_and_are_served(serve):
     """Two TCP ground stations (ArduPilot SITL's 5760 convention) beside UDP: each sees the four
     vehicles with no sequence gap (TCP loses nothing), garbage in the stream is skipped and counted,
@@ -351,17 +347,8 @@ def test_tcp_clients_each_get_every_stream_and_are_served(serve):
     assert srv.state()["mode"] == "paused"
     raw.close()
     time.sleep(0.3)
-    assert metric(srv, "mavlink_tcp_discarded_bytes") >= 360
+    assert metric(srv, "mluas_mavlink_tcp_discarded_bytes_total") >= 360
     assert {m.get_srcSystem() for m in collect(udp, 1.5, ["HEARTBEAT"])} == {1, 2, 3, 4}
-
-
-def signed_gcs(gcs_port: int, passphrase: str | None):
-    import hashlib
-
-    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255, source_component=190)
-    if passphrase is not None:
-        gcs.setup_signing(hashlib.sha256(passphrase.encode()).digest(), sign_outgoing=True)
-    return gcs
 
 
 def test_signing_accepts_the_right_key_and_rejects_a_wrong_one_or_none(serve):
@@ -384,7 +371,7 @@ def test_signing_accepts_the_right_key_and_rejects_a_wrong_one_or_none(serve):
     wrong.mav.command_long_send(2, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
     time.sleep(0.5)
     assert srv.state()["mode"] == "paused"
-    assert metric(srv, "mavlink_bad_signature") >= 1
+    assert metric(srv, "mluas_mavlink_bad_signature_total") >= 1
     assert wrong.mav.signing.goodsig_count == 0
     wrong.close()
 
@@ -398,7 +385,7 @@ def test_signing_accepts_the_right_key_and_rejects_a_wrong_one_or_none(serve):
             s.sendto(msg.pack(m, force_mavlink1=version == "1"), ("127.0.0.1", srv_port))
     time.sleep(0.5)
     assert srv.state()["mode"] == "paused"
-    assert metric(srv, "mavlink_unsigned_rejected") >= 2
+    assert metric(srv, "mluas_mavlink_unsigned_rejected_total") >= 2
 
 
 def test_setup_signing_from_a_ground_station_turns_signing_on(serve):
@@ -418,7 +405,7 @@ def test_setup_signing_from_a_ground_station_turns_signing_on(serve):
         s.sendto(m.command_long_encode(4, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(m), ("127.0.0.1", srv_port))
     time.sleep(0.5)
     assert srv.state()["mode"] == "paused"  # the unsigned arm was refused
-    assert metric(srv, "mavlink_unsigned_rejected") >= 1
+    assert metric(srv, "mluas_mavlink_unsigned_rejected_total") >= 1
 
 
 def test_a_failed_run_is_an_emergency_with_its_control_loops_unhealthy(serve):

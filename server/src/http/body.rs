@@ -31,13 +31,13 @@ impl<T: DeserializeOwned + Default, const EMPTY_OK: bool> FromRequest<App> for J
 
     async fn from_request(req: Request, app: &App) -> Result<Self, ApiError> {
         let headers: HeaderMap = req.headers().clone();
-        let body = Bytes::from_request(req, app).await.map_err(|e| {
-            if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-                too_large(app.body_limit)
-            } else {
-                ApiError::new(e.status(), "bad-body", "Unreadable body", e.body_text())
+        let body = match read(req, app.body_limit).await {
+            Read::Whole(body) => body,
+            Read::TooLarge => return Err(too_large(app.body_limit)),
+            Read::Failed(why) => {
+                return Err(ApiError::new(StatusCode::BAD_REQUEST, "bad-body", "Unreadable body", why));
             }
-        })?;
+        };
         if body.is_empty() && !EMPTY_OK {
             return Err(ApiError::invalid("body", "a JSON object is required"));
         }
@@ -91,4 +91,58 @@ fn too_large(limit: usize) -> ApiError {
     e.0.field = Some("body".into());
     e.0.rule = Some(format!("at most {limit} bytes"));
     e
+}
+
+/// Longest the rest of a body that will not be used is read for before the answer goes out.
+const DRAIN_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(1);
+/// Most of such a body read (and dropped): beyond it, the connection is closed unread.
+const DRAIN_MAX: usize = 16 << 20;
+
+/// A request body, read.
+enum Read {
+    /// All of it, within the limit.
+    Whole(Bytes),
+    /// Over the limit (the rest read and dropped, within [`DRAIN_MAX`] and [`DRAIN_TIMEOUT`]).
+    TooLarge,
+    /// The client's stream failed.
+    Failed(String),
+}
+
+/// Reads the body of `req`, keeping at most `limit` bytes. Whatever is not kept is still read and
+/// dropped (a lingering close): a connection closed with its body unread is reset, and the reset
+/// can destroy the answer before the client reads it.
+async fn read(req: Request, limit: usize) -> Read {
+    use futures_util::StreamExt;
+    let mut stream = req.into_body().into_data_stream();
+    let mut kept = Vec::new();
+    let mut seen = 0usize;
+    let deadline = tokio::time::Instant::now() + DRAIN_TIMEOUT;
+    loop {
+        let next = if seen <= limit {
+            stream.next().await
+        } else if seen > DRAIN_MAX {
+            return Read::TooLarge;
+        } else {
+            match tokio::time::timeout_at(deadline, stream.next()).await {
+                Ok(next) => next,
+                Err(_) => return Read::TooLarge,
+            }
+        };
+        match next {
+            None if seen <= limit => return Read::Whole(Bytes::from(kept)),
+            None => return Read::TooLarge,
+            Some(Err(e)) => return Read::Failed(e.to_string()),
+            Some(Ok(chunk)) => {
+                seen = seen.saturating_add(chunk.len());
+                if seen <= limit {
+                    kept.extend_from_slice(&chunk);
+                }
+            }
+        }
+    }
+}
+
+/// Reads and drops the body of a request answered without it (refused: 401, 404, 405).
+pub async fn drain(req: Request) {
+    let _ = read(req, 0).await;
 }

@@ -21,7 +21,7 @@ use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
 use axum::extract::{RawQuery, Request, State};
-use axum::http::{StatusCode, Uri, header};
+use axum::http::{StatusCode, header};
 use axum::middleware::Next;
 use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
@@ -31,6 +31,7 @@ use mluas_protocol::MissionRequest;
 use mluas_protocol::api::{Health, HealthStatus, Problem, SimStatus, StepRequest, TimeScaleRequest};
 use mluas_protocol::mission::ActiveMission;
 use mluas_protocol::state::State as SimState;
+use sha2::Digest;
 use subtle::ConstantTimeEq;
 use tokio_stream::wrappers::IntervalStream;
 use tokio_util::sync::CancellationToken;
@@ -52,7 +53,8 @@ use openapi::{BodyProblems, CommandProblems};
 #[derive(Clone)]
 pub struct App {
     handle: Handle,
-    token: Option<Arc<str>>,
+    /// The API token's SHA-256 (compared in constant time, whatever the length given).
+    token: Option<[u8; 32]>,
     started: Instant,
     body_limit: usize,
     max_event_rate: f64,
@@ -73,7 +75,7 @@ pub fn router(handle: Handle, cfg: &HttpConfig, supervisor: Supervisor, metrics:
         metrics,
         supervisor,
         handle,
-        token: cfg.api_token.as_deref().map(Arc::from),
+        token: cfg.api_token.as_deref().map(token_digest),
         started: Instant::now(),
         body_limit: cfg.body_limit,
         max_event_rate: cfg.max_event_rate,
@@ -102,21 +104,36 @@ pub fn router(handle: Handle, cfg: &HttpConfig, supervisor: Supervisor, metrics:
         .split_for_parts();
     let _ = app.openapi.set(openapi::document(&api, cfg.max_event_rate));
     router
-        .fallback(|uri: Uri| async move { ApiError::not_found(uri.path()) })
-        .method_not_allowed_fallback(|| async { ApiError::method_not_allowed() })
+        .fallback(|req: Request| async move {
+            let path = req.uri().path().to_string();
+            body::drain(req).await;
+            ApiError::not_found(&path)
+        })
+        .method_not_allowed_fallback(|req: Request| async move {
+            body::drain(req).await;
+            ApiError::method_not_allowed()
+        })
         .layer(axum::extract::DefaultBodyLimit::max(cfg.body_limit))
         .with_state(app)
 }
 
+fn token_digest(token: &str) -> [u8; 32] {
+    sha2::Sha256::digest(token.as_bytes()).into()
+}
+
+/// The bearer token of `Authorization` (the scheme is case-insensitive, RFC 7235).
+fn bearer(req: &Request) -> &str {
+    let value = req.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).unwrap_or("");
+    match value.split_once(' ') {
+        Some((scheme, token)) if scheme.eq_ignore_ascii_case("bearer") => token.trim(),
+        _ => "",
+    }
+}
+
 async fn require_token(State(app): State<App>, req: Request, next: Next) -> Response {
     if let Some(token) = &app.token {
-        let given = req
-            .headers()
-            .get(header::AUTHORIZATION)
-            .and_then(|v| v.to_str().ok())
-            .and_then(|v| v.strip_prefix("Bearer "))
-            .unwrap_or("");
-        if !bool::from(given.as_bytes().ct_eq(token.as_bytes())) {
+        if !bool::from(token_digest(bearer(&req)).ct_eq(token)) {
+            body::drain(req).await;
             return ApiError::unauthorized().into_response();
         }
     }

@@ -12,8 +12,7 @@ use super::link::Admission;
 use super::{Asker, Vehicles, commands, ftp, mission, params, signing, telemetry, timesync};
 
 /// What a refused unsigned change is told (with the ACK or echo its protocol has).
-pub const SIGNING_REQUIRED: &str =
-    "signing required: this server takes changes only in frames signed with its key (MAVProxy: signing setup)";
+pub const SIGNING_REQUIRED: &str = "signing required: this server takes changes only in frames signed with its key (MAVProxy: signing key <passphrase>)";
 
 /// Handles one admitted frame from `asker`; a frame that may only read (`admission`) and asks for
 /// a change is refused instead ([`refuse_unsigned`]).
@@ -78,7 +77,9 @@ fn refuse_unsigned(v: &Vehicles, asker: &Asker, msg: &apm::MavMessage, from: (u8
     v.link.stats.unsigned_changes_refused.fetch_add(1, Ordering::Relaxed);
     for i in v.link.targets(msg.target_system_id().unwrap_or(0)) {
         match msg {
-            M::MISSION_COUNT(_) | M::MISSION_ITEM_INT(_) | M::MISSION_CLEAR_ALL(_) => mission::deny(v, asker, i, from),
+            M::MISSION_COUNT(_) | M::MISSION_ITEM_INT(_) | M::MISSION_CLEAR_ALL(_) => {
+                mission::deny(v, asker, i, from)
+            }
             M::PARAM_SET(r) => params::echo(v, asker, i, r),
             _ => {}
         }

@@ -20,8 +20,8 @@ use std::collections::HashMap;
 use std::sync::{Mutex, PoisonError};
 use std::time::SystemTime;
 
-use ::mavlink::consts::v2::{IFLAG_SIGNED, SIGNATURE_SIZE, SIGNATURE_VALUE_SIZE};
 use ::mavlink::consts::MAX_FRAME_SIZE;
+use ::mavlink::consts::v2::{IFLAG_SIGNED, SIGNATURE_SIZE, SIGNATURE_VALUE_SIZE};
 use ::mavlink::dialects::ardupilotmega as apm;
 use ::mavlink::{MAVLinkMessageRaw, MAVLinkV2MessageRaw};
 use sha2::Digest;
@@ -231,6 +231,10 @@ mod tests {
         assert_eq!(receiver.check(&at(0)), Verdict::Signed);
         assert_eq!(receiver.check(&at(t + 2 * MINUTE)), Verdict::BadSignature, "from the future");
         assert_eq!(receiver.check(&at(0)), Verdict::Signed, "the refused one did not advance the stream");
-        assert_eq!(receiver.check(&at(t + MINUTE / 2)), Verdict::Signed, "30 s ahead: clocks differ that much");
+        assert_eq!(
+            receiver.check(&at(t + MINUTE / 2)),
+            Verdict::Signed,
+            "30 s ahead: clocks differ that much"
+        );
     }
 }

@@ -56,6 +56,7 @@ pub struct Core {
     pub(super) stats: LoopStats,
     meter: Meter,
     dropped: Arc<AtomicU64>,
+    owner: Arc<super::lockstep::Owner>,
     liveness: Arc<Liveness>,
     stop: Arc<std::sync::atomic::AtomicBool>,
     last_publish: Instant,
@@ -76,7 +77,8 @@ impl Core {
             mission,
             mode,
             pacer: Pacer::new(cfg.pace, now),
-            lockstep: cfg.lockstep.map(Lockstep::new),
+            lockstep: cfg.lockstep.map(|link| Lockstep::new(link, shared.owner.clone())),
+            owner: shared.owner,
             notices: shared.notices,
             published: Arc::new(ArcSwap::from_pointee(first)),
             events: Vec::with_capacity(16),
@@ -183,7 +185,8 @@ impl Core {
     pub fn on_control(&mut self, cmd: ControlCommand, now: Instant) {
         let controller = cmd.controller.as_deref();
         if self.lockstep.as_ref().is_some_and(|l| !l.may_answer(controller)) {
-            self.stats.foreign_controls += 1;
+            self.owner.refuse();
+            self.stats.foreign_controls = self.owner.foreign();
             return;
         }
         if self.sim.answer(cmd.seq, Q5::from(cmd.u)).is_err() {
@@ -280,6 +283,7 @@ impl Core {
         self.stats.wall_time = self.meter.wall_running(now);
         self.stats.real_time_factor_total = self.meter.real_time_factor_total(self.stats.sim_time, now);
         self.stats.commands_dropped = self.dropped.load(Ordering::Relaxed);
+        self.stats.foreign_controls = self.owner.foreign();
         Snapshot::capture(&self.sim, self.run, self.mode, self.pacer.pace.clock(), self.mission, self.stats)
     }
 

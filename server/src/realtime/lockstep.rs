@@ -7,7 +7,11 @@
 //! the loop's one-slot control channel, apart from the command queue, so a burst of HTTP or
 //! MAVLink commands can never push a controller's answer out.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
+
+use arc_swap::ArcSwapOption;
 
 use mluas_protocol::streams::{ControlRequest, ReducedModel};
 use mluas_sim::control::ControllerKind;
@@ -58,23 +62,53 @@ pub enum Wait {
     Silent(Instant),
 }
 
+/// The controller the current run is bound to, shared with the services: another controller's
+/// answers are refused where they arrive ([`super::Handle::send_control`]), before they could take
+/// the one-slot control channel from the owner's, and counted (`foreign_controls`). The loop binds
+/// and clears it; its own check ([`Lockstep::may_answer`]) covers answers already in the slot.
+#[derive(Debug, Default)]
+pub struct Owner {
+    name: ArcSwapOption<String>,
+    foreign: AtomicU64,
+}
+
+impl Owner {
+    /// Whether an answer from `controller` may go to the loop: no run is bound, or it is its owner.
+    pub fn admits(&self, controller: Option<&str>) -> bool {
+        self.name.load().as_deref().is_none_or(|o| o == controller.unwrap_or(""))
+    }
+
+    /// Counts an answer refused as another controller's.
+    pub fn refuse(&self) {
+        self.foreign.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Answers refused as another controller's, since start.
+    pub fn foreign(&self) -> u64 {
+        self.foreign.load(Ordering::Relaxed)
+    }
+}
+
 /// The lockstep link, the request out on it, and the controller the run is bound to.
 pub struct Lockstep {
     link: LockstepLink,
     out: Option<Outstanding>,
     /// The first controller that answered this run (`Some("")`: the anonymous one).
     owner: Option<String>,
+    /// The same, as the services see it.
+    shared: Arc<Owner>,
 }
 
 impl Lockstep {
-    /// A link with no request out.
-    pub fn new(link: LockstepLink) -> Self {
-        Self { link, out: None, owner: None }
+    /// A link with no request out; `shared` is where the services see the owner.
+    pub fn new(link: LockstepLink, shared: Arc<Owner>) -> Self {
+        Self { link, out: None, owner: None, shared }
     }
 
     /// A new run: bound to no controller yet.
     pub fn new_run(&mut self) {
         self.owner = None;
+        self.shared.name.store(None);
     }
 
     /// Whether an answer from `controller` may be taken: the run is bound to no one yet, or to it.
@@ -85,7 +119,9 @@ impl Lockstep {
     /// `controller` answered this run: the run is bound to it, if it was to no one.
     pub fn answered_by(&mut self, controller: Option<&str>) {
         if self.owner.is_none() {
-            self.owner = Some(controller.unwrap_or("").to_string());
+            let name = controller.unwrap_or("").to_string();
+            self.shared.name.store(Some(Arc::new(name.clone())));
+            self.owner = Some(name);
         }
     }
 

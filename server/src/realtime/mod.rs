@@ -93,6 +93,7 @@ pub struct Handle {
     notices: broadcast::Sender<BusEvent>,
     dropped: Arc<AtomicU64>,
     liveness: Arc<Liveness>,
+    owner: Arc<lockstep::Owner>,
     missed: Arc<[AtomicU64; Listener::ALL.len()]>,
 }
 
@@ -132,6 +133,8 @@ pub(crate) struct Shared {
     pub dropped: Arc<AtomicU64>,
     /// When the loop's thread last woke and stepped.
     pub liveness: Arc<Liveness>,
+    /// The controller the run is bound to (lockstep).
+    pub owner: Arc<lockstep::Owner>,
     /// Set to stop the loop.
     pub stop: Arc<AtomicBool>,
 }
@@ -148,9 +151,15 @@ impl Handle {
     }
 
     /// Hands an external controller's answer to the loop's one-slot control channel (no reply; a
-    /// full slot drops it, counted with the commands dropped).
-    pub fn send_control(&self, cmd: ControlCommand) -> Result<(), RequestError> {
-        self.controls.try_send(cmd).map_err(|e| self.refused(&e))
+    /// full slot drops it, counted with the commands dropped). An answer from a controller other
+    /// than the run's owner is refused here and counted (`foreign_controls`); returns whether the
+    /// answer went to the loop.
+    pub fn send_control(&self, cmd: ControlCommand) -> bool {
+        if !self.owner.admits(cmd.controller.as_deref()) {
+            self.owner.refuse();
+            return false;
+        }
+        self.controls.try_send(cmd).map_err(|e| self.refused(&e)).is_ok()
     }
 
     /// The notices from now on, until `shutdown`, for `listener` (what it misses is counted).
@@ -318,9 +327,11 @@ pub fn spawn(cfg: LoopConfig) -> Result<(Handle, LoopThread), ConfigError> {
         notices: notices.clone(),
         dropped: Arc::new(AtomicU64::new(0)),
         liveness: Arc::new(Liveness::default()),
+        owner: Arc::default(),
         stop: Arc::new(AtomicBool::new(false)),
     };
     let (dropped, liveness, stop) = (shared.dropped.clone(), shared.liveness.clone(), shared.stop.clone());
+    let owner = shared.owner.clone();
     let mut core = Core::new(cfg, shared, Instant::now())?;
     let snapshot = core.published();
     let inputs = Inputs { commands: commands_rx, controls: controls_rx };
@@ -340,7 +351,7 @@ pub fn spawn(cfg: LoopConfig) -> Result<(Handle, LoopThread), ConfigError> {
     };
     let missed = Arc::new(std::array::from_fn(|_| AtomicU64::new(0)));
     let handle =
-        Handle { commands, controls, snapshot: snapshot.clone(), notices, dropped, liveness, missed };
+        Handle { commands, controls, snapshot: snapshot.clone(), notices, dropped, liveness, owner, missed };
     Ok((handle, LoopThread { stop, thread: Some(thread), snapshot }))
 }
 

@@ -23,6 +23,7 @@ struct Rig {
     t0: Instant,
     notices: broadcast::Receiver<BusEvent>,
     requests: Option<mpsc::Receiver<ControlRequest>>,
+    owner: Arc<super::lockstep::Owner>,
 }
 
 fn rig(pace: Pace, paused: bool, external: bool) -> Rig {
@@ -47,10 +48,12 @@ fn rig(pace: Pace, paused: bool, external: bool) -> Rig {
         notices,
         dropped: Arc::new(AtomicU64::new(0)),
         liveness: Arc::default(),
+        owner: Arc::default(),
         stop: stop.clone(),
     };
+    let owner = shared.owner.clone();
     let core = Core::new(cfg, shared, t0).unwrap();
-    Rig { stop, core, t0, notices: rx_notices, requests: external.then_some(rx) }
+    Rig { stop, core, t0, notices: rx_notices, requests: external.then_some(rx), owner }
 }
 
 impl Rig {
@@ -233,6 +236,7 @@ fn a_run_is_bound_to_the_first_controller_that_answers_it() {
     r.core.step(r.at(1));
     r.core.next(r.at(1));
     assert_eq!(r.request().unwrap().controller.as_deref(), Some("pilot"), "requests say who owns the run");
+    assert!(r.owner.admits(Some("pilot")) && !r.owner.admits(Some("intruder")) && !r.owner.admits(None));
     answer(&mut r, 2, "intruder");
     assert_eq!(r.core.stats.foreign_controls, 1, "another controller is refused");
     assert_eq!(r.core.next(r.at(2)), Next::Wait(Some(r.at(101))), "and its answer is not taken");
@@ -242,6 +246,8 @@ fn a_run_is_bound_to_the_first_controller_that_answers_it() {
     r.command(Command::Reset, 4).unwrap();
     r.core.next(r.at(5));
     let seq = r.request().unwrap().seq;
+    assert!(r.owner.admits(Some("intruder")), "the services see the new run unbound");
     answer(&mut r, seq, "intruder");
     assert_eq!(r.core.next(r.at(6)), Next::Step, "the new run's first answer binds it");
+    assert!(!r.owner.admits(Some("pilot")));
 }
