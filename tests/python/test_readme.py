@@ -116,7 +116,8 @@ def wait_ready(p: subprocess.Popen, timeout: float) -> dict:
     raise AssertionError("no ready line")
 
 
-def mavproxy_detects_four(r: Runner, command: str) -> None:
+def mavproxy_detects_four(r: Runner, command: str, then=None) -> None:
+    """MAVProxy, started with `command`, detects vehicles 1 to 4; then `then(process)`, if given."""
     p = r.start(command)
     seen = set()
     until = time.monotonic() + 20
@@ -127,8 +128,21 @@ def mavproxy_detects_four(r: Runner, command: str) -> None:
         # (Anywhere in the line: run interactively, MAVProxy may print its prompt first.)
         if hit := re.search(r"Detected vehicle (\d+:\d+)", line):
             seen.add(hit.group(1))
-    r.stop(p, signal.SIGKILL)
-    assert seen == {"1:1", "2:1", "3:1", "4:1"}, command
+    try:
+        assert seen == {"1:1", "2:1", "3:1", "4:1"}, command
+        if then:
+            then(p)
+    finally:
+        r.stop(p, signal.SIGKILL)
+
+
+def mode_becomes(mode: str, timeout: float = 10.0) -> bool:
+    until = time.monotonic() + timeout
+    while time.monotonic() < until:
+        if httpx.get("http://127.0.0.1:8080/api/v1/state").json()["mode"] == mode:
+            return True
+        time.sleep(0.1)
+    return False
 
 
 def test_the_readme_on_a_clean_clone(runner: Runner):
@@ -144,6 +158,16 @@ def test_the_readme_on_a_clean_clone(runner: Runner):
         assert hits, f"the README has no {kind} step matching {pattern!r}"
         done.extend(hits)
         return [steps[k][1] for k in hits]
+
+    # The Access section's steps, claimed first so the open phases below do not take them; run after
+    # the open server has stopped.
+    access = {
+        "secrets": take("sh", r"^sh docker/make-secrets\.sh$"),
+        "serve": take("sh", r"-- serve --protected "),
+        "curl": take("sh", r"^curl -s (-i |.*Authorization)"),
+        "mavproxy": take("sh", r"^mavproxy\.py .*signing key"),
+        "zenoh": take("python", r"transport/auth/usrpwd"),
+    }
 
     # Quick start: the server on its embedded defaults, with the documented command (it builds first).
     (serve_cmd,) = take("sh", r"^cargo run --release -p mluas-server -- serve$")
@@ -185,6 +209,31 @@ def test_the_readme_on_a_clean_clone(runner: Runner):
     (rust,) = take("sh", r"^cargo run --release -p mluas-client --example mission")
     assert 'Some("completed"), 3 picks' in r.run(rust, timeout=900).stdout
     assert r.stop(server) < 2.0
+
+    # Access: the README's protected server, with the secrets it makes, and a client of each kind.
+    for cmd in access["secrets"]:
+        r.run(cmd)
+    (protected_cmd,) = access["serve"]
+    protected = r.start(protected_cmd)
+    wait_ready(protected, timeout=120)
+    refused, authorised = access["curl"]
+    out = r.run(refused).stdout
+    assert out.startswith("HTTP/1.1 401") and "application/problem+json" in out, out
+    assert mode_becomes("running", timeout=1)
+    r.run(authorised)
+    assert mode_becomes("paused", timeout=1)
+
+    def arm_throttle(p: subprocess.Popen) -> None:  # a signed arm resumes the run
+        p.stdin.write("arm throttle\n")
+        p.stdin.flush()
+        assert mode_becomes("running"), "MAVProxy's signed arm was not taken"
+
+    (mavproxy_signed,) = access["mavproxy"]
+    mavproxy_detects_four(r, mavproxy_signed, then=arm_throttle)
+    (zenoh_operator,) = access["zenoh"]
+    assert r.python(zenoh_operator, timeout=30).strip() == "0.2"
+    assert httpx.get("http://127.0.0.1:8080/api/v1/mission").json()["mission"]["cruise_speed"] == 0.2
+    r.stop(protected)
 
     # Lockstep: the server with an external controller, and the Python controller.
     (lock_server, lock_ctl) = take("sh", r"--controller external --free-running &$|external_pd_controller\.py")

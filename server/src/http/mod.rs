@@ -131,11 +131,11 @@ fn bearer(req: &Request) -> &str {
 }
 
 async fn require_token(State(app): State<App>, req: Request, next: Next) -> Response {
-    if let Some(token) = &app.token {
-        if !bool::from(token_digest(bearer(&req)).ct_eq(token)) {
-            body::drain(req).await;
-            return ApiError::unauthorized().into_response();
-        }
+    if let Some(token) = &app.token
+        && !bool::from(token_digest(bearer(&req)).ct_eq(token))
+    {
+        body::drain(req).await;
+        return ApiError::unauthorized().into_response();
     }
     next.run(req).await
 }

@@ -78,7 +78,7 @@ fn refuse_unsigned(v: &Vehicles, asker: &Asker, msg: &apm::MavMessage, from: (u8
     for i in v.link.targets(msg.target_system_id().unwrap_or(0)) {
         match msg {
             M::MISSION_COUNT(_) | M::MISSION_ITEM_INT(_) | M::MISSION_CLEAR_ALL(_) => {
-                mission::deny(v, asker, i, from)
+                mission::deny(v, asker, i, from);
             }
             M::PARAM_SET(r) => params::echo(v, asker, i, r),
             _ => {}

@@ -182,7 +182,7 @@ impl Core {
     }
 
     /// An external controller's answer.
-    pub fn on_control(&mut self, cmd: ControlCommand, now: Instant) {
+    pub fn on_control(&mut self, cmd: &ControlCommand, now: Instant) {
         let controller = cmd.controller.as_deref();
         if self.lockstep.as_ref().is_some_and(|l| !l.may_answer(controller)) {
             self.owner.refuse();

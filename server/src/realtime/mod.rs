@@ -313,7 +313,7 @@ impl Core {
     fn on_input(&mut self, input: Input, now: Instant) {
         match input {
             Input::Command(c) => c.apply(self, now),
-            Input::Control(c) => self.on_control(c, now),
+            Input::Control(c) => self.on_control(&c, now),
         }
     }
 }

@@ -156,16 +156,16 @@ fn lockstep_waits_for_each_answer_and_refuses_stale_ones() {
     assert_eq!((req.seq, req.run), (1, 1));
     r.core.next(r.at(10));
     assert!(r.request().is_none(), "sent once, not on every look");
-    r.core.on_control(ControlCommand { seq: 7, u: [0.0; 5], controller: None }, r.at(11));
-    r.core.on_control(ControlCommand { seq: 1, u: [f64::NAN; 5], controller: None }, r.at(11));
+    r.core.on_control(&ControlCommand { seq: 7, u: [0.0; 5], controller: None }, r.at(11));
+    r.core.on_control(&ControlCommand { seq: 1, u: [f64::NAN; 5], controller: None }, r.at(11));
     assert_eq!(r.core.stats.stale_controls, 2, "a wrong seq and a non-finite u are refused");
-    r.core.on_control(ControlCommand { seq: 1, u: [0.0, 8.0, 0.0, 0.0, 0.0], controller: None }, r.at(12));
+    r.core.on_control(&ControlCommand { seq: 1, u: [0.0, 8.0, 0.0, 0.0, 0.0], controller: None }, r.at(12));
     assert_eq!(r.core.next(r.at(12)), Next::Step);
     r.core.step(r.at(12));
     assert_eq!(r.steps(), 1);
     r.core.next(r.at(13));
     assert_eq!(r.request().map(|q| q.seq), Some(2), "the next tick asks again");
-    r.core.on_control(ControlCommand { seq: 1, u: [0.0; 5], controller: None }, r.at(14));
+    r.core.on_control(&ControlCommand { seq: 1, u: [0.0; 5], controller: None }, r.at(14));
     assert_eq!(r.core.stats.stale_controls, 3, "an answer to an answered request is stale");
 }
 
@@ -185,7 +185,7 @@ fn a_silent_controller_holds_the_run_in_the_failsafe_until_it_answers() {
     r.core.next(r.at(200));
     assert_eq!(r.request().map(|q| q.seq), Some(1), "and every timeout after");
     assert!(matches!(r.command(Command::Resume, 201), Err(Refusal::Conflict { .. })));
-    r.core.on_control(ControlCommand { seq: 1, u: [0.0; 5], controller: None }, r.at(210));
+    r.core.on_control(&ControlCommand { seq: 1, u: [0.0; 5], controller: None }, r.at(210));
     assert_eq!(r.core.mode, RunMode::Running);
     assert_eq!(r.failsafe_notices(), [false]);
     r.core.step(r.at(210));
@@ -201,7 +201,7 @@ fn a_replan_withdraws_the_request_out_for_the_old_reference() {
     let mut r = rig(Pace::FreeRunning, false, true);
     r.core.next(r.at(0));
     r.request().unwrap();
-    r.core.on_control(ControlCommand { seq: 1, u: [0.0; 5], controller: None }, r.at(1));
+    r.core.on_control(&ControlCommand { seq: 1, u: [0.0; 5], controller: None }, r.at(1));
     r.core.step(r.at(1));
     r.core.next(r.at(2));
     assert_eq!(r.request().map(|q| q.seq), Some(2));
@@ -209,7 +209,7 @@ fn a_replan_withdraws_the_request_out_for_the_old_reference() {
     r.command(|t| Command::Mission(req, t), 3).unwrap();
     r.core.next(r.at(4));
     assert_eq!(r.request().map(|q| q.seq), Some(3), "the new reference, a new request");
-    r.core.on_control(ControlCommand { seq: 2, u: [0.0; 5], controller: None }, r.at(5));
+    r.core.on_control(&ControlCommand { seq: 2, u: [0.0; 5], controller: None }, r.at(5));
     assert_eq!(r.core.stats.stale_controls, 1, "the withdrawn request's answer is stale");
     assert!(matches!(r.core.next(r.at(6)), Next::Wait(_)));
 }
@@ -228,7 +228,7 @@ fn a_long_step_command_stops_within_a_chunk_when_the_loop_is_asked_to_stop() {
 fn a_run_is_bound_to_the_first_controller_that_answers_it() {
     let mut r = rig(Pace::FreeRunning, false, true);
     let answer = |r: &mut Rig, seq: u64, who: &str| {
-        r.core.on_control(ControlCommand { seq, u: [0.0; 5], controller: Some(who.into()) }, r.at(seq));
+        r.core.on_control(&ControlCommand { seq, u: [0.0; 5], controller: Some(who.into()) }, r.at(seq));
     };
     r.core.next(r.at(0));
     assert_eq!(r.request().unwrap().controller, None, "bound to no one yet");
