@@ -18,10 +18,16 @@ def example(name: str, *args: str, timeout: float = 120) -> subprocess.Completed
 
 
 def test_the_mission_script_reports_phases_picks_and_the_end(serve):
-    srv = serve("--time-scale", "25")
-    out = example("mission.py", "--url", srv.url, "--object", "12.0,0.5")
-    assert out.returncode == 0, out.stderr
-    lines = out.stdout.splitlines()
+    # Paused until the mission is in: at time scale 25 the chain flies 25 s while Python starts, and
+    # a mission that arrives after its swoop could begin is refused as unreachable (as it should be).
+    srv = serve("--time-scale", "25", "--paused")
+    proc = subprocess.Popen([sys.executable, str(EXAMPLES / "mission.py"), "--url", srv.url, "--object", "12.0,0.5"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    srv.wait_for(lambda s: s["mission"]["object"] == {"x": 12.0, "z": 0.5}, timeout=20)
+    srv.client.post("/api/v1/sim/resume").raise_for_status()
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    lines = out.splitlines()
     assert lines[0].startswith("mission: object at x=12.0 z=0.5")
     assert sum("pick hook" in line for line in lines) == 3
     assert any("phase swoop" in line for line in lines) and lines[-1] == "run completed"

@@ -115,7 +115,9 @@ def test_two_chains_side_by_side_without_crosstalk(serve):
         assert ok and st_b["mode"] == "running"
     streams = c.by_key()
     assert "mluas/v1/beta/mav/1/telemetry" in streams, "beta's telemetry crosses the network"
-    assert "mluas/v1/alpha/mav/1/telemetry" not in streams, "alpha is paused: it publishes nothing"
+    # Paused, alpha publishes only when its state changes: the mission's new run, once, at t = 0.
+    alpha = streams.get("mluas/v1/alpha/mav/1/telemetry", [])
+    assert len(alpha) <= 1 and all(m["sim_time"] == 0.0 and m["run"] == 2 for m in alpha), alpha
     assert a.client.get("/api/v1/mission").json()["mission"]["altitude"] == 6.5
     assert b.client.get("/api/v1/mission").json()["mission"]["altitude"] == 7.0
 
