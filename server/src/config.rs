@@ -187,6 +187,9 @@ pub struct MavlinkConfig {
     pub enabled: bool,
     /// System id of MAV 1 (MAVs 1–4 are `system_id_base` .. `system_id_base + 3`).
     pub system_id_base: u8,
+    /// The autopilot the vehicles declare themselves as, with its mode encoding
+    /// (`"px4"` | `"ardupilot"`, see `mavlink::flavour`).
+    pub flavour: crate::mavlink::flavour::Flavour,
     /// Local UDP address: ground stations and scripts may send here.
     pub udp_listen: SocketAddr,
     /// Where every frame is sent (QGroundControl and MAVProxy listen on 14550).
@@ -215,6 +218,7 @@ impl Default for MavlinkConfig {
         Self {
             enabled: true,
             system_id_base: 1,
+            flavour: crate::mavlink::flavour::Flavour::default(),
             udp_listen: SocketAddr::from(([127, 0, 0, 1], 14560)),
             outputs: vec![SocketAddr::from(([127, 0, 0, 1], 14550))],
             tcp_listen: vec![SocketAddr::from(([127, 0, 0, 1], 5760))],

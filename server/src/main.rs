@@ -198,6 +198,10 @@ struct Serve {
     /// System id of MAV 1 (MAVs 1–4 get this and the next three).
     #[arg(long, value_name = "ID", env = "MLUAS_SYSTEM_ID_BASE")]
     system_id_base: Option<u8>,
+    /// The autopilot the four vehicles declare themselves as, with its mode numbers: px4 (the
+    /// default: MAVSDK, QGroundControl) or ardupilot (ArduCopter modes) [config: mavlink.flavour]
+    #[arg(long, value_enum, value_name = "FLAVOUR", env = "MLUAS_MAVLINK_FLAVOUR")]
+    mavlink_flavour: Option<mluas_server::mavlink::flavour::Flavour>,
     /// Write every MAVLink frame sent and received to this `.tlog`.
     #[arg(long, value_name = "FILE", env = "MLUAS_MAVLINK_TLOG")]
     mavlink_tlog: Option<PathBuf>,
@@ -341,6 +345,9 @@ fn serve_command(s: &Serve) -> anyhow::Result<()> {
     }
     if let Some(f) = &s.mavlink_signing_passphrase_file {
         m.signing_passphrase_file = Some(f.clone());
+    }
+    if let Some(f) = s.mavlink_flavour {
+        m.flavour = f;
     }
     if let Some(b) = s.system_id_base {
         m.system_id_base = b;

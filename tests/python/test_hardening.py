@@ -215,6 +215,11 @@ def test_event_streams_and_connections_are_capped_and_slow_headers_time_out(serv
     # Connections: the three streams and five idle ones fill the house of eight; a ninth is
     # answered 503; stalled ones (silent, or headers never finished) time out after 1 s.
     port = int(srv.url.rsplit(":", 1)[1])
+    # First the refused stream's connection must be gone (else an idle one is refused in its place
+    # and the house is one short once it closes): three streams open, and this probe.
+    deadline = time.monotonic() + 3
+    while metric(srv, "mluas_http_connections") != 4 and time.monotonic() < deadline:
+        time.sleep(0.05)
     idle = [socket.create_connection(("127.0.0.1", port)) for _ in range(5)]
     time.sleep(0.2)
     r = httpx.get(f"{srv.url}/api/v1/health", timeout=5)

@@ -6,6 +6,7 @@ import os
 import random
 import re
 import socket
+import struct
 import time
 
 import pytest
@@ -18,11 +19,13 @@ from mavlink_helpers import collect, command, free_udp_port, mserve, signed_gcs,
 
 HOME_LAT, HOME_LON = 47.397742, 8.545594
 _S = mavutil.mavlink
-#: The control loops SYS_STATUS reports (unhealthy once the run has failed).
+#: The control loops and the pre-arm check SYS_STATUS reports (unhealthy once the run has failed).
 CONTROL_LOOPS = (_S.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | _S.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-                 | _S.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | _S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL)
-SENSORS = (_S.MAV_SYS_STATUS_SENSOR_3D_GYRO | _S.MAV_SYS_STATUS_SENSOR_3D_ACCEL | _S.MAV_SYS_STATUS_SENSOR_GPS
-           | _S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | _S.MAV_SYS_STATUS_SENSOR_BATTERY | CONTROL_LOOPS)
+                 | _S.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | _S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+                 | _S.MAV_SYS_STATUS_PREARM_CHECK)
+SENSORS = (_S.MAV_SYS_STATUS_SENSOR_3D_GYRO | _S.MAV_SYS_STATUS_SENSOR_3D_ACCEL | _S.MAV_SYS_STATUS_SENSOR_3D_MAG
+           | _S.MAV_SYS_STATUS_SENSOR_GPS | _S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | _S.MAV_SYS_STATUS_SENSOR_BATTERY
+           | CONTROL_LOOPS)
 #: What MAVProxy and QGroundControl read as healthy (a geofence not breached among them).
 HEALTHY = SENSORS | _S.MAV_SYS_STATUS_GEOFENCE
 
@@ -45,7 +48,7 @@ def test_four_vehicles_heartbeat_with_no_sequence_gaps(serve):
         assert gaps == 0, f"vehicle {sysid}: {gaps} sequence gaps"
         rate = sum(1 for m in ms if m.get_type() == "GLOBAL_POSITION_INT") / 3.0
         assert 7 <= rate <= 12, rate
-    assert gcs.flightmode == "AUTO"
+    assert gcs.flightmode == "MISSION"  # PX4 AUTO.MISSION, as pymavlink names it
 
 
 def test_positions_are_the_sims(serve):
@@ -58,7 +61,7 @@ def test_positions_are_the_sims(serve):
     for i in range(4):
         mav, gp = st["mavs"][i], pos[i + 1]
         # SYSTEM_TIME: the same (paused) state, captured while we listened.
-        assert clock[i + 1].time_boot_ms == gp.time_boot_ms == round(st["sim_time"] * 1000)
+        assert clock[i + 1].time_boot_ms == gp.time_boot_ms == round(st["loop_stats"]["sim_time"] * 1000)
         assert t0 - 0.1 < clock[i + 1].time_unix_usec / 1e6 < time.time()
         assert abs(gp.relative_alt / 1000 - mav["position"]["z"]) < 0.002
         north = (gp.lat / 1e7 - HOME_LAT) * 3.14159265 / 180 * 6371000
@@ -89,7 +92,7 @@ def test_connect_handshake_and_every_command_is_acked(serve):
         acks = command(gcs, 2, unknown)
         assert [a.result for a in acks] == [mavutil.mavlink.MAV_RESULT_UNSUPPORTED], unknown
     # Target system 0: every vehicle answers.
-    acks = command(gcs, 0, 512, 435)  # AVAILABLE_MODES: not supported, answered at once
+    acks = command(gcs, 0, 512, 397)  # COMPONENT_METADATA: not supported, answered at once
     assert sorted(a.get_srcSystem() for a in acks) == [1, 2, 3, 4]
     assert all(a.result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED for a in acks)
 
@@ -97,21 +100,39 @@ def test_connect_handshake_and_every_command_is_acked(serve):
 def test_mission_commands_change_the_sims_mission(serve):
     srv, gcs, _ = mserve(serve, "--paused")
     collect(gcs, 0.3)
-    assert command(gcs, 1, 22, 0, 0, 0, 0, 0, 0, 6.5)[0].result == 0  # NAV_TAKEOFF: A_z
-    assert srv.client.get("/api/v1/mission").json()["mission"]["altitude"] == 6.5
+    # NAV_TAKEOFF in a COMMAND_LONG: A_z as PX4 reads it, above mean sea level (home at 488 m).
+    assert command(gcs, 1, 22, 0, 0, 0, 0, 0, 0, 488.0 + 6.5)[0].result == 0
+    assert abs(srv.client.get("/api/v1/mission").json()["mission"]["altitude"] - 6.5) < 1e-4
+    # NaN is MAVLink's "unchanged" (MAVSDK's takeoff() sends it): accepted, nothing changes.
+    assert command(gcs, 1, 22, *[float("nan")] * 7)[0].result == 0
+    assert abs(srv.client.get("/api/v1/mission").json()["mission"]["altitude"] - 6.5) < 1e-4
+    # DO_REPOSITION: the object, in the command's frame: GLOBAL (AMSL), GLOBAL_RELATIVE_ALT_INT,
+    # LOCAL_NED (m·1e4, down), and COMMAND_LONG in degrees.
     lat = HOME_LAT + 14.0 / 6371000 * 180 / 3.14159265358979
-    gcs.mav.command_int_send(2, 1, 0, 192, 0, 0, -1, 0, 0, 0, int(lat * 1e7), int(HOME_LON * 1e7), 0.4)
-    acks = [m for m in collect(gcs, 0.8, ["COMMAND_ACK"]) if m.command == 192]
-    assert acks and acks[0].result == 0
+    for frame, x, y, z in [(0, int(lat * 1e7), int(HOME_LON * 1e7), 488.4),
+                           (6, int(lat * 1e7), int(HOME_LON * 1e7), 0.4),
+                           (1, 140000, 0, -0.4)]:
+        gcs.mav.command_int_send(2, 1, frame, 192, 0, 0, -1, 0, 0, 0, x, y, z)
+        acks = [m for m in collect(gcs, 0.8, ["COMMAND_ACK"]) if m.command == 192]
+        assert acks and acks[0].result == 0, frame
+        obj = srv.client.get("/api/v1/mission").json()["mission"]["object"]
+        assert abs(obj["x"] - 14.0) < 0.05 and abs(obj["z"] - 0.4) < 1e-4, (frame, obj)
+        srv.client.post("/api/v1/mission", json={"object": {"x": 12.5, "z": 0.5}}).raise_for_status()
+    assert command(gcs, 2, 192, -1, 0, 0, 0, lat, HOME_LON, 488.4)[0].result == 0
     obj = srv.client.get("/api/v1/mission").json()["mission"]["object"]
-    assert abs(obj["x"] - 14.0) < 0.05 and abs(obj["z"] - 0.4) < 1e-6
+    # COMMAND_LONG carries degrees as float32: 4e-6° of latitude, 0.4 m (why COMMAND_INT exists).
+    assert abs(obj["x"] - 14.0) < 0.5 and abs(obj["z"] - 0.4) < 1e-4, obj
+    gcs.mav.command_int_send(2, 1, 8, 192, 0, 0, -1, 0, 0, 0, 0, 0, 0)  # BODY_NED: no place in the sim
+    got = collect(gcs, 0.8)
+    assert [m.result for m in got if m.get_type() == "COMMAND_ACK" and m.command == 192] == [2]
+    assert any("frame 8 is not supported" in t for t in statustexts(got))
     assert command(gcs, 1, 178, 0, -2.0)[0].result == mavutil.mavlink.MAV_RESULT_DENIED  # cruise speed < 0
-    # Arm resumes the paused run, disarm pauses it; DO_SET_MODE AUTO/BRAKE the same.
+    # Arm resumes the paused run, disarm pauses it; DO_SET_MODE Hold / Mission (PX4: main 4, sub 3 / 4) the same.
     assert command(gcs, 4, 400, 1)[0].result == 0
     assert srv.state()["mode"] == "running"
-    assert command(gcs, 4, 176, 1, 17)[0].result == 0
+    assert command(gcs, 4, 176, 1, 4, 3)[0].result == 0
     assert srv.state()["mode"] == "paused"
-    assert command(gcs, 4, 176, 1, 3)[0].result == 0
+    assert command(gcs, 4, 176, 1, 4, 4)[0].result == 0
     assert srv.state()["mode"] == "running"
 
 
@@ -444,7 +465,7 @@ def test_the_default_rates_are_the_readmes(serve):
     readme = (ROOT / "README.md").read_text()
     table = readme[readme.index("**Telemetry per MAV**"):readme.index("Events (phase change")]
     rates = {name: float(hz) for name, hz in re.findall(r"^\| ([A-Z_]+) \| ([\d.]+) Hz \|", table, re.M)}
-    assert len(rates) == 14, rates
+    assert len(rates) == 15, rates
     srv, gcs, _ = mserve(serve)
     seconds = 5.0
     got = [m for m in collect(gcs, seconds) if m.get_srcSystem() == 1]
@@ -453,3 +474,121 @@ def test_the_default_rates_are_the_readmes(serve):
         if name == "NAMED_VALUE_FLOAT":
             n /= 6  # THETA1..3, BETA1..3 in each
         assert abs(n - hz * seconds) <= max(1.5, 0.2 * hz * seconds), f"{name}: {n} in {seconds} s, README says {hz} Hz"
+
+
+def protocol_version(srv_port: int, sysid: int) -> tuple[int, int, int] | None:
+    """REQUEST_MESSAGE(PROTOCOL_VERSION) to `sysid` from a plain UDP socket: (version, min, max) of
+    the answer, after an ACCEPTED ack; None if either is missing."""
+    m = mavutil.mavlink.MAVLink(None, srcSystem=255, srcComponent=191)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        s.settimeout(0.2)
+        s.sendto(m.command_long_encode(sysid, 1, 512, 0, 300, 0, 0, 0, 0, 0, 0).pack(m), ("127.0.0.1", srv_port))
+        acked, version, until = False, None, time.monotonic() + 1.0
+        while time.monotonic() < until:
+            try:
+                d = s.recv(4096)
+            except TimeoutError:
+                continue
+            i = 0
+            while i + 12 <= len(d) and d[i] == 0xFD:  # MAVLink 2 frames, one after the other
+                n, msg_id, payload = d[i + 1], int.from_bytes(d[i + 7:i + 10], "little"), d[i + 10:i + 10 + d[i + 1]]
+                if d[i + 5] == sysid and msg_id == 77:  # COMMAND_ACK
+                    acked |= int.from_bytes(payload[:2], "little") == 512 and (payload[2:3] or b"\0")[0] == 0
+                elif d[i + 5] == sysid and msg_id == 300:
+                    version = struct.unpack_from("<HHH", payload + bytes(6))
+                i += 12 + n + (13 if d[i + 2] & 1 else 0)
+        return version if acked else None
+
+
+def test_qgroundcontrols_connect_sequence_gets_every_answer(serve):
+    """QGroundControl's initial-connect state machine (read from its source, ../shared/notes/QGC.md),
+    played with pymavlink for each of the four vehicles: every request gets its answer."""
+    srv, gcs, srv_port = mserve(serve, "--paused")
+    gcs.mav.heartbeat_send(_S.MAV_TYPE_GCS, _S.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    collect(gcs, 0.3)
+
+    def request(sysid, msg_id, index=0):
+        gcs.mav.command_long_send(sysid, 1, _S.MAV_CMD_REQUEST_MESSAGE, 0, msg_id, index, 0, 0, 0, 0, 0)
+        got = [m for m in collect(gcs, 0.6) if m.get_srcSystem() == sysid]
+        acks = [m.result for m in got if m.get_type() == "COMMAND_ACK" and m.command == _S.MAV_CMD_REQUEST_MESSAGE]
+        return acks, got
+
+    for sysid in (1, 2, 3, 4):
+        acks, got = request(sysid, _S.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        assert acks == [_S.MAV_RESULT_ACCEPTED] and any(m.get_type() == "AUTOPILOT_VERSION" for m in got)
+        # PROTOCOL_VERSION (QGC 4.x and 5.0 ask for it). pymavlink 2.4.50's dialect dropped the
+        # deprecated message and its parser drops the frame, so ask from a plain socket and read it.
+        assert protocol_version(srv_port, sysid) == (200, 100, 200)
+        collect(gcs, 0.5)  # what came in meanwhile
+        # Standard modes, one index at a time, until mode_index reaches number_modes.
+        modes, k = {}, 1
+        while True:
+            acks, got = request(sysid, _S.MAVLINK_MSG_ID_AVAILABLE_MODES, k)
+            [m] = [m for m in got if m.get_type() == "AVAILABLE_MODES"]
+            assert acks == [_S.MAV_RESULT_ACCEPTED] and m.mode_index == k
+            modes[m.custom_mode] = (m.standard_mode, m.mode_name, m.properties)
+            if m.mode_index >= m.number_modes:
+                break
+            k += 1
+        assert {name for _, name, _ in modes.values()} == {"Mission", "Hold", "Land"}
+        hb = [m for m in collect(gcs, 1.2, ["HEARTBEAT"]) if m.get_srcSystem() == sysid][-1]
+        assert modes[hb.custom_mode][1] == "Hold", "the HEARTBEAT's mode is one of the list (paused: Hold)"
+        acks, got = request(sysid, _S.MAVLINK_MSG_ID_CURRENT_MODE)
+        cur = [m for m in got if m.get_type() == "CURRENT_MODE"][-1]  # (also streamed at 0.5 Hz)
+        assert cur.custom_mode == hb.custom_mode and cur.standard_mode == _S.MAV_STANDARD_MODE_POSITION_HOLD
+        # Component metadata and gimbal information: none, said at once (silence costs QGC 3 × 3 s).
+        for msg_id in (397, 395, 280):
+            assert request(sysid, msg_id)[0] == [_S.MAV_RESULT_UNSUPPORTED], msg_id
+        # Parameters: every index, from component 1.
+        gcs.mav.param_request_list_send(sysid, 0)
+        values = [m for m in collect(gcs, 1.0, ["PARAM_VALUE"]) if m.get_srcSystem() == sysid]
+        assert values and all(m.get_srcComponent() == 1 for m in values)
+        assert sorted({m.param_index for m in values}) == list(range(values[0].param_count))
+        assert all(m.param_type == _S.MAV_PARAM_TYPE_REAL32 for m in values), "QGC drops 64-bit types"
+        # The mission, then the (empty) fence and rally plans: an empty plan is an answer.
+        for mission_type, expect_items in ((0, True), (1, False), (2, False)):
+            gcs.mav.mission_request_list_send(sysid, 1, mission_type)
+            counts = [m for m in collect(gcs, 0.6, ["MISSION_COUNT"]) if m.get_srcSystem() == sysid]
+            assert counts and counts[0].mission_type == mission_type, mission_type
+            assert (counts[0].count > 0) == expect_items
+            for seq in range(counts[0].count):
+                gcs.mav.mission_request_int_send(sysid, 1, seq, mission_type)
+                items = [m for m in collect(gcs, 0.4, ["MISSION_ITEM_INT"]) if m.get_srcSystem() == sysid]
+                assert items and items[0].seq == seq
+                if items[0].frame != _S.MAV_FRAME_MISSION:  # DO_CHANGE_SPEED has no place
+                    assert abs(items[0].x / 1e7 - HOME_LAT) < 0.01, "every item on the map near home"
+            if counts[0].count:
+                gcs.mav.mission_ack_send(sysid, 1, 0, mission_type)
+        gcs.mav.system_time_send(int(time.time() * 1e6), 0)  # QGC sends its clock; nothing to answer
+    assert srv.state()["mode"] == "paused", "connecting changes nothing"
+    ext = collect(gcs, 1.2, ["EXTENDED_SYS_STATE"])
+    assert ext and all(m.landed_state == _S.MAV_LANDED_STATE_ON_GROUND for m in ext), "t = 0: on the ground"
+
+
+def test_modes_read_alike_in_pymavlink_and_set_by_name(serve):
+    srv, gcs, _ = mserve(serve)
+    collect(gcs, 1.2)
+    assert gcs.flightmode == "MISSION"
+    gcs.target_system, gcs.target_component = 1, 1
+    gcs.set_mode("LOITER")  # pymavlink's PX4 table: DO_SET_MODE(main 4, sub 3)
+    srv.wait_for(lambda s: s["mode"] == "paused", timeout=3)
+    collect(gcs, 1.2)
+    assert gcs.flightmode == "LOITER"
+    gcs.set_mode("RTL")
+    got = collect(gcs, 0.8)
+    assert any("Return refused" in t for t in statustexts(got))
+    assert srv.state()["mode"] == "paused"
+    # The SET_MODE message (QGroundControl's PX4 plugin) works the same.
+    gcs.mav.set_mode_send(1, _S.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, (4 << 16) | (4 << 24))
+    srv.wait_for(lambda s: s["mode"] == "running", timeout=3)
+
+
+def test_time_since_boot_is_monotonic_across_runs(serve):
+    srv, gcs, _ = mserve(serve, "--time-scale", "5")
+    first = [m.time_boot_ms for m in collect(gcs, 1.5, ["SYSTEM_TIME"]) if m.get_srcSystem() == 1]
+    srv.client.post("/api/v1/sim/reset").raise_for_status()
+    after = [m.time_boot_ms for m in collect(gcs, 1.5, ["SYSTEM_TIME"]) if m.get_srcSystem() == 1]
+    assert first and after and first == sorted(first) and after == sorted(after)
+    assert after[0] >= first[-1], "a reset does not take the vehicles' clock back"
+    assert srv.state()["sim_time"] * 1000 < after[-1], "time since boot is more than this run's time"

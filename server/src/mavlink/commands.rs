@@ -1,15 +1,17 @@
 //! What a ground station sends, and what it does to the chain. The four MAVs are one rigid system,
 //! so a command addressed to any of them acts on the whole chain, and the addressed vehicle acks it
-//! (target system 0: all four ack).
+//! (target system 0: all four ack). A refusal comes with a STATUSTEXT saying why.
 //!
 //! | command | effect |
 //! |---|---|
-//! | `COMPONENT_ARM_DISARM` (400) | arm: resume a paused run; disarm: pause it (the chain holds; it cannot drop out of the sky) |
-//! | `DO_SET_MODE` (176), custom mode | `AUTO` (3): resume; `BRAKE` (17) or `LOITER` (5): pause; others DENIED |
-//! | `NAV_TAKEOFF` (22) | param 7: the cruise altitude A_z above home, m (a mission re-plan) |
-//! | `DO_CHANGE_SPEED` (178) | param 2: the cruise speed v_h, m/s |
-//! | `DO_REPOSITION` (192) | lat/lon (and alt above home): the object location x_o (along the heading), z_o |
-//! | `REQUEST_MESSAGE` (512) | sends the message once (AUTOPILOT_VERSION, HOME_POSITION, any telemetry) |
+//! | `COMPONENT_ARM_DISARM` (400) | arm: resume a paused run; disarm: pause it, reported disarmed until the run moves again (the chain freezes; it cannot drop out of the sky) |
+//! | `DO_SET_MODE` (176), and the SET_MODE message | in the flavour's numbering ([`super::flavour`]): Mission resumes, Hold pauses; Land and Return DENIED with the reason |
+//! | `MISSION_START` (300), `DO_PAUSE_CONTINUE` (193) | resume; param 1 = 0 pauses, 1 resumes |
+//! | `NAV_TAKEOFF` (22) | param 7 (NaN: unchanged): the cruise altitude A_z, in the command's frame (COMMAND_LONG: AMSL for `px4`, above home for `ardupilot`, as each autopilot reads it) |
+//! | `NAV_LAND` (21), `NAV_RETURN_TO_LAUNCH` (20) | DENIED, with the reason |
+//! | `DO_CHANGE_SPEED` (178) | param 2 (−1 or NaN: unchanged): the cruise speed v_h, m/s |
+//! | `DO_REPOSITION` (192) | the object location x_o (along the heading), z_o, in the command's frame ([`super::world::Home::from_frame`]; COMMAND_LONG: degrees, AMSL); a NaN coordinate keeps the current one; param 2 bit 0 (CHANGE_MODE) also resumes: the chain flies there; all NaN (PX4's pause) holds |
+//! | `REQUEST_MESSAGE` (512) | sends the message once: AUTOPILOT_VERSION, PROTOCOL_VERSION, AVAILABLE_MODES (param 2: index from 1, 0 all), CURRENT_MODE, HOME_POSITION, any telemetry; others UNSUPPORTED |
 //! | `REQUEST_AUTOPILOT_CAPABILITIES` (520) | sends AUTOPILOT_VERSION |
 //! | `SET_MESSAGE_INTERVAL` (511) | param 1 message id, param 2 interval µs (−1 stop, 0 default) |
 //! | `GET_HOME_POSITION` (410) | sends HOME_POSITION |
@@ -20,9 +22,13 @@
 
 use ::mavlink::MessageData;
 use ::mavlink::dialects::ardupilotmega as apm;
+use mluas_protocol::api::SimStatus;
+use mluas_protocol::state::RunMode;
 use mluas_protocol::{MissionRequest, ObjectLocation};
 
+use super::flavour::{AVAILABLE, Flavour, Intent, Mode};
 use super::telemetry::{is_telemetry, requested_interval};
+use super::world::{Scaling, SimPoint};
 use super::{Asker, Vehicles};
 use crate::realtime::{Command, Handle, Refusal, RequestError};
 
@@ -47,8 +53,11 @@ pub enum Ack {
 pub struct RawCommand {
     /// The command id (any u16: ids the dialect does not know are kept).
     pub id: u16,
-    /// Parameters 1–7 (for COMMAND_INT, 5 and 6 are lat/lon·1e7 as f64 and 7 is z).
+    /// Parameters 1–7 (for COMMAND_INT, 5 and 6 are x and y as sent, lat/lon·1e7 or m·1e4, and
+    /// 7 is z).
     pub params: [f64; 7],
+    /// COMMAND_INT's frame (`None`: a COMMAND_LONG, whose positions are degrees and AMSL).
+    pub frame: Option<u8>,
     /// Target system.
     pub target_system: u8,
     /// Target component.
@@ -76,8 +85,8 @@ pub fn read_command(msg_id: u32, payload: &[u8]) -> Option<RawCommand> {
     p[..n].copy_from_slice(&payload[..n]);
     let id = u16::from_le_bytes([p[28], p[29]]);
     let (target_system, target_component) = (p[30], p[31]);
-    let params = match msg_id {
-        apm::COMMAND_LONG_DATA::ID => core::array::from_fn(|k| f32_at(&p, 4 * k)),
+    let (params, frame) = match msg_id {
+        apm::COMMAND_LONG_DATA::ID => (core::array::from_fn(|k| f32_at(&p, 4 * k)), None),
         apm::COMMAND_INT_DATA::ID => {
             let mut q = [0.0; 7];
             for (k, v) in q.iter_mut().enumerate().take(4) {
@@ -86,16 +95,42 @@ pub fn read_command(msg_id: u32, payload: &[u8]) -> Option<RawCommand> {
             q[4] = i32_at(&p, 16);
             q[5] = i32_at(&p, 20);
             q[6] = f32_at(&p, 24);
-            q
+            (q, Some(p[32]))
         }
         _ => return None,
     };
-    Some(RawCommand { id, params, target_system, target_component })
+    Some(RawCommand { id, params, frame, target_system, target_component })
 }
 
 /// Whether command `id` asks for a change (everything but asking for a message).
 pub fn changes(id: u16) -> bool {
     !matches!(id, cmd::REQUEST_MESSAGE | cmd::REQUEST_CAPABILITIES | cmd::GET_HOME_POSITION)
+}
+
+/// What a command did: its result, the messages to send after the ACK, and why, when refused.
+#[derive(Debug, Default)]
+pub struct Outcome {
+    ack: Option<Ack>,
+    replies: Vec<apm::MavMessage>,
+    text: Option<String>,
+}
+
+impl Outcome {
+    fn done(ack: Ack) -> Self {
+        Self { ack: Some(ack), ..Self::default() }
+    }
+
+    fn replying(replies: Vec<apm::MavMessage>) -> Self {
+        Self { ack: Some(Ack::Accepted), replies, text: None }
+    }
+
+    fn refused(ack: Ack, why: impl Into<String>) -> Self {
+        Self { ack: Some(ack), replies: Vec::new(), text: Some(why.into()) }
+    }
+
+    fn result(&self) -> Ack {
+        self.ack.unwrap_or(Ack::Unsupported)
+    }
 }
 
 /// Handles a command from `from` (system, component): runs it if it is addressed to one of ours
@@ -104,15 +139,33 @@ pub async fn handle(v: &Vehicles, asker: &Asker, cmd: &RawCommand, from: (u8, u8
     if !addressed(v, cmd) {
         return;
     }
-    let (result, reply) = execute(v, cmd).await;
-    answer(v, asker, cmd, from, result, reply.as_ref(), None);
+    let outcome = execute(v, cmd).await;
+    answer(v, asker, cmd, from, &outcome);
+}
+
+/// Handles a SET_MODE message (the older way to change mode, which QGroundControl's PX4 plugin and
+/// pymavlink's `set_mode` still use): as DO_SET_MODE, acked as ArduPilot acks it (COMMAND_ACK with
+/// the message id as the command).
+#[allow(deprecated)] // superseded by DO_SET_MODE, still sent by QGroundControl and pymavlink
+pub async fn set_mode_message(v: &Vehicles, asker: &Asker, m: &apm::SET_MODE_DATA, from: (u8, u8)) {
+    let cmd = RawCommand {
+        id: apm::SET_MODE_DATA::ID as u16,
+        params: [0.0; 7],
+        frame: None,
+        target_system: m.target_system,
+        target_component: 0,
+    };
+    if addressed(v, &cmd) {
+        let outcome = change_mode(v, m.custom_mode).await;
+        answer(v, asker, &cmd, from, &outcome);
+    }
 }
 
 /// Refuses a command addressed to one of ours: DENIED from each vehicle addressed, and `why` as a
 /// STATUSTEXT.
 pub fn refuse(v: &Vehicles, asker: &Asker, cmd: &RawCommand, from: (u8, u8), why: &str) {
     if addressed(v, cmd) {
-        answer(v, asker, cmd, from, Ack::Denied, None, Some(why));
+        answer(v, asker, cmd, from, &Outcome::refused(Ack::Denied, why));
     }
 }
 
@@ -120,16 +173,10 @@ fn addressed(v: &Vehicles, cmd: &RawCommand) -> bool {
     !v.link.targets(cmd.target_system).is_empty() && (cmd.target_component == 0 || cmd.target_component == 1)
 }
 
-/// The COMMAND_ACK of `cmd` from each vehicle addressed, then `reply`, then `text`, to the asker.
-fn answer(
-    v: &Vehicles,
-    asker: &Asker,
-    cmd: &RawCommand,
-    from: (u8, u8),
-    result: Ack,
-    reply: Option<&apm::MavMessage>,
-    text: Option<&str>,
-) {
+/// The COMMAND_ACK of `cmd` from each vehicle addressed, then the outcome's replies, then its
+/// text, to the asker.
+fn answer(v: &Vehicles, asker: &Asker, cmd: &RawCommand, from: (u8, u8), outcome: &Outcome) {
+    let result = outcome.result();
     for i in v.link.targets(cmd.target_system) {
         // Written raw: the command id is any u16, ids the dialect does not know included.
         let mut ack = [0u8; 10];
@@ -140,52 +187,129 @@ fn answer(
         if asker.spend(ack.len() + 12) {
             v.link.deliver_raw(i, apm::COMMAND_ACK_DATA::ID, &ack, Some(asker.key));
         }
-        if let Some(msg) = reply {
+        for msg in &outcome.replies {
             v.reply(asker, i, msg);
         }
-        if let Some(t) = text {
+        if let Some(t) = &outcome.text {
             v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_WARNING, t);
         }
     }
 }
 
-fn refused(e: &RequestError) -> Ack {
+/// A refused request as an outcome: its ACK, and its rule as the text.
+fn refused(e: &RequestError) -> Outcome {
     match e {
-        RequestError::Refused(Refusal::Invalid { .. }) => Ack::Denied,
-        RequestError::Refused(Refusal::Conflict { .. }) | RequestError::QueueFull => Ack::TemporarilyRejected,
-        RequestError::Stopped => Ack::Failed,
+        RequestError::Refused(Refusal::Invalid { field, rule }) => {
+            Outcome::refused(Ack::Denied, format!("{field}: {rule}"))
+        }
+        RequestError::Refused(Refusal::Conflict { rule, .. }) => {
+            Outcome::refused(Ack::TemporarilyRejected, rule.clone())
+        }
+        RequestError::QueueFull => Outcome::refused(Ack::TemporarilyRejected, "busy: try again"),
+        RequestError::Stopped => Outcome::done(Ack::Failed),
     }
 }
 
-async fn mission(handle: &Handle, req: MissionRequest) -> Ack {
+async fn mission(handle: &Handle, req: MissionRequest) -> Outcome {
+    if req == MissionRequest::default() {
+        return Outcome::done(Ack::Accepted); // every value NaN: nothing to change
+    }
     match handle.request(|r| Command::Mission(req, r)).await {
-        Ok(_) => Ack::Accepted,
+        Ok(_) => Outcome::done(Ack::Accepted),
         Err(e) => refused(&e),
     }
 }
 
-async fn pause_or_resume(handle: &Handle, resume: bool) -> Ack {
+/// Pauses (`resume` false) or resumes the run; the status it leaves, when it changed.
+async fn pause_or_resume(handle: &Handle, resume: bool) -> Result<Option<SimStatus>, Outcome> {
     let r = if resume { handle.request(Command::Resume).await } else { handle.request(Command::Pause).await };
     match r {
-        Ok(_) => Ack::Accepted,
+        Ok(status) => Ok(Some(status)),
         // Already in the asked-for state: nothing to do, done.
-        Err(RequestError::Refused(Refusal::Conflict { rule, .. })) if rule.contains("already") => {
-            Ack::Accepted
-        }
-        Err(e) => refused(&e),
+        Err(RequestError::Refused(Refusal::Conflict { rule, .. })) if rule.contains("already") => Ok(None),
+        Err(e) => Err(refused(&e)),
     }
 }
 
-/// The AUTOPILOT_VERSION of every vehicle.
+async fn pause(handle: &Handle, resume: bool) -> Outcome {
+    match pause_or_resume(handle, resume).await {
+        Ok(_) => Outcome::done(Ack::Accepted),
+        Err(o) => o,
+    }
+}
+
+/// DISARM: pauses the run, and the vehicles report disarmed until it moves again. A run that has
+/// ended is disarmed already.
+async fn disarm(v: &Vehicles) -> Outcome {
+    let s = v.handle.snapshot();
+    if s.mode == RunMode::Ended {
+        return Outcome::done(Ack::Accepted);
+    }
+    match pause_or_resume(&v.handle, false).await {
+        Ok(status) => {
+            let (run, steps) = status.map_or((s.run, s.steps), |st| (st.run, st.steps));
+            v.telemetry.arming.disarmed(run, steps);
+            Outcome::done(Ack::Accepted)
+        }
+        Err(o) => o,
+    }
+}
+
+/// A mode change to `custom` (in the flavour's numbering).
+async fn change_mode(v: &Vehicles, custom: u32) -> Outcome {
+    let s = v.handle.snapshot().to_state();
+    match v.telemetry.flavour.intent(custom, &s) {
+        Intent::Resume => pause(&v.handle, true).await,
+        Intent::Pause => pause(&v.handle, false).await,
+        Intent::AlreadyThere => Outcome::done(Ack::Accepted),
+        Intent::Refuse(why) => Outcome::refused(Ack::Denied, why),
+    }
+}
+
+/// `v`, unless it is NaN (MAVLink's "unchanged").
+fn given(v: f64) -> Option<f64> {
+    (!v.is_nan()).then_some(v)
+}
+
+/// pid.codes, the USB vendor id for open-source hardware and software.
+pub const VENDOR_ID: u16 = 0x1209;
+/// The product id reported (from pid.codes' range for testing).
+pub const PRODUCT_ID: u16 = 0x0001;
+
+/// The AUTOPILOT_VERSION of vehicle `sysid`: what is implemented, this server's version
+/// (`flight_sw_version`: major, minor, patch, type 255 = official release), a vendor and product,
+/// and a hardware uid unique per vehicle (`uid` and the 18-byte `uid2`: "mluas" and the sysid).
 pub fn autopilot_version(sysid: u8) -> apm::MavMessage {
     use apm::MavProtocolCapability as C;
+    let v = |s: &str| s.parse::<u32>().unwrap_or(0) & 0xff;
+    let version = (v(env!("CARGO_PKG_VERSION_MAJOR")) << 24)
+        | (v(env!("CARGO_PKG_VERSION_MINOR")) << 16)
+        | (v(env!("CARGO_PKG_VERSION_PATCH")) << 8)
+        | 0xff;
+    let mut uid2 = [0u8; 18];
+    uid2[..5].copy_from_slice(b"mluas");
+    uid2[17] = sysid;
     apm::MavMessage::AUTOPILOT_VERSION(apm::AUTOPILOT_VERSION_DATA {
         // What is implemented: QGroundControl plans with MISSION_ITEM_INT only when MISSION_INT is set.
         capabilities: C::MAV_PROTOCOL_CAPABILITY_MAVLINK2
             | C::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
             | C::MAV_PROTOCOL_CAPABILITY_MISSION_INT,
         uid: 0x6d6c_7561_7300_0000 | u64::from(sysid),
-        flight_sw_version: 0x0001_0000,
+        flight_sw_version: version,
+        vendor_id: VENDOR_ID,
+        product_id: PRODUCT_ID,
+        uid2,
+        ..Default::default()
+    })
+}
+
+/// PROTOCOL_VERSION: MAVLink 2 (200), MAVLink 1 accepted as input (100).
+#[allow(deprecated)] // deprecated since 2025-11, still asked for by QGroundControl 4.x and 5.0
+fn protocol_version() -> apm::MavMessage {
+    apm::MavMessage::PROTOCOL_VERSION(apm::PROTOCOL_VERSION_DATA {
+        version: 200,
+        min_version: 100,
+        max_version: 200,
         ..Default::default()
     })
 }
@@ -196,6 +320,10 @@ mod cmd {
     pub const ARM_DISARM: u16 = C::MAV_CMD_COMPONENT_ARM_DISARM as u16;
     pub const SET_MODE: u16 = C::MAV_CMD_DO_SET_MODE as u16;
     pub const TAKEOFF: u16 = C::MAV_CMD_NAV_TAKEOFF as u16;
+    pub const LAND: u16 = C::MAV_CMD_NAV_LAND as u16;
+    pub const RETURN: u16 = C::MAV_CMD_NAV_RETURN_TO_LAUNCH as u16;
+    pub const MISSION_START: u16 = C::MAV_CMD_MISSION_START as u16;
+    pub const PAUSE_CONTINUE: u16 = C::MAV_CMD_DO_PAUSE_CONTINUE as u16;
     pub const CHANGE_SPEED: u16 = C::MAV_CMD_DO_CHANGE_SPEED as u16;
     pub const REPOSITION: u16 = C::MAV_CMD_DO_REPOSITION as u16;
     // Superseded by REQUEST_MESSAGE, still sent: MAVProxy asks for home every 2 s this way.
@@ -207,54 +335,103 @@ mod cmd {
     pub const SET_MESSAGE_INTERVAL: u16 = C::MAV_CMD_SET_MESSAGE_INTERVAL as u16;
 }
 
-/// Runs `cmd`; the result, and a message to send after the ACK.
-async fn execute(v: &Vehicles, command: &RawCommand) -> (Ack, Option<apm::MavMessage>) {
-    let (link, handle) = (&v.link, &v.handle);
+/// Runs `cmd`.
+async fn execute(v: &Vehicles, command: &RawCommand) -> Outcome {
+    let (link, handle, flavour) = (&v.link, &v.handle, v.telemetry.flavour);
     let p = &command.params;
     let state = || handle.snapshot().to_state();
     let vehicle = link.vehicle(command.target_system).unwrap_or(0);
     let sysid = link.sysid(vehicle);
     match command.id {
-        cmd::ARM_DISARM => (pause_or_resume(handle, p[0] >= 0.5).await, None),
-        cmd::SET_MODE => match whole::<u32>(p[1]).unwrap_or(u32::MAX) {
-            super::vehicle::modes::AUTO => (pause_or_resume(handle, true).await, None),
-            super::vehicle::modes::BRAKE | super::vehicle::modes::LOITER => {
-                (pause_or_resume(handle, false).await, None)
+        cmd::ARM_DISARM if p[0] >= 0.5 => pause(handle, true).await,
+        cmd::ARM_DISARM => disarm(v).await,
+        cmd::SET_MODE => match flavour.commanded(p[1], p[2]) {
+            Some(custom) => change_mode(v, custom).await,
+            None => {
+                Outcome::refused(Ack::Denied, "DO_SET_MODE: param 2 (and for PX4 param 3) must name a mode")
             }
-            _ => (Ack::Denied, None),
         },
+        cmd::MISSION_START => pause(handle, true).await,
+        cmd::PAUSE_CONTINUE => pause(handle, p[0] >= 0.5).await,
+        cmd::LAND => change_mode(v, flavour.custom_mode(Mode::Land)).await,
+        cmd::RETURN => change_mode(v, flavour.custom_mode(Mode::Return)).await,
         cmd::TAKEOFF => {
-            (mission(handle, MissionRequest { altitude: Some(p[6]), ..Default::default() }).await, None)
+            // COMMAND_LONG's altitude is AMSL for PX4 and above home for ArduPilot.
+            let frame = command.frame.unwrap_or(match flavour {
+                Flavour::Px4 => 0,
+                Flavour::Ardupilot => 3,
+            });
+            match v.home.from_frame(frame, f64::NAN, f64::NAN, p[6], Scaling::Float) {
+                Ok(point) => {
+                    mission(handle, MissionRequest { altitude: point.z, ..Default::default() }).await
+                }
+                Err(e) => Outcome::refused(Ack::Denied, e.to_string()),
+            }
         }
         cmd::CHANGE_SPEED => {
-            (mission(handle, MissionRequest { cruise_speed: Some(p[1]), ..Default::default() }).await, None)
+            let speed = given(p[1]).filter(|&s| s != -1.0);
+            mission(handle, MissionRequest { cruise_speed: speed, ..Default::default() }).await
         }
         cmd::REPOSITION => {
-            let (lat, lon) = (p[4] * 1e-7, p[5] * 1e-7);
-            let x = v.home.x_of(lat, lon);
-            let object = ObjectLocation { x, z: p[6] };
-            (mission(handle, MissionRequest { object: Some(object), ..Default::default() }).await, None)
+            let (frame, scaling) = match command.frame {
+                Some(f) => (f, Scaling::Int),
+                None => (0, Scaling::Float),
+            };
+            match v.home.from_frame(frame, p[4], p[5], p[6], scaling) {
+                // No position at all: PX4's pause (QGroundControl's "Pause" sends it so).
+                Ok(SimPoint { x: None, z: None }) => pause(handle, false).await,
+                Ok(point) => {
+                    let now = state().mission.object;
+                    let object = ObjectLocation { x: point.x.unwrap_or(now.x), z: point.z.unwrap_or(now.z) };
+                    let done =
+                        mission(handle, MissionRequest { object: Some(object), ..Default::default() }).await;
+                    // CHANGE_MODE (param 2 bit 0, as MAVSDK and QGroundControl send it): fly there,
+                    // which for the chain is flying its mission (MAVSDK holds first, then sends this).
+                    if done.result() == Ack::Accepted && whole::<u32>(p[1]).is_some_and(|f| f & 1 == 1) {
+                        return pause(handle, true).await;
+                    }
+                    done
+                }
+                Err(e) => Outcome::refused(Ack::Denied, e.to_string()),
+            }
         }
-        cmd::GET_HOME_POSITION => (Ack::Accepted, Some(super::vehicle::home_position(&v.home, &state()))),
-        cmd::REQUEST_CAPABILITIES => (Ack::Accepted, Some(autopilot_version(sysid))),
+        cmd::GET_HOME_POSITION => Outcome::replying(vec![super::vehicle::home_position(&v.home, &state())]),
+        cmd::REQUEST_CAPABILITIES => Outcome::replying(vec![autopilot_version(sysid)]),
         cmd::REQUEST_MESSAGE => match whole::<u32>(p[0]).unwrap_or(u32::MAX) {
-            apm::AUTOPILOT_VERSION_DATA::ID => (Ack::Accepted, Some(autopilot_version(sysid))),
+            apm::AUTOPILOT_VERSION_DATA::ID => Outcome::replying(vec![autopilot_version(sysid)]),
+            #[allow(deprecated)]
+            apm::PROTOCOL_VERSION_DATA::ID => Outcome::replying(vec![protocol_version()]),
+            apm::AVAILABLE_MODES_DATA::ID => match whole::<usize>(given(p[1]).unwrap_or(0.0)) {
+                Some(0) => Outcome::replying(
+                    (1..=AVAILABLE.len()).filter_map(|k| flavour.available_mode(k)).collect(),
+                ),
+                Some(k) if k <= AVAILABLE.len() => {
+                    Outcome::replying(flavour.available_mode(k).into_iter().collect())
+                }
+                _ => Outcome::refused(
+                    Ack::Denied,
+                    format!("AVAILABLE_MODES: index 1 to {}, or 0 for all", AVAILABLE.len()),
+                ),
+            },
+            apm::CURRENT_MODE_DATA::ID => Outcome::replying(vec![flavour.current_mode(&state())]),
             id if is_telemetry(id) => {
                 let s = state();
-                (Ack::Accepted, v.telemetry.messages(&v.home, id, &s, vehicle).into_iter().next())
+                Outcome::replying(
+                    v.telemetry.messages(&v.home, id, &s, vehicle).into_iter().take(1).collect(),
+                )
             }
-            _ => (Ack::Unsupported, None),
+            _ => Outcome::done(Ack::Unsupported),
         },
         cmd::SET_MESSAGE_INTERVAL => {
-            let Some(id) = whole::<u32>(p[0]) else { return (Ack::Denied, None) };
+            let Some(id) = whole::<u32>(p[0]) else { return Outcome::done(Ack::Denied) };
             if !is_telemetry(id) {
-                return (Ack::Unsupported, None);
+                return Outcome::done(Ack::Unsupported);
             }
-            let Ok(interval) = requested_interval(id, p[1]) else { return (Ack::Denied, None) };
+            let Ok(interval) = requested_interval(id, p[1]) else { return Outcome::done(Ack::Denied) };
             v.telemetry.set_interval(id, interval);
-            (Ack::Accepted, None)
+            Outcome::done(Ack::Accepted)
         }
-        _ => (Ack::Unsupported, None),
+        _ => Outcome::done(Ack::Unsupported),
     }
 }
 

@@ -42,6 +42,7 @@ pub async fn handle_frame(v: &Vehicles, asker: &Asker, raw: &MAVLinkMessageRaw, 
     #[allow(deprecated)] // MAVProxy still sends REQUEST_DATA_STREAM.
     match &msg {
         apm::MavMessage::SETUP_SIGNING(k) => signing::setup(v, asker, k, from),
+        apm::MavMessage::SET_MODE(m) => commands::set_mode_message(v, asker, m, from).await,
         apm::MavMessage::TIMESYNC(t) => timesync::answer(v, asker, t, from),
         apm::MavMessage::FILE_TRANSFER_PROTOCOL(f) => ftp::refuse(v, asker, f, from),
         apm::MavMessage::REQUEST_DATA_STREAM(r) => telemetry::request_data_stream(v, r),
@@ -53,7 +54,7 @@ pub async fn handle_frame(v: &Vehicles, asker: &Asker, raw: &MAVLinkMessageRaw, 
 }
 
 /// Whether `msg` asks for a change (other than a command, which [`commands::changes`] judges): a
-/// plan uploaded or cleared, a parameter set, the signing key, the stream rates.
+/// plan uploaded or cleared, a parameter set, the signing key, a mode, the stream rates.
 #[allow(deprecated)]
 fn changes(msg: &apm::MavMessage) -> bool {
     use apm::MavMessage as M;
@@ -66,6 +67,7 @@ fn changes(msg: &apm::MavMessage) -> bool {
             | M::MISSION_SET_CURRENT(_)
             | M::PARAM_SET(_)
             | M::SETUP_SIGNING(_)
+            | M::SET_MODE(_)
             | M::REQUEST_DATA_STREAM(_)
     )
 }

@@ -10,14 +10,15 @@
 //! Other items are kept (and downloaded back) but do not change the mission. An uploaded plan is
 //! validated as a whole: MISSION_ACK `ACCEPTED`, `INVALID` (a value breaks a rule) or `DENIED` (not
 //! now: during the swoop). A download without an upload describes the active mission in those three
-//! items. Only `mission_type` MISSION is handled; fence and rally get `UNSUPPORTED`. A plan holds
+//! items. Only `mission_type` MISSION is handled; fence and rally download as empty plans, and their
+//! uploads get `UNSUPPORTED`. A plan holds
 //! at most [`MAX_ITEMS`] items. Every answer goes to the asker alone.
 
 use ::mavlink::dialects::ardupilotmega as apm;
 use mluas_protocol::state::State;
 use mluas_protocol::{MissionRequest, ObjectLocation};
 
-use super::world::Home;
+use super::world::{Home, Scaling, SimPoint};
 use super::{Asker, Vehicles};
 use crate::realtime::{Command, Refusal, RequestError};
 
@@ -95,11 +96,12 @@ pub fn describe(home: &Home, s: &State) -> Vec<Item> {
     let rel = apm::MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT;
     vec![
         Item {
+            // Where the chain takes off: the origin (a map shows it at home, not at 0°, 0°).
             command: apm::MavCmd::MAV_CMD_NAV_TAKEOFF,
             frame: rel,
             params: [0.0; 4],
-            x: 0,
-            y: 0,
+            x: (home.lat * 1e7) as i32,
+            y: (home.lon * 1e7) as i32,
             z: m.altitude as f32,
         },
         Item {
@@ -121,24 +123,31 @@ pub fn describe(home: &Home, s: &State) -> Vec<Item> {
     ]
 }
 
-/// The mission request an uploaded plan asks for.
-pub fn request_of(home: &Home, items: &[Item]) -> MissionRequest {
+/// The mission request an uploaded plan asks for; its positions are read in their frames
+/// ([`Home::from_frame`]). An item in a frame the sim cannot place, or a waypoint without a full
+/// position, is refused (the error says which item).
+pub fn request_of(home: &Home, items: &[Item]) -> Result<MissionRequest, String> {
     let mut r = MissionRequest::default();
-    for it in items {
-        // Frames 0 and 5 (GLOBAL, GLOBAL_INT) are above mean sea level; the others above home.
-        let amsl = matches!(it.frame as u32, 0 | 5);
-        let above_home = |z: f32| if amsl { f64::from(z) - home.alt } else { f64::from(z) };
+    for (seq, it) in items.iter().enumerate() {
+        let point = || {
+            home.from_frame(it.frame as u8, f64::from(it.x), f64::from(it.y), f64::from(it.z), Scaling::Int)
+                .map_err(|e| format!("mission item {seq}: {e}"))
+        };
         match it.command {
-            apm::MavCmd::MAV_CMD_NAV_TAKEOFF => r.altitude = Some(above_home(it.z)),
+            apm::MavCmd::MAV_CMD_NAV_TAKEOFF => r.altitude = point()?.z.or(r.altitude),
             apm::MavCmd::MAV_CMD_DO_CHANGE_SPEED => r.cruise_speed = Some(f64::from(it.params[1])),
-            apm::MavCmd::MAV_CMD_NAV_WAYPOINT => {
-                let x = home.x_of(f64::from(it.x) * 1e-7, f64::from(it.y) * 1e-7);
-                r.object = Some(ObjectLocation { x, z: above_home(it.z) });
-            }
+            apm::MavCmd::MAV_CMD_NAV_WAYPOINT => match point()? {
+                SimPoint { x: Some(x), z: Some(z) } => r.object = Some(ObjectLocation { x, z }),
+                _ => {
+                    return Err(format!(
+                        "mission item {seq}: a waypoint needs a latitude, a longitude and an altitude"
+                    ));
+                }
+            },
             _ => {}
         }
     }
-    r
+    Ok(r)
 }
 
 fn item_message(it: &Item, seq: u16, to: (u8, u8)) -> apm::MavMessage {
@@ -177,6 +186,16 @@ fn ack(to: (u8, u8), result: apm::MavMissionResult, mission_type: apm::MavMissio
     })
 }
 
+fn count_message(count: u16, to: (u8, u8), mission_type: apm::MavMissionType) -> apm::MavMessage {
+    apm::MavMessage::MISSION_COUNT(apm::MISSION_COUNT_DATA {
+        count,
+        target_system: to.0,
+        target_component: to.1,
+        mission_type,
+        opaque_id: 0,
+    })
+}
+
 fn request_item(seq: u16, to: (u8, u8)) -> apm::MavMessage {
     apm::MavMessage::MISSION_REQUEST_INT(apm::MISSION_REQUEST_INT_DATA {
         seq,
@@ -200,7 +219,13 @@ pub async fn handle(v: &Vehicles, asker: &Asker, i: usize, from: (u8, u8), msg: 
         _ => return false,
     };
     if mission_type != apm::MavMissionType::MAV_MISSION_TYPE_MISSION {
-        v.reply(asker, i, &ack(from, R::MAV_MISSION_UNSUPPORTED, mission_type));
+        // Fence and rally: there are none, and an empty plan is an answer (QGroundControl asks for
+        // both on connect); uploads of them are UNSUPPORTED.
+        let reply = match msg {
+            M::MISSION_REQUEST_LIST(_) => count_message(0, from, mission_type),
+            _ => ack(from, R::MAV_MISSION_UNSUPPORTED, mission_type),
+        };
+        v.reply(asker, i, &reply);
         return true;
     }
     let mt = apm::MavMissionType::MAV_MISSION_TYPE_MISSION;
@@ -239,31 +264,30 @@ pub async fn handle(v: &Vehicles, asker: &Asker, i: usize, from: (u8, u8), msg: 
                 v.reply(asker, i, &request_item(seq, from));
             }
             if let Some(up) = done {
-                let req = request_of(&v.home, &up.items);
-                let result = match handle.request(|r| Command::Mission(req, r)).await {
-                    Ok(_) => {
-                        v.missions.plans().stored = Some(up.items);
-                        R::MAV_MISSION_ACCEPTED
-                    }
-                    Err(RequestError::Refused(Refusal::Invalid { field, rule })) => {
-                        let text = format!("mission {field}: {rule}");
+                let result = match request_of(&v.home, &up.items) {
+                    Err(text) => {
                         v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_ERROR, &text);
-                        R::MAV_MISSION_INVALID
+                        R::MAV_MISSION_UNSUPPORTED_FRAME
                     }
-                    Err(_) => R::MAV_MISSION_DENIED,
+                    Ok(req) => match handle.request(|r| Command::Mission(req, r)).await {
+                        Ok(_) => {
+                            v.missions.plans().stored = Some(up.items);
+                            R::MAV_MISSION_ACCEPTED
+                        }
+                        Err(RequestError::Refused(Refusal::Invalid { field, rule })) => {
+                            let text = format!("mission {field}: {rule}");
+                            v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_ERROR, &text);
+                            R::MAV_MISSION_INVALID
+                        }
+                        Err(_) => R::MAV_MISSION_DENIED,
+                    },
                 };
                 v.reply(asker, i, &ack(from, result, mt));
             }
         }
         M::MISSION_REQUEST_LIST(_) => {
             let n = current_items(v).len() as u16;
-            let count = apm::MavMessage::MISSION_COUNT(apm::MISSION_COUNT_DATA {
-                count: n,
-                target_system: from.0,
-                target_component: from.1,
-                mission_type: mt,
-                opaque_id: 0,
-            });
+            let count = count_message(n, from, mt);
             v.reply(asker, i, &count);
         }
         M::MISSION_REQUEST_INT(m) => {
@@ -298,7 +322,7 @@ mod tests {
         let home = Home { heading: 30.0, ..Home::default() };
         let mut s = initial_state();
         s.mission.object = ObjectLocation { x: 14.0, z: 0.4 };
-        let r = request_of(&home, &describe(&home, &s));
+        let r = request_of(&home, &describe(&home, &s)).unwrap();
         assert_eq!(r.altitude, Some(s.mission.altitude));
         assert!((r.cruise_speed.unwrap() - s.mission.cruise_speed).abs() < 1e-6);
         let o = r.object.unwrap();

@@ -24,6 +24,7 @@
 pub mod battery;
 pub mod commands;
 pub mod dispatch;
+pub mod flavour;
 pub mod ftp;
 pub mod link;
 pub mod mission;
@@ -181,7 +182,7 @@ impl Mavlink {
         metrics.register(Box::new(LinkCollector(link.stats.clone(), link.log_dropped())));
         let vehicles = Arc::new(Vehicles {
             link,
-            telemetry: telemetry::Telemetry::new(f_max),
+            telemetry: telemetry::Telemetry::new(f_max, cfg.flavour),
             missions: mission::Missions::default(),
             texts: statustext::Texts::default(),
             home: cfg.home,
@@ -201,7 +202,7 @@ impl Mavlink {
         }
         tracing::info!(udp = %local, tcp = ?tcp_local, outputs = ?cfg.outputs,
             system_ids = ?(cfg.system_id_base..cfg.system_id_base + 4),
-            signing = vehicles.link.signing.enabled(), "mavlink up");
+            signing = vehicles.link.signing.enabled(), flavour = ?cfg.flavour, "mavlink up");
         Ok(Self { vehicles, local, tcp_local })
     }
 

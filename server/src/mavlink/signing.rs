@@ -228,9 +228,14 @@ mod tests {
             s.set_key(Some([7; 32]), ts);
             heartbeat(&s)
         };
-        assert_eq!(receiver.check(&at(0)), Verdict::Signed);
+        // (Explicit timestamps a little ahead: two frames stamped "now" may share a 10 µs tick.)
+        assert_eq!(receiver.check(&at(t + 1_000)), Verdict::Signed);
         assert_eq!(receiver.check(&at(t + 2 * MINUTE)), Verdict::BadSignature, "from the future");
-        assert_eq!(receiver.check(&at(0)), Verdict::Signed, "the refused one did not advance the stream");
+        assert_eq!(
+            receiver.check(&at(t + 2_000)),
+            Verdict::Signed,
+            "the refused one did not advance the stream"
+        );
         assert_eq!(
             receiver.check(&at(t + MINUTE / 2)),
             Verdict::Signed,

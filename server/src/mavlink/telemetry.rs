@@ -13,6 +13,7 @@ use tokio_util::sync::CancellationToken;
 
 use super::Vehicles;
 use super::battery::{Battery, battery_status};
+use super::flavour::Flavour;
 use super::vehicle;
 use super::world::Home;
 
@@ -26,7 +27,7 @@ pub const MAX_LEGACY_RATE_HZ: f64 = 10.0;
 pub const MAX_INTERVAL: Duration = Duration::from_secs(3600);
 
 /// Telemetry messages and their default rates, Hz.
-pub const DEFAULT_RATES: [(u32, f64); 14] = [
+pub const DEFAULT_RATES: [(u32, f64); 15] = [
     (apm::HEARTBEAT_DATA::ID, 1.0),
     (apm::SYS_STATUS_DATA::ID, 1.0),
     (apm::SYSTEM_TIME_DATA::ID, 1.0),
@@ -41,14 +42,19 @@ pub const DEFAULT_RATES: [(u32, f64); 14] = [
     (apm::VFR_HUD_DATA::ID, 4.0),
     (apm::HOME_POSITION_DATA::ID, 0.5),
     (apm::EXTENDED_SYS_STATE_DATA::ID, 1.0),
+    (apm::CURRENT_MODE_DATA::ID, 0.5), // MAVLink standard modes: "broadcast at low rate"
 ];
 
-/// The rates in force and the batteries.
+/// The rates in force, the batteries, and how the vehicles declare themselves.
 pub struct Telemetry {
     /// Message intervals (the same for the four vehicles), by message id.
     intervals: Mutex<HashMap<u32, Duration>>,
     batteries: Mutex<[Battery; 4]>,
     f_max: f64,
+    /// The autopilot and mode encoding declared.
+    pub flavour: Flavour,
+    /// The arm state reported.
+    pub arming: vehicle::Arming,
 }
 
 /// The default interval of telemetry message `id`, if it is one.
@@ -62,11 +68,17 @@ pub fn is_telemetry(id: u32) -> bool {
 }
 
 impl Telemetry {
-    /// The default rates; `f_max` scales the thrust outputs.
-    pub fn new(f_max: f64) -> Self {
+    /// The default rates; `f_max` scales the thrust outputs; the vehicles declared as `flavour`.
+    pub fn new(f_max: f64, flavour: Flavour) -> Self {
         let intervals =
             DEFAULT_RATES.iter().filter_map(|&(id, _)| Some((id, default_interval(id)?))).collect();
-        Self { intervals: Mutex::new(intervals), batteries: Mutex::new(Default::default()), f_max }
+        Self {
+            intervals: Mutex::new(intervals),
+            batteries: Mutex::new(Default::default()),
+            f_max,
+            flavour,
+            arming: vehicle::Arming::default(),
+        }
     }
 
     /// Sets the interval of message `id` (`None`: stop sending it).
@@ -96,7 +108,8 @@ impl Telemetry {
                 if id == apm::SYS_STATUS_DATA::ID { vehicle::sys_status(s, &r) } else { battery_status(&r) }
             }
             apm::MISSION_CURRENT_DATA::ID => vehicle::mission_current(s),
-            apm::HEARTBEAT_DATA::ID => vehicle::heartbeat(s),
+            apm::HEARTBEAT_DATA::ID => vehicle::heartbeat(s, self.flavour, self.arming.armed(s)),
+            apm::CURRENT_MODE_DATA::ID => self.flavour.current_mode(s),
             apm::SYSTEM_TIME_DATA::ID => vehicle::system_time(s),
             apm::GPS_RAW_INT_DATA::ID => vehicle::gps_raw(home, s, m),
             apm::ATTITUDE_DATA::ID => vehicle::attitude(home, s, m),

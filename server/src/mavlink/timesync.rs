@@ -1,6 +1,7 @@
-//! TIMESYNC: a request (`tc1 == 0`) is answered with `tc1` = the server's Unix time in ns and its
-//! `ts1` echoed, addressed back to the sender (mavlink.io, "Time Synchronization"; MAVSDK and
-//! MAVROS use it).
+//! TIMESYNC: a request (`tc1 == 0`) is answered with `tc1` = the vehicles' time since boot in ns
+//! (the clock of every `time_boot_ms` and `time_usec` they send, [`super::vehicle::boot_time`]) and
+//! its `ts1` echoed, addressed back to the sender (mavlink.io, "Time Synchronization"; MAVSDK and
+//! MAVROS use it to map the vehicles' timestamps onto their own clock).
 
 use ::mavlink::dialects::ardupilotmega as apm;
 
@@ -11,8 +12,8 @@ pub fn answer(v: &Vehicles, asker: &Asker, t: &apm::TIMESYNC_DATA, from: (u8, u8
     if t.tc1 != 0 {
         return; // an answer, not a request
     }
-    let now =
-        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i64);
+    let boot_s = v.handle.snapshot().stats.sim_time; // = vehicle::boot_time of its state
+    let now = if boot_s.is_finite() { (boot_s * 1e9).clamp(0.0, i64::MAX as f64) as i64 } else { 0 };
     let reply = apm::MavMessage::TIMESYNC(apm::TIMESYNC_DATA {
         tc1: now,
         ts1: t.ts1,

@@ -5,19 +5,8 @@ use ::mavlink::dialects::ardupilotmega as apm;
 use mluas_protocol::state::{MavState, RunMode, State};
 
 use super::battery::{BatteryReading, CELLS};
+use super::flavour::{Flavour, Mode};
 use super::world::Home;
-
-/// ArduCopter custom modes (pymavlink and MAVProxy decode GENERIC quadrotors with this table).
-pub mod modes {
-    /// Flying the mission.
-    pub const AUTO: u32 = 3;
-    /// Paused: holding.
-    pub const BRAKE: u32 = 17;
-    /// Accepted as a pause, like BRAKE.
-    pub const LOITER: u32 = 5;
-    /// The run has ended.
-    pub const LAND: u32 = 9;
-}
 
 fn clamp_i32(v: f64) -> i32 {
     if v.is_finite() { v.clamp(i32::MIN as f64, i32::MAX as f64) as i32 } else { 0 }
@@ -28,14 +17,48 @@ pub(super) fn clamp_i16(v: f64) -> i16 {
     if v.is_finite() { v.clamp(i16::MIN as f64, i16::MAX as f64) as i16 } else { 0 }
 }
 
-/// Milliseconds of sim time, as MAVLink's `time_boot_ms`.
-pub fn boot_ms(s: &State) -> u32 {
-    (s.sim_time * 1000.0).clamp(0.0, u32::MAX as f64) as u32
+/// Time since boot, s: the sim time flown since the server started, over every run (monotonic
+/// across runs and resets, so a ground station's clock estimate never jumps back; the run's own
+/// time is `sim_time`).
+pub fn boot_time(s: &State) -> f64 {
+    s.loop_stats.sim_time
 }
 
-/// Whether the MAVs count as armed: the run is under way (not at t = 0, not ended).
-pub fn armed(s: &State) -> bool {
+/// Milliseconds since boot ([`boot_time`]), as MAVLink's `time_boot_ms`.
+pub fn boot_ms(s: &State) -> u32 {
+    (boot_time(s) * 1000.0).clamp(0.0, u32::MAX as f64) as u32
+}
+
+/// Microseconds since boot ([`boot_time`]), as MAVLink's `time_usec`.
+pub fn boot_us(s: &State) -> u64 {
+    (boot_time(s) * 1e6).clamp(0.0, u64::MAX as f64) as u64
+}
+
+/// Whether the run is under way: started (not at t = 0) and not ended. The chain is in the air.
+pub fn under_way(s: &State) -> bool {
     s.steps > 0 && s.mode != RunMode::Ended
+}
+
+/// The arm state the vehicles report: armed while the run is under way, except after an accepted
+/// DISARM, which pauses the run and holds until the run moves again (a resume or a step, from any
+/// interface) or a new run starts.
+#[derive(Debug, Default)]
+pub struct Arming {
+    /// The (run, steps) at which a DISARM paused the chain.
+    disarmed_at: std::sync::Mutex<Option<(u64, u64)>>,
+}
+
+impl Arming {
+    /// Records an accepted DISARM that left run `run` paused at `steps`.
+    pub fn disarmed(&self, run: u64, steps: u64) {
+        *self.disarmed_at.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some((run, steps));
+    }
+
+    /// Whether the vehicles are armed in state `s`.
+    pub fn armed(&self, s: &State) -> bool {
+        let at = *self.disarmed_at.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        under_way(s) && !(s.mode == RunMode::Paused && at == Some((s.run, s.steps)))
+    }
 }
 
 /// Whether the run has ended in a failure (diverged, crashed, ...).
@@ -43,31 +66,27 @@ pub fn run_failed(s: &State) -> bool {
     s.exit_status.as_ref().is_some_and(|e| !e.is_success())
 }
 
-/// HEARTBEAT of any of the four MAVs (they fly as one rigid system: same mode, same status).
-pub fn heartbeat(s: &State) -> apm::MavMessage {
+/// HEARTBEAT of any of the four MAVs (they fly as one rigid system: same mode, same status),
+/// declared as `flavour` says.
+pub fn heartbeat(s: &State, flavour: Flavour, armed: bool) -> apm::MavMessage {
     use apm::MavModeFlag as F;
     let mut base = F::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | F::MAV_MODE_FLAG_AUTO_ENABLED;
-    if armed(s) {
+    if armed {
         base |= F::MAV_MODE_FLAG_SAFETY_ARMED;
     }
-    let custom_mode = match s.mode {
-        RunMode::Running | RunMode::Failsafe => modes::AUTO,
-        RunMode::Paused => modes::BRAKE,
-        RunMode::Ended => modes::LAND,
-    };
     let system_status = if run_failed(s) {
         apm::MavState::MAV_STATE_EMERGENCY
     } else if s.mode == RunMode::Failsafe {
         apm::MavState::MAV_STATE_CRITICAL
-    } else if armed(s) && s.mode != RunMode::Paused {
+    } else if armed && s.mode != RunMode::Paused {
         apm::MavState::MAV_STATE_ACTIVE
     } else {
         apm::MavState::MAV_STATE_STANDBY
     };
     apm::MavMessage::HEARTBEAT(apm::HEARTBEAT_DATA {
-        custom_mode,
+        custom_mode: flavour.custom_mode(Mode::of(s)),
         mavtype: apm::MavType::MAV_TYPE_QUADROTOR,
-        autopilot: apm::MavAutopilot::MAV_AUTOPILOT_GENERIC,
+        autopilot: flavour.autopilot(),
         base_mode: base,
         system_status,
         mavlink_version: 3,
@@ -121,7 +140,7 @@ pub fn gps_raw(home: &Home, s: &State, m: &MavState) -> apm::MavMessage {
     let (lat, lon) = home.lat_lon(m.position.x);
     let speed = m.velocity.x.abs();
     apm::MavMessage::GPS_RAW_INT(apm::GPS_RAW_INT_DATA {
-        time_usec: (s.sim_time * 1e6).max(0.0) as u64,
+        time_usec: boot_us(s),
         lat: clamp_i32(lat * 1e7),
         lon: clamp_i32(lon * 1e7),
         alt: clamp_i32((home.alt + m.position.z) * 1000.0),
@@ -162,9 +181,10 @@ pub fn vfr_hud(home: &Home, m: &MavState, f_max: f64) -> apm::MavMessage {
     })
 }
 
-/// EXTENDED_SYS_STATE: on the ground before the run starts, in the air after.
+/// EXTENDED_SYS_STATE: on the ground before the run starts and after it ends, in the air while it
+/// is under way (paused or disarmed included: the chain is frozen where it is).
 pub fn extended_sys_state(s: &State) -> apm::MavMessage {
-    let landed = if armed(s) {
+    let landed = if under_way(s) {
         apm::MavLandedState::MAV_LANDED_STATE_IN_AIR
     } else {
         apm::MavLandedState::MAV_LANDED_STATE_ON_GROUND
@@ -182,7 +202,7 @@ pub fn home_position(home: &Home, s: &State) -> apm::MavMessage {
         longitude: clamp_i32(home.lon * 1e7),
         altitude: clamp_i32(home.alt * 1000.0),
         q: [1.0, 0.0, 0.0, 0.0],
-        time_usec: (s.sim_time * 1e6).max(0.0) as u64,
+        time_usec: boot_us(s),
         ..Default::default()
     })
 }
@@ -191,7 +211,7 @@ pub fn home_position(home: &Home, s: &State) -> apm::MavMessage {
 pub fn thrust_output(s: &State, m: &MavState, f_max: f64) -> apm::MavMessage {
     let pwm = (1000.0 + 1000.0 * (m.thrust / f_max).clamp(0.0, 1.0)) as u16;
     apm::MavMessage::SERVO_OUTPUT_RAW(apm::SERVO_OUTPUT_RAW_DATA {
-        time_usec: ((s.sim_time * 1e6) as u64 & u32::MAX as u64) as u32,
+        time_usec: (boot_us(s) & u64::from(u32::MAX)) as u32,
         servo1_raw: pwm,
         ..Default::default()
     })
@@ -202,6 +222,7 @@ pub const SENSORS: apm::MavSysStatusSensor = {
     use apm::MavSysStatusSensor as S;
     S::MAV_SYS_STATUS_SENSOR_3D_GYRO
         .union(S::MAV_SYS_STATUS_SENSOR_3D_ACCEL)
+        .union(S::MAV_SYS_STATUS_SENSOR_3D_MAG)
         .union(S::MAV_SYS_STATUS_SENSOR_GPS)
         .union(S::MAV_SYS_STATUS_AHRS)
         .union(S::MAV_SYS_STATUS_SENSOR_BATTERY)
@@ -209,13 +230,15 @@ pub const SENSORS: apm::MavSysStatusSensor = {
         .union(CONTROL_LOOPS)
 };
 
-/// The control loops, reported unhealthy once the run has failed (diverged, crashed, ...).
+/// The control loops and the pre-arm check, reported unhealthy once the run has failed (diverged,
+/// crashed, ...): MAVSDK's `health.is_armable` and QGroundControl's "Ready" read the pre-arm bit.
 pub const CONTROL_LOOPS: apm::MavSysStatusSensor = {
     use apm::MavSysStatusSensor as S;
     S::MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
         .union(S::MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION)
         .union(S::MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL)
         .union(S::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL)
+        .union(S::MAV_SYS_STATUS_PREARM_CHECK)
 };
 
 /// SYS_STATUS of a MAV with battery reading `b`: [`SENSORS`] present and enabled, all healthy but

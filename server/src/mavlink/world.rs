@@ -53,6 +53,86 @@ impl Home {
     }
 }
 
+/// How a message carries a position's x and y: as MISSION_ITEM_INT and COMMAND_INT do (global
+/// frames: degrees·1e7; local frames: metres·1e4), or as plain floats (COMMAND_LONG, MISSION_ITEM:
+/// degrees or metres).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scaling {
+    /// Integers: degrees·1e7 or metres·1e4.
+    Int,
+    /// Floats: degrees or metres.
+    Float,
+}
+
+/// A frame the sim cannot place a position in (body frames, a reserved number).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct UnsupportedFrame(pub u8);
+
+impl std::fmt::Display for UnsupportedFrame {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "frame {} is not supported: use GLOBAL (AMSL), GLOBAL_RELATIVE_ALT, their _INT forms or LOCAL_NED",
+            self.0
+        )
+    }
+}
+
+/// A position read from a message, in the sim's terms; a NaN coordinate (MAVLink's "unchanged")
+/// gives `None`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimPoint {
+    /// Distance along the heading from the origin, m.
+    pub x: Option<f64>,
+    /// Height above home (the flat ground), m.
+    pub z: Option<f64>,
+}
+
+fn given(v: f64) -> Option<f64> {
+    (!v.is_nan()).then_some(v)
+}
+
+impl Home {
+    /// Where `(x, y, z)` in MAVLink frame `frame` is in the sim, for every frame with a position:
+    /// GLOBAL and GLOBAL_INT (0, 5: altitude above mean sea level), GLOBAL_RELATIVE_ALT and its INT
+    /// form (3, 6: above home), GLOBAL_TERRAIN_ALT and its INT form (10, 11: above the ground,
+    /// which is flat at home's altitude), LOCAL_NED (1: metres north, east, down of the origin).
+    /// The one conversion every command and mission item goes through.
+    pub fn from_frame(
+        &self,
+        frame: u8,
+        x: f64,
+        y: f64,
+        z: f64,
+        scaling: Scaling,
+    ) -> Result<SimPoint, UnsupportedFrame> {
+        let (deg, metres) = match scaling {
+            Scaling::Int => (1e-7, 1e-4),
+            Scaling::Float => (1.0, 1.0),
+        };
+        let global = |above: f64| {
+            let along = match (given(x), given(y)) {
+                (Some(lat), Some(lon)) => Some(self.x_of(lat * deg, lon * deg)),
+                _ => None,
+            };
+            SimPoint { x: along, z: given(z).map(|z| z - above) }
+        };
+        match frame {
+            0 | 5 => Ok(global(self.alt)),
+            3 | 6 | 10 | 11 => Ok(global(0.0)),
+            1 => {
+                let (s, c) = self.heading.to_radians().sin_cos();
+                let along = match (given(x), given(y)) {
+                    (Some(n), Some(e)) => Some(n * metres * c + e * metres * s),
+                    _ => None,
+                };
+                Ok(SimPoint { x: along, z: given(z).map(|d| -d) })
+            }
+            other => Err(UnsupportedFrame(other)),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -69,5 +149,27 @@ mod tests {
         let north = Home::default();
         let (lat, _) = north.lat_lon(111.195);
         assert!((lat - north.lat - 0.001).abs() < 1e-6, "1 mdeg of latitude is 111.2 m");
+    }
+
+    #[test]
+    fn every_frame_with_a_position_gives_the_same_point() {
+        let home = Home::default();
+        let (lat, lon) = home.lat_lon(12.5);
+        let int = |v: f64| (v * 1e7).round();
+        let cases = [
+            home.from_frame(0, lat, lon, home.alt + 0.5, Scaling::Float),
+            home.from_frame(5, int(lat), int(lon), home.alt + 0.5, Scaling::Int),
+            home.from_frame(3, lat, lon, 0.5, Scaling::Float),
+            home.from_frame(6, int(lat), int(lon), 0.5, Scaling::Int),
+            home.from_frame(1, 12.5e4, 0.0, -0.5, Scaling::Int),
+            home.from_frame(1, 12.5, 0.0, -0.5, Scaling::Float),
+        ];
+        for p in cases {
+            let p = p.unwrap();
+            assert!((p.x.unwrap() - 12.5).abs() < 0.01 && (p.z.unwrap() - 0.5).abs() < 1e-3, "{p:?}");
+        }
+        let unchanged = home.from_frame(0, f64::NAN, f64::NAN, f64::NAN, Scaling::Float).unwrap();
+        assert_eq!(unchanged, SimPoint { x: None, z: None });
+        assert_eq!(home.from_frame(8, 0.0, 0.0, 0.0, Scaling::Int), Err(UnsupportedFrame(8)));
     }
 }
