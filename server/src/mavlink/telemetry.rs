@@ -176,12 +176,14 @@ fn due_on(prev: Option<u64>, k: u64, every: Duration) -> bool {
 }
 
 /// The scheduler: every [`TICK`], the messages due go out from the latest snapshot, from each of
-/// the four vehicles; once a second, peers silent too long are forgotten.
+/// the four vehicles (and HEARTBEAT and CURRENT_MODE at once when the mode or arm state changes);
+/// once a second, peers silent too long are forgotten.
 pub async fn stream(v: Arc<Vehicles>, shutdown: CancellationToken) {
     let start = Instant::now();
     let mut tick = tokio::time::interval(TICK);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut prev = None;
+    let mut status: Option<vehicle::Status> = None;
     let mut last_sweep = start;
     loop {
         tokio::select! {
@@ -194,12 +196,24 @@ pub async fn stream(v: Arc<Vehicles>, shutdown: CancellationToken) {
             let gone = v.link.peers.expire(last_sweep) as u64;
             v.link.stats.peers_expired.fetch_add(gone, std::sync::atomic::Ordering::Relaxed);
         }
-        let due = v.telemetry.due(prev, k);
+        let mut due = v.telemetry.due(prev, k);
         prev = Some(k);
+        // A change of mode or arm state goes out at once (MAVLink standard modes: CURRENT_MODE "on
+        // any mode change"), so an accepted command is never contradicted for up to a second.
+        let snap = v.handle.snapshot();
+        let now: vehicle::Status =
+            (snap.mode, v.telemetry.arming.armed_in(snap.mode, snap.run, snap.steps), snap.exit.is_some());
+        if status.replace(now).is_some_and(|was| was != now) {
+            for id in [apm::HEARTBEAT_DATA::ID, apm::CURRENT_MODE_DATA::ID] {
+                if !due.contains(&id) {
+                    due.push(id);
+                }
+            }
+        }
         if due.is_empty() {
             continue;
         }
-        let s = v.handle.snapshot().to_state();
+        let s = snap.to_state();
         for id in due {
             for i in 0..4 {
                 for msg in v.telemetry.messages(&v.home, id, &s, i) {

@@ -39,6 +39,10 @@ pub fn under_way(s: &State) -> bool {
     s.steps > 0 && s.mode != RunMode::Ended
 }
 
+/// What a ground station must hear of at once, not at the next 1 Hz HEARTBEAT: the mode, the arm
+/// state and whether the run has ended.
+pub type Status = (RunMode, bool, bool);
+
 /// The arm state the vehicles report: armed while the run is under way, except after an accepted
 /// DISARM, which pauses the run and holds until the run moves again (a resume or a step, from any
 /// interface) or a new run starts.
@@ -56,8 +60,13 @@ impl Arming {
 
     /// Whether the vehicles are armed in state `s`.
     pub fn armed(&self, s: &State) -> bool {
+        self.armed_in(s.mode, s.run, s.steps)
+    }
+
+    /// Whether the vehicles are armed in `mode` at `steps` of run `run`.
+    pub fn armed_in(&self, mode: RunMode, run: u64, steps: u64) -> bool {
         let at = *self.disarmed_at.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        under_way(s) && !(s.mode == RunMode::Paused && at == Some((s.run, s.steps)))
+        steps > 0 && mode != RunMode::Ended && !(mode == RunMode::Paused && at == Some((run, steps)))
     }
 }
 
