@@ -39,11 +39,11 @@ def loop_stats(url: str) -> dict:
         return json.load(r)["loop_stats"]
 
 
-def sse_reader(url: str, stop: threading.Event, counts: list, k: int) -> None:
-    """One event stream, read until `stop`; counts its `event:` lines."""
+def sse_reader(url: str, stop: threading.Event, counts: list, k: int, rate: float = 100) -> None:
+    """One event stream at `rate` Hz, read until `stop`; counts its `event:` lines."""
     host, port = url.removeprefix("http://").split(":")
     with socket.create_connection((host, int(port)), timeout=10) as s:
-        s.sendall(b"GET /api/v1/events?rate=100 HTTP/1.1\r\nHost: x\r\nAccept: text/event-stream\r\n\r\n")
+        s.sendall(f"GET /api/v1/events?rate={rate:g} HTTP/1.1\r\nHost: x\r\nAccept: text/event-stream\r\n\r\n".encode())
         s.settimeout(1)
         buf = b""
         while not stop.is_set():

@@ -214,6 +214,8 @@ pub struct State {
     pub control: ChainVector,
     /// AISMC adaptive gains η (absent for PD).
     pub adaptive_gains: Option<ChainVector>,
+    /// f_max: each MAV's thrust limit, N (the allocation saturates at it).
+    pub thrust_limit: f64,
     /// The loop's statistics.
     pub loop_stats: LoopStats,
 }

@@ -13,7 +13,7 @@
 //! - [`metrics`]: the registry each service adds its metric source to.
 //! - [`supervise`]: service tasks under supervision (a panic is logged, counted and restarted).
 //! - [`health`]: what the server says of its own health.
-//! - [`http`]: the HTTP API and `/metrics`.
+//! - [`http`]: the HTTP API and `/metrics`; [`dashboard`]: the live web page at `/`.
 //! - [`mavlink`]: the MAVLink ground-station interface (four vehicles on one UDP endpoint, and TCP).
 //! - [`streams`]: the Zenoh telemetry, queryables, liveliness and lockstep link.
 //! - [`serve`]: starting and stopping the loop and its services.
@@ -22,6 +22,7 @@
 
 pub mod access;
 pub mod config;
+pub mod dashboard;
 pub mod health;
 pub mod http;
 pub mod inspect;

@@ -44,6 +44,8 @@ pub struct Snapshot {
     pub wall_clock: f64,
     /// The physics step, s.
     pub dt: f64,
+    /// f_max, the thrust limit of each MAV, N.
+    pub f_max: f64,
 }
 
 /// The active mission of `sim`, as the wire reports it.
@@ -95,6 +97,7 @@ impl Snapshot {
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(0.0, |d| d.as_secs_f64()),
             dt: sim.config().dt,
+            f_max: sim.config().allocation.f_max,
         }
     }
 
@@ -153,6 +156,7 @@ impl Snapshot {
             tracking_error: chain_vector(&s.error),
             control: chain_vector(&s.u),
             adaptive_gains: s.gains.as_ref().map(chain_vector),
+            thrust_limit: self.f_max,
             loop_stats: self.stats,
         }
     }

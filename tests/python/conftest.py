@@ -81,7 +81,7 @@ def start_server(*args: str, env: dict | None = None, zenoh: bool = False, mavli
     assert BINARY.exists(), f"build the server first: {BINARY}"
     full_env = {k: v for k, v in os.environ.items() if not k.startswith("MLUAS_")}
     full_env.update(env or {})
-    cmd = [str(BINARY), "serve", "--http-listen", "127.0.0.1:0", *args]
+    cmd = [str(BINARY), "serve", *([] if "--http-listen" in args else ["--http-listen", "127.0.0.1:0"]), *args]
     if not zenoh:
         cmd.append("--no-zenoh")
     if not mavlink:

@@ -10,7 +10,7 @@ from contextlib import contextmanager
 
 import pytest
 
-mavsdk = pytest.importorskip("mavsdk")
+import mavsdk  # noqa: E402
 from mavsdk import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.plugins.action.action import Action, ActionError, ActionResult  # noqa: E402
 from mavsdk.plugins.info.info import Info  # noqa: E402

@@ -104,6 +104,7 @@ pub fn router(handle: Handle, cfg: &HttpConfig, supervisor: Supervisor, metrics:
         .split_for_parts();
     let _ = app.openapi.set(openapi::document(&api, cfg.max_event_rate));
     router
+        .merge(crate::dashboard::router())
         .fallback(|req: Request| async move {
             let path = req.uri().path().to_string();
             body::drain(req).await;

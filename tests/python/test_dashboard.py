@@ -1,0 +1,182 @@
+"""The dashboard at `/`, in a real browser: headless Chromium (Debian's `chromium` and
+`chromium-driver`, installed by tests/run) driven by a pinned Selenium, against the real binary."""
+
+from __future__ import annotations
+
+import shutil
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from conftest import ROOT, free_port
+
+from selenium import webdriver
+from selenium.webdriver.common.by import By
+from selenium.webdriver.common.keys import Keys
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+DRIVER = shutil.which("chromedriver")
+
+
+@pytest.fixture
+def browser():
+    assert CHROMIUM and DRIVER, "no chromium or chromedriver: tests/run installs Debian's chromium and chromium-driver"
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    for a in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=1280,1000",
+              "--disable-gpu", "--no-first-run"):
+        opts.add_argument(a)
+    opts.set_capability("goog:loggingPrefs", {"browser": "ALL", "performance": "ALL"})
+    d = webdriver.Chrome(options=opts, service=webdriver.ChromeService(executable_path=DRIVER))
+    d.set_script_timeout(10)
+    yield d
+    d.quit()
+
+
+def until(predicate, timeout: float = 10.0, what: str = "a condition"):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            v = predicate()
+        except Exception:  # noqa: BLE001 - the page may still be loading
+            v = None
+        if v:
+            return v
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def drawn(d) -> dict:
+    return d.execute_script("return JSON.parse(JSON.stringify(window.mluasDashboard.drawn));")
+
+
+def errors(d, expected: tuple[str, ...] = ()) -> list:
+    """The console's errors, but for the refusals a test asked for (Chromium logs each 4xx)."""
+    return [e for e in d.get_log("browser") if e["level"] == "SEVERE" and not any(x in e["message"] for x in expected)]
+
+
+def test_the_page_loads_clean_and_draws_the_chain_where_the_state_says(serve, browser):
+    srv = serve("--paused")
+    srv.client.post("/api/v1/sim/step", json={"steps": 30000}).raise_for_status()  # 30 s: cruising
+    r = httpx.get(srv.url + "/")
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
+    assert "script-src 'self'" in r.headers["content-security-policy"] and r.headers["x-content-type-options"] == "nosniff"
+    assert httpx.get(srv.url + "/", headers={"if-none-match": r.headers["etag"]}).status_code == 304
+    assert httpx.get(srv.url + "/dashboard/app.js").headers["content-type"].startswith("text/javascript")
+    assert httpx.get(srv.url + "/dashboard/nothing.js").status_code == 404
+    browser.get(srv.url + "/")
+    until(lambda: browser.find_element(By.ID, "link").text == "live", what="the stream")
+    st = srv.state()
+    got = until(lambda: (g := drawn(browser)) and g.get("state", {}).get("sim_time") == st["sim_time"] and g,
+                what="the paused state drawn")
+    # Each MAV where the state puts it: the page's own mapping of (x, z) to pixels, checked against
+    # the pixel distances between MAVs (aspect ratio 1: metres scale the same both ways).
+    scale = got["scale"]
+    assert scale > 10
+    for i in range(3):
+        a, b = st["mavs"][i]["position"], st["mavs"][i + 1]["position"]
+        pa, pb = got["mavs"][i], got["mavs"][i + 1]
+        assert abs((pb["x"] - pa["x"]) - scale * (b["x"] - a["x"])) < 0.5
+        assert abs((pb["z"] - pa["z"]) + scale * (b["z"] - a["z"])) < 0.5, "z up is pixels up"
+    # The chain is drawn in the pixels the page says: sample the canvas at MAV 2.
+    m = got["mavs"][1]
+    rgba = browser.execute_script(
+        "const c = document.getElementById('chain'); return Array.from(c.getContext('2d').getImageData(arguments[0], arguments[1], 1, 1).data);",
+        round(m["x"]), round(m["z"]))
+    assert rgba[3] == 255 and rgba[:3] != [255, 255, 255], rgba
+    # Three objects waiting, on the ground line, ahead of the chain.
+    assert len(got["objects"]) == 3 and all(o["x"] > got["mavs"][3]["x"] for o in got["objects"])
+    plots = browser.find_elements(By.CSS_SELECTOR, "#plots .uplot")
+    assert len(plots) == 6
+    assert errors(browser) == []
+
+
+def test_the_mission_form_and_the_controls_do_what_the_api_says(serve, browser):
+    srv = serve("--paused")
+    browser.get(srv.url + "/")
+    until(lambda: browser.find_element(By.ID, "link").text == "live", what="the stream")
+    form = browser.find_element(By.ID, "mission")
+    x = until(lambda: (el := form.find_element(By.NAME, "object.x")).get_attribute("value") and el, what="the form filled")
+    x.clear()
+    x.send_keys("13.5")
+    speed = form.find_element(By.NAME, "cruise_speed")
+    speed.clear()
+    speed.send_keys("0.3" + Keys.ENTER)  # Enter submits
+    until(lambda: "accepted" in browser.find_element(By.ID, "mission_result").text, what="the mission accepted")
+    m = srv.client.get("/api/v1/mission").json()["mission"]
+    assert m["object"]["x"] == 13.5 and m["cruise_speed"] == 0.3
+    # An invalid one: the field's rule beside the field, nothing changed.
+    speed.clear()
+    speed.send_keys("-1" + Keys.ENTER)
+    slot = form.find_element(By.CSS_SELECTOR, '.error[data-field="cruise_speed"]')
+    until(lambda: slot.text, what="the rule beside the field")
+    assert srv.client.get("/api/v1/mission").json()["mission"]["cruise_speed"] == 0.3
+    # Resume, pause (space), step, reset, time scale.
+    browser.find_element(By.ID, "resume").click()
+    until(lambda: srv.state()["mode"] == "running", what="running")
+    browser.find_element(By.TAG_NAME, "body").send_keys(Keys.SPACE)
+    until(lambda: srv.state()["mode"] == "paused", what="space pauses")
+    before = srv.state()["steps"]
+    steps = browser.find_element(By.ID, "steps")
+    steps.clear()
+    steps.send_keys("250")
+    browser.find_element(By.ID, "step").click()
+    until(lambda: srv.state()["steps"] == before + 250, what="250 steps")
+    scale = browser.find_element(By.ID, "time_scale")
+    scale.clear()
+    scale.send_keys("4")
+    browser.find_element(By.ID, "set_scale").click()
+    until(lambda: srv.state()["clock"]["time_scale"] == 4, what="time scale 4")
+    run = srv.state()["run"]
+    browser.find_element(By.ID, "reset").click()
+    until(lambda: srv.state()["run"] == run + 1, what="a new run")
+    until(lambda: f"run {run + 1}" in browser.find_element(By.ID, "clock").text, what="the new run shown")
+    assert errors(browser, expected=("status of 422",)) == []
+
+
+def test_with_a_token_mutations_need_it(serve, browser, tmp_path):
+    srv = serve("--paused", "--api-token", "s3cret-for-the-page")
+    browser.get(srv.url + "/")
+    until(lambda: browser.find_element(By.ID, "link").text == "live", what="the stream (reads need no token)")
+    browser.find_element(By.ID, "resume").click()
+    until(lambda: "401" in browser.find_element(By.ID, "control_error").text, what="the 401 shown")
+    assert srv.state()["mode"] == "paused"
+    browser.find_element(By.ID, "token").send_keys("s3cret-for-the-page")
+    browser.find_element(By.ID, "resume").click()
+    until(lambda: srv.state()["mode"] == "running", what="resumed with the token")
+
+
+def test_the_event_log_shows_the_three_picks_and_the_summary(serve, browser):
+    srv = serve("--time-scale", "20")
+    browser.get(srv.url + "/")
+    log = browser.find_element(By.ID, "log")
+    until(lambda: log.text.count("pick hook") == 3, timeout=60, what="three picks")
+    until(lambda: "exit: completed" in log.text, timeout=60, what="the exit")
+    summary = browser.find_element(By.ID, "summary").text
+    assert "picks: 3 of 3" in summary and "swoop: RMS e_x" in summary and "|e_z|" in summary, summary
+    # The README's screenshot, made here so it stays current: mid-run of the next run (a reset).
+    srv.client.post("/api/v1/sim/reset").raise_for_status()
+    until(lambda: srv.state()["phase"] == "swoop", timeout=60, what="the swoop")
+    srv.client.post("/api/v1/sim/pause").raise_for_status()
+    time.sleep(1.0)
+    shot = ROOT / "docs" / "dashboard.png"
+    browser.save_screenshot(str(shot))
+    assert shot.stat().st_size > 10_000
+    assert errors(browser) == []
+
+
+def test_the_page_reconnects_to_a_restarted_server(serve, browser):
+    port = free_port()
+    srv = serve("--http-listen", f"127.0.0.1:{port}")
+    browser.get(f"http://127.0.0.1:{port}/")
+    until(lambda: browser.find_element(By.ID, "link").text == "live", what="the stream")
+    until(lambda: "run 1" in browser.find_element(By.ID, "clock").text, what="run 1")
+    srv.stop()
+    until(lambda: browser.find_element(By.ID, "link").text == "reconnecting…", what="reconnecting shown")
+    srv2 = serve("--http-listen", f"127.0.0.1:{port}", "--paused")
+    until(lambda: browser.find_element(By.ID, "link").text == "live", timeout=20, what="reconnected")
+    until(lambda: "paused" in browser.find_element(By.ID, "clock").text, what="the new server's run shown")
+    assert srv2.state()["mode"] == "paused"
+    assert Path(ROOT / "server" / "dashboard" / "vendor" / "uPlot.LICENSE").read_text().startswith("The MIT License")
