@@ -39,8 +39,9 @@ def loop_stats(url: str) -> dict:
         return json.load(r)["loop_stats"]
 
 
-def sse_reader(url: str, stop: threading.Event, counts: list, k: int, rate: float = 100) -> None:
-    """One event stream at `rate` Hz, read until `stop`; counts its `event:` lines."""
+def read_events(url: str, rate: float, stop: threading.Event, on_lines) -> None:
+    """Reads `GET /api/v1/events?rate=RATE` until `stop` or the server closes it, handing each block
+    of whole lines to `on_lines` (bytes). Connection errors are the caller's."""
     host, port = url.removeprefix("http://").split(":")
     with socket.create_connection((host, int(port)), timeout=10) as s:
         s.sendall(f"GET /api/v1/events?rate={rate:g} HTTP/1.1\r\nHost: x\r\nAccept: text/event-stream\r\n\r\n".encode())
@@ -54,8 +55,19 @@ def sse_reader(url: str, stop: threading.Event, counts: list, k: int, rate: floa
             if not chunk:
                 return
             buf += chunk
-            counts[k] += buf.count(b"\nevent: ")
-            buf = buf[buf.rfind(b"\n") + 1:]
+            end = buf.rfind(b"\n") + 1
+            if end:
+                on_lines(buf[:end])
+                buf = buf[end:]
+
+
+def sse_reader(url: str, stop: threading.Event, counts: list, k: int, rate: float = 100) -> None:
+    """One event stream at `rate` Hz, read until `stop`; counts its events in `counts[k]`."""
+
+    def count(lines: bytes) -> None:
+        counts[k] += lines.count(b"event: ")
+
+    read_events(url, rate, stop, count)
 
 
 def phase(url: str, seconds: int) -> dict:

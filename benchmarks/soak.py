@@ -33,6 +33,7 @@ from pathlib import Path
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 import zenoh  # noqa: E402
+from load import read_events  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 BINARY = Path(os.environ.get("MLUAS_SERVER", ROOT / "target" / "release" / "mluas-server"))
@@ -89,24 +90,15 @@ class GroundStation(threading.Thread):
 
 
 def sse(url: str, stop: threading.Event, out: dict, k: int) -> None:
-    host, port = url.removeprefix("http://").split(":")
+    """One event stream at 10 Hz, reconnected when it drops; counts events, lagged notices and reconnects."""
+
+    def count(lines: bytes) -> None:
+        out["events"][k] += lines.count(b"event: ")
+        out["lagged"][k] += lines.count(b"event: lagged")
+
     while not stop.is_set():
         try:
-            with socket.create_connection((host, int(port)), timeout=10) as s:
-                s.sendall(b"GET /api/v1/events?rate=10 HTTP/1.1\r\nHost: x\r\n\r\n")
-                s.settimeout(1)
-                buf = b""
-                while not stop.is_set():
-                    try:
-                        chunk = s.recv(65536)
-                    except socket.timeout:
-                        continue
-                    if not chunk:
-                        break
-                    buf += chunk
-                    out["events"][k] += buf.count(b"\nevent: ")
-                    out["lagged"][k] += buf.count(b"event: lagged")
-                    buf = buf[buf.rfind(b"\n") + 1:]
+            read_events(url, 10, stop, count)
         except OSError:
             out["reconnects"][k] += 1
             time.sleep(1)
