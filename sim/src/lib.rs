@@ -37,6 +37,8 @@
 //! - [`scenario`]: everything a run needs, its validation and when it ends.
 //! - [`simulation`]: the closed loop, its control source, events and exit statuses.
 //! - [`run`]: a run stepped to its end, sampled and summarised.
+//! - [`wind`]: the air: a mean wind, Dryden turbulence and "1 − cosine" gusts (not yet acting on
+//!   the plant).
 
 pub mod allocation;
 pub mod attitude;
@@ -50,3 +52,4 @@ pub mod run;
 pub mod scenario;
 pub mod simulation;
 pub mod trajectory;
+pub mod wind;
