@@ -12,6 +12,8 @@
 //!   counter per vehicle; optional MAVLink 2 signing ([`signing`]); the `.tlog` ([`tlog`]).
 //! - [`telemetry`]: what each vehicle streams and at which rates, from [`vehicle`]'s message
 //!   builders, the [`battery`] model and the [`world`] mapping.
+//! - [`flavour`]: how the vehicles declare themselves (PX4 by default, or ArduPilot): autopilot
+//!   type, mode numbers, mode commands and the standard-modes answers, together.
 //! - [`statustext`]: the run's events as STATUSTEXT (MAVLink 2 chunks past 50 characters).
 //! - [`dispatch`]: each received frame to its handler: [`commands`] (every COMMAND_LONG /
 //!   COMMAND_INT acked by the addressed vehicle, UNSUPPORTED for anything not handled, ids unknown
