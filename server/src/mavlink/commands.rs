@@ -28,7 +28,7 @@ use mluas_protocol::{MissionRequest, ObjectLocation};
 
 use super::flavour::{AVAILABLE, Flavour, Intent, Mode};
 use super::telemetry::{is_telemetry, requested_interval};
-use super::world::{Scaling, SimPoint};
+use super::world::{Scaling, SimPoint, given};
 use super::{Asker, Vehicles};
 use crate::realtime::{Command, Handle, Refusal, RequestError};
 
@@ -231,8 +231,9 @@ async fn pause_or_resume(handle: &Handle, resume: bool) -> Result<Option<SimStat
     }
 }
 
-async fn pause(handle: &Handle, resume: bool) -> Outcome {
-    match pause_or_resume(handle, resume).await {
+/// Resumes (`running`) or pauses the run, as an outcome.
+async fn set_running(handle: &Handle, running: bool) -> Outcome {
+    match pause_or_resume(handle, running).await {
         Ok(_) => Outcome::done(Ack::Accepted),
         Err(o) => o,
     }
@@ -259,16 +260,11 @@ async fn disarm(v: &Vehicles) -> Outcome {
 async fn change_mode(v: &Vehicles, custom: u32) -> Outcome {
     let s = v.handle.snapshot().to_state();
     match v.telemetry.flavour.intent(custom, &s) {
-        Intent::Resume => pause(&v.handle, true).await,
-        Intent::Pause => pause(&v.handle, false).await,
+        Intent::Resume => set_running(&v.handle, true).await,
+        Intent::Pause => set_running(&v.handle, false).await,
         Intent::AlreadyThere => Outcome::done(Ack::Accepted),
         Intent::Refuse(why) => Outcome::refused(Ack::Denied, why),
     }
-}
-
-/// `v`, unless it is NaN (MAVLink's "unchanged").
-fn given(v: f64) -> Option<f64> {
-    (!v.is_nan()).then_some(v)
 }
 
 /// pid.codes, the USB vendor id for open-source hardware and software.
@@ -343,7 +339,7 @@ async fn execute(v: &Vehicles, command: &RawCommand) -> Outcome {
     let vehicle = link.vehicle(command.target_system).unwrap_or(0);
     let sysid = link.sysid(vehicle);
     match command.id {
-        cmd::ARM_DISARM if p[0] >= 0.5 => pause(handle, true).await,
+        cmd::ARM_DISARM if p[0] >= 0.5 => set_running(handle, true).await,
         cmd::ARM_DISARM => disarm(v).await,
         cmd::SET_MODE => match flavour.commanded(p[1], p[2]) {
             Some(custom) => change_mode(v, custom).await,
@@ -351,8 +347,8 @@ async fn execute(v: &Vehicles, command: &RawCommand) -> Outcome {
                 Outcome::refused(Ack::Denied, "DO_SET_MODE: param 2 (and for PX4 param 3) must name a mode")
             }
         },
-        cmd::MISSION_START => pause(handle, true).await,
-        cmd::PAUSE_CONTINUE => pause(handle, p[0] >= 0.5).await,
+        cmd::MISSION_START => set_running(handle, true).await,
+        cmd::PAUSE_CONTINUE => set_running(handle, p[0] >= 0.5).await,
         cmd::LAND => change_mode(v, flavour.custom_mode(Mode::Land)).await,
         cmd::RETURN => change_mode(v, flavour.custom_mode(Mode::Return)).await,
         cmd::TAKEOFF => {
@@ -379,7 +375,7 @@ async fn execute(v: &Vehicles, command: &RawCommand) -> Outcome {
             };
             match v.home.from_frame(frame, p[4], p[5], p[6], scaling) {
                 // No position at all: PX4's pause (QGroundControl's "Pause" sends it so).
-                Ok(SimPoint { x: None, z: None }) => pause(handle, false).await,
+                Ok(SimPoint { x: None, z: None }) => set_running(handle, false).await,
                 Ok(point) => {
                     let now = state().mission.object;
                     let object = ObjectLocation { x: point.x.unwrap_or(now.x), z: point.z.unwrap_or(now.z) };
@@ -388,7 +384,7 @@ async fn execute(v: &Vehicles, command: &RawCommand) -> Outcome {
                     // CHANGE_MODE (param 2 bit 0, as MAVSDK and QGroundControl send it): fly there,
                     // which for the chain is flying its mission (MAVSDK holds first, then sends this).
                     if done.result() == Ack::Accepted && whole::<u32>(p[1]).is_some_and(|f| f & 1 == 1) {
-                        return pause(handle, true).await;
+                        return set_running(handle, true).await;
                     }
                     done
                 }

@@ -12,8 +12,9 @@ pub fn answer(v: &Vehicles, asker: &Asker, t: &apm::TIMESYNC_DATA, from: (u8, u8
     if t.tc1 != 0 {
         return; // an answer, not a request
     }
-    let boot_s = v.handle.snapshot().stats.sim_time; // = vehicle::boot_time of its state
-    let now = if boot_s.is_finite() { (boot_s * 1e9).clamp(0.0, i64::MAX as f64) as i64 } else { 0 };
+    // The snapshot's `stats.sim_time` is its state's `vehicle::boot_time`.
+    let us = super::vehicle::micros(v.handle.snapshot().stats.sim_time);
+    let now = i64::try_from(us.saturating_mul(1000)).unwrap_or(i64::MAX);
     let reply = apm::MavMessage::TIMESYNC(apm::TIMESYNC_DATA {
         tc1: now,
         ts1: t.ts1,

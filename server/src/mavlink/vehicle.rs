@@ -31,12 +31,22 @@ pub fn boot_ms(s: &State) -> u32 {
 
 /// Microseconds since boot ([`boot_time`]), as MAVLink's `time_usec`.
 pub fn boot_us(s: &State) -> u64 {
-    (boot_time(s) * 1e6).clamp(0.0, u64::MAX as f64) as u64
+    micros(boot_time(s))
+}
+
+/// `seconds` as whole microseconds, clamped (0 if not finite).
+pub fn micros(seconds: f64) -> u64 {
+    if seconds.is_finite() { (seconds * 1e6).clamp(0.0, u64::MAX as f64) as u64 } else { 0 }
 }
 
 /// Whether the run is under way: started (not at t = 0) and not ended. The chain is in the air.
 pub fn under_way(s: &State) -> bool {
-    s.steps > 0 && s.mode != RunMode::Ended
+    under_way_in(s.mode, s.steps)
+}
+
+/// Whether a run in `mode` at `steps` is under way ([`under_way`]).
+fn under_way_in(mode: RunMode, steps: u64) -> bool {
+    steps > 0 && mode != RunMode::Ended
 }
 
 /// What a ground station must hear of at once, not at the next 1 Hz HEARTBEAT: the mode, the arm
@@ -66,7 +76,7 @@ impl Arming {
     /// Whether the vehicles are armed in `mode` at `steps` of run `run`.
     pub fn armed_in(&self, mode: RunMode, run: u64, steps: u64) -> bool {
         let at = *self.disarmed_at.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        steps > 0 && mode != RunMode::Ended && !(mode == RunMode::Paused && at == Some((run, steps)))
+        under_way_in(mode, steps) && !(mode == RunMode::Paused && at == Some((run, steps)))
     }
 }
 

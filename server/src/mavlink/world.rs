@@ -88,7 +88,8 @@ pub struct SimPoint {
     pub z: Option<f64>,
 }
 
-fn given(v: f64) -> Option<f64> {
+/// `v`, unless it is NaN (MAVLink's "unchanged" or "not given").
+pub fn given(v: f64) -> Option<f64> {
     (!v.is_nan()).then_some(v)
 }
 
