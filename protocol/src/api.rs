@@ -131,6 +131,13 @@ impl Default for StepRequest {
     }
 }
 
+/// The answer to a clearing of faults.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+pub struct FaultsCleared {
+    /// How many faults were pending or active and are now cleared.
+    pub cleared: usize,
+}
+
 /// The answer to every simulation control: where the loop stands once the command was applied.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct SimStatus {

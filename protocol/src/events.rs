@@ -3,6 +3,8 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use crate::disturbance::{Fault, WindConfig};
+
 /// A mission phase (Table II).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
@@ -108,6 +110,31 @@ pub enum Event {
         /// Closest the hook came to its object, m.
         closest_distance: f64,
     },
+    /// A fault began to act.
+    FaultInjected {
+        /// When, s.
+        t: f64,
+        /// Its number, for clearing it.
+        id: u32,
+        /// The fault.
+        fault: Fault,
+    },
+    /// A fault stopped acting (its `until` passed, or it was cleared).
+    FaultCleared {
+        /// When, s.
+        t: f64,
+        /// Its number.
+        id: u32,
+        /// The fault.
+        fault: Fault,
+    },
+    /// The wind was set.
+    WindChanged {
+        /// When, s.
+        t: f64,
+        /// The new setting.
+        wind: WindConfig,
+    },
     /// The run ended.
     Exit {
         /// How.
@@ -116,12 +143,16 @@ pub enum Event {
 }
 
 impl Event {
-    /// The event's kind as on the wire: `phase_change`, `pick`, `miss`, `exit`.
+    /// The event's kind as on the wire: `phase_change`, `pick`, `miss`, `fault_injected`,
+    /// `fault_cleared`, `wind_changed`, `exit`.
     pub fn kind(&self) -> &'static str {
         match self {
             Event::PhaseChange { .. } => "phase_change",
             Event::Pick { .. } => "pick",
             Event::Miss { .. } => "miss",
+            Event::FaultInjected { .. } => "fault_injected",
+            Event::FaultCleared { .. } => "fault_cleared",
+            Event::WindChanged { .. } => "wind_changed",
             Event::Exit { .. } => "exit",
         }
     }

@@ -7,17 +7,20 @@
 //!
 //! - [`inspect`]: input and output of `mluas-server inspect`.
 //! - [`mission`]: missions, the requests that change them, and the controller/allocation choices.
+//! - [`disturbance`]: the wind and the injected faults.
 //! - [`events`]: mission phases, how a run ends, and the events of a run.
 //! - [`state`]: the full snapshot of the running simulation and the loop's own statistics.
 //! - [`streams`]: the Zenoh keys, stream payloads and lockstep messages.
 //! - [`api`]: the small request and response bodies of the HTTP API, and its error body.
 
 pub mod api;
+pub mod disturbance;
 pub mod events;
 pub mod inspect;
 pub mod mission;
 pub mod state;
 pub mod streams;
 
+pub use disturbance::{Fault, FaultKind, FaultPhase, FaultRecord, WindConfig, WindState};
 pub use events::{Event, ExitStatus, Phase};
 pub use mission::{AllocationKind, ControllerKind, Mission, MissionRequest, ObjectLocation, TrajectoryKind};

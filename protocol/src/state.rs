@@ -7,6 +7,7 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use crate::disturbance::{FaultRecord, WindState};
 use crate::events::{ExitStatus, Phase};
 use crate::mission::{AllocationKind, ControllerKind, Mission};
 
@@ -139,6 +140,8 @@ pub struct MavState {
     pub thrust: f64,
     /// f_i asked for by the allocation, N.
     pub thrust_demand: f64,
+    /// f_i the motor delivers, N (differs from `thrust` under a motor fault).
+    pub thrust_applied: f64,
     /// Whether f_i is at a thrust limit.
     pub saturated: bool,
 }
@@ -216,6 +219,10 @@ pub struct State {
     pub adaptive_gains: Option<ChainVector>,
     /// f_max: each MAV's thrust limit, N (the allocation saturates at it).
     pub thrust_limit: f64,
+    /// The wind and the air's velocity at the chain.
+    pub wind: WindState,
+    /// The run's faults: pending, active and the latest cleared ones (at most 16).
+    pub faults: Vec<FaultRecord>,
     /// The loop's statistics.
     pub loop_stats: LoopStats,
 }

@@ -64,6 +64,18 @@ impl Keys {
     pub fn mission(&self) -> String {
         format!("{}/mission", self.prefix)
     }
+    /// `mluas/v1/{chain}/faults` (queryable: no payload lists the faults; a `Fault` injects one).
+    pub fn faults(&self) -> String {
+        format!("{}/faults", self.prefix)
+    }
+    /// `mluas/v1/{chain}/faults/clear` (queryable: no payload clears all; `{"id": n}` one).
+    pub fn faults_clear(&self) -> String {
+        format!("{}/faults/clear", self.prefix)
+    }
+    /// `mluas/v1/{chain}/wind` (queryable: no payload reads the wind; a `WindConfig` sets it).
+    pub fn wind(&self) -> String {
+        format!("{}/wind", self.prefix)
+    }
     /// `mluas/v1/{chain}/alive` (liveliness token).
     pub fn alive(&self) -> String {
         format!("{}/alive", self.prefix)
@@ -113,6 +125,10 @@ pub struct ChainTelemetry {
     pub tracking_error: ChainVector,
     /// u.
     pub control: ChainVector,
+    /// The air's velocity at the chain, m/s in (x, z).
+    pub wind: [f64; 2],
+    /// How many faults are acting (the `state` and `faults` queryables list them).
+    pub active_faults: usize,
 }
 
 /// One payload's state, as in `/api/v1/state`, after the stream header.

@@ -367,7 +367,7 @@ impl Config {
 
     /// The effective configuration as TOML, with the API token and signing passphrase redacted.
     pub fn to_toml(&self) -> anyhow::Result<String> {
-        let mut table = toml::Table::try_from(self.scenario)?;
+        let mut table = toml::Table::try_from(self.scenario.clone())?;
         table.insert("serve".into(), toml::Value::try_from(self.serve)?);
         let mut http = self.http.clone();
         if http.api_token.is_some() {

@@ -410,7 +410,7 @@ fn run_one(s: &Scenario, controller: Option<Ctrl>) -> anyhow::Result<()> {
     if let Some(c) = controller {
         cfg.controller = controller_kind(c);
     }
-    let out = execute(cfg, s, &s.out)?;
+    let out = execute(cfg.clone(), s, &s.out)?;
     if !s.no_plots {
         let label = out.output.summary.controller.to_uppercase();
         draw_all(&s.out, &[Series { label: &label, samples: &out.output.samples }], &marks(&cfg)?)?;
@@ -422,7 +422,7 @@ fn compare(s: &Scenario) -> anyhow::Result<()> {
     let base = scenario_config(s)?;
     let mut outputs = Vec::new();
     for kind in [ControllerKind::Aismc, ControllerKind::Pd] {
-        let cfg = ScenarioConfig { controller: kind, ..base };
+        let cfg = ScenarioConfig { controller: kind, ..base.clone() };
         outputs.push(execute(cfg, s, &s.out.join(kind.name()))?);
     }
     if !s.no_plots {

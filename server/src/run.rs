@@ -51,6 +51,8 @@ pub fn csv_header() -> String {
     cols.extend(CHANNELS.iter().map(|s| format!("rho_{s}")));
     cols.extend(CHANNELS.iter().map(|s| format!("u_{s}")));
     cols.extend((1..=3).map(|j| format!("load{j}")));
+    cols.extend((1..=4).map(|i| format!("f{i}_applied")));
+    cols.extend(["wind_x", "wind_z", "faults_active"].map(String::from));
     cols.join(",")
 }
 
@@ -80,10 +82,10 @@ pub fn write_timeseries(path: &Path, samples: &[Sample]) -> std::io::Result<()> 
             Some(g) => write!(w, ",{}", g.join(","))?,
             None => write!(w, ",,,,,")?,
         }
-        for v in s.rho.iter().chain(s.u.iter()).chain(&s.loads) {
+        for v in s.rho.iter().chain(s.u.iter()).chain(&s.loads).chain(&s.thrust).chain(s.air.iter()) {
             write!(w, ",{v}")?;
         }
-        writeln!(w)?;
+        writeln!(w, ",{}", s.faults_active)?;
     }
     w.flush()
 }

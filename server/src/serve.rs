@@ -65,7 +65,7 @@ impl Server {
             timeout: Duration::from_secs_f64(cfg.zenoh.lockstep_timeout),
         });
         let (handle, thread) = realtime::spawn(LoopConfig {
-            scenario: cfg.scenario,
+            scenario: cfg.scenario.clone(),
             length: cfg.serve.length()?,
             pace: cfg.serve.pace()?,
             start_paused: cfg.serve.paused,

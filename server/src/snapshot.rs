@@ -4,6 +4,7 @@
 //! likes without touching the loop.
 
 use mluas_protocol::ExitStatus;
+use mluas_protocol::disturbance::{FaultRecord, WindConfig, WindState};
 use mluas_protocol::mission::{ActiveMission, MissionStart};
 use mluas_protocol::state::{
     ChainState, ChainVector, Clock, LoopStats, MavState, PayloadState, ReferenceState, RunMode, State, Vec2,
@@ -46,6 +47,10 @@ pub struct Snapshot {
     pub dt: f64,
     /// f_max, the thrust limit of each MAV, N.
     pub f_max: f64,
+    /// The wind's setting (the air's velocity is in `sample`).
+    pub wind: WindConfig,
+    /// The run's faults (no allocation while there are none).
+    pub faults: Vec<FaultRecord>,
 }
 
 /// The active mission of `sim`, as the wire reports it.
@@ -98,6 +103,8 @@ impl Snapshot {
                 .map_or(0.0, |d| d.as_secs_f64()),
             dt: sim.config().dt,
             f_max: sim.config().allocation.f_max,
+            wind: sim.wind().config().clone(),
+            faults: sim.faults().to_vec(),
         }
     }
 
@@ -137,6 +144,7 @@ impl Snapshot {
                 attitude_setpoint: finite(alloc.attitude),
                 thrust: finite(alloc.thrust[i]),
                 thrust_demand: finite(alloc.demand[i]),
+                thrust_applied: finite(s.thrust[i]),
                 saturated: alloc.saturated[i],
             }),
             payloads: core::array::from_fn(|j| PayloadState {
@@ -157,6 +165,8 @@ impl Snapshot {
             control: chain_vector(&s.u),
             adaptive_gains: s.gains.as_ref().map(chain_vector),
             thrust_limit: self.f_max,
+            wind: WindState { config: self.wind.clone(), velocity: [finite(s.air.x), finite(s.air.y)] },
+            faults: self.faults.clone(),
             loop_stats: self.stats,
         }
     }

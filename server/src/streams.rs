@@ -16,6 +16,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use mluas_protocol::MissionRequest;
+use mluas_protocol::api::FaultsCleared;
+use mluas_protocol::disturbance::{Fault, FaultPhase, WindConfig};
 use mluas_protocol::streams::{
     ChainTelemetry, ControlCommand, ControlRequest, Keys, MAX_CONTROLLER_NAME, MavTelemetry,
     PayloadTelemetry, SimClock,
@@ -35,7 +37,7 @@ use prometheus_client::encoding::DescriptorEncoder;
 use crate::config::ZenohConfig;
 use crate::metrics::{Metrics, counter};
 use crate::problem::{ApiError, parse_json};
-use crate::realtime::{Command, Handle, Heard, Listener};
+use crate::realtime::{Command, FaultFilter, Handle, Heard, Listener};
 use crate::supervise::Supervisor;
 
 /// Longest the session may take to close at shutdown.
@@ -289,6 +291,8 @@ fn chain_telemetry(s: &State, seq: u64) -> ChainTelemetry {
         reference: s.reference,
         tracking_error: s.tracking_error,
         control: s.control,
+        wind: s.wind.velocity,
+        active_faults: s.faults.iter().filter(|f| f.phase == FaultPhase::Active).count(),
     }
 }
 
@@ -336,46 +340,88 @@ async fn events(c: Ctx) {
     }
 }
 
-/// The `state` and `mission` queryables.
+/// The queryables: `state`, `mission`, `faults`, `faults/clear` and `wind`. A query without a
+/// payload reads; one with a payload asks for the change exactly as the HTTP API's route does, and
+/// a refusal is an error reply carrying the problem.
 async fn queryables(c: Ctx) {
-    let (state_q, mission_q) = match (
-        c.session.declare_queryable(c.keys.state()).await,
-        c.session.declare_queryable(c.keys.mission()).await,
-    ) {
-        (Ok(s), Ok(m)) => (s, m),
-        (Err(e), _) | (_, Err(e)) => return tracing::error!(error = %e, "zenoh queryables"),
-    };
-    loop {
-        tokio::select! {
-            q = state_q.recv_async() => {
-                let Ok(q) = q else { return };
-                let body = json(&c.handle.snapshot().to_state());
-                let _ = q.reply(q.key_expr().clone(), body).encoding(Encoding::APPLICATION_JSON).await;
-            }
-            q = mission_q.recv_async() => {
-                let Ok(q) = q else { return };
-                let answer = match q.payload() {
-                    None => Ok(json(&c.handle.snapshot().mission)),
-                    Some(p) => submit_mission(&c.handle, &p.to_bytes()).await.map_err(|e| {
-                        c.stats.rejected.fetch_add(1, Ordering::Relaxed);
-                        json(&e.0)
-                    }),
-                };
-                let _ = match answer {
-                    Ok(body) => q.reply(q.key_expr().clone(), body).encoding(Encoding::APPLICATION_JSON).await,
-                    Err(problem) => q.reply_err(problem).encoding(Encoding::APPLICATION_JSON).await,
-                };
-            }
-            () = c.shutdown.cancelled() => return,
+    let keys = [c.keys.state(), c.keys.mission(), c.keys.faults(), c.keys.faults_clear(), c.keys.wind()];
+    let mut declared = Vec::with_capacity(keys.len());
+    for key in keys {
+        match c.session.declare_queryable(key).await {
+            Ok(q) => declared.push(q),
+            Err(e) => return tracing::error!(error = %e, "zenoh queryables"),
         }
+    }
+    let [state_q, mission_q, faults_q, clear_q, wind_q] =
+        <[_; 5]>::try_from(declared).expect("five declared");
+    loop {
+        let (q, topic) = tokio::select! {
+            q = state_q.recv_async() => (q, Topic::State),
+            q = mission_q.recv_async() => (q, Topic::Mission),
+            q = faults_q.recv_async() => (q, Topic::Faults),
+            q = clear_q.recv_async() => (q, Topic::ClearFaults),
+            q = wind_q.recv_async() => (q, Topic::Wind),
+            () = c.shutdown.cancelled() => return,
+        };
+        let Ok(q) = q else { return };
+        let payload = q.payload().map(|p| p.to_bytes().into_owned());
+        let answer = answer(&c.handle, topic, payload.as_deref()).await.map_err(|e| {
+            c.stats.rejected.fetch_add(1, Ordering::Relaxed);
+            json(&e.0)
+        });
+        let _ = match answer {
+            Ok(body) => q.reply(q.key_expr().clone(), body).encoding(Encoding::APPLICATION_JSON).await,
+            Err(problem) => q.reply_err(problem).encoding(Encoding::APPLICATION_JSON).await,
+        };
     }
 }
 
-/// A mission submitted over Zenoh: parsed and validated exactly as `POST /api/v1/mission`.
-async fn submit_mission(handle: &Handle, payload: &[u8]) -> Result<Vec<u8>, ApiError> {
-    let req: MissionRequest = parse_json(payload)?;
-    let accepted = handle.request(|r| Command::Mission(req, r)).await?;
-    Ok(json(&accepted))
+/// What a query asks about.
+#[derive(Clone, Copy)]
+enum Topic {
+    State,
+    Mission,
+    Faults,
+    ClearFaults,
+    Wind,
+}
+
+/// A clearing asked for over Zenoh: one fault, or all (no payload).
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ClearRequest {
+    id: u32,
+}
+
+/// The answer to a query on `topic` with `payload`: parsed and validated exactly as the HTTP
+/// route's body.
+async fn answer(handle: &Handle, topic: Topic, payload: Option<&[u8]>) -> Result<Vec<u8>, ApiError> {
+    Ok(match (topic, payload) {
+        (Topic::State, _) => json(&handle.snapshot().to_state()),
+        (Topic::Mission, None) => json(&handle.snapshot().mission),
+        (Topic::Mission, Some(p)) => {
+            let req: MissionRequest = parse_json(p)?;
+            json(&handle.request(|r| Command::Mission(req, r)).await?)
+        }
+        (Topic::Faults, None) => json(&handle.snapshot().faults),
+        (Topic::Faults, Some(p)) => {
+            let fault: Fault = parse_json(p)?;
+            json(&handle.request(|r| Command::InjectFault(fault, r)).await?)
+        }
+        (Topic::ClearFaults, p) => {
+            let filter = match p {
+                None => FaultFilter::All,
+                Some(p) => FaultFilter::Id(parse_json::<ClearRequest>(p)?.id),
+            };
+            let cleared = handle.request(|r| Command::ClearFaults(filter, r)).await?;
+            json(&FaultsCleared { cleared })
+        }
+        (Topic::Wind, None) => json(&handle.snapshot().to_state().wind),
+        (Topic::Wind, Some(p)) => {
+            let wind: WindConfig = parse_json(p)?;
+            json(&handle.request(|r| Command::SetWind(wind, r)).await?)
+        }
+    })
 }
 
 /// The lockstep link: the loop's requests published, the controllers' answers put into the loop's

@@ -135,11 +135,25 @@ async fn health_state_metrics_and_every_documented_route_exists() {
         ("/api/v1/events", "get"),
         ("/api/v1/openapi.json", "get"),
         ("/metrics", "get"),
+        ("/api/v1/wind", "get"),
+        ("/api/v1/wind", "put"),
+        ("/api/v1/faults", "get"),
+        ("/api/v1/faults", "post"),
+        ("/api/v1/faults", "delete"),
+        ("/api/v1/faults/{id}", "delete"),
     ];
     let documented: usize = paths.values().map(|p| p.as_object().unwrap().len()).sum();
+
     assert_eq!(documented, expected.len(), "{:?}", paths.keys().collect::<Vec<_>>());
     for (path, method) in expected {
         assert!(paths[path].get(method).is_some(), "{method} {path} undocumented");
+        if path.contains("{id}") {
+            // A fault of this run, so that its route answers.
+            let fault = json!({"at": 50.0, "kind": "release", "hook": 1});
+            let added: Value = api.post("/api/v1/faults", Some(fault)).await.json().await.unwrap();
+            assert!(added["id"].is_u64(), "{added}");
+        }
+        let path = &path.replace("{id}", "1");
         // The server serves what it documents: no 404 or 405 on any documented route.
         let m = reqwest::Method::from_bytes(method.to_uppercase().as_bytes()).unwrap();
         let status = if path == "/api/v1/events" {
@@ -152,6 +166,66 @@ async fn health_state_metrics_and_every_documented_route_exists() {
     }
     problem(api.get("/api/v1/nothing").await, 404).await;
     problem(api.client.delete(api.url("/api/v1/state")).send().await.unwrap(), 405).await;
+    api.server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn wind_and_faults_set_over_http_change_the_run_as_the_same_from_the_config() {
+    let api = Api::start(|c| c.serve.paused = true).await;
+    let wind = json!({"mean_speed": 3.0, "direction": 180.0, "turbulence": "light", "seed": 4});
+    let fault = json!({"at": 2.0, "until": 4.0, "kind": "motor", "mav": 4, "thrust_scale": 0.7});
+    let set = api.client.put(api.url("/api/v1/wind")).json(&wind).send().await.unwrap();
+    assert_eq!(set.status(), 200);
+    let added = api.post("/api/v1/faults", Some(fault.clone())).await;
+    assert_eq!(added.status(), 201);
+    assert_eq!(added.headers()["location"], "/api/v1/faults/1");
+    let record: Value = added.json().await.unwrap();
+    assert_eq!((record["id"].as_u64(), record["phase"].as_str()), (Some(1), Some("pending")));
+    let st: SimStatus =
+        api.post("/api/v1/sim/step", Some(json!({"steps": 3000}))).await.json().await.unwrap();
+    assert_eq!(st.steps, 3000);
+    let s = api.state().await;
+    assert_eq!(s.faults[0].phase, mluas_protocol::FaultPhase::Active);
+    assert!((s.mavs[3].thrust_applied - 0.7 * s.mavs[3].thrust).abs() < 1e-12, "{:?}", s.mavs[3]);
+    assert!(s.wind.velocity[0] < -2.0, "a 3 m/s headwind with light turbulence: {:?}", s.wind.velocity);
+
+    // The same wind and fault from the configuration: the same numbers, bit for bit.
+    let mut cfg = Config::default().scenario;
+    cfg.wind = serde_json::from_value(wind).unwrap();
+    cfg.faults = vec![serde_json::from_value(fault).unwrap()];
+    let length = RunLength::settling(Config::default().serve.duration).unwrap();
+    let mut sim = Simulation::new(cfg, length).unwrap();
+    for _ in 0..3000 {
+        assert_eq!(sim.step(&mut |_| {}), StepOutcome::Stepped);
+    }
+    let q = sim.plant().state().q;
+    assert_eq!([s.chain.position.x, s.chain.position.z], [q[0], q[1]]);
+    assert_eq!(s.chain.position.theta, [q[2], q[3], q[4]]);
+
+    // Clearing: one by number (404 for a number the run has not), then all; bad faults are named.
+    let cleared: Value =
+        api.client.delete(api.url("/api/v1/faults/1")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(cleared["cleared"], 1);
+    problem(api.client.delete(api.url("/api/v1/faults/99")).send().await.unwrap(), 404).await;
+    let p = problem(api.client.delete(api.url("/api/v1/faults/x")).send().await.unwrap(), 422).await;
+    assert_eq!(p.field.as_deref(), Some("id"));
+    for (body, field) in [
+        (json!({"kind": "motor", "mav": 9, "thrust_scale": 0.5}), "mav"),
+        (json!({"kind": "motor", "mav": 1, "thrust_scale": 1.5}), "thrust_scale"),
+        (json!({"kind": "motor", "mav": 1, "thrust_scale": 0.5, "at": 1.0}), "at"),
+        (json!({"kind": "link_loss", "rate": 0.5, "until": 1.0}), "until"),
+    ] {
+        let p = problem(api.post("/api/v1/faults", Some(body.clone())).await, 422).await;
+        assert_eq!(p.field.as_deref(), Some(field), "{body}: {p:?}");
+    }
+    let p = problem(
+        api.client.put(api.url("/api/v1/wind")).json(&json!({"mean_speed": 80})).send().await.unwrap(),
+        422,
+    )
+    .await;
+    assert_eq!(p.field.as_deref(), Some("mean_speed"));
+    let listed: Vec<Value> = api.get("/api/v1/faults").await.json().await.unwrap();
+    assert_eq!(listed.len(), 1, "refused faults are not kept: {listed:?}");
     api.server.shutdown().await;
 }
 
@@ -216,8 +290,11 @@ async fn a_mission_is_flown_picked_and_reported_on_the_event_stream() {
     assert_eq!(got, m);
     api.post("/api/v1/sim/resume", None).await;
 
-    // Re-planning in flight keeps the reference continuous and refuses a controller change.
-    let s = api.wait_for(Duration::from_secs(5), |s| s.sim_time > 5.0).await;
+    // Re-planning in flight keeps the reference continuous and refuses a controller change (paused
+    // in the reach phase first: at 100× a loaded machine could otherwise reach the swoop first).
+    api.wait_for(Duration::from_secs(5), |s| s.sim_time > 5.0).await;
+    api.post("/api/v1/sim/pause", None).await;
+    let s = api.state().await;
     let p = problem(api.post("/api/v1/mission", Some(json!({"controller": "pd"}))).await, 409).await;
     assert_eq!(p.field.as_deref(), Some("controller"));
     let resp = api.post("/api/v1/mission", Some(json!({"object": {"x": 15.0, "z": 0.3}}))).await;
@@ -227,6 +304,7 @@ async fn a_mission_is_flown_picked_and_reported_on_the_event_stream() {
     assert!(re.start_time >= s.sim_time);
     let after = api.state().await;
     assert!((after.reference.position.x - after.chain.position.x).abs() < 0.1, "no jump in x^d");
+    api.post("/api/v1/sim/resume", None).await;
 
     let done = api.wait_for(Duration::from_secs(20), |s| s.mode == RunMode::Ended).await;
     assert_eq!(

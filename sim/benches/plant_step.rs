@@ -17,7 +17,8 @@ fn plant_step(c: &mut Criterion) {
     for j in 0..3 {
         plant.capture(j, params.m_p[j], Vector2::zeros());
     }
-    let u = Actuation { thrust: [7.0, 7.5, 7.5, 7.0], torque: [0.01, -0.01, 0.0, 0.02] };
+    let u =
+        Actuation { thrust: [7.0, 7.5, 7.5, 7.0], torque: [0.01, -0.01, 0.0, 0.02], ..Default::default() };
     c.bench_function("plant_rk4_step_8dof_loaded", |b| {
         b.iter(|| {
             plant.set_state(std::hint::black_box(state));

@@ -2,7 +2,7 @@
 //! 5-DOF model of eq (9) that the controllers use.
 //!
 //! The full model is `M(q) q̈ + b(q, q̇) = Q`, with `b = C(q,q̇)q̇ + G(q)` and `Q` the generalized forces
-//! (thrust, ERRATA §8, plus payload–link friction, ERRATA §5). It is assembled in closed form from
+//! (thrust, ERRATA §8, payload–link friction, ERRATA §5, and the air's drag on every body). It is assembled in closed form from
 //! mass-weighted sums of the body coefficients of [`crate::geometry`]:
 //! m_tot = Σ m_b, A_k = Σ m_b a_bk, B_kl = Σ m_b a_bk a_bl, P_kj = m_pj l_pj a_{p_j,k}, so that
 //!
@@ -17,7 +17,7 @@
 
 use nalgebra::{SMatrix, SVector};
 
-use crate::geometry::{BODIES, BodyKind, IBETA, ITHETA, IX, IZ, NQ, Q, rotor};
+use crate::geometry::{BODIES, BodyKind, IBETA, ITHETA, IX, IZ, NQ, Point, Q, rotor};
 use crate::params::PlantParams;
 
 /// 8×8 mass matrix.
@@ -51,6 +51,10 @@ pub struct ChainModel {
     lp: [f64; 3],
     jp: [f64; 3],
     rotor_a: [[f64; 3]; 4],
+    /// ½ ρ (C_d A)_b of each body, kg/m, in the order of [`BODIES`] (0 for an empty hook).
+    drag: [f64; 10],
+    /// Whether every `drag` is zero (the air then does nothing).
+    drag_free: bool,
 }
 
 /// Sines and cosines of the six chain angles, computed once per evaluation.
@@ -93,6 +97,7 @@ impl ChainModel {
     pub fn new(params: &PlantParams, loads: [f64; 3]) -> Self {
         let l = params.l_l;
         let mut body_mass = [0.0; 10];
+        let mut drag = [0.0; 10];
         let (mut m_tot, mut a, mut b, mut p) = (0.0, [0.0; 3], [[0.0; 3]; 3], [[0.0; 3]; 3]);
         let (mut lp, mut jp) = ([0.0; 3], [0.0; 3]);
         for (n, body) in BODIES.iter().enumerate() {
@@ -102,6 +107,13 @@ impl ChainModel {
                 BodyKind::Payload(j) => loads[j],
             };
             body_mass[n] = m;
+            let cda = match body.kind {
+                BodyKind::Rotor(_) => params.cda_mav,
+                BodyKind::Link(_) => params.cda_link,
+                BodyKind::Payload(j) if loads[j] > 0.0 => params.cda_payload,
+                BodyKind::Payload(_) => 0.0,
+            };
+            drag[n] = 0.5 * params.rho * cda;
             m_tot += m;
             for k in 0..3 {
                 a[k] += m * body.a[k] * l;
@@ -133,6 +145,8 @@ impl ChainModel {
             lp,
             jp,
             rotor_a,
+            drag_free: drag.iter().all(|&d| d == 0.0),
+            drag,
         }
     }
 
@@ -229,12 +243,71 @@ impl ChainModel {
         f
     }
 
-    /// q̈ under thrusts `thrust` at MAV attitudes `attitude` plus friction: the plant's right-hand
-    /// side, with the trigonometry shared between M, b and Q.
-    pub fn accel_under_thrust(&self, q: &Q, qd: &Q, thrust: &[f64; 4], attitude: &[f64; 4]) -> Option<Q> {
+    /// Q_drag = Σ_b J_bᵀ F_b: the air's drag on every body b (MAVs, links, carried objects) as
+    /// generalized forces, through the same Jacobians as the thrust. F_b = ½ ρ (C_d A)_b |v_rel| v_rel
+    /// with v_rel = w − ṙ_b the air's velocity `air` relative to the body, at the body's centre (a
+    /// link's rotation about its own centre is not damped). In still air Q_drag · q̇ = −Σ ½ ρ C_d A
+    /// |ṙ_b|³ ≤ 0: the drag only dissipates.
+    pub fn drag_force(&self, q: &Q, qd: &Q, air: &Point) -> Q {
+        self.drag_force_with(&Trig::new(q), qd, air)
+    }
+
+    fn drag_force_with(&self, t: &Trig, qd: &Q, air: &Point) -> Q {
+        let mut f = Q::zeros();
+        if self.drag_free {
+            return f;
+        }
+        for (n, body) in BODIES.iter().enumerate() {
+            let k_drag = self.drag[n];
+            if k_drag == 0.0 {
+                continue;
+            }
+            // ṙ_b = ξ̇ + Σ_k a_bk l_l Θ̇_k d′(Θ_k) + l_p β̇ e′(β), d′ = [−sin, −cos], e′ = [−cos β, sin β].
+            let (mut vx, mut vz) = (qd[IX], qd[IZ]);
+            for k in 0..3 {
+                let w = body.a[k] * self.l_l * qd[ITHETA + k];
+                vx -= w * t.st[k];
+                vz -= w * t.ct[k];
+            }
+            let hook = body.hook();
+            if let Some(j) = hook {
+                let w = self.l_p[j] * qd[IBETA + j];
+                vx -= w * t.cb[j];
+                vz += w * t.sb[j];
+            }
+            let (rx, rz) = (air.x - vx, air.y - vz);
+            let k = k_drag * (rx * rx + rz * rz).sqrt();
+            let (fx, fz) = (k * rx, k * rz);
+            f[IX] += fx;
+            f[IZ] += fz;
+            for kk in 0..3 {
+                let a = body.a[kk] * self.l_l;
+                if a != 0.0 {
+                    f[ITHETA + kk] -= a * (t.st[kk] * fx + t.ct[kk] * fz);
+                }
+            }
+            if let Some(j) = hook {
+                f[IBETA + j] += self.l_p[j] * (-t.cb[j] * fx + t.sb[j] * fz);
+            }
+        }
+        f
+    }
+
+    /// q̈ under thrusts `thrust` at MAV attitudes `attitude`, friction and the drag of the air
+    /// moving at `air`: the plant's right-hand side, with the trigonometry shared between M, b and Q.
+    pub fn accel_under_thrust(
+        &self,
+        q: &Q,
+        qd: &Q,
+        thrust: &[f64; 4],
+        attitude: &[f64; 4],
+        air: &Point,
+    ) -> Option<Q> {
         let t = Trig::new(q);
         let (m, bias) = self.mass_and_bias_with(&t, qd);
-        let force = self.thrust_force_with(&t, thrust, attitude) + self.friction_force(qd);
+        let force = self.thrust_force_with(&t, thrust, attitude)
+            + self.friction_force(qd)
+            + self.drag_force_with(&t, qd, air);
         solve_spd(&m, &(force - bias))
     }
 

@@ -37,13 +37,16 @@
 //! - [`scenario`]: everything a run needs, its validation and when it ends.
 //! - [`simulation`]: the closed loop, its control source, events and exit statuses.
 //! - [`run`]: a run stepped to its end, sampled and summarised.
-//! - [`wind`]: the air: a mean wind, Dryden turbulence and "1 − cosine" gusts (not yet acting on
-//!   the plant).
+//! - [`wind`]: the air: a mean wind, Dryden turbulence and "1 − cosine" gusts; the plant's drag
+//!   makes it act ([`dynamics`]).
+//! - [`faults`]: injected faults (motors, attitude loops, loads, sensors, data link), their
+//!   schedule and combined effect.
 
 pub mod allocation;
 pub mod attitude;
 pub mod control;
 pub mod dynamics;
+pub mod faults;
 pub mod geometry;
 pub mod mission;
 pub mod params;

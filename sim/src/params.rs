@@ -6,7 +6,8 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Physical parameters of the chain. Defaults are Table I of the paper.
+/// Physical parameters of the chain. Defaults are Table I of the paper, plus the air (ρ and the
+/// bodies' drag areas, which the paper does not have).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlantParams {
@@ -30,6 +31,15 @@ pub struct PlantParams {
     pub l_p: [f64; 3],
     /// γ_j: payload–link friction coefficient, N m s/rad (Table I: 0.035; ERRATA §5, §11).
     pub gamma: [f64; 3],
+    /// ρ: air density, kg/m³ (ISA sea level: 1.225). Not in the paper, whose chain flies in vacuum.
+    pub rho: f64,
+    /// (C_d A) of one MAV, m²: C_d ≈ 1 over the ≈ 0.03 m² a 0.45 m quadrotor shows edge-on. Drag
+    /// ½ ρ C_d A |v_rel| v_rel acts at the MAV's centre (not in the paper: set 0 for its vacuum).
+    pub cda_mav: f64,
+    /// (C_d A) of one link, m²: a 1 m tube of 20 mm, C_d ≈ 1.2 broadside, at its centre.
+    pub cda_link: f64,
+    /// (C_d A) of one carried object, m²: a 0.1 m sphere, C_d ≈ 0.47 (an empty hook has none).
+    pub cda_payload: f64,
 }
 
 impl Default for PlantParams {
@@ -44,6 +54,10 @@ impl Default for PlantParams {
             m_p: [0.3, 0.3, 0.4],
             l_p: [0.5, 0.5, 0.5],
             gamma: [0.035, 0.035, 0.035],
+            rho: 1.225,
+            cda_mav: 0.03,
+            cda_link: 0.024,
+            cda_payload: 0.0037,
         }
     }
 }
@@ -66,9 +80,26 @@ enum Rule {
 }
 
 /// The flat parameter names accepted by [`PlantParams::set`], in the order of Table I.
-pub const PARAM_NAMES: [&str; 15] = [
-    "m_r", "I_r", "m_l", "I_l", "l_l", "g", "m_p1", "m_p2", "m_p3", "l_p1", "l_p2", "l_p3", "gamma1",
-    "gamma2", "gamma3",
+pub const PARAM_NAMES: [&str; 19] = [
+    "m_r",
+    "I_r",
+    "m_l",
+    "I_l",
+    "l_l",
+    "g",
+    "m_p1",
+    "m_p2",
+    "m_p3",
+    "l_p1",
+    "l_p2",
+    "l_p3",
+    "gamma1",
+    "gamma2",
+    "gamma3",
+    "rho",
+    "cda_mav",
+    "cda_link",
+    "cda_payload",
 ];
 
 impl PlantParams {
@@ -88,6 +119,10 @@ impl PlantParams {
             "I_l" => (&mut self.i_l, Positive),
             "l_l" => (&mut self.l_l, Positive),
             "g" => (&mut self.g, Positive),
+            "rho" => (&mut self.rho, NonNegative),
+            "cda_mav" => (&mut self.cda_mav, NonNegative),
+            "cda_link" => (&mut self.cda_link, NonNegative),
+            "cda_payload" => (&mut self.cda_payload, NonNegative),
             _ => {
                 if let Some(j) = name.strip_prefix("m_p").and_then(hook) {
                     (&mut self.m_p[j], NonNegative)

@@ -34,6 +34,9 @@ pub struct Actuation {
     pub thrust: [f64; 4],
     /// u_di: attitude torque of MAV i, N m (I_r θ̈_i = u_di).
     pub torque: [f64; 4],
+    /// w: the air's velocity, m/s in (x, z), the same at every body (the wind's scales are far
+    /// longer than the chain).
+    pub air: Point,
 }
 
 /// Why a step could not be taken.
@@ -112,8 +115,10 @@ impl Plant {
 
     /// Time derivative of `s` under `u` (the right-hand side the integrator samples).
     pub fn derivative(&self, s: &PlantState, u: &Actuation) -> Result<PlantState, PlantError> {
-        let qdd =
-            self.model.accel_under_thrust(&s.q, &s.qd, &u.thrust, &s.attitude).ok_or(PlantError::Singular)?;
+        let qdd = self
+            .model
+            .accel_under_thrust(&s.q, &s.qd, &u.thrust, &s.attitude, &u.air)
+            .ok_or(PlantError::Singular)?;
         Ok(PlantState {
             q: s.qd,
             qd: qdd,
@@ -124,7 +129,7 @@ impl Plant {
 
     /// Advances one step of classical RK4 with `u` held. On error the state is left unchanged.
     pub fn step(&mut self, u: &Actuation) -> Result<(), PlantError> {
-        if !u.thrust.iter().chain(&u.torque).all(|v| v.is_finite()) {
+        if !u.thrust.iter().chain(&u.torque).chain(u.air.iter()).all(|v| v.is_finite()) {
             return Err(PlantError::NonFinite);
         }
         let (s, h) = (self.state, self.dt);
@@ -203,6 +208,11 @@ impl Plant {
         let s = &self.state;
         let spin: f64 = s.attitude_rate.iter().map(|w| 0.5 * self.params.i_r * w * w).sum();
         self.model.kinetic_energy(&s.q, &s.qd) + spin + self.model.potential_energy(&s.q)
+    }
+
+    /// Power of the air's drag on the chain, W: Q_drag · q̇ (≤ 0 in still air).
+    pub fn drag_power(&self, air: &Point) -> f64 {
+        self.model.drag_force(&self.state.q, &self.state.qd, air).dot(&self.state.qd)
     }
 
     /// Power dissipated by payload–link friction, W (≤ 0): Q_friction · q̇.

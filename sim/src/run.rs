@@ -66,6 +66,13 @@ pub struct Summary {
     pub picks: Vec<Event>,
     /// Every miss.
     pub misses: Vec<Event>,
+    /// The wind last set (the config's, unless it was changed during the run).
+    pub wind: crate::wind::WindConfig,
+    /// Every fault injected or cleared and every change of wind, in order (the first
+    /// [`MAX_DISTURBANCE_EVENTS`]; `disturbance_events_dropped` counts the rest).
+    pub disturbances: Vec<Event>,
+    /// Disturbance events past [`MAX_DISTURBANCE_EVENTS`], not listed.
+    pub disturbance_events_dropped: u64,
     /// Error statistics per phase, in order.
     pub phases: Vec<PhaseSummary>,
     /// Largest |β_j| while hook j was loaded, rad.
@@ -83,6 +90,9 @@ pub struct Summary {
     /// Simulated time, s.
     pub sim_time_s: f64,
 }
+
+/// Most disturbance events a summary lists.
+pub const MAX_DISTURBANCE_EVENTS: usize = 256;
 
 /// A finished run: its summary, the logged samples and every event.
 pub struct RunOutput {
@@ -127,6 +137,8 @@ pub struct Recorder {
     max_ez_after_pick: f64,
     picks: Vec<Event>,
     misses: Vec<Event>,
+    disturbances: Vec<Event>,
+    dropped: u64,
 }
 
 impl Recorder {
@@ -144,7 +156,14 @@ impl Recorder {
                     self.picks.push(e.clone());
                 }
                 Event::Miss { .. } => self.misses.push(e.clone()),
-                _ => {}
+                Event::FaultInjected { .. } | Event::FaultCleared { .. } | Event::WindChanged { .. } => {
+                    if self.disturbances.len() < MAX_DISTURBANCE_EVENTS {
+                        self.disturbances.push(e.clone());
+                    } else {
+                        self.dropped += 1;
+                    }
+                }
+                Event::PhaseChange { .. } | Event::Exit { .. } => {}
             }
         }
         let s = sim.plant().state();
@@ -186,6 +205,9 @@ impl Recorder {
             trajectory: format!("{:?}", c.mission.trajectory).to_lowercase(),
             picks: self.picks.clone(),
             misses: self.misses.clone(),
+            wind: c.wind.clone(),
+            disturbances: self.disturbances.clone(),
+            disturbance_events_dropped: self.dropped,
             phases: self.phases.iter().map(PhaseAcc::finish).collect(),
             max_payload_swing: self.swing,
             max_z_error_after_first_pick: self.max_ez_after_pick,
@@ -207,8 +229,8 @@ pub fn run(cfg: ScenarioConfig, duration: f64, log_period: f64) -> Result<RunOut
             rule: "`external` flies only under `serve` (lockstep over Zenoh)".into(),
         });
     }
-    let mut sim = Simulation::new(cfg, RunLength::fixed(duration)?)?;
     let log_every = ((log_period / cfg.dt).round() as u64).max(1);
+    let mut sim = Simulation::new(cfg, RunLength::fixed(duration)?)?;
     let mut samples = Vec::with_capacity((duration / log_period) as usize + 2);
     let mut events = Vec::new();
     let mut recorder = Recorder::new();

@@ -12,6 +12,9 @@ use crate::control::{AismcConfig, ControllerKind, PdConfig};
 use crate::mission::{MissionError, Timing};
 use crate::params::{ParamError, PlantParams};
 use crate::trajectory::Trajectory;
+use crate::wind::WindConfig;
+
+pub use mluas_protocol::disturbance::Fault;
 
 pub use crate::mission::Mission;
 
@@ -57,7 +60,7 @@ impl Noise {
 }
 
 /// Everything a closed-loop run needs. Its TOML form is the `[scenario]` part of the config file.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ScenarioConfig {
     /// Physics step, s (default 1 ms).
@@ -86,6 +89,10 @@ pub struct ScenarioConfig {
     pub limits: Limits,
     /// Measurement noise.
     pub noise: Noise,
+    /// The wind (`[wind]`; calm by default).
+    pub wind: WindConfig,
+    /// Timed faults (`[[faults]]`, at most [`crate::faults::MAX_FAULTS`]; none by default).
+    pub faults: Vec<Fault>,
 }
 
 impl Default for ScenarioConfig {
@@ -104,6 +111,8 @@ impl Default for ScenarioConfig {
             timing: Timing::default(),
             limits: Limits::default(),
             noise: Noise::default(),
+            wind: WindConfig::default(),
+            faults: Vec::new(),
         }
     }
 }
@@ -138,6 +147,18 @@ impl From<ParamError> for ConfigError {
 impl From<MissionError> for ConfigError {
     fn from(e: MissionError) -> Self {
         ConfigError::Mission(e)
+    }
+}
+
+impl From<crate::wind::WindError> for ConfigError {
+    fn from(e: crate::wind::WindError) -> Self {
+        ConfigError::Field { field: format!("wind.{}", e.field), rule: e.rule }
+    }
+}
+
+impl From<crate::faults::FaultError> for ConfigError {
+    fn from(e: crate::faults::FaultError) -> Self {
+        ConfigError::Field { field: e.field, rule: e.rule }
     }
 }
 
@@ -291,6 +312,8 @@ impl ScenarioConfig {
                 return Err(field_err(name, "must be a finite, non-negative number", v));
             }
         }
+        crate::wind::validate(&self.wind)?;
+        crate::faults::Faults::new(&self.faults)?;
         // The outcome too: the mission must plan (a finite reference within its limits).
         crate::mission::plan(&self.mission, &self.plant, &self.timing, crate::trajectory::Start::default())?;
         Ok(ratio.round() as u64)

@@ -17,14 +17,17 @@ use rand_distr::{Distribution, Normal};
 pub use mluas_protocol::{Event, ExitStatus};
 
 use crate::allocation::{Allocated, allocate};
-use crate::attitude::{attitude_torque, wrap_angle};
+use crate::attitude::{AttitudeGains, attitude_torque, wrap_angle};
 use crate::control::{Aismc, Controller, ControllerKind, Observation, Pd};
 use crate::dynamics::{Q5, reduced};
-use crate::geometry::{ITHETA, Point};
+use crate::faults::{Effects, FaultError, Faults};
+use crate::geometry::{ITHETA, IX, IZ, Point};
 use crate::mission::{Mission, MissionError, object_positions, plan};
 use crate::plant::{Actuation, Plant, PlantState};
 use crate::scenario::{ConfigError, RunLength, ScenarioConfig};
 use crate::trajectory::{Phase, Reference, Start, Trajectory};
+use crate::wind::{Wind, WindConfig, WindError};
+use mluas_protocol::disturbance::{Fault, FaultRecord};
 
 /// The input of one control tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -70,6 +73,12 @@ pub struct Sample {
     pub u: Q5,
     /// Thrust allocation held this step.
     pub allocation: Allocated,
+    /// f_i the motors delivered this step, N (the allocation's after any motor fault).
+    pub thrust: [f64; 4],
+    /// The air's velocity at the chain this step, m/s in (x, z).
+    pub air: Point,
+    /// How many faults are acting.
+    pub faults_active: usize,
     /// Adaptive gains η (AISMC only).
     pub gains: Option<Q5>,
     /// Payload disturbance ρ = M q̈ + C q̇ + G − Q with the reduced model and the true thrust force
@@ -169,6 +178,11 @@ pub struct Simulation {
     sensors: Sensors,
     exit: Option<ExitStatus>,
     airborne: bool,
+    wind: Wind,
+    wind_changed: bool,
+    air: Point,
+    faults: Faults,
+    thrust: [f64; 4],
 }
 
 /// What the controller observes of the plant: the chain's reduced state with the scenario's
@@ -178,6 +192,8 @@ struct Sensors {
     /// Position, angle and rate noise.
     noise: [Normal<f64>; 3],
     rng: ChaCha8Rng,
+    /// The last position measurement (x, z, ẋ, ż) before a dropout, held through it.
+    held: Option<[f64; 4]>,
 }
 
 impl Sensors {
@@ -187,12 +203,19 @@ impl Sensors {
             active: noise.is_active(),
             noise: [normal(noise.position_std), normal(noise.angle_std), normal(noise.rate_std)],
             rng: ChaCha8Rng::seed_from_u64(noise.seed),
+            held: None,
         }
     }
 
-    /// The input of a control tick of `period` now: the observation (noise sampled once) and the
-    /// reference.
-    fn input(&mut self, plant: &Plant, trajectory: &Trajectory, period: f64) -> ControlInput {
+    /// The input of a control tick of `period` now: the observation (noise sampled once, then
+    /// any position bias or dropout of `faults`) and the reference.
+    fn input(
+        &mut self,
+        plant: &Plant,
+        trajectory: &Trajectory,
+        period: f64,
+        faults: &Effects,
+    ) -> ControlInput {
         let s = plant.state();
         let mut obs = Observation { q: s.q.fixed_rows::<5>(0).into(), qd: s.qd.fixed_rows::<5>(0).into() };
         if self.active {
@@ -201,9 +224,34 @@ impl Sensors {
                 obs.qd[i] += self.noise[2].sample(&mut self.rng);
             }
         }
+        obs.q[IX] += faults.position_bias.x;
+        obs.q[IZ] += faults.position_bias.y;
+        if faults.position_dropout {
+            let held = *self.held.get_or_insert([obs.q[IX], obs.q[IZ], obs.qd[IX], obs.qd[IZ]]);
+            [obs.q[IX], obs.q[IZ], obs.qd[IX], obs.qd[IZ]] = held;
+        } else {
+            self.held = Some([obs.q[IX], obs.q[IZ], obs.qd[IX], obs.qd[IZ]]);
+        }
         let t = plant.time();
         ControlInput { t, period, obs, reference: trajectory.at(t) }
     }
+}
+
+/// The thrust each motor delivers this step of `dt`: the allocation's `asked`, scaled by its
+/// thrust loss, held where it was (`last`) while stuck, through its added lag
+/// f ← f + (1 − e^(−dt/τ))(target − f). On the first step `last` is taken to be the target.
+fn motors(faults: &Effects, last: &[f64; 4], asked: &[f64; 4], dt: f64, first: bool) -> [f64; 4] {
+    core::array::from_fn(|i| {
+        let target = asked[i] * faults.thrust_scale[i];
+        if first {
+            return target;
+        }
+        if faults.thrust_stuck[i] {
+            return last[i];
+        }
+        let tau = faults.motor_lag[i];
+        if tau > 0.0 { last[i] + (1.0 - (-dt / tau).exp()) * (target - last[i]) } else { target }
+    })
 }
 
 /// Height every MAV must pass before ground contact counts as a failure, m.
@@ -214,6 +262,8 @@ impl Simulation {
     /// `length` says.
     pub fn new(cfg: ScenarioConfig, length: RunLength) -> Result<Self, ConfigError> {
         let control_every = cfg.validate()?;
+        let wind = Wind::new(cfg.wind.clone())?;
+        let faults = Faults::new(&cfg.faults)?;
         let trajectory = plan(&cfg.mission, &cfg.plant, &cfg.timing, Start::default())?;
         let control = match cfg.controller {
             ControllerKind::Aismc => ControlSource::BuiltIn(Box::new(Aismc::new(cfg.aismc, cfg.plant))),
@@ -243,6 +293,11 @@ impl Simulation {
             sensors: Sensors::new(&cfg.noise),
             exit: None,
             airborne: false,
+            wind,
+            wind_changed: false,
+            air: Point::zeros(),
+            faults,
+            thrust: [0.0; 4],
             cfg,
         })
     }
@@ -288,6 +343,47 @@ impl Simulation {
         &self.control
     }
 
+    /// The wind.
+    pub fn wind(&self) -> &Wind {
+        &self.wind
+    }
+    /// The air's velocity at the chain in the last step, m/s in (x, z).
+    pub fn air(&self) -> Point {
+        self.air
+    }
+    /// The run's faults.
+    pub fn faults(&self) -> &[FaultRecord] {
+        self.faults.records()
+    }
+    /// What the active faults do.
+    pub fn fault_effects(&self) -> &Effects {
+        self.faults.effects()
+    }
+
+    /// Sets the wind from the next step on (its event is reported then), and in the config, so that
+    /// a new run of this config keeps it. The turbulence restarts from its seed.
+    pub fn set_wind(&mut self, wind: WindConfig) -> Result<(), WindError> {
+        self.wind = Wind::new(wind.clone())?;
+        self.cfg.wind = wind;
+        self.wind_changed = true;
+        Ok(())
+    }
+
+    /// Adds `fault` now (its `at` absent) or later: it begins at the first step at or after its
+    /// `at`, with its event. Its number, or the rule it broke.
+    pub fn inject(&mut self, fault: Fault) -> Result<u32, FaultError> {
+        if self.exit.is_some() {
+            return Err(FaultError { field: "run".into(), rule: "the run has ended".into() });
+        }
+        self.faults.add(fault, self.plant.time())
+    }
+
+    /// Clears the pending and active faults `which` picks (active ones end at the next step, with
+    /// their event). How many.
+    pub fn clear_faults(&mut self, which: impl Fn(&FaultRecord) -> bool) -> usize {
+        self.faults.clear(self.plant.time(), which)
+    }
+
     /// Flies `mission` from now on: the new reference starts from the current reference's x, ẋ,
     /// z, ż (no jump in position or rate), objects still waiting are moved to the new mission's
     /// places, and hooks already carrying keep their load; the end time follows the new plan (at
@@ -327,7 +423,7 @@ impl Simulation {
     /// What the controller of the next control tick sees: the observation (its noise sampled
     /// here) and the reference.
     fn control_input(&mut self) -> ControlInput {
-        self.sensors.input(&self.plant, &self.trajectory, self.cfg.control_period)
+        self.sensors.input(&self.plant, &self.trajectory, self.cfg.control_period, self.faults.effects())
     }
 
     /// Lockstep: the request the next step waits for, as (number, input), when the control source
@@ -384,7 +480,12 @@ impl Simulation {
     fn tick_control(&mut self) -> Option<(ControlInput, Q5)> {
         match &mut self.control {
             ControlSource::BuiltIn(c) => {
-                let input = self.sensors.input(&self.plant, &self.trajectory, self.cfg.control_period);
+                let input = self.sensors.input(
+                    &self.plant,
+                    &self.trajectory,
+                    self.cfg.control_period,
+                    self.faults.effects(),
+                );
                 Some((input, c.control(&input.obs, &input.reference, input.period)))
             }
             ControlSource::External(x) => match *x {
@@ -420,6 +521,17 @@ impl Simulation {
         if self.exit.is_some() {
             return StepOutcome::Ended;
         }
+        let t0 = self.plant.time();
+        if std::mem::take(&mut self.wind_changed) {
+            on_event(Event::WindChanged { t: t0, wind: self.wind.config().clone() });
+        }
+        if self.faults.update(t0, self.cfg.dt, on_event) {
+            for (j, release) in self.faults.take_releases().into_iter().enumerate() {
+                if release {
+                    self.plant.release(j);
+                }
+            }
+        }
         if self.plant.steps().is_multiple_of(self.control_every) {
             let Some((input, u)) = self.tick_control() else { return StepOutcome::AwaitingControl };
             if !u.iter().all(|v| v.is_finite()) {
@@ -430,16 +542,25 @@ impl Simulation {
             self.control_tick(input, u);
         }
         let s = *self.plant.state();
+        let effects = *self.faults.effects();
         let torque = core::array::from_fn(|i| {
+            let k = effects.attitude_gain[i];
+            let gains = AttitudeGains { kp: k * self.cfg.attitude.kp, kv: k * self.cfg.attitude.kv };
             attitude_torque(
-                &self.cfg.attitude,
+                &gains,
                 s.attitude[i],
                 s.attitude_rate[i],
                 self.alloc.attitude,
                 self.attitude_rate_d,
             )
         });
-        let actuation = Actuation { thrust: self.alloc.thrust, torque };
+        self.thrust =
+            motors(&effects, &self.thrust, &self.alloc.thrust, self.cfg.dt, self.plant.steps() == 0);
+        self.air = self.wind.velocity(t0);
+        let actuation = Actuation { thrust: self.thrust, torque, air: self.air };
+        let mean = self.wind.mean();
+        let airspeed = (Point::new(s.qd[IX], s.qd[IZ]) - mean).norm();
+        self.wind.step(self.cfg.dt, airspeed);
         if self.plant.step(&actuation).is_err() {
             return self.finish(
                 ExitStatus::Diverged { t: self.plant.time(), reason: "plant state not finite".into() },
@@ -478,7 +599,8 @@ impl Simulation {
             self.closest[j] = self.closest[j].min(d);
             if d <= self.cfg.capture_radius {
                 let relative_speed = self.plant.hook_velocity(j).norm();
-                self.plant.capture(j, self.cfg.mission.object_masses[j], Vector2::zeros());
+                let mass = self.cfg.mission.object_masses[j] * self.faults.effects().mass_scale[j];
+                self.plant.capture(j, mass, Vector2::zeros());
                 self.waiting[j] = false;
                 on_event(Event::Pick { t, hook: j + 1, miss_distance: d, relative_speed });
             }
@@ -557,12 +679,12 @@ impl Simulation {
         let torque = [0.0; 4];
         let qdd = self
             .plant
-            .derivative(&s, &Actuation { thrust: self.alloc.thrust, torque })
+            .derivative(&s, &Actuation { thrust: self.thrust, torque, air: self.air })
             .map(|d| d.qd.fixed_rows::<5>(0).into())
             .unwrap_or_else(|_| Q5::zeros());
         let (m, bias) = reduced(&self.cfg.plant, &q5, &qd5);
         let thrust_force: Q5 =
-            self.plant.model().thrust_force(&s.q, &self.alloc.thrust, &s.attitude).fixed_rows::<5>(0).into();
+            self.plant.model().thrust_force(&s.q, &self.thrust, &s.attitude).fixed_rows::<5>(0).into();
         Sample {
             t: self.plant.time(),
             phase: self.trajectory.phase(self.plant.time()),
@@ -571,6 +693,9 @@ impl Simulation {
             error: q5 - self.reference.q,
             u: self.u,
             allocation: self.alloc,
+            thrust: self.thrust,
+            air: self.air,
+            faults_active: self.faults.active(),
             gains: match &self.control {
                 ControlSource::BuiltIn(c) => c.adaptive_gains(),
                 ControlSource::External(_) => None,

@@ -26,11 +26,11 @@
 //! `duration` s, v(t) = (A/2)(1 − cos(2π (t − start) / duration)) along the gust's direction (x and
 //! z amplitudes), zero outside.
 
+pub use mluas_protocol::disturbance::{Gust, Intensity, WindConfig};
 use nalgebra::Vector2;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
-use serde::{Deserialize, Serialize};
 
 /// Feet per metre.
 const FT_PER_M: f64 = 1.0 / 0.3048;
@@ -41,91 +41,26 @@ pub const MIN_AIRSPEED: f64 = 1.0;
 /// Most gusts a wind may have.
 pub const MAX_GUSTS: usize = 8;
 
-/// A Dryden intensity, by its wind speed at 20 ft.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Intensity {
-    /// No turbulence.
-    None,
-    /// W₂₀ = 15 kt.
-    Light,
-    /// W₂₀ = 30 kt.
-    Moderate,
-    /// W₂₀ = 45 kt.
-    Severe,
-}
-
-impl Intensity {
-    /// W₂₀, m/s.
-    pub fn w20(self) -> f64 {
-        MS_PER_KT
-            * match self {
-                Self::None => 0.0,
-                Self::Light => 15.0,
-                Self::Moderate => 30.0,
-                Self::Severe => 45.0,
-            }
-    }
-}
-
-/// One "1 − cosine" gust.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Gust {
-    /// When it starts, s of sim time.
-    pub start: f64,
-    /// How long it lasts, s (> 0).
-    pub duration: f64,
-    /// Its peak along x, m/s.
-    pub amplitude_x: f64,
-    /// Its peak along z (up), m/s.
-    pub amplitude_z: f64,
-}
-
-impl Gust {
-    /// The gust's velocity at `t`, m/s.
-    pub fn velocity(&self, t: f64) -> Vector2<f64> {
-        let s = (t - self.start) / self.duration;
-        if !(0.0..=1.0).contains(&s) {
-            return Vector2::zeros();
+/// W₂₀ of a Dryden intensity, m/s: light 15 kt, moderate 30 kt, severe 45 kt.
+pub fn w20(intensity: Intensity) -> f64 {
+    MS_PER_KT
+        * match intensity {
+            Intensity::None => 0.0,
+            Intensity::Light => 15.0,
+            Intensity::Moderate => 30.0,
+            Intensity::Severe => 45.0,
         }
-        let k = 0.5 * (1.0 - (2.0 * std::f64::consts::PI * s).cos());
-        Vector2::new(self.amplitude_x, self.amplitude_z) * k
-    }
 }
 
-/// The wind of a run (`[wind]`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct WindConfig {
-    /// Mean horizontal speed, m/s.
-    pub mean_speed: f64,
-    /// Where the mean wind blows towards, deg from the sim's +x.
-    pub direction: f64,
-    /// Mean vertical wind, m/s (up positive).
-    pub vertical: f64,
-    /// Dryden turbulence intensity.
-    pub turbulence: Intensity,
-    /// The altitude the turbulence scales are taken at, m (floored at 10 ft).
-    pub turbulence_altitude: f64,
-    /// Seed of the turbulence.
-    pub seed: u64,
-    /// Discrete gusts, at most [`MAX_GUSTS`].
-    pub gusts: Vec<Gust>,
-}
-
-impl Default for WindConfig {
-    fn default() -> Self {
-        Self {
-            mean_speed: 0.0,
-            direction: 0.0,
-            vertical: 0.0,
-            turbulence: Intensity::None,
-            turbulence_altitude: 7.0,
-            seed: 0,
-            gusts: Vec::new(),
-        }
+/// A gust's velocity at `t`, m/s: (A/2)(1 − cos(2π (t − start)/duration)) in its window, zero
+/// outside.
+pub fn gust_velocity(g: &Gust, t: f64) -> Vector2<f64> {
+    let s = (t - g.start) / g.duration;
+    if !(0.0..=1.0).contains(&s) {
+        return Vector2::zeros();
     }
+    let k = 0.5 * (1.0 - (2.0 * std::f64::consts::PI * s).cos());
+    Vector2::new(g.amplitude_x, g.amplitude_z) * k
 }
 
 /// A wind setting that breaks a rule: the field and the rule.
@@ -142,40 +77,38 @@ fn bad(field: impl Into<String>, rule: &str) -> WindError {
     WindError { field: field.into(), rule: rule.into() }
 }
 
-impl WindConfig {
-    /// Checks every value: finite, speeds within ±50 m/s, the altitude in [0, 300] m, gusts with a
-    /// positive, finite duration, at most [`MAX_GUSTS`] of them.
-    pub fn validate(&self) -> Result<(), WindError> {
-        let speed = |field: &str, v: f64| {
-            if v.is_finite() && v.abs() <= 50.0 {
-                Ok(())
-            } else {
-                Err(bad(field, "must be finite, within ±50 m/s"))
-            }
-        };
-        speed("mean_speed", self.mean_speed)?;
-        speed("vertical", self.vertical)?;
-        if !self.direction.is_finite() {
-            return Err(bad("direction", "must be finite (deg)"));
+/// Checks every value of `c`: finite, speeds within ±50 m/s, the altitude in [0, 300] m, gusts
+/// with a positive, finite duration, at most [`MAX_GUSTS`] of them.
+pub fn validate(c: &WindConfig) -> Result<(), WindError> {
+    let speed = |field: &str, v: f64| {
+        if v.is_finite() && v.abs() <= 50.0 {
+            Ok(())
+        } else {
+            Err(bad(field, "must be finite, within ±50 m/s"))
         }
-        if !(self.turbulence_altitude.is_finite() && (0.0..=300.0).contains(&self.turbulence_altitude)) {
-            return Err(bad("turbulence_altitude", "must be in [0, 300] m"));
-        }
-        if self.gusts.len() > MAX_GUSTS {
-            return Err(bad("gusts", &format!("at most {MAX_GUSTS}")));
-        }
-        for (k, g) in self.gusts.iter().enumerate() {
-            if !(g.start.is_finite() && g.start >= 0.0) {
-                return Err(bad(format!("gusts[{k}].start"), "must be finite, ≥ 0 s"));
-            }
-            if !(g.duration.is_finite() && g.duration > 0.0 && g.duration <= 3600.0) {
-                return Err(bad(format!("gusts[{k}].duration"), "must be in (0, 3600] s"));
-            }
-            speed(&format!("gusts[{k}].amplitude_x"), g.amplitude_x)?;
-            speed(&format!("gusts[{k}].amplitude_z"), g.amplitude_z)?;
-        }
-        Ok(())
+    };
+    speed("mean_speed", c.mean_speed)?;
+    speed("vertical", c.vertical)?;
+    if !c.direction.is_finite() {
+        return Err(bad("direction", "must be finite (deg)"));
     }
+    if !(c.turbulence_altitude.is_finite() && (0.0..=300.0).contains(&c.turbulence_altitude)) {
+        return Err(bad("turbulence_altitude", "must be in [0, 300] m"));
+    }
+    if c.gusts.len() > MAX_GUSTS {
+        return Err(bad("gusts", &format!("at most {MAX_GUSTS}")));
+    }
+    for (k, g) in c.gusts.iter().enumerate() {
+        if !(g.start.is_finite() && g.start >= 0.0) {
+            return Err(bad(format!("gusts[{k}].start"), "must be finite, ≥ 0 s"));
+        }
+        if !(g.duration.is_finite() && g.duration > 0.0 && g.duration <= 3600.0) {
+            return Err(bad(format!("gusts[{k}].duration"), "must be in (0, 3600] s"));
+        }
+        speed(&format!("gusts[{k}].amplitude_x"), g.amplitude_x)?;
+        speed(&format!("gusts[{k}].amplitude_z"), g.amplitude_z)?;
+    }
+    Ok(())
 }
 
 /// The Dryden scales at altitude `h_m` (m) for W₂₀ `w20` (m/s): (L_u, L_w) in m, (σ_u, σ_w) in m/s.
@@ -210,10 +143,15 @@ pub struct Wind {
 impl Wind {
     /// The wind of `config` (validated first).
     pub fn new(config: WindConfig) -> Result<Self, WindError> {
-        config.validate()?;
-        let scales = dryden_scales(config.turbulence_altitude, config.turbulence.w20());
+        validate(&config)?;
+        let scales = dryden_scales(config.turbulence_altitude, w20(config.turbulence));
         let rng = ChaCha8Rng::seed_from_u64(config.seed);
         Ok(Self { config, scales, u: 0.0, a: 0.0, b: 0.0, rng })
+    }
+
+    /// The setting.
+    pub fn config(&self) -> &WindConfig {
+        &self.config
     }
 
     /// Whether there is any air movement at all.
@@ -256,7 +194,7 @@ impl Wind {
 
     /// The air's velocity at sim time `t`, m/s in (x, z): mean + turbulence + gusts.
     pub fn velocity(&self, t: f64) -> Vector2<f64> {
-        self.config.gusts.iter().fold(self.mean() + self.turbulence(), |v, g| v + g.velocity(t))
+        self.config.gusts.iter().fold(self.mean() + self.turbulence(), |v, g| v + gust_velocity(g, t))
     }
 }
 
@@ -337,7 +275,7 @@ mod tests {
     #[test]
     fn the_handbooks_scales_at_low_altitude() {
         // h = 50 ft, moderate: L_w = 50 ft, L_u = 50/(0.177 + 0.04115)^1.2 ≈ 310 ft, σ_w = 3 kt.
-        let ([l_u, l_w], [s_u, s_w]) = dryden_scales(50.0 / FT_PER_M, Intensity::Moderate.w20());
+        let ([l_u, l_w], [s_u, s_w]) = dryden_scales(50.0 / FT_PER_M, w20(Intensity::Moderate));
         assert!((l_w * FT_PER_M - 50.0).abs() < 1e-9);
         assert!((l_u * FT_PER_M - 310.7).abs() < 1.0, "{}", l_u * FT_PER_M);
         assert!((s_w / MS_PER_KT - 3.0).abs() < 1e-9);
@@ -347,10 +285,10 @@ mod tests {
     #[test]
     fn a_gust_follows_one_minus_cosine_and_the_mean_wind_its_direction() {
         let g = Gust { start: 10.0, duration: 2.0, amplitude_x: 4.0, amplitude_z: -1.0 };
-        assert_eq!(g.velocity(9.99), Vector2::zeros());
-        assert_eq!(g.velocity(12.01), Vector2::zeros());
-        assert!((g.velocity(11.0) - Vector2::new(4.0, -1.0)).norm() < 1e-12, "the peak at mid-gust");
-        let quarter = g.velocity(10.5);
+        assert_eq!(gust_velocity(&g, 9.99), Vector2::zeros());
+        assert_eq!(gust_velocity(&g, 12.01), Vector2::zeros());
+        assert!((gust_velocity(&g, 11.0) - Vector2::new(4.0, -1.0)).norm() < 1e-12, "the peak at mid-gust");
+        let quarter = gust_velocity(&g, 10.5);
         assert!((quarter.x - 2.0).abs() < 1e-12 && (quarter.y + 0.5).abs() < 1e-12);
         let cfg = WindConfig {
             mean_speed: 5.0,

@@ -30,8 +30,8 @@ fn swinging_state() -> PlantState {
 }
 
 #[test]
-fn energy_is_conserved_without_thrust_and_friction() {
-    let params = PlantParams { gamma: [0.0; 3], ..Default::default() };
+fn energy_is_conserved_without_thrust_friction_and_air() {
+    let params = PlantParams { gamma: [0.0; 3], rho: 0.0, ..Default::default() };
     let mut plant = loaded_plant(params, swinging_state(), 1e-4);
     let e0 = plant.energy();
     let zero = Actuation::default();
@@ -48,7 +48,7 @@ fn energy_is_conserved_without_thrust_and_friction() {
 
 #[test]
 fn energy_lost_equals_integrated_friction_power() {
-    let params = PlantParams::default();
+    let params = PlantParams { rho: 0.0, ..Default::default() };
     let mut plant = loaded_plant(params, swinging_state(), 1e-4);
     let e0 = plant.energy();
     let zero = Actuation::default();
@@ -64,6 +64,87 @@ fn energy_lost_equals_integrated_friction_power() {
     assert!(lost < -1e-3, "friction must dissipate noticeably, lost {lost}");
     let rel = ((lost - dissipated) / dissipated).abs();
     assert!(rel < 1e-6, "ΔE {lost} vs ∫P {dissipated}: relative {rel:e}");
+}
+
+#[test]
+fn energy_lost_in_still_air_equals_integrated_drag_power() {
+    let params = PlantParams { gamma: [0.0; 3], ..Default::default() };
+    let mut plant = loaded_plant(params, swinging_state(), 1e-4);
+    let e0 = plant.energy();
+    let zero = Actuation::default();
+    let still = Vector2::zeros();
+    let (mut dissipated, mut p_prev) = (0.0, plant.drag_power(&still));
+    for _ in 0..30_000 {
+        plant.step(&zero).unwrap();
+        let p = plant.drag_power(&still);
+        assert!(p <= 0.0, "still air only dissipates: {p}");
+        dissipated += 0.5 * (p + p_prev) * plant.dt();
+        p_prev = p;
+    }
+    let lost = plant.energy() - e0;
+    assert!(lost < -1e-2, "the chain falls 3 s through the air: drag must dissipate, lost {lost}");
+    let rel = ((lost - dissipated) / dissipated).abs();
+    assert!(rel < 1e-6, "ΔE {lost} vs ∫P_drag {dissipated}: relative {rel:e}");
+}
+
+/// ½ ρ (C_d A) of each body of [`BODIES`] for `params` with every hook loaded.
+fn drag_coefficients(params: &PlantParams) -> [f64; 10] {
+    core::array::from_fn(|n| {
+        let cda = match BODIES[n].kind {
+            mluas_sim::geometry::BodyKind::Rotor(_) => params.cda_mav,
+            mluas_sim::geometry::BodyKind::Link(_) => params.cda_link,
+            mluas_sim::geometry::BodyKind::Payload(_) => params.cda_payload,
+        };
+        0.5 * params.rho * cda
+    })
+}
+
+#[test]
+fn drag_does_virtual_power_through_body_velocities() {
+    let params = PlantParams::default();
+    let model = ChainModel::new(&params, params.m_p);
+    let k = drag_coefficients(&params);
+    let mut rng = Rng(5);
+    for _ in 0..200 {
+        let (q, qd) = (rng.q(), rng.qd());
+        let air = Vector2::new(rng.uniform(-8.0, 8.0), rng.uniform(-3.0, 3.0));
+        // Σ F_b · ṙ_b with ṙ_b by central differences of eqs (1)–(3), F_b = k_b |w − ṙ_b| (w − ṙ_b).
+        let h = 1e-6;
+        let power: f64 = BODIES
+            .iter()
+            .zip(k)
+            .map(|(body, kb)| {
+                let p = |s: f64| body.position(&(q + qd * s), params.l_l, &params.l_p);
+                let v = (p(h) - p(-h)) / (2.0 * h);
+                let rel = air - v;
+                kb * rel.norm() * rel.dot(&v)
+            })
+            .sum();
+        let q_dot_qd = model.drag_force(&q, &qd, &air).dot(&qd);
+        assert!((power - q_dot_qd).abs() < 1e-6 * (1.0 + power.abs()), "{power} vs {q_dot_qd}");
+    }
+}
+
+#[test]
+fn a_one_minus_cosine_gust_pushes_a_resting_chain_as_its_formula() {
+    use mluas_sim::wind::{Gust, Wind, WindConfig};
+    let params = PlantParams::default();
+    let model = ChainModel::new(&params, params.m_p);
+    let gust = Gust { start: 2.0, duration: 1.5, amplitude_x: 6.0, amplitude_z: -2.0 };
+    let wind = Wind::new(WindConfig { gusts: vec![gust], ..Default::default() }).unwrap();
+    let (q, qd) = (Q::from([0.0, 10.0, 0.2, 0.0, -0.2, 0.1, 0.0, -0.1]), Q::zeros());
+    let k_total: f64 = drag_coefficients(&params).iter().sum();
+    for n in 0..=400 {
+        let t = 1.5 + 0.00625 * f64::from(n);
+        let force = model.drag_force(&q, &qd, &wind.velocity(t));
+        // v(t) = (A/2)(1 − cos(2π(t − t0)/T)) inside the window: F = Σ k_b |v| v on ξ.
+        let s = (t - gust.start) / gust.duration;
+        let shape =
+            if (0.0..=1.0).contains(&s) { 0.5 * (1.0 - (std::f64::consts::TAU * s).cos()) } else { 0.0 };
+        let v = Vector2::new(gust.amplitude_x, gust.amplitude_z) * shape;
+        let expected = v * v.norm() * k_total;
+        assert!((force[0] - expected.x).abs() < 1e-12 && (force[1] - expected.y).abs() < 1e-12, "t = {t}");
+    }
 }
 
 #[test]
@@ -173,7 +254,7 @@ fn empty_hooks_are_not_degrees_of_freedom() {
     s.qd[IBETA + 1] = 0.0;
     plant.set_state(s);
     for _ in 0..1000 {
-        plant.step(&Actuation { thrust: [7.0; 4], torque: [0.0; 4] }).unwrap();
+        plant.step(&Actuation { thrust: [7.0; 4], torque: [0.0; 4], ..Default::default() }).unwrap();
     }
     assert_eq!(plant.state().q[IBETA + 1], 0.0);
     assert_eq!(plant.state().qd[IBETA + 1], 0.0);
@@ -216,7 +297,7 @@ fn capture_conserves_momentum_and_loses_energy() {
 fn the_step_refuses_non_finite_inputs_and_keeps_its_state() {
     let mut plant = Plant::new(PlantParams::default(), swinging_state(), 1e-3);
     let before = *plant.state();
-    let bad = Actuation { thrust: [f64::NAN, 0.0, 0.0, 0.0], torque: [0.0; 4] };
+    let bad = Actuation { thrust: [f64::NAN, 0.0, 0.0, 0.0], torque: [0.0; 4], ..Default::default() };
     assert!(plant.step(&bad).is_err());
     assert_eq!(*plant.state(), before);
     assert_eq!(plant.steps(), 0);

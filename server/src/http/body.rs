@@ -26,25 +26,41 @@ impl IntoResponse for ApiError {
 /// A JSON request body; an empty body (or `null`) means `T::default()` when `EMPTY_OK`.
 pub struct JsonBody<T, const EMPTY_OK: bool>(pub T);
 
-impl<T: DeserializeOwned + Default, const EMPTY_OK: bool> FromRequest<App> for JsonBody<T, EMPTY_OK> {
+impl<T: DeserializeOwned + Default> FromRequest<App> for JsonBody<T, true> {
     type Rejection = ApiError;
 
     async fn from_request(req: Request, app: &App) -> Result<Self, ApiError> {
-        let headers: HeaderMap = req.headers().clone();
-        let body = match read(req, app.body_limit).await {
-            Read::Whole(body) => body,
-            Read::TooLarge => return Err(too_large(app.body_limit)),
-            Read::Failed(why) => {
-                return Err(ApiError::new(StatusCode::BAD_REQUEST, "bad-body", "Unreadable body", why));
-            }
-        };
-        if body.is_empty() && !EMPTY_OK {
-            return Err(ApiError::invalid("body", "a JSON object is required"));
+        extract(req, app, Some(T::default)).await.map(JsonBody)
+    }
+}
+
+impl<T: DeserializeOwned> FromRequest<App> for JsonBody<T, false> {
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, app: &App) -> Result<Self, ApiError> {
+        extract(req, app, None).await.map(JsonBody)
+    }
+}
+
+/// Reads and parses a body; `empty` makes the value an empty body (or `null`) stands for.
+async fn extract<T: DeserializeOwned>(
+    req: Request,
+    app: &App,
+    empty: Option<fn() -> T>,
+) -> Result<T, ApiError> {
+    let headers: HeaderMap = req.headers().clone();
+    let body = match read(req, app.body_limit).await {
+        Read::Whole(body) => body,
+        Read::TooLarge => return Err(too_large(app.body_limit)),
+        Read::Failed(why) => {
+            return Err(ApiError::new(StatusCode::BAD_REQUEST, "bad-body", "Unreadable body", why));
         }
-        if EMPTY_OK && body.trim_ascii() == b"null" && is_json(&headers) {
-            return Ok(JsonBody(T::default())); // an optional body given as `null`: none
-        }
-        parse_body(&headers, &body, EMPTY_OK).map(JsonBody)
+    };
+    match empty {
+        None if body.is_empty() => Err(ApiError::invalid("body", "a JSON object is required")),
+        // An optional body, given empty or as `null`: none.
+        Some(none) if body.is_empty() || (body.trim_ascii() == b"null" && is_json(&headers)) => Ok(none()),
+        _ => parse_body(&headers, &body),
     }
 }
 
@@ -60,15 +76,8 @@ fn is_json(headers: &HeaderMap) -> bool {
         })
 }
 
-/// Parses a JSON body; an empty body gives `T::default()` when `empty_is_default`.
-fn parse_body<T: DeserializeOwned + Default>(
-    headers: &HeaderMap,
-    body: &Bytes,
-    empty_is_default: bool,
-) -> Result<T, ApiError> {
-    if body.is_empty() && empty_is_default {
-        return Ok(T::default());
-    }
+/// Parses a JSON body.
+fn parse_body<T: DeserializeOwned>(headers: &HeaderMap, body: &Bytes) -> Result<T, ApiError> {
     if !is_json(headers) {
         return Err(ApiError::new(
             StatusCode::UNSUPPORTED_MEDIA_TYPE,

@@ -11,6 +11,7 @@
 //! ([`crate::problem`], [`body`]).
 
 pub mod body;
+pub mod disturbance;
 pub mod openapi;
 pub mod server;
 
@@ -92,11 +93,16 @@ pub fn router(handle: Handle, cfg: &HttpConfig, supervisor: Supervisor, metrics:
         .routes(routes!(reset))
         .routes(routes!(step))
         .routes(routes!(time_scale))
+        .routes(routes!(disturbance::put_wind))
+        .routes(routes!(disturbance::post_fault, disturbance::clear_faults))
+        .routes(routes!(disturbance::clear_fault))
         .route_layer(axum::middleware::from_fn_with_state(app.clone(), require_token));
     let (router, api) = OpenApiRouter::with_openapi(openapi::ApiDoc::openapi())
         .routes(routes!(health))
         .routes(routes!(state))
         .routes(routes!(get_mission))
+        .routes(routes!(disturbance::get_wind))
+        .routes(routes!(disturbance::list_faults))
         .routes(routes!(events))
         .routes(routes!(openapi))
         .routes(routes!(metrics_text))
@@ -280,7 +286,8 @@ async fn time_scale(
 
 /// Server-sent events: `state` (the full snapshot) at `rate` Hz (default 10; 0 = none; else at
 /// least 0.1 and at most the configured maximum), one immediately on connect, and every notice as
-/// it happens: `phase_change`, `pick`, `miss`, `exit` (data: the event), `mission` (data: the active
+/// it happens: `phase_change`, `pick`, `miss`, `fault_injected`, `fault_cleared`, `wind_changed`,
+/// `exit` (data: the event), `mission` (data: the active
 /// mission), `failsafe` (lockstep: the external controller went silent or came back), and `lagged`
 /// (data: how many notices this client missed by reading too slowly). At most
 /// `http.max_event_streams` streams are open at once; one more is refused with 503.

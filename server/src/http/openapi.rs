@@ -86,7 +86,18 @@ pub fn document(api: &utoipa::openapi::OpenApi, max_event_rate: f64) -> String {
     let events = serde_json::json!({
         "oneOf": [
             event(serde_json::json!(["state"]), data("State")),
-            event(serde_json::json!(["phase_change", "pick", "miss", "exit"]), data("Event")),
+            event(
+                serde_json::json!([
+                    "phase_change",
+                    "pick",
+                    "miss",
+                    "fault_injected",
+                    "fault_cleared",
+                    "wind_changed",
+                    "exit"
+                ]),
+                data("Event"),
+            ),
             event(serde_json::json!(["mission"]), data("ActiveMission")),
             event(serde_json::json!(["failsafe"]), data("BusEvent")),
             event(serde_json::json!(["lagged"]), serde_json::json!({"type": "string", "pattern": "^[0-9]+$"})),

@@ -329,6 +329,7 @@ mod cmd {
     pub const REQUEST_CAPABILITIES: u16 = C::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES as u16;
     pub const REQUEST_MESSAGE: u16 = C::MAV_CMD_REQUEST_MESSAGE as u16;
     pub const SET_MESSAGE_INTERVAL: u16 = C::MAV_CMD_SET_MESSAGE_INTERVAL as u16;
+    pub const INJECT_FAILURE: u16 = C::MAV_CMD_INJECT_FAILURE as u16;
 }
 
 /// Runs `cmd`.
@@ -417,6 +418,16 @@ async fn execute(v: &Vehicles, command: &RawCommand) -> Outcome {
                 )
             }
             _ => Outcome::done(Ack::Unsupported),
+        },
+        cmd::INJECT_FAILURE => match super::failure::injection(p) {
+            Ok(injection) => match super::failure::apply(handle, injection).await {
+                Ok(()) => Outcome::done(Ack::Accepted),
+                Err(e) => refused(&e),
+            },
+            Err(super::failure::Unmapped::Unsupported) => Outcome::done(Ack::Unsupported),
+            Err(super::failure::Unmapped::Denied(rule)) => {
+                Outcome::refused(Ack::Denied, format!("INJECT_FAILURE: {rule}"))
+            }
         },
         cmd::SET_MESSAGE_INTERVAL => {
             let Some(id) = whole::<u32>(p[0]) else { return Outcome::done(Ack::Denied) };

@@ -16,6 +16,7 @@ use prometheus_client::collector::Collector;
 use prometheus_client::encoding::DescriptorEncoder;
 use tokio::net::UdpSocket;
 
+use super::impairment::{Fate, Impairment, Target};
 use super::peers::{Delivery, PeerKey, Peers};
 use super::signing::{Signing, Verdict};
 use super::tlog::Tlog;
@@ -50,6 +51,10 @@ pub struct LinkStats {
     pub unsigned_rejected: AtomicU64,
     /// Frames dropped with signing on: a wrong signature or a replayed timestamp.
     pub bad_signature: AtomicU64,
+    /// Frames lost to an injected link fault (down, lossy, or too many held back), both ways.
+    pub link_fault_dropped: AtomicU64,
+    /// Frames delayed by an injected link fault, both ways.
+    pub link_fault_delayed: AtomicU64,
 }
 
 /// What an admitted frame may do.
@@ -77,6 +82,8 @@ pub struct Link {
     pub protected: bool,
     /// Protected: unsigned frames that change nothing are handled.
     unsigned_reads: bool,
+    /// What the injected link faults do to frames.
+    pub impairment: Impairment,
 }
 
 /// Frames `payload` of message `msg_id` as MAVLink 2 from `header`. With `signed`, the signed
@@ -132,6 +139,7 @@ impl Link {
             tlog,
             protected: access.protected(),
             unsigned_reads: access.mavlink_unsigned_reads,
+            impairment: Impairment::default(),
         }
     }
 
@@ -180,6 +188,7 @@ impl Link {
             bytes
         };
         self.stats.sent.fetch_add(1, Ordering::Relaxed);
+        let verdict = self.impaired(true);
         let mut log = |seq: u8| {
             if let Some(tlog) = &self.tlog {
                 tlog.write(&build(seq));
@@ -188,16 +197,26 @@ impl Link {
         self.peers.each(
             i,
             to,
-            |seq, delivery| match delivery {
+            |seq, delivery| match (verdict, delivery) {
+                (Fate::Drop, _) => {}
+                (Fate::Delay(d), delivery) => {
+                    let to = match delivery {
+                        Delivery::Udp(addr) => Target::Udp(addr),
+                        Delivery::Tcp(outbox) => Target::Tcp(outbox.clone()),
+                    };
+                    if !self.impairment.hold(d, build(seq).into(), to) {
+                        self.stats.link_fault_dropped.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
                 // Best effort, as UDP: a ground station that is not there yet loses nothing of ours.
-                Delivery::Udp(addr) => {
+                (Fate::Pass, Delivery::Udp(addr)) => {
                     if let Err(e) = self.socket.try_send_to(&build(seq), addr)
                         && e.kind() == std::io::ErrorKind::WouldBlock
                     {
                         self.stats.udp_dropped.fetch_add(1, Ordering::Relaxed);
                     }
                 }
-                Delivery::Tcp(outbox) => {
+                (Fate::Pass, Delivery::Tcp(outbox)) => {
                     if outbox.try_send(build(seq).into()).is_err() {
                         self.stats.tcp_dropped.fetch_add(1, Ordering::Relaxed);
                     }
@@ -205,6 +224,17 @@ impl Link {
             },
             self.tlog.is_some().then_some(&mut log as &mut dyn FnMut(u8)),
         );
+    }
+
+    /// The injected link faults' verdict on a frame sent (`downlink`) or received, counted.
+    pub fn impaired(&self, downlink: bool) -> Fate {
+        let verdict = self.impairment.judge(downlink);
+        match verdict {
+            Fate::Drop => self.stats.link_fault_dropped.fetch_add(1, Ordering::Relaxed),
+            Fate::Delay(_) => self.stats.link_fault_delayed.fetch_add(1, Ordering::Relaxed),
+            Fate::Pass => 0,
+        };
+        verdict
     }
 
     /// Admits a received frame: logs it (SETUP_SIGNING excepted: it carries the key), and checks
@@ -279,6 +309,18 @@ impl Collector for LinkCollector {
             "mavlink_bad_signature",
             "Frames dropped with signing on: wrong signature or replayed timestamp",
             get(&m.bad_signature),
+        )?;
+        counter(
+            &mut e,
+            "mavlink_link_fault_dropped",
+            "Frames lost to an injected link fault (down, lossy, or too many held back)",
+            get(&m.link_fault_dropped),
+        )?;
+        counter(
+            &mut e,
+            "mavlink_link_fault_delayed",
+            "Frames delayed by an injected link fault",
+            get(&m.link_fault_delayed),
         )?;
         counter(
             &mut e,

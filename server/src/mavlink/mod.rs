@@ -18,7 +18,9 @@
 //! - [`dispatch`]: each received frame to its handler: [`commands`] (every COMMAND_LONG /
 //!   COMMAND_INT acked by the addressed vehicle, UNSUPPORTED for anything not handled, ids unknown
 //!   to the dialect included), [`params`], [`mission`] (upload, download, clear), [`ftp`] (refused),
-//!   [`timesync`], SETUP_SIGNING. A datagram with no valid MAVLink 1 or 2 frame is dropped and counted.
+//!   [`timesync`], SETUP_SIGNING, and MAV_CMD_INJECT_FAILURE ([`failure`]). A datagram with no
+//!   valid MAVLink 1 or 2 frame is dropped and counted.
+//! - [`impairment`]: what injected link faults (loss, latency, link down) do to frames, both ways.
 //!
 //! The four MAVs are one rigid system: a command to any of them acts on the chain (documented per
 //! command in [`commands`]).
@@ -26,8 +28,10 @@
 pub mod battery;
 pub mod commands;
 pub mod dispatch;
+pub mod failure;
 pub mod flavour;
 pub mod ftp;
+pub mod impairment;
 pub mod link;
 pub mod mission;
 pub mod params;
@@ -56,6 +60,7 @@ use crate::config::MavlinkConfig;
 use crate::metrics::Metrics;
 use crate::realtime::Handle;
 use crate::supervise::Supervisor;
+use impairment::Fate;
 use link::{Link, LinkCollector};
 use world::Home;
 
@@ -113,6 +118,8 @@ pub struct Job {
     pub frames: Vec<(::mavlink::MAVLinkMessageRaw, link::Admission)>,
     /// Who sent them.
     pub asker: Asker,
+    /// When to handle them (an injected uplink latency), if not at once.
+    pub due: Option<tokio::time::Instant>,
 }
 
 /// The size on the wire of `msg` (signed when signing is on), bytes.
@@ -196,6 +203,8 @@ impl Mavlink {
         let (v, sup) = (vehicles.clone(), supervisor.clone());
         supervisor.spawn("mavlink.receive", move || receive(v.clone(), sup.clone()));
         let (v, s) = (vehicles.clone(), stop.clone());
+        supervisor.spawn("mavlink.delayed", move || impairment::release(v.clone(), s.clone()));
+        let (v, s) = (vehicles.clone(), stop.clone());
         supervisor.spawn("mavlink.statustext", move || statustext::stream(v.clone(), s.clone()));
         for (k, l) in tcp_listeners.into_iter().enumerate() {
             let (l, v, sup) = (Arc::new(l), vehicles.clone(), supervisor.clone());
@@ -254,12 +263,17 @@ async fn receive(v: Arc<Vehicles>, supervisor: Supervisor) {
         if admitted.is_empty() {
             continue;
         }
+        let due = match v.link.impaired(false) {
+            Fate::Drop => continue,
+            Fate::Delay(d) => Some(tokio::time::Instant::now() + d),
+            Fate::Pass => None,
+        };
         let worker = v.link.peers.heard_udp(from, Instant::now(), || {
             let (tx, rx) = tokio::sync::mpsc::channel(WORKER_QUEUE);
             supervisor.watch("mavlink.peer_worker", work(v.clone(), rx, shutdown.clone()));
             tx
         });
-        let job = Job { frames: admitted, asker: Asker::new(peers::PeerKey::Udp(from), n) };
+        let job = Job { frames: admitted, asker: Asker::new(peers::PeerKey::Udp(from), n), due };
         if worker.try_send(job).is_err() {
             v.link.stats.worker_dropped.fetch_add(1, Ordering::Relaxed);
         }
@@ -274,6 +288,12 @@ async fn work(v: Arc<Vehicles>, mut jobs: tokio::sync::mpsc::Receiver<Job>, shut
             () = shutdown.cancelled() => return,
         };
         let Some(job) = job else { return }; // the peer was forgotten
+        if let Some(due) = job.due {
+            tokio::select! {
+                () = tokio::time::sleep_until(due) => {}
+                () = shutdown.cancelled() => return,
+            }
+        }
         for (raw, admission) in &job.frames {
             dispatch::handle_frame(&v, &job.asker, raw, *admission).await;
         }

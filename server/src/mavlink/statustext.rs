@@ -85,6 +85,15 @@ fn event_text(e: &Event) -> String {
         Event::Miss { t, hook, closest_distance } => {
             format!("miss hook {hook} at t={t:.2} ({closest_distance:.2} m)")
         }
+        Event::FaultInjected { t, id, fault } => format!("fault {id} {} at t={t:.2}", fault.kind),
+        Event::FaultCleared { t, id, fault } => {
+            format!("fault {id} cleared ({}) at t={t:.2}", fault.kind.name())
+        }
+        Event::WindChanged { t, wind } => format!(
+            "wind {:.1} m/s to {:.0} deg, {:?} at t={t:.2}",
+            wind.mean_speed, wind.direction, wind.turbulence
+        )
+        .to_lowercase(),
         Event::Exit { status } => format!("run {}", status.name()),
     }
 }

@@ -105,7 +105,11 @@ impl Telemetry {
             apm::NAMED_VALUE_FLOAT_DATA::ID => return Vec::new(),
             apm::SYS_STATUS_DATA::ID | apm::BATTERY_STATUS_DATA::ID => {
                 let r = self.batteries.lock().unwrap_or_else(PoisonError::into_inner)[i].update(s, m);
-                if id == apm::SYS_STATUS_DATA::ID { vehicle::sys_status(s, &r) } else { battery_status(&r) }
+                if id == apm::SYS_STATUS_DATA::ID {
+                    vehicle::sys_status(s, m, &r)
+                } else {
+                    battery_status(&r)
+                }
             }
             apm::MISSION_CURRENT_DATA::ID => vehicle::mission_current(s),
             apm::HEARTBEAT_DATA::ID => vehicle::heartbeat(s, self.flavour, self.arming.armed(s)),
@@ -201,6 +205,7 @@ pub async fn stream(v: Arc<Vehicles>, shutdown: CancellationToken) {
         // A change of mode or arm state goes out at once (MAVLink standard modes: CURRENT_MODE "on
         // any mode change"), so an accepted command is never contradicted for up to a second.
         let snap = v.handle.snapshot();
+        v.link.impairment.set(mluas_sim::faults::effects_of(&snap.faults).link);
         let now: vehicle::Status =
             (snap.mode, v.telemetry.arming.armed_in(snap.mode, snap.run, snap.steps), snap.exit.is_some());
         if status.replace(now).is_some_and(|was| was != now) {

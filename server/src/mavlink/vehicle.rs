@@ -2,6 +2,7 @@
 //! (and of the world mapping, [`super::world`]).
 
 use ::mavlink::dialects::ardupilotmega as apm;
+use mluas_protocol::disturbance::{FaultKind, FaultPhase};
 use mluas_protocol::state::{MavState, RunMode, State};
 
 use super::battery::{BatteryReading, CELLS};
@@ -154,7 +155,7 @@ pub fn attitude(home: &Home, s: &State, m: &MavState) -> apm::MavMessage {
     })
 }
 
-/// GPS_RAW_INT of MAV `m`: a simulated 3-D fix.
+/// GPS_RAW_INT of MAV `m`: a simulated 3-D fix, or no fix while the position drops out.
 pub fn gps_raw(home: &Home, s: &State, m: &MavState) -> apm::MavMessage {
     let (lat, lon) = home.lat_lon(m.position.x);
     let speed = m.velocity.x.abs();
@@ -167,7 +168,15 @@ pub fn gps_raw(home: &Home, s: &State, m: &MavState) -> apm::MavMessage {
         epv: 100,
         vel: (speed * 100.0).min(65534.0) as u16,
         cog: (home.heading.rem_euclid(360.0) * 100.0) as u16,
-        fix_type: apm::GpsFixType::GPS_FIX_TYPE_3D_FIX,
+        fix_type: if s
+            .faults
+            .iter()
+            .any(|r| r.phase == FaultPhase::Active && r.fault.kind == FaultKind::PositionDropout {})
+        {
+            apm::GpsFixType::GPS_FIX_TYPE_NO_FIX
+        } else {
+            apm::GpsFixType::GPS_FIX_TYPE_3D_FIX
+        },
         satellites_visible: 12,
         ..Default::default()
     })
@@ -260,14 +269,38 @@ pub const CONTROL_LOOPS: apm::MavSysStatusSensor = {
         .union(S::MAV_SYS_STATUS_PREARM_CHECK)
 };
 
-/// SYS_STATUS of a MAV with battery reading `b`: [`SENSORS`] present and enabled, all healthy but
-/// the [`CONTROL_LOOPS`] once the run has failed. The geofence bit is set healthy as ArduPilot sets
-/// it for a fence that has not failed (there is none; without it MAVProxy announces a breach).
-pub fn sys_status(s: &State, b: &BatteryReading) -> apm::MavMessage {
+/// The sensors and loops of MAV `m` that an active fault makes unhealthy: its motor output under a
+/// motor fault, its attitude loop under an attitude fault, the GPS of every MAV under a position
+/// fault (bias or dropout).
+pub fn faulty(s: &State, m: &MavState) -> apm::MavSysStatusSensor {
+    use apm::MavSysStatusSensor as S;
+    let mav = u8::try_from(m.index).unwrap_or(0);
+    s.faults.iter().filter(|r| r.phase == FaultPhase::Active).fold(S::empty(), |acc, r| {
+        acc | match r.fault.kind {
+            FaultKind::Motor { mav: k, .. }
+            | FaultKind::MotorStuck { mav: k }
+            | FaultKind::MotorLag { mav: k, .. }
+                if k == mav =>
+            {
+                S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+            }
+            FaultKind::Attitude { mav: k, .. } if k == mav => S::MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION,
+            FaultKind::PositionBias { .. } | FaultKind::PositionDropout {} => S::MAV_SYS_STATUS_SENSOR_GPS,
+            _ => S::empty(),
+        }
+    })
+}
+
+/// SYS_STATUS of MAV `m` with battery reading `b`: [`SENSORS`] present and enabled, all healthy but
+/// the [`CONTROL_LOOPS`] once the run has failed and what an active fault breaks ([`faulty`]). The
+/// geofence bit is set healthy as ArduPilot sets it for a fence that has not failed (there is none;
+/// without it MAVProxy announces a breach).
+pub fn sys_status(s: &State, m: &MavState, b: &BatteryReading) -> apm::MavMessage {
     let mut health = SENSORS | apm::MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE;
     if run_failed(s) {
         health.remove(CONTROL_LOOPS);
     }
+    health.remove(faulty(s, m));
     apm::MavMessage::SYS_STATUS(apm::SYS_STATUS_DATA {
         onboard_control_sensors_present: SENSORS,
         onboard_control_sensors_enabled: SENSORS,

@@ -6,6 +6,7 @@ use std::time::Instant;
 
 use mluas_protocol::MissionRequest;
 use mluas_protocol::api::SimStatus;
+use mluas_protocol::disturbance::{Fault, FaultRecord, WindConfig};
 use mluas_protocol::mission::{ActiveMission, MissionStart};
 use mluas_protocol::state::RunMode;
 use mluas_sim::control::ControllerKind;
@@ -91,6 +92,48 @@ pub enum Command {
     SetPace(Pace, Reply<SimStatus>),
     /// Fly a mission: a new run if the run has ended or not begun, else a re-plan in flight.
     Mission(MissionRequest, Reply<ActiveMission>),
+    /// Add a fault to the run (now, or at its `at`).
+    InjectFault(Fault, Reply<FaultRecord>),
+    /// Clear the faults a filter picks; answers how many were pending or active.
+    ClearFaults(FaultFilter, Reply<usize>),
+    /// Set the wind (from the next step on, and for later runs).
+    SetWind(WindConfig, Reply<WindConfig>),
+}
+
+/// Which faults a clear picks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FaultFilter {
+    /// Every fault.
+    All,
+    /// The fault with this number.
+    Id(u32),
+    /// Motor and attitude faults of one MAV (1–4), or of all (`None`).
+    Mav(Option<u8>),
+    /// Position sensor faults (bias, dropout).
+    Position,
+    /// Data-link faults.
+    Link,
+}
+
+impl FaultFilter {
+    /// Whether the filter picks `r`.
+    pub fn picks(self, r: &FaultRecord) -> bool {
+        use mluas_protocol::FaultKind as K;
+        match (self, r.fault.kind) {
+            (Self::All, _) => true,
+            (Self::Id(id), _) => r.id == id,
+            (
+                Self::Mav(m),
+                K::Motor { mav, .. }
+                | K::MotorStuck { mav }
+                | K::MotorLag { mav, .. }
+                | K::Attitude { mav, .. },
+            ) => m.is_none_or(|m| m == mav),
+            (Self::Position, K::PositionBias { .. } | K::PositionDropout {}) => true,
+            (Self::Link, K::LinkLoss { .. } | K::LinkLatency { .. } | K::LinkDown {}) => true,
+            _ => false,
+        }
+    }
 }
 
 impl Command {
@@ -111,7 +154,7 @@ impl Command {
                 core.answer(reply, r, now);
             }
             Command::Reset(reply) => {
-                let cfg = *core.sim.config();
+                let cfg = core.sim.config().clone();
                 let r = core.start_run(cfg, now).map(|()| core.status());
                 core.answer(reply, r, now);
             }
@@ -122,6 +165,33 @@ impl Command {
             }
             Command::Mission(req, reply) => {
                 let r = mission(core, &req, now);
+                core.answer(reply, r, now);
+            }
+            Command::InjectFault(fault, reply) => {
+                let r = if core.mode == RunMode::Ended {
+                    Err(Refusal::conflict(ENDED))
+                } else {
+                    core.sim.inject(fault).map_err(|e| Refusal::invalid(e.field, e.rule)).map(|id| {
+                        *core
+                            .sim
+                            .faults()
+                            .iter()
+                            .find(|r| r.id == id)
+                            .expect("the fault just added is listed")
+                    })
+                };
+                core.answer(reply, r, now);
+            }
+            Command::ClearFaults(filter, reply) => {
+                let n = core.sim.clear_faults(|r| filter.picks(r));
+                core.answer(reply, Ok(n), now);
+            }
+            Command::SetWind(wind, reply) => {
+                let r = core
+                    .sim
+                    .set_wind(wind)
+                    .map(|()| core.sim.wind().config().clone())
+                    .map_err(|e| Refusal::invalid(e.field, e.rule));
                 core.answer(reply, r, now);
             }
         }
@@ -181,8 +251,8 @@ fn step(core: &mut Core, n: u64, now: Instant) -> Result<SimStatus, Refusal> {
 }
 
 fn mission(core: &mut Core, req: &MissionRequest, now: Instant) -> Result<ActiveMission, Refusal> {
-    let current = *core.sim.config();
-    let mut cfg = current;
+    let current = core.sim.config();
+    let mut cfg = current.clone();
     cfg.mission = req.apply(&current.mission);
     cfg.controller = req.controller.unwrap_or(current.controller);
     cfg.allocation.kind = req.allocation.unwrap_or(current.allocation.kind);
