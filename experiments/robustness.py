@@ -48,7 +48,7 @@ def exit_text(status: dict) -> str:
     if name == "completed":
         return "completed"
     detail = status.get("reason") or status.get("body") or (f"MAV {status['mav']}" if "mav" in status else "")
-    return f"**{name}** at {status['t']:.1f} s ({detail})"
+    return f"**{name}** at {status['t']:.1f} s ({detail})".replace("|", "\\|")
 
 
 def row(case: str, label: str, controller: str, s: dict) -> str:

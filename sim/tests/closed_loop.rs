@@ -114,3 +114,63 @@ fn bad_configurations_are_refused_with_the_field_named() {
     let Err(e) = run(ScenarioConfig::default(), 0.0, 0.01) else { panic!("refused") };
     assert_eq!(e.field(), "duration");
 }
+
+fn with_toml(extra: &str) -> ScenarioConfig {
+    toml::from_str(extra).expect("a scenario table")
+}
+
+#[test]
+fn the_aismc_holds_altitude_through_wind_turbulence_and_a_gust() {
+    let cfg = with_toml(
+        "[wind]\nmean_speed = 5.0\ndirection = 180.0\nturbulence = \"moderate\"\nseed = 1\n\
+         [[wind.gusts]]\nstart = 48.5\nduration = 2.0\namplitude_x = -4.0\namplitude_z = -2.0\n",
+    );
+    let out = paper(cfg);
+    let s = &out.summary;
+    assert!(matches!(s.exit_status, Some(ExitStatus::Completed { .. })), "{:?}", s.exit_status);
+    assert_eq!(s.picks.len(), 3);
+    // Measured 0.027 m with all three together (calm: 0.016 m; PD sags 0.4 m in calm air).
+    assert!(s.max_z_error_after_first_pick < 0.035, "{}", s.max_z_error_after_first_pick);
+    // The air really moved: the samples' air velocity has the headwind's mean and a spread.
+    let air: Vec<f64> = out.samples.iter().map(|x| x.air.x).collect();
+    let mean = air.iter().sum::<f64>() / air.len() as f64;
+    assert!((-6.0..-4.0).contains(&mean), "mean headwind {mean}");
+    assert!(air.iter().any(|&v| v > mean + 1.0) && air.iter().any(|&v| v < mean - 1.0), "turbulence");
+}
+
+#[test]
+fn a_dead_end_mav_after_the_pick_loses_link_3() {
+    let cfg = with_toml("[[faults]]\nat = 52.0\nkind = \"motor\"\nmav = 4\nthrust_scale = 0.0\n");
+    let out = paper(cfg);
+    let Some(ExitStatus::Diverged { t, reason }) = &out.summary.exit_status else {
+        panic!("{:?}", out.summary.exit_status)
+    };
+    assert!((52.0..54.0).contains(t) && reason.contains("theta3"), "{t} {reason}");
+    let after = out.samples.iter().find(|x| x.t > 52.01).unwrap();
+    assert_eq!(after.thrust[3], 0.0, "MAV 4 delivers nothing");
+    assert!(after.allocation.thrust[3] > 0.0, "while the allocation still asks it for thrust");
+    assert_eq!(after.faults_active, 1);
+    let kinds: Vec<&str> = out.summary.disturbances.iter().map(Event::kind).collect();
+    assert_eq!(kinds, ["fault_injected"]);
+}
+
+#[test]
+fn a_released_object_leaves_the_hook_and_the_chain_keeps_its_velocity() {
+    let cfg = with_toml("[[faults]]\nat = 60.0\nkind = \"release\"\nhook = 2\n");
+    let out = paper(cfg);
+    assert!(matches!(out.summary.exit_status, Some(ExitStatus::Completed { .. })));
+    let before = out.samples.iter().rev().find(|x| x.t < 60.0 - 1e-9).unwrap();
+    let after = out.samples.iter().find(|x| x.t > 60.0 + 1e-9).unwrap();
+    assert!(before.loads[1] > 0.0 && after.loads[1] == 0.0, "{:?} {:?}", before.loads, after.loads);
+    assert!((after.state.qd[0] - before.state.qd[0]).abs() < 1e-2, "no impulse on ẋ");
+}
+
+#[test]
+fn the_same_wind_seed_gives_the_same_run_and_another_seed_another() {
+    let cfg = |seed: u64| with_toml(&format!("[wind]\nturbulence = \"severe\"\nseed = {seed}\n"));
+    let (a, b, c) =
+        (run(cfg(7), 40.0, 0.1).unwrap(), run(cfg(7), 40.0, 0.1).unwrap(), run(cfg(8), 40.0, 0.1).unwrap());
+    let xs = |o: &RunOutput| o.samples.iter().map(|s| s.state.q[0]).collect::<Vec<_>>();
+    assert_eq!(xs(&a), xs(&b));
+    assert_ne!(xs(&a), xs(&c));
+}

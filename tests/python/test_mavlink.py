@@ -171,9 +171,10 @@ def test_parameters_are_the_sims_and_setting_one_changes_its_behaviour(serve):
     collect(gcs, 0.3)
     gcs.mav.param_request_list_send(2, 1)
     values = {m.param_id: m for m in collect(gcs, 1.0, ["PARAM_VALUE"]) if m.get_srcSystem() == 2}
-    assert set(values) == {"MIS_OBJ_X", "MIS_OBJ_Z", "MIS_SPEED", "MIS_ALT", "MIS_DIP_T", "SIM_TIME_SCALE"}
-    assert all(m.param_count == 6 for m in values.values())
-    assert sorted(m.param_index for m in values.values()) == list(range(6))
+    assert set(values) == {"MIS_OBJ_X", "MIS_OBJ_Z", "MIS_SPEED", "MIS_ALT", "MIS_DIP_T", "SIM_TIME_SCALE",
+                           "SIM_WIND_SPD", "SIM_WIND_DIR", "SIM_WIND_TURB"}
+    assert all(m.param_count == 9 for m in values.values())
+    assert sorted(m.param_index for m in values.values()) == list(range(9))
     assert abs(values["MIS_SPEED"].param_value - 0.25) < 1e-6 and values["MIS_ALT"].param_value == 7.0
 
     gcs.mav.param_set_send(3, 1, b"MIS_ALT", 6.5, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
@@ -294,7 +295,7 @@ def test_mavproxy_detects_the_four_vehicles(serve, tmp_path):
         proc.wait(timeout=5)
     out = "".join(lines)
     assert seen == {"1:1", "2:1", "3:1", "4:1"}, out[-2000:]
-    assert params == 6, out[-2000:]
+    assert params == 9, out[-2000:]
     # What an operator would be alarmed by: SYS_STATUS reads healthy, MAVFTP fails cleanly.
     assert "fence breach" not in out and "FTP: request timed out" not in out, out[-2000:]
 
