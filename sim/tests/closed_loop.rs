@@ -134,7 +134,8 @@ fn the_aismc_holds_altitude_through_wind_turbulence_and_a_gust() {
     // The air really moved: the samples' air velocity has the headwind's mean and a spread.
     let air: Vec<f64> = out.samples.iter().map(|x| x.air.x).collect();
     let mean = air.iter().sum::<f64>() / air.len() as f64;
-    assert!((-6.0..-4.0).contains(&mean), "mean headwind {mean}");
+    // (σ_u ≈ 3 m/s at 7 m, correlated over L_u / V ≈ 50 s: the run's mean is far from −5.)
+    assert!((-9.0..-1.0).contains(&mean), "mean headwind {mean}");
     assert!(air.iter().any(|&v| v > mean + 1.0) && air.iter().any(|&v| v < mean - 1.0), "turbulence");
 }
 
