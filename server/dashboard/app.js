@@ -34,7 +34,8 @@
       }
     };
     source.addEventListener("state", (e) => onState(JSON.parse(e.data)));
-    for (const name of ["phase_change", "pick", "miss", "exit", "mission", "failsafe", "lagged"]) {
+    for (const name of ["phase_change", "pick", "miss", "fault_injected", "fault_cleared", "wind_changed", "exit",
+      "mission", "failsafe", "lagged"]) {
       source.addEventListener(name, (e) => onEvent(name, JSON.parse(e.data)));
     }
   }
@@ -77,9 +78,17 @@
       case "miss": log(`t=${d.t.toFixed(2)} s miss hook ${d.hook} (closest ${d.closest_distance.toFixed(3)} m)`); break;
       case "exit": log(`exit: ${d.status.status}${d.status.reason ? " (" + d.status.reason + ")" : ""}`); summarize(); break;
       case "mission": log(`mission: object x=${d.mission.object.x} z=${d.mission.object.z}, swoop ${d.swoop_start.toFixed(1)}–${d.swoop_end.toFixed(1)} s`); break;
+      case "fault_injected": log(`t=${d.t.toFixed(2)} s fault ${d.id}: ${d.fault.kind} ${describe(d.fault)}`); break;
+      case "fault_cleared": log(`t=${d.t.toFixed(2)} s fault ${d.id} cleared (${d.fault.kind})`); break;
+      case "wind_changed": log(`t=${d.t.toFixed(2)} s wind ${d.wind.mean_speed} m/s towards ${d.wind.direction}°, turbulence ${d.wind.turbulence}`); break;
       case "failsafe": log(`failsafe: ${JSON.stringify(d)}`); break;
       case "lagged": log(`missed ${d} notices`); break;
     }
+  }
+  // A fault's own fields, as `name=value` (its kind, at and until said elsewhere).
+  function describe(fault) {
+    return Object.entries(fault).filter(([k]) => !["kind", "at", "until"].includes(k))
+      .map(([k, v]) => `${k}=${v}`).join(" ");
   }
   // Per-phase RMS and max of the tracking errors, over the samples streamed (25 Hz).
   function accumulate(s) {

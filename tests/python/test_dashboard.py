@@ -152,6 +152,12 @@ def test_the_event_log_shows_the_three_picks_and_the_summary(serve, browser):
     srv = serve("--time-scale", "20")
     browser.get(srv.url + "/")
     log = browser.find_element(By.ID, "log")
+    # A fault that changes nothing (full thrust), for its two log lines.
+    t = srv.state()["sim_time"]
+    fault = {"at": t + 2.0, "until": t + 4.0, "kind": "motor", "mav": 1, "thrust_scale": 1.0}
+    srv.client.post("/api/v1/faults", json=fault).raise_for_status()
+    until(lambda: "fault 1: motor mav=1 thrust_scale=1" in log.text and "fault 1 cleared (motor)" in log.text,
+          timeout=60, what="the fault injected and cleared")
     until(lambda: log.text.count("pick hook") == 3, timeout=60, what="three picks")
     until(lambda: "exit: completed" in log.text, timeout=60, what="the exit")
     summary = browser.find_element(By.ID, "summary").text

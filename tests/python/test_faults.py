@@ -181,3 +181,38 @@ def test_mavsdk_failure_inject_kills_a_motor(serve):
         Failure(systems[4]).inject(FailureUnit.SYSTEM_MOTOR, FailureType.OK, 4)
         step(srv, 1)
         assert srv.client.get("/api/v1/faults").json()[0]["phase"] == "cleared"
+
+
+def test_mavproxys_param_set_sets_the_wind(serve, tmp_path):
+    import re
+    import sys
+    from pathlib import Path
+
+    from mavlink_helpers import free_udp_port
+
+    gcs_port, srv_port = free_udp_port(), free_udp_port()
+    srv = serve("--paused", "--mavlink-listen", f"127.0.0.1:{srv_port}", "--mavlink-output",
+                f"127.0.0.1:{gcs_port}", mavlink=True)
+    mavproxy = Path(sys.executable).parent / "mavproxy.py"
+    proc = subprocess.Popen([sys.executable, str(mavproxy), f"--master=udpin:127.0.0.1:{gcs_port}"],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            cwd=tmp_path)
+    lines = []
+    try:
+        until = time.monotonic() + 20
+        while time.monotonic() < until:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if re.search(r"Received (\d+) parameters", line):
+                break
+        proc.stdin.write("param set SIM_WIND_SPD 4\n")
+        proc.stdin.flush()
+        deadline = time.monotonic() + 5
+        while srv.client.get("/api/v1/wind").json()["config"]["mean_speed"] != 4.0:
+            assert time.monotonic() < deadline, "".join(lines)[-2000:]
+            time.sleep(0.05)
+    finally:
+        proc.kill()
+        proc.wait(timeout=5)
