@@ -154,7 +154,7 @@ def test_the_event_log_shows_the_three_picks_and_the_summary(serve, browser):
     log = browser.find_element(By.ID, "log")
     # A fault that changes nothing (full thrust), for its two log lines.
     t = srv.state()["sim_time"]
-    fault = {"at": t + 2.0, "until": t + 4.0, "kind": "motor", "mav": 1, "thrust_scale": 1.0}
+    fault = {"at": t + 10.0, "until": t + 12.0, "kind": "motor", "mav": 1, "thrust_scale": 1.0}
     srv.client.post("/api/v1/faults", json=fault).raise_for_status()
     until(lambda: "fault 1: motor mav=1 thrust_scale=1" in log.text and "fault 1 cleared (motor)" in log.text,
           timeout=60, what="the fault injected and cleared")
