@@ -27,14 +27,18 @@ pub enum Intensity {
 #[serde(deny_unknown_fields)]
 pub struct Gust {
     /// When it starts, s of sim time (≥ 0).
+    #[schema(minimum = 0.0, maximum = 1e6)]
     pub start: f64,
     /// How long it lasts, s, in (0, 3600].
+    #[schema(exclusive_minimum = 0.0, maximum = 3600.0)]
     pub duration: f64,
     /// Its peak along x, m/s, within ±50.
     #[serde(default)]
+    #[schema(minimum = -50.0, maximum = 50.0)]
     pub amplitude_x: f64,
     /// Its peak along z (up), m/s, within ±50.
     #[serde(default)]
+    #[schema(minimum = -50.0, maximum = 50.0)]
     pub amplitude_z: f64,
 }
 
@@ -43,19 +47,26 @@ pub struct Gust {
 #[serde(deny_unknown_fields, default)]
 pub struct WindConfig {
     /// Mean horizontal speed, m/s, within ±50.
+    #[schema(minimum = -50.0, maximum = 50.0)]
     pub mean_speed: f64,
     /// Where the mean wind blows *towards*, deg from the sim's +x (only speed · cos(direction)
-    /// acts on the planar chain).
+    /// acts on the planar chain), within ±36 000.
+    #[schema(minimum = -36000.0, maximum = 36000.0)]
     pub direction: f64,
     /// Mean vertical wind, m/s (up positive), within ±50.
+    #[schema(minimum = -50.0, maximum = 50.0)]
     pub vertical: f64,
     /// Dryden turbulence intensity.
     pub turbulence: Intensity,
     /// The altitude the turbulence scales are taken at, m, in [0, 300] (floored at 10 ft).
+    #[schema(minimum = 0.0, maximum = 300.0)]
     pub turbulence_altitude: f64,
-    /// Seed of the turbulence: the same seed, the same gust history.
+    /// Seed of the turbulence: the same seed, the same gust history. At most 2⁵³ − 1, so that a
+    /// JavaScript client carries it exactly.
+    #[schema(minimum = 0, maximum = 9_007_199_254_740_991_u64)]
     pub seed: u64,
     /// Discrete gusts, at most 8.
+    #[schema(max_items = 8)]
     pub gusts: Vec<Gust>,
 }
 
@@ -114,49 +125,61 @@ pub enum FaultKind {
     /// (0: a dead motor).
     Motor {
         /// The MAV, 1–4.
+        #[schema(minimum = 1, maximum = 4)]
         mav: u8,
         /// k ∈ [0, 1].
+        #[schema(minimum = 0.0, maximum = 1.0)]
         thrust_scale: f64,
     },
     /// Thrust stuck at the value it had when the fault began.
     MotorStuck {
         /// The MAV, 1–4.
+        #[schema(minimum = 1, maximum = 4)]
         mav: u8,
     },
     /// An added first-order motor lag: ḟ = (f_asked − f)/τ.
     MotorLag {
         /// The MAV, 1–4.
+        #[schema(minimum = 1, maximum = 4)]
         mav: u8,
         /// τ, s, in (0, 10].
+        #[schema(exclusive_minimum = 0.0, maximum = 10.0)]
         time_constant: f64,
     },
     /// Attitude-loop degradation: MAV `mav`'s attitude gains scaled by `gain_scale` ∈ [0, 1].
     Attitude {
         /// The MAV, 1–4.
+        #[schema(minimum = 1, maximum = 4)]
         mav: u8,
         /// Scale on k_p and k_v, in [0, 1].
+        #[schema(minimum = 0.0, maximum = 1.0)]
         gain_scale: f64,
     },
     /// The object for hook `hook` weighs `mass_scale` × the mission's (nominal) mass: the
     /// controller and the plan are not told. Acts on the object's capture.
     ObjectMass {
         /// The hook, 1–3.
+        #[schema(minimum = 1, maximum = 3)]
         hook: u8,
         /// Scale on the nominal mass, in (0, 10].
+        #[schema(exclusive_minimum = 0.0, maximum = 10.0)]
         mass_scale: f64,
     },
     /// Hook `hook` releases its object (a drop, without an impulse: the chain keeps its velocity).
     Release {
         /// The hook, 1–3.
+        #[schema(minimum = 1, maximum = 3)]
         hook: u8,
     },
     /// A bias on the measured chain position (what the controller observes), m.
     PositionBias {
         /// On x, m, within ±10.
         #[serde(default)]
+        #[schema(minimum = -10.0, maximum = 10.0)]
         x: f64,
         /// On z, m, within ±10.
         #[serde(default)]
+        #[schema(minimum = -10.0, maximum = 10.0)]
         z: f64,
     },
     /// The position measurement (x, z and their rates) drops out: the controller sees the last
@@ -168,6 +191,7 @@ pub enum FaultKind {
         #[serde(default)]
         direction: LinkDirection,
         /// Fraction lost, in [0, 1].
+        #[schema(minimum = 0.0, maximum = 1.0)]
         rate: f64,
     },
     /// The data link delays every frame by this long, s, in [0, 5].
@@ -176,6 +200,7 @@ pub enum FaultKind {
         #[serde(default)]
         direction: LinkDirection,
         /// Added latency, s.
+        #[schema(minimum = 0.0, maximum = 5.0)]
         latency: f64,
     },
     /// The data link is down: no frame leaves the vehicle and none reaches it.
@@ -224,16 +249,43 @@ impl std::fmt::Display for FaultKind {
 
 /// A fault and when it acts: `[[faults]]` in a config, the body of `POST /api/v1/faults`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(try_from = "FaultFields")]
 pub struct Fault {
-    /// When it begins, s of sim time (absent: at once).
+    /// When it begins, s of sim time, not before now (absent: at once).
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 0.0, maximum = 1e6)]
     pub at: Option<f64>,
     /// When it ends, s of sim time, after `at` (absent: until cleared).
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 0.0, maximum = 1e6)]
     pub until: Option<f64>,
     /// What fails.
     #[serde(flatten)]
     pub kind: FaultKind,
+}
+
+/// What a fault is read from: its fields, with `kind` checked to be a name (serde would take a
+/// variant's index for an internally tagged enum's tag: `"kind": 0` would be a motor fault).
+#[derive(Deserialize)]
+struct FaultFields {
+    #[serde(default)]
+    at: Option<f64>,
+    #[serde(default)]
+    until: Option<f64>,
+    #[serde(flatten)]
+    rest: serde_json::Map<String, serde_json::Value>,
+}
+
+impl TryFrom<FaultFields> for Fault {
+    type Error = String;
+
+    fn try_from(f: FaultFields) -> Result<Self, String> {
+        if !f.rest.get("kind").is_some_and(serde_json::Value::is_string) {
+            return Err("kind: must be the name of a fault kind (`motor`, `link_down`, ...)".into());
+        }
+        let kind = serde_json::from_value(serde_json::Value::Object(f.rest)).map_err(|e| e.to_string())?;
+        Ok(Fault { at: f.at, until: f.until, kind })
+    }
 }
 
 /// Where a fault stands.

@@ -401,5 +401,10 @@ mod tests {
         assert_eq!(f.kind, FaultKind::PositionDropout {});
         assert!(serde_json::from_str::<Fault>(r#"{"kind": "motor", "mav": 4, "thrust_scal": 0}"#).is_err());
         assert!(serde_json::from_str::<Fault>(r#"{"kind": "position_dropout", "x": 1}"#).is_err());
+        // Not a variant's index, as serde would take for an internally tagged enum.
+        let e = serde_json::from_str::<Fault>(r#"{"kind": 0, "mav": 1, "thrust_scale": 0}"#).unwrap_err();
+        assert!(e.to_string().starts_with("kind: must be the name"), "{e}");
+        let f: Fault = toml::from_str("kind = \"motor\"\nmav = 2\nthrust_scale = 0.5\nat = 3\n").unwrap();
+        assert_eq!(f, motor(2, 0.5, 3.0, None), "TOML's integers and floats alike");
     }
 }

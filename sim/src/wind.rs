@@ -38,6 +38,8 @@ const FT_PER_M: f64 = 1.0 / 0.3048;
 const MS_PER_KT: f64 = 1852.0 / 3600.0;
 /// The lowest speed through the frozen turbulence field, m/s.
 pub const MIN_AIRSPEED: f64 = 1.0;
+/// The largest seed, 2⁵³ − 1.
+pub const MAX_SEED: u64 = (1 << 53) - 1;
 /// Most gusts a wind may have.
 pub const MAX_GUSTS: usize = 8;
 
@@ -89,8 +91,11 @@ pub fn validate(c: &WindConfig) -> Result<(), WindError> {
     };
     speed("mean_speed", c.mean_speed)?;
     speed("vertical", c.vertical)?;
-    if !c.direction.is_finite() {
-        return Err(bad("direction", "must be finite (deg)"));
+    if !(c.direction.is_finite() && c.direction.abs() <= 36_000.0) {
+        return Err(bad("direction", "must be finite, within ±36 000 deg"));
+    }
+    if c.seed > MAX_SEED {
+        return Err(bad("seed", "must be at most 2^53 − 1 (a JavaScript client carries it exactly)"));
     }
     if !(c.turbulence_altitude.is_finite() && (0.0..=300.0).contains(&c.turbulence_altitude)) {
         return Err(bad("turbulence_altitude", "must be in [0, 300] m"));
@@ -99,8 +104,8 @@ pub fn validate(c: &WindConfig) -> Result<(), WindError> {
         return Err(bad("gusts", &format!("at most {MAX_GUSTS}")));
     }
     for (k, g) in c.gusts.iter().enumerate() {
-        if !(g.start.is_finite() && g.start >= 0.0) {
-            return Err(bad(format!("gusts[{k}].start"), "must be finite, ≥ 0 s"));
+        if !(g.start.is_finite() && (0.0..=1e6).contains(&g.start)) {
+            return Err(bad(format!("gusts[{k}].start"), "must be in [0, 1e6] s"));
         }
         if !(g.duration.is_finite() && g.duration > 0.0 && g.duration <= 3600.0) {
             return Err(bad(format!("gusts[{k}].duration"), "must be in (0, 3600] s"));
