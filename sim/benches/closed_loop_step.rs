@@ -7,7 +7,7 @@ use mluas_sim::simulation::{Simulation, StepOutcome};
 
 fn closed_loop(c: &mut Criterion) {
     let cfg = ScenarioConfig::default();
-    let mut sim = Simulation::new(cfg, RunLength::fixed(1e9).unwrap()).unwrap();
+    let mut sim = Simulation::new(cfg.clone(), RunLength::fixed(1e9).unwrap()).unwrap();
     c.bench_function("closed_loop_step_aismc", |b| {
         b.iter(|| {
             sim.step(&mut |_| {});
@@ -17,7 +17,7 @@ fn closed_loop(c: &mut Criterion) {
     group.sample_size(10);
     group.bench_function("paper_scenario_100s_1khz", |b| {
         b.iter(|| {
-            let mut sim = Simulation::new(cfg, RunLength::fixed(100.0).unwrap()).unwrap();
+            let mut sim = Simulation::new(cfg.clone(), RunLength::fixed(100.0).unwrap()).unwrap();
             while sim.step(&mut |_| {}) == StepOutcome::Stepped {}
             sim.plant().steps()
         });

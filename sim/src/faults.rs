@@ -327,13 +327,13 @@ mod tests {
         let dt = 1e-3;
         for n in 0..3000u32 {
             f.update(f64::from(n) * dt, dt, &mut |e| events.push((n, e.kind())));
-            match n {
-                999 => assert_eq!(f.effects().thrust_scale[3], 1.0),
-                1000 => assert_eq!(f.effects().thrust_scale[3], 0.5),
-                1600 => assert_eq!(f.effects().thrust_scale[3], 0.25),
-                2500 => assert_eq!(f.effects().thrust_scale[3], 0.5),
-                _ => {}
-            }
+            let expected = match n {
+                999 => 1.0,
+                1000 | 2500 => 0.5,
+                1600 => 0.25,
+                _ => continue,
+            };
+            assert_eq!(f.effects().thrust_scale[3], expected, "step {n}");
         }
         assert_eq!(events, [(1000, "fault_injected"), (1500, "fault_injected"), (2000, "fault_cleared")]);
         assert_eq!(f.clear(3.0, |r| r.id == 2), 1);

@@ -6,7 +6,7 @@ mod common;
 
 use common::{Rng, max_abs};
 use mluas_sim::dynamics::{ChainModel, Q5, reduced};
-use mluas_sim::geometry::{BODIES, IBETA, ITHETA, Q, rotor};
+use mluas_sim::geometry::{BODIES, Body, IBETA, ITHETA, Q, rotor};
 use mluas_sim::params::PlantParams;
 use mluas_sim::plant::{Actuation, Plant, PlantState};
 use nalgebra::{Matrix4, SMatrix, Vector2, Vector4};
@@ -87,6 +87,13 @@ fn energy_lost_in_still_air_equals_integrated_drag_power() {
     assert!(rel < 1e-6, "ΔE {lost} vs ∫P_drag {dissipated}: relative {rel:e}");
 }
 
+/// ṙ_b by central differences of eqs (1)–(3): independent of the Jacobian code.
+fn fd_velocity(body: &Body, q: &Q, qd: &Q, params: &PlantParams) -> Vector2<f64> {
+    let h = 1e-6;
+    let p = |s: f64| body.position(&(q + qd * s), params.l_l, &params.l_p);
+    (p(h) - p(-h)) / (2.0 * h)
+}
+
 /// ½ ρ (C_d A) of each body of [`BODIES`] for `params` with every hook loaded.
 fn drag_coefficients(params: &PlantParams) -> [f64; 10] {
     core::array::from_fn(|n| {
@@ -108,14 +115,12 @@ fn drag_does_virtual_power_through_body_velocities() {
     for _ in 0..200 {
         let (q, qd) = (rng.q(), rng.qd());
         let air = Vector2::new(rng.uniform(-8.0, 8.0), rng.uniform(-3.0, 3.0));
-        // Σ F_b · ṙ_b with ṙ_b by central differences of eqs (1)–(3), F_b = k_b |w − ṙ_b| (w − ṙ_b).
-        let h = 1e-6;
+        // Σ F_b · ṙ_b with F_b = k_b |w − ṙ_b| (w − ṙ_b).
         let power: f64 = BODIES
             .iter()
             .zip(k)
             .map(|(body, kb)| {
-                let p = |s: f64| body.position(&(q + qd * s), params.l_l, &params.l_p);
-                let v = (p(h) - p(-h)) / (2.0 * h);
+                let v = fd_velocity(body, &q, &qd, &params);
                 let rel = air - v;
                 kb * rel.norm() * rel.dot(&v)
             })
@@ -156,12 +161,9 @@ fn thrust_does_virtual_power_through_rotor_velocities() {
         let (q, qd) = (rng.q(), rng.qd());
         let thrust: [f64; 4] = core::array::from_fn(|_| rng.uniform(0.0, 15.0));
         let att: [f64; 4] = core::array::from_fn(|_| rng.uniform(-1.0, 1.0));
-        // Rotor velocities by central differences of eq (1): independent of the Jacobian code.
-        let h = 1e-6;
         let power: f64 = (0..4)
             .map(|i| {
-                let p = |s: f64| rotor(i).position(&(q + qd * s), params.l_l, &params.l_p);
-                let v = (p(h) - p(-h)) / (2.0 * h);
+                let v = fd_velocity(rotor(i), &q, &qd, &params);
                 thrust[i] * (att[i].sin() * v.x + att[i].cos() * v.y)
             })
             .sum();
@@ -182,8 +184,7 @@ fn mass_matrix_equals_sum_of_body_jacobians_and_kinetic_energy() {
         for (body, m) in BODIES.iter().zip(model.body_mass) {
             let j = body.jacobian(&q, params.l_l, &params.l_p);
             expected += j.transpose() * j * m;
-            let p = |s: f64| body.position(&(q + qd * s), params.l_l, &params.l_p);
-            let v = (p(1e-6) - p(-1e-6)) / 2e-6;
+            let v = fd_velocity(body, &q, &qd, &params);
             kinetic += 0.5 * m * v.norm_squared();
         }
         for k in 0..3 {

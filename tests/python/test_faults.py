@@ -216,3 +216,26 @@ def test_mavproxys_param_set_sets_the_wind(serve, tmp_path):
     finally:
         proc.kill()
         proc.wait(timeout=5)
+
+
+def test_a_link_latency_delays_what_the_vehicles_send(serve):
+    srv, gcs, _ = mserve(serve, "--time-scale", "1")
+
+    def ages(seconds: float) -> list[float]:
+        """How old each SYSTEM_TIME is on arrival: it carries the Unix time at which the loop
+        captured what it reports."""
+        out, until = [], time.monotonic() + seconds
+        while time.monotonic() < until:
+            m = gcs.recv_match(type="SYSTEM_TIME", blocking=True, timeout=0.2)
+            if m is not None:
+                out.append(time.time() - m.time_unix_usec / 1e6)
+        return out
+
+    collect(gcs, 0.5)
+    assert max(ages(2.5)) < 0.3
+    r = srv.client.post("/api/v1/faults", json={"kind": "link_latency", "direction": "downlink", "latency": 0.6})
+    assert r.status_code == 201, r.text
+    collect(gcs, 1.0)
+    delayed = ages(2.5)
+    assert delayed and min(delayed) > 0.55, delayed
+    assert metric(srv, "mluas_mavlink_link_fault_delayed_total") > 10

@@ -75,18 +75,19 @@ impl Impairment {
         let mut inner = self.inner.lock().unwrap_or_else(PoisonError::into_inner);
         let e = inner.effects;
         let k = usize::from(!downlink);
-        let verdict = if e.down {
-            Fate::Drop
-        } else if e.loss[k] > 0.0
-            && inner.rng.get_or_insert_with(|| ChaCha8Rng::seed_from_u64(0)).random_bool(e.loss[k].min(1.0))
-        {
+        let lost = e.down
+            || (e.loss[k] > 0.0
+                && inner
+                    .rng
+                    .get_or_insert_with(|| ChaCha8Rng::seed_from_u64(0))
+                    .random_bool(e.loss[k].min(1.0)));
+        if lost {
             Fate::Drop
         } else if e.latency[k] > 0.0 {
             Fate::Delay(Duration::from_secs_f64(e.latency[k]))
         } else {
             Fate::Pass
-        };
-        verdict
+        }
     }
 
     /// Holds `bytes` for `to` until `delay` has passed; false when [`MAX_DELAYED`] frames are

@@ -120,7 +120,6 @@ impl FaultFilter {
     pub fn picks(self, r: &FaultRecord) -> bool {
         use mluas_protocol::FaultKind as K;
         match (self, r.fault.kind) {
-            (Self::All, _) => true,
             (Self::Id(id), _) => r.id == id,
             (
                 Self::Mav(m),
@@ -129,8 +128,9 @@ impl FaultFilter {
                 | K::MotorLag { mav, .. }
                 | K::Attitude { mav, .. },
             ) => m.is_none_or(|m| m == mav),
-            (Self::Position, K::PositionBias { .. } | K::PositionDropout {}) => true,
-            (Self::Link, K::LinkLoss { .. } | K::LinkLatency { .. } | K::LinkDown {}) => true,
+            (Self::All, _)
+            | (Self::Position, K::PositionBias { .. } | K::PositionDropout {})
+            | (Self::Link, K::LinkLoss { .. } | K::LinkLatency { .. } | K::LinkDown {}) => true,
             _ => false,
         }
     }
@@ -280,4 +280,31 @@ fn mission(core: &mut Core, req: &MissionRequest, now: Instant) -> Result<Active
     })?;
     core.announce_mission(MissionStart::Replanned);
     Ok(core.mission)
+}
+
+#[cfg(test)]
+mod tests {
+    use mluas_protocol::disturbance::{FaultKind, FaultPhase, LinkDirection};
+
+    use super::*;
+
+    #[test]
+    fn a_filter_picks_its_faults_only() {
+        let record = |id, kind| FaultRecord {
+            id,
+            fault: Fault { at: None, until: None, kind },
+            phase: FaultPhase::Active,
+        };
+        let motor = record(1, FaultKind::Motor { mav: 2, thrust_scale: 0.0 });
+        let gps = record(2, FaultKind::PositionDropout {});
+        let link = record(3, FaultKind::LinkLoss { direction: LinkDirection::Both, rate: 0.5 });
+        let picks = |f: FaultFilter| [&motor, &gps, &link].map(|r| f.picks(r));
+        assert_eq!(picks(FaultFilter::All), [true; 3]);
+        assert_eq!(picks(FaultFilter::Id(2)), [false, true, false]);
+        assert_eq!(picks(FaultFilter::Mav(Some(2))), [true, false, false]);
+        assert_eq!(picks(FaultFilter::Mav(Some(3))), [false; 3]);
+        assert_eq!(picks(FaultFilter::Mav(None)), [true, false, false]);
+        assert_eq!(picks(FaultFilter::Position), [false, true, false]);
+        assert_eq!(picks(FaultFilter::Link), [false, false, true]);
+    }
 }
