@@ -7,6 +7,18 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+/// An integer that may be written as a whole float (`4.0`, as JSON Schema counts integers and
+/// JavaScript writes them); anything else is refused with the range of `T`.
+fn whole<'de, D: serde::Deserializer<'de>, T: TryFrom<u64>>(d: D) -> Result<T, D::Error> {
+    use serde::de::Error;
+    let v = f64::deserialize(d)?;
+    // 2⁶⁴ as f64: anything at or past it does not fit a u64.
+    if v.fract() != 0.0 || !(0.0..18_446_744_073_709_551_616.0).contains(&v) {
+        return Err(D::Error::custom(format!("must be a whole number (got {v})")));
+    }
+    T::try_from(v as u64).map_err(|_| D::Error::custom(format!("out of range (got {v})")))
+}
+
 /// A Dryden turbulence intensity (MIL-F-8785C), by its wind speed at 20 ft.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema, Default)]
 #[serde(rename_all = "snake_case")]
@@ -64,6 +76,7 @@ pub struct WindConfig {
     /// Seed of the turbulence: the same seed, the same gust history. At most 2⁵³ − 1, so that a
     /// JavaScript client carries it exactly.
     #[schema(minimum = 0, maximum = 9_007_199_254_740_991_u64)]
+    #[serde(deserialize_with = "whole")]
     pub seed: u64,
     /// Discrete gusts, at most 8.
     #[schema(max_items = 8)]
@@ -126,6 +139,7 @@ pub enum FaultKind {
     Motor {
         /// The MAV, 1–4.
         #[schema(minimum = 1, maximum = 4)]
+        #[serde(deserialize_with = "whole")]
         mav: u8,
         /// k ∈ [0, 1].
         #[schema(minimum = 0.0, maximum = 1.0)]
@@ -135,12 +149,14 @@ pub enum FaultKind {
     MotorStuck {
         /// The MAV, 1–4.
         #[schema(minimum = 1, maximum = 4)]
+        #[serde(deserialize_with = "whole")]
         mav: u8,
     },
     /// An added first-order motor lag: ḟ = (f_asked − f)/τ.
     MotorLag {
         /// The MAV, 1–4.
         #[schema(minimum = 1, maximum = 4)]
+        #[serde(deserialize_with = "whole")]
         mav: u8,
         /// τ, s, in (0, 10].
         #[schema(exclusive_minimum = 0.0, maximum = 10.0)]
@@ -150,6 +166,7 @@ pub enum FaultKind {
     Attitude {
         /// The MAV, 1–4.
         #[schema(minimum = 1, maximum = 4)]
+        #[serde(deserialize_with = "whole")]
         mav: u8,
         /// Scale on k_p and k_v, in [0, 1].
         #[schema(minimum = 0.0, maximum = 1.0)]
@@ -160,6 +177,7 @@ pub enum FaultKind {
     ObjectMass {
         /// The hook, 1–3.
         #[schema(minimum = 1, maximum = 3)]
+        #[serde(deserialize_with = "whole")]
         hook: u8,
         /// Scale on the nominal mass, in (0, 10].
         #[schema(exclusive_minimum = 0.0, maximum = 10.0)]
@@ -169,6 +187,7 @@ pub enum FaultKind {
     Release {
         /// The hook, 1–3.
         #[schema(minimum = 1, maximum = 3)]
+        #[serde(deserialize_with = "whole")]
         hook: u8,
     },
     /// A bias on the measured chain position (what the controller observes), m.

@@ -234,13 +234,21 @@
     ];
     const colours = ["#1f6feb", "#ef6c00", "#2e7d32", "#8e24aa", "#c62828"];
     let charts = null;
+    // The y range: the data's, padded, and never narrower than a millionth of its magnitude (uPlot's
+    // tick search fails on a range of 1e-18, such as errors that are zero but for rounding).
+    function span(u, min, max) {
+      if (min == null || max == null || !Number.isFinite(min) || !Number.isFinite(max)) return [0, 1];
+      const pad = Math.max((max - min) * 0.1, 1e-6 * Math.max(1, Math.abs(min), Math.abs(max)));
+      return [min - pad, max + pad];
+    }
     function make() {
       const width = Math.max(300, Math.min(560, $("plots").clientWidth / 2 - 24));
       charts = specs.map((spec) => {
         const div = document.createElement("div");
         $("plots").append(div);
         const series = [{ label: "t, s" }, ...spec.series.map((label, k) => ({ label, stroke: colours[k % colours.length], width: 1.5 }))];
-        return new uPlot({ title: spec.title, width, height: 200, series, scales: { x: { time: false } }, legend: { live: false } },
+        return new uPlot({ title: spec.title, width, height: 200, series, scales: { x: { time: false }, y: { range: span } },
+          legend: { live: false } },
           [[], ...spec.series.map(() => [])], div);
       });
     }

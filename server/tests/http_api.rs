@@ -68,7 +68,6 @@ impl Api {
             .unwrap()
     }
 
-    /// Polls the state until `done` holds or `timeout` passes.
     /// Polls `/api/v1/health` (answered 200 or 503) until `done`.
     async fn wait_for_health(&self, timeout: Duration, done: impl Fn(&Value) -> bool) -> Value {
         let until = Instant::now() + timeout;
@@ -85,6 +84,7 @@ impl Api {
         }
     }
 
+    /// Polls the state until `done` holds or `timeout` passes.
     async fn wait_for(&self, timeout: Duration, done: impl Fn(&State) -> bool) -> State {
         let until = Instant::now() + timeout;
         loop {
@@ -483,9 +483,8 @@ async fn a_service_that_cannot_start_fails_the_start_and_names_its_setting() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn health_tells_the_truth_when_the_loop_stops_and_the_server_ends() {
     let api = Api::start(|_| {}).await;
-    let ok = api.get("/api/v1/health").await;
-    assert_eq!(ok.status(), 200);
-    let h: Value = ok.json().await.unwrap();
+    // (On a loaded machine the first second may read `degraded`, off pace: wait for it to settle.)
+    let h = api.wait_for_health(Duration::from_secs(5), |h| h["status"] == "ok").await;
     assert_eq!(h["status"], "ok");
     assert!(h["simulation"]["alive"].as_bool().unwrap() && h["simulation"]["on_pace"].as_bool().unwrap());
     assert!(h["tasks"].as_array().unwrap().iter().any(|t| t["name"] == "http.accept" && t["up"] == true));

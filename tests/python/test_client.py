@@ -74,11 +74,17 @@ def run_cli(srv, *args: str, timeout: float = 120) -> subprocess.CompletedProces
 
 
 def test_the_console_script_sends_a_mission_and_waits_for_its_end(serve):
-    srv = serve("--time-scale", "25")
-    done = run_cli(srv, "mission", "--object", "12.5,0.5", "--speed", "0.25", "--altitude", "7", "--wait")
-    assert done.returncode == 0, done.stderr
-    sent, end = (json.loads(line) for line in done.stdout.splitlines())
-    assert sent["mission"]["object"] == {"x": 12.5, "z": 0.5}
+    # Paused until the mission is in (as tests/python/test_examples.py: at time scale 25 the chain
+    # could be past the point where the mission can begin by the time Python has started).
+    srv = serve("--time-scale", "25", "--paused")
+    proc = subprocess.Popen([str(MLUAS), "--url", srv.url, "mission", "--object", "12.0,0.5", "--speed", "0.25",
+                             "--altitude", "7", "--wait"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    srv.wait_for(lambda s: s["mission"]["object"] == {"x": 12.0, "z": 0.5}, timeout=20)
+    srv.client.post("/api/v1/sim/resume").raise_for_status()
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    sent, end = (json.loads(line) for line in out.splitlines())
+    assert sent["mission"]["object"] == {"x": 12.0, "z": 0.5}
     assert end == {"exit_status": "completed", "picks": 3, "sim_time": end["sim_time"]} and end["sim_time"] > 50
     bad = run_cli(srv, "mission", "--speed", "-1")
     assert bad.returncode == 2 and json.loads(bad.stderr)["field"] == "cruise_speed"
