@@ -18,9 +18,10 @@
 //! - [`streams`]: the Zenoh telemetry, queryables, liveliness and lockstep link.
 //! - [`serve`]: starting and stopping the loop and its services.
 //! - [`run`], [`plots`], [`inspect`]: the headless commands (runs with their files, the figures,
-//!   the model at one state).
+//!   the model at one state); [`campaign`]: Monte-Carlo campaigns on every core.
 
 pub mod access;
+pub mod campaign;
 pub mod config;
 pub mod dashboard;
 pub mod health;

@@ -75,6 +75,92 @@ enum Traj {
     Smooth,
 }
 
+/// `campaign --config FILE --out DIR`, or `campaign merge` / `campaign report`.
+#[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+struct CampaignArgs {
+    #[command(subcommand)]
+    then: Option<CampaignCommand>,
+    /// The campaign file (`samples`, `seed`, `duration`, `sampling`, `[[parameters]]`, `base`).
+    #[arg(long, value_name = "FILE", required = true)]
+    config: Option<PathBuf>,
+    /// Where the record (`rows.jsonl`), the results and the report go; a directory with a record
+    /// resumes.
+    #[arg(long, value_name = "DIR", required = true)]
+    out: Option<PathBuf>,
+    /// Worker threads (default: every core).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Run only shard K of N: the samples i with i mod N = K − 1.
+    #[arg(long, value_name = "K/N")]
+    shard: Option<mluas_server::campaign::Shard>,
+    /// Run only sample I (and print its `run` config).
+    #[arg(long, value_name = "I")]
+    only: Option<u64>,
+}
+
+#[derive(Subcommand)]
+enum CampaignCommand {
+    /// Join the records of shards into one campaign, with its results.
+    Merge {
+        /// The shards' directories.
+        #[arg(required = true)]
+        shards: Vec<PathBuf>,
+        /// Where the merged campaign goes.
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+    },
+    /// Write `results.csv`, `results.parquet` and `report.md` again from a campaign's record.
+    Report {
+        /// The campaign's directory.
+        dir: PathBuf,
+    },
+}
+
+fn campaign(c: CampaignArgs) -> anyhow::Result<()> {
+    use mluas_server::campaign as cmp;
+    match c.then {
+        Some(CampaignCommand::Merge { shards, out }) => {
+            let n = cmp::merge(&shards, &out)?;
+            println!("{n} runs merged into {}", out.display());
+        }
+        Some(CampaignCommand::Report { dir }) => {
+            cmp::write_results(&dir, &cmp::parameter_paths(&cmp::recorded_spec(&dir)?))?;
+            println!("{}", std::fs::read_to_string(dir.join("report.md"))?);
+        }
+        None => {
+            let (Some(config), Some(out)) = (c.config, c.out) else {
+                anyhow::bail!("--config and --out are required")
+            };
+            let jobs = c.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from));
+            let o = cmp::Options { config, out, jobs, shard: c.shard, only: c.only };
+            if let Some(i) = o.only {
+                let campaign = cmp::load(&o.config)?;
+                if let Ok(s) = campaign.sample(i) {
+                    eprintln!(
+                        "sample {i} as a `run` config (seed {}):\n{}",
+                        s.seed,
+                        toml::to_string(&s.scenario)?
+                    );
+                }
+            }
+            let started = std::time::Instant::now();
+            let (n, interrupted) = cmp::execute(&o)?;
+            let wall = started.elapsed().as_secs_f64();
+            println!(
+                "{n} runs in {wall:.1} s ({:.1} runs/s) on {jobs} threads{} → {}",
+                n as f64 / wall.max(1e-9),
+                if interrupted { ", interrupted (run the same command again to resume)" } else { "" },
+                o.out.display()
+            );
+            if interrupted {
+                return Err(cmp::Interrupted.into());
+            }
+        }
+    }
+    Ok(())
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Evaluate the model at one state: reads a JSON object, prints a JSON object.
@@ -96,6 +182,9 @@ enum Command {
         #[command(flatten)]
         scenario: Scenario,
     },
+    /// Run a Monte-Carlo campaign on every core (resumable; `merge` joins shards, `report` writes
+    /// the report again).
+    Campaign(CampaignArgs),
     /// Serve the simulation in real time: HTTP API on 127.0.0.1:8080 by default.
     #[command(long_about = ACCESS)]
     Serve(Box<Serve>),
@@ -224,6 +313,7 @@ fn main() -> ExitCode {
         Command::Run { scenario, controller } => run_one(&scenario, controller),
         Command::Compare { scenario } => compare(&scenario),
         Command::Serve(serve) => serve_command(&serve),
+        Command::Campaign(c) => campaign(c),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -231,7 +321,14 @@ fn main() -> ExitCode {
             eprintln!("mluas-server: {e:#}");
             // 1: the server ran and its simulation loop died (serve::LoopDied); 2: it could not
             // start (a bad configuration, a port taken).
-            ExitCode::from(if e.is::<mluas_server::serve::LoopDied>() { 1 } else { 2 })
+            // 130: a campaign stopped by Ctrl-C (what finished is kept).
+            ExitCode::from(if e.is::<mluas_server::serve::LoopDied>() {
+                1
+            } else if e.is::<mluas_server::campaign::Interrupted>() {
+                130
+            } else {
+                2
+            })
         }
     }
 }

@@ -112,10 +112,12 @@ pub fn figure_files() -> Vec<&'static str> {
     figures().iter().map(|f| f.file).collect()
 }
 
-const COLOURS: [RGBColor; 4] =
+/// The series colours, in order.
+pub(crate) const COLOURS: [RGBColor; 4] =
     [RGBColor(0, 90, 200), RGBColor(220, 60, 30), RGBColor(0, 150, 70), RGBColor(150, 0, 150)];
 
-fn register_font() {
+/// Registers the bundled font (once) under `sans-serif`.
+pub(crate) fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
         let bytes: &'static [u8] = include_bytes!("../assets/DejaVuSans.ttf");

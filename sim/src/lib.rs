@@ -36,7 +36,8 @@
 //!   allocation and the MAV attitude loop.
 //! - [`scenario`]: everything a run needs, its validation and when it ends.
 //! - [`simulation`]: the closed loop, its control source, events and exit statuses.
-//! - [`run`]: a run stepped to its end, sampled and summarised.
+//! - [`run`]: a run stepped to its end, sampled and summarised; [`campaign`]: the samples of a
+//!   Monte-Carlo campaign, each a pure function of the campaign and its index.
 //! - [`wind`]: the air: a mean wind, Dryden turbulence and "1 − cosine" gusts; the plant's drag
 //!   makes it act ([`dynamics`]).
 //! - [`faults`]: injected faults (motors, attitude loops, loads, sensors, data link), their
@@ -44,6 +45,7 @@
 
 pub mod allocation;
 pub mod attitude;
+pub mod campaign;
 pub mod control;
 pub mod dynamics;
 pub mod faults;

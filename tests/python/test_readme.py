@@ -261,6 +261,19 @@ def test_the_readme_on_a_clean_clone(runner: Runner):
     accel = json.loads(r.run(inspect).stdout)["accel"]
     assert max(abs(a) for a in accel) < 1e-12
 
+    # Campaigns: the shipped campaign, cut to one shard of 20 (100 of its 2000 runs); the Ray driver
+    # on a campaign of 8 short runs (a local Ray instance, two shards).
+    (campaign,) = take("sh", r"-- campaign --config inputs/campaigns/mass_wind\.toml --out out/mass_wind$")
+    r.run(f"{campaign} --shard 1/20", timeout=600)
+    report = (r.clone / "out" / "mass_wind" / "report.md").read_text()
+    assert "| aismc | 50 |" in report and "| pd | 50 |" in report, report
+    (ray,) = take("sh", r"^mluas campaign .* --ray ")
+    small = r.clone / "small.toml"
+    small.write_text('samples = 4\nduration = 30.0\n[[parameters]]\npath = "wind.mean_speed"\nuniform = [0.0, 3.0]\n'
+                     '[[parameters]]\npath = "controller"\ngrid = ["aismc", "pd"]\n')
+    out = r.run(ray.replace("inputs/campaigns/mass_wind.toml", "small.toml") + " --shards 2", timeout=600)
+    assert "8 runs merged" in out.stdout, out.stdout
+
     # Docker: no engine here (test_docker.py checks the files and the container's command line).
     take("sh", r"^docker ")
     assert (ROOT / "tests" / "python" / "test_docker.py").exists()
@@ -273,6 +286,8 @@ def test_the_readme_on_a_clean_clone(runner: Runner):
     (realtime,) = take("sh", r"benchmarks/realtime\.py")
     out = r.run(realtime.replace("--duration 60", "--duration 2").replace("--wrk 10", "--wrk 1"), timeout=60)
     assert "RTF over the window" in out.stdout
+    (campaign_bench,) = take("sh", r"benchmarks/campaign\.py --samples 200$")
+    assert "ratio" in r.run(campaign_bench.replace("200", "10"), timeout=300).stdout
     (pacing,) = take("sh", r"pacing_baseline 60$")
     assert "p99" in r.run(pacing.replace(" 60", " 2"), timeout=30).stdout
     for cmd in take("sh", r"benchmarks/(zenoh|mavlink)_streams\.py --seconds 10$"):

@@ -4,6 +4,7 @@
     mluas mission --object 12.5,0.5 --speed 0.25 --altitude 7 --wait
     mluas pause | resume | reset | step N
     mluas events [--rate HZ] [--count N]
+    mluas campaign --config campaign.toml --out DIR [--ray [ADDRESS]] [--shards N]
 
 `--url` (or `MLUAS_URL`) is the server, `--token` (or `MLUAS_API_TOKEN`) its bearer token. A refused
 request prints the server's problem on stderr and exits 2; a wait that times out exits 3; a run that
@@ -15,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
 
 from .client import Client, ProblemError, WaitTimeout
@@ -48,12 +50,22 @@ def parser() -> argparse.ArgumentParser:
     e = sub.add_parser("events", help="print server-sent events as JSON lines")
     e.add_argument("--rate", type=float, default=0.0, help="state events per second")
     e.add_argument("--count", type=int, help="stop after this many events")
+    c = sub.add_parser("campaign", help="run a campaign's shards as Ray tasks and merge them")
+    c.add_argument("--config", required=True, help="the campaign file")
+    c.add_argument("--out", required=True, help="where the merged campaign goes")
+    c.add_argument("--ray", nargs="?", const="", metavar="ADDRESS",
+                   help="run on Ray: a cluster's address, or none for a local instance")
+    c.add_argument("--shards", type=int, help="how many shards (default: one per CPU of the cluster)")
+    c.add_argument("--jobs-per-shard", type=int, default=1, help="threads (and Ray CPUs) per shard")
+    c.add_argument("--binary", help="the mluas-server to run (default: MLUAS_SERVER, or PATH)")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     """Runs the command line; returns the exit status."""
     args = parser().parse_args(argv)
+    if args.command == "campaign":
+        return _campaign(args)
     with Client(args.url, token=args.token) as sim:
         try:
             return _run(sim, args)
@@ -63,6 +75,18 @@ def main(argv: list[str] | None = None) -> int:
         except WaitTimeout as e:
             print(e, file=sys.stderr)
             return 3
+
+
+def _campaign(args: argparse.Namespace) -> int:
+    from . import campaign
+
+    if args.ray is None:
+        # No Ray: the binary alone, on this machine's cores.
+        cmd = [campaign.binary(args.binary), "campaign", "--config", args.config, "--out", args.out]
+        return subprocess.run(cmd).returncode
+    print(campaign.run_on_ray(args.config, args.out, address=args.ray or None, shards=args.shards,
+                              jobs_per_shard=args.jobs_per_shard, server=args.binary))
+    return 0
 
 
 def _run(sim: Client, args: argparse.Namespace) -> int:

@@ -1,0 +1,125 @@
+//! A campaign's report: per controller, how often the swoop succeeds (completed, nothing missed)
+//! with a 95 % Wilson interval, quantiles of the error metrics over the successful runs, and the
+//! failure causes counted.
+
+use std::collections::BTreeMap;
+use std::fmt::Write;
+
+use super::rows::Row;
+
+/// Whether a run succeeded: it completed and missed nothing.
+pub fn success(r: &Row) -> bool {
+    r.exit == "completed" && r.misses == 0
+}
+
+/// The 95 % Wilson score interval of `k` successes in `n` trials.
+pub fn wilson(k: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let (z, n, p) = (1.959_963_984_540_054, n as f64, k as f64 / n as f64);
+    let centre = (p + z * z / (2.0 * n)) / (1.0 + z * z / n);
+    let half = z / (1.0 + z * z / n) * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt();
+    ((centre - half).max(0.0), (centre + half).min(1.0))
+}
+
+/// The q-quantile of sorted `v` (linear between order statistics).
+pub fn quantile(v: &[f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let x = q * (v.len() - 1) as f64;
+    let (lo, hi) = (x.floor() as usize, x.ceil() as usize);
+    v[lo] + (v[hi] - v[lo]) * (x - lo as f64)
+}
+
+/// A failure's cause without its numbers (`diverged: |e_theta3| exceeds`), so alike failures count
+/// together.
+fn cause(r: &Row) -> String {
+    let words: Vec<&str> = r
+        .exit_reason
+        .split_whitespace()
+        .filter(|w| !w.chars().next().is_some_and(|c| c.is_ascii_digit() || c == '-' || c == '='))
+        .collect();
+    if words.is_empty() { r.exit.clone() } else { format!("{}: {}", r.exit, words.join(" ")) }
+}
+
+/// The report, as Markdown, with the figures (files next to it).
+pub fn markdown(paths: &[String], rows: &[&Row], figures: &[String]) -> String {
+    let mut md = String::from("# Campaign report\n\n");
+    let _ = writeln!(
+        md,
+        "{} runs; varied: {}.\n",
+        rows.len(),
+        if paths.is_empty() { "nothing".into() } else { paths.join(", ") }
+    );
+    let mut by: BTreeMap<&str, Vec<&Row>> = BTreeMap::new();
+    for r in rows {
+        by.entry(r.controller.as_str()).or_default().push(r);
+    }
+    md.push_str("| controller | runs | success | 95 % interval |\n|---|---|---|---|\n");
+    for (c, rs) in &by {
+        let k = rs.iter().filter(|r| success(r)).count();
+        let (lo, hi) = wilson(k, rs.len());
+        let _ = writeln!(
+            md,
+            "| {c} | {} | {:.1} % | {:.1}–{:.1} % |",
+            rs.len(),
+            100.0 * k as f64 / rs.len() as f64,
+            100.0 * lo,
+            100.0 * hi
+        );
+    }
+    md.push_str("\nOver the successful runs: quantiles p5 / p50 / p95.\n\n");
+    md.push_str("| controller | max \\|e_z\\| after 1st pick (m) | swoop RMS e_z (m) | max payload swing (deg) |\n|---|---|---|---|\n");
+    for (c, rs) in &by {
+        let ok: Vec<&&Row> = rs.iter().filter(|r| success(r)).collect();
+        let q = |f: fn(&Row) -> f64| {
+            let mut v: Vec<f64> = ok.iter().map(|r| f(r)).collect();
+            v.sort_by(f64::total_cmp);
+            format!("{:.4} / {:.4} / {:.4}", quantile(&v, 0.05), quantile(&v, 0.5), quantile(&v, 0.95))
+        };
+        let _ = writeln!(
+            md,
+            "| {c} | {} | {} | {} |",
+            q(|r| r.max_z_error_after_first_pick),
+            q(|r| r.swoop_rms_z),
+            q(|r| r.max_payload_swing.to_degrees())
+        );
+    }
+    md.push_str("\nFailures by cause.\n\n| controller | cause | runs |\n|---|---|---|\n");
+    for (c, rs) in &by {
+        let mut causes: BTreeMap<String, usize> = BTreeMap::new();
+        for r in rs.iter().filter(|r| !success(r)) {
+            *causes
+                .entry(if r.exit == "completed" { "completed with a miss".into() } else { cause(r) })
+                .or_default() += 1;
+        }
+        for (why, n) in causes {
+            let _ = writeln!(md, "| {c} | {} | {n} |", why.replace('|', "\\|"));
+        }
+    }
+    if !figures.is_empty() {
+        md.push_str("\n## Figures\n\n");
+        for f in figures {
+            let _ = writeln!(md, "![{f}]({f})\n");
+        }
+    }
+    md
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_wilson_interval_and_quantiles_match_their_formulas() {
+        // 8 of 10: the textbook interval 0.490–0.943.
+        let (lo, hi) = wilson(8, 10);
+        assert!((lo - 0.4902).abs() < 1e-3 && (hi - 0.9433).abs() < 1e-3, "{lo} {hi}");
+        assert_eq!(wilson(0, 0), (0.0, 1.0));
+        let v = [1.0, 2.0, 3.0, 4.0, 5.0];
+        assert_eq!((quantile(&v, 0.0), quantile(&v, 0.5), quantile(&v, 1.0)), (1.0, 3.0, 5.0));
+        assert_eq!(quantile(&v, 0.125), 1.5);
+    }
+}

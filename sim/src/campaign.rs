@@ -1,0 +1,488 @@
+//! Monte-Carlo campaigns: a base scenario, the parameters to vary with their distributions, and
+//! the sample each index stands for. Pure: sample `i` of a campaign is a function of the campaign
+//! (its seed included) and `i` alone, so any sample can be re-run by itself, on any machine, in any
+//! shard, and give the same numbers. Running the samples and writing their rows is the server's
+//! (`mluas-server campaign`).
+//!
+//! **Parameters** address any field of the scenario by its path in the config file:
+//! `plant.m_r`, `mission.object_masses[1]`, `wind.mean_speed`, `aismc.eta0[1]`,
+//! `faults[0].thrust_scale`, `controller`. Each has one distribution: `uniform = [lo, hi]`,
+//! `normal = { mean, std, min, max }` (truncated to [min, max] by rejection), `choice = [...]` (one
+//! of the values, equally likely; numbers or names) or `grid = [...]` (every value: the campaign is
+//! the full grid of its `grid` parameters, with `samples` random draws in each cell). With
+//! `sampling = "latin_hypercube"` the uniform parameters are drawn by Latin hypercube over the
+//! samples of each cell. Every path and range is checked before anything runs.
+//!
+//! **Indices and seeds.** Sample i lies in grid cell i / samples and is draw i mod samples of it;
+//! its random values come from ChaCha8 seeded by the campaign's seed on stream i (each parameter in
+//! order), and its own seed (the noise's and the wind's, unless varied) is splitmix64 of
+//! (seed, i).
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use crate::scenario::{ConfigError, ScenarioConfig};
+
+/// Most samples a campaign may have (grid cells × samples), so that its plan and results stay
+/// within memory.
+pub const MAX_RUNS: u64 = 10_000_000;
+/// Most parameters a campaign may vary.
+pub const MAX_PARAMETERS: usize = 32;
+/// Most values a `choice` or `grid` may list.
+pub const MAX_VALUES: usize = 1000;
+
+/// How the uniform parameters are drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Sampling {
+    /// Independently.
+    #[default]
+    Random,
+    /// By Latin hypercube over the samples of each grid cell.
+    LatinHypercube,
+}
+
+/// A truncated normal distribution.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TruncatedNormal {
+    /// Mean.
+    pub mean: f64,
+    /// Standard deviation (> 0).
+    pub std: f64,
+    /// Lowest value kept.
+    pub min: f64,
+    /// Highest value kept.
+    pub max: f64,
+}
+
+/// Where a parameter's value goes: one field, or several that take the same value (the three
+/// object masses as one "payload mass").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Paths {
+    /// One field.
+    One(String),
+    /// Several fields, one value.
+    Many(Vec<String>),
+}
+
+impl Paths {
+    /// The fields.
+    pub fn all(&self) -> &[String] {
+        match self {
+            Paths::One(p) => std::slice::from_ref(p),
+            Paths::Many(ps) => ps,
+        }
+    }
+}
+
+/// One varied parameter: its path (or paths) and exactly one distribution.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Parameter {
+    /// The field's path in the scenario (`wind.mean_speed`, `mission.object_masses[1]`), or a
+    /// list of paths that all take the value.
+    pub path: Paths,
+    /// Its name in the results (default: the path, or the paths joined by `+`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// Uniform on [lo, hi].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub uniform: Option<[f64; 2]>,
+    /// Truncated normal.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub normal: Option<TruncatedNormal>,
+    /// One of these values, equally likely.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub choice: Option<Vec<Value>>,
+    /// Every one of these values (the full grid).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grid: Option<Vec<Value>>,
+}
+
+/// A campaign (`campaign.toml`), without its base scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CampaignSpec {
+    /// Random draws per grid cell (the whole campaign without a grid).
+    pub samples: u64,
+    /// The campaign's seed.
+    #[serde(default)]
+    pub seed: u64,
+    /// Simulated duration of each run, s.
+    #[serde(default = "default_duration")]
+    pub duration: f64,
+    /// How uniform parameters are drawn.
+    #[serde(default)]
+    pub sampling: Sampling,
+    /// The varied parameters.
+    #[serde(default)]
+    pub parameters: Vec<Parameter>,
+}
+
+fn default_duration() -> f64 {
+    100.0
+}
+
+impl Parameter {
+    /// Its name in the results.
+    pub fn column(&self) -> String {
+        self.name.clone().unwrap_or_else(|| self.path.all().join("+"))
+    }
+}
+
+/// A parameter's distribution, checked.
+#[derive(Debug, Clone, PartialEq)]
+enum Draw {
+    Uniform(f64, f64),
+    Normal(TruncatedNormal),
+    Choice(Vec<Value>),
+    Grid(Vec<Value>),
+}
+
+/// A campaign ready to give its samples: the base scenario as a value tree and the checked
+/// distributions.
+#[derive(Debug, Clone)]
+pub struct Campaign {
+    spec: CampaignSpec,
+    base: Value,
+    draws: Vec<Draw>,
+    /// Number of grid cells (1 without a grid).
+    cells: u64,
+    /// Latin hypercube: for each parameter (uniform ones only), the stratum of each draw.
+    strata: Vec<Option<Vec<u32>>>,
+}
+
+/// One sample: its index, its own seed, each varied parameter's value and the scenario to run.
+#[derive(Debug, Clone)]
+pub struct Sample {
+    /// Its index in the campaign.
+    pub index: u64,
+    /// Its seed (the noise's and the wind's, unless varied).
+    pub seed: u64,
+    /// The value of each parameter, in order.
+    pub values: Vec<Value>,
+    /// The scenario.
+    pub scenario: ScenarioConfig,
+}
+
+fn bad(field: impl Into<String>, rule: impl Into<String>) -> ConfigError {
+    ConfigError::Field { field: field.into(), rule: rule.into() }
+}
+
+/// splitmix64: a sample's seed from the campaign's and its index.
+fn mix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// One segment of a path: a name, and an index into it if it is a list.
+fn segments(path: &str) -> Option<Vec<(&str, Option<usize>)>> {
+    path.split('.')
+        .map(|seg| match seg.split_once('[') {
+            None if !seg.is_empty() => Some((seg, None)),
+            Some((name, rest)) if !name.is_empty() => {
+                let index = rest.strip_suffix(']')?.parse().ok()?;
+                Some((name, Some(index)))
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+/// The value at `path` in `tree`, for changing it.
+fn slot<'a>(tree: &'a mut Value, path: &str) -> Option<&'a mut Value> {
+    let mut at = tree;
+    for (name, index) in segments(path)? {
+        at = at.as_object_mut()?.get_mut(name)?;
+        if let Some(k) = index {
+            at = at.as_array_mut()?.get_mut(k)?;
+        }
+    }
+    Some(at)
+}
+
+impl Campaign {
+    /// The campaign of `spec` over `base`; every path, range and the size are checked (a path must
+    /// name a number or a name that the base scenario has: a fault's field needs the fault in the
+    /// base's `[[faults]]`).
+    pub fn new(spec: CampaignSpec, base: &ScenarioConfig) -> Result<Self, ConfigError> {
+        base.validate()?;
+        let tree = serde_json::to_value(base).map_err(|e| bad("base", e.to_string()))?;
+        if spec.samples == 0 {
+            return Err(bad("samples", "must be at least 1"));
+        }
+        if !(spec.duration.is_finite() && spec.duration > 0.0 && spec.duration <= 86_400.0) {
+            return Err(bad("duration", format!("must be in (0, 86400] s (got {})", spec.duration)));
+        }
+        if spec.parameters.len() > MAX_PARAMETERS {
+            return Err(bad("parameters", format!("at most {MAX_PARAMETERS}")));
+        }
+        let mut draws = Vec::new();
+        let mut cells: u64 = 1;
+        for (k, p) in spec.parameters.iter().enumerate() {
+            let field = |f: &str| format!("parameters[{k}].{f}");
+            if p.path.all().is_empty() || p.path.all().len() > MAX_PARAMETERS {
+                return Err(bad(field("path"), format!("must name 1 to {MAX_PARAMETERS} fields")));
+            }
+            let mut probe = tree.clone();
+            let mut numeric = true;
+            for path in p.path.all() {
+                let Some(leaf) = slot(&mut probe, path) else {
+                    return Err(bad(field("path"), format!("`{path}` is not a field of the scenario")));
+                };
+                if !(leaf.is_number() || leaf.is_string()) {
+                    return Err(bad(field("path"), format!("`{path}` is a table or a list, not a value")));
+                }
+                numeric &= leaf.is_number();
+            }
+            let given = [p.uniform.is_some(), p.normal.is_some(), p.choice.is_some(), p.grid.is_some()];
+            if given.iter().filter(|&&g| g).count() != 1 {
+                return Err(bad(field("path"), "give exactly one of uniform, normal, choice, grid"));
+            }
+            let draw = if let Some([lo, hi]) = p.uniform {
+                if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                    return Err(bad(field("uniform"), format!("need finite lo < hi (got [{lo}, {hi}])")));
+                }
+                Draw::Uniform(lo, hi)
+            } else if let Some(n) = p.normal {
+                let finite = [n.mean, n.std, n.min, n.max].iter().all(|v| v.is_finite());
+                if !(finite && n.std > 0.0 && n.min < n.max) {
+                    return Err(bad(field("normal"), "need finite values, std > 0 and min < max"));
+                }
+                // Rejection must end: keep at least 1e-4 of the mass inside [min, max].
+                let z = |x: f64| (x - n.mean) / n.std;
+                if z(n.max) < -3.7 || z(n.min) > 3.7 {
+                    return Err(bad(field("normal"), "[min, max] lies more than 3.7 std from the mean"));
+                }
+                Draw::Normal(n)
+            } else {
+                let (name, values) = match (&p.choice, &p.grid) {
+                    (Some(v), _) => ("choice", v),
+                    (_, Some(v)) => ("grid", v),
+                    _ => unreachable!("one distribution given"),
+                };
+                if values.is_empty() || values.len() > MAX_VALUES {
+                    return Err(bad(field(name), format!("must list 1 to {MAX_VALUES} values")));
+                }
+                if let Some(v) = values.iter().find(|v| !(v.is_number() || v.is_string())) {
+                    return Err(bad(field(name), format!("values must be numbers or names (got {v})")));
+                }
+                if name == "grid" {
+                    cells = cells.saturating_mul(values.len() as u64);
+                    Draw::Grid(values.clone())
+                } else {
+                    Draw::Choice(values.clone())
+                }
+            };
+            if matches!(draw, Draw::Uniform(..) | Draw::Normal(_)) && !numeric {
+                return Err(bad(
+                    field("path"),
+                    format!("`{}` is a name: vary it with choice or grid", p.column()),
+                ));
+            }
+            draws.push(draw);
+        }
+        let total = cells.saturating_mul(spec.samples);
+        if total > MAX_RUNS {
+            return Err(bad("samples", format!("the campaign would be {total} runs: at most {MAX_RUNS}")));
+        }
+        let strata = draws
+            .iter()
+            .enumerate()
+            .map(|(k, d)| match (spec.sampling, d) {
+                (Sampling::LatinHypercube, Draw::Uniform(..)) => {
+                    Some(permutation(spec.samples, spec.seed, k as u64))
+                }
+                _ => None,
+            })
+            .collect();
+        let campaign = Self { spec, base: tree, draws, cells, strata };
+        // Every value a grid or choice lists must make a valid scenario with the base (a wrong
+        // name, a mass out of range): found now, not at run 1234.
+        for (k, d) in campaign.draws.iter().enumerate() {
+            if let Draw::Choice(values) | Draw::Grid(values) = d {
+                for v in values {
+                    let mut tree = campaign.base.clone();
+                    campaign.put(&mut tree, k, v);
+                    scenario_of(tree).map_err(|e| bad(format!("parameters[{k}]"), e.to_string()))?;
+                }
+            }
+        }
+        Ok(campaign)
+    }
+
+    /// Writes `v` at every path of parameter `k` (checked in [`Campaign::new`]).
+    fn put(&self, tree: &mut Value, k: usize, v: &Value) {
+        for path in self.spec.parameters[k].path.all() {
+            *slot(tree, path).expect("checked in new") = v.clone();
+        }
+    }
+
+    /// The campaign.
+    pub fn spec(&self) -> &CampaignSpec {
+        &self.spec
+    }
+
+    /// How many runs: grid cells × samples.
+    pub fn len(&self) -> u64 {
+        self.cells * self.spec.samples
+    }
+
+    /// Whether it has no runs (never: a campaign has at least one sample).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Sample `index` (< [`Campaign::len`]): its values and the scenario; `Err` if the values make
+    /// a scenario that does not validate (a draw of a wide range can: it is a failed run to report,
+    /// not a reason to stop the campaign).
+    pub fn sample(&self, index: u64) -> Result<Sample, (Vec<Value>, ConfigError)> {
+        let (cell, draw) = (index / self.spec.samples, index % self.spec.samples);
+        let mut rng = ChaCha8Rng::seed_from_u64(self.spec.seed);
+        rng.set_stream(index);
+        let seed = mix(self.spec.seed ^ mix(index));
+        let mut tree = self.base.clone();
+        for key in ["noise", "wind"] {
+            if let Some(s) = tree.get_mut(key).and_then(|t| t.get_mut("seed")) {
+                *s = Value::from(seed & crate::wind::MAX_SEED);
+            }
+        }
+        let mut stride = 1;
+        let mut values = Vec::with_capacity(self.draws.len());
+        for (k, d) in self.draws.iter().enumerate() {
+            let v = match d {
+                Draw::Uniform(lo, hi) => {
+                    let u: f64 = rng.random();
+                    let x = match &self.strata[k] {
+                        Some(perm) => (f64::from(perm[draw as usize]) + u) / self.spec.samples as f64,
+                        None => u,
+                    };
+                    Value::from(lo + (hi - lo) * x)
+                }
+                Draw::Normal(n) => {
+                    let normal = Normal::new(n.mean, n.std).expect("checked std");
+                    let x = loop {
+                        let x: f64 = normal.sample(&mut rng);
+                        if (n.min..=n.max).contains(&x) {
+                            break x;
+                        }
+                    };
+                    Value::from(x)
+                }
+                Draw::Choice(values) => values[rng.random_range(0..values.len())].clone(),
+                Draw::Grid(values) => {
+                    let n = values.len() as u64;
+                    let v = values[((cell / stride) % n) as usize].clone();
+                    stride *= n;
+                    v
+                }
+            };
+            self.put(&mut tree, k, &v);
+            values.push(v);
+        }
+        match scenario_of(tree) {
+            Ok(scenario) => Ok(Sample { index, seed, values, scenario }),
+            Err(e) => Err((values, e)),
+        }
+    }
+}
+
+/// A permutation of 0..n from `seed` and the parameter `k` (Fisher–Yates).
+fn permutation(n: u64, seed: u64, k: u64) -> Vec<u32> {
+    let mut rng = ChaCha8Rng::seed_from_u64(mix(seed ^ 0x4C48_5300));
+    rng.set_stream(k);
+    let mut p: Vec<u32> = (0..n as u32).collect();
+    for i in (1..p.len()).rev() {
+        p.swap(i, rng.random_range(0..=i));
+    }
+    p
+}
+
+/// The scenario of a value tree, validated.
+fn scenario_of(tree: Value) -> Result<ScenarioConfig, ConfigError> {
+    let cfg: ScenarioConfig = serde_json::from_value(tree).map_err(|e| bad("scenario", e.to_string()))?;
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(toml_text: &str) -> CampaignSpec {
+        toml::from_str(toml_text).unwrap()
+    }
+
+    #[test]
+    fn a_sample_is_a_function_of_the_seed_and_its_index() {
+        let s = spec(
+            "samples = 50\nseed = 3\n[[parameters]]\npath = \"wind.mean_speed\"\nuniform = [0.0, 5.0]\n\
+             [[parameters]]\npath = \"mission.object_masses[1]\"\nnormal = { mean = 0.3, std = 0.1, min = 0.1, max = 0.5 }\n\
+             [[parameters]]\npath = \"controller\"\ngrid = [\"aismc\", \"pd\"]\n",
+        );
+        let c = Campaign::new(s.clone(), &ScenarioConfig::default()).unwrap();
+        assert_eq!(c.len(), 100);
+        let a = c.sample(57).unwrap();
+        let b = Campaign::new(s, &ScenarioConfig::default()).unwrap().sample(57).unwrap();
+        assert_eq!(a.values, b.values);
+        assert_eq!(a.scenario, b.scenario);
+        assert_eq!(a.scenario.wind.mean_speed, a.values[0].as_f64().unwrap());
+        assert_eq!(a.scenario.mission.object_masses[1], a.values[1].as_f64().unwrap());
+        assert_eq!(a.scenario.controller, crate::control::ControllerKind::Pd, "index 57 is in cell 1");
+        assert_eq!(a.scenario.noise.seed, a.seed & crate::wind::MAX_SEED);
+        assert_ne!(c.sample(58).unwrap().values[0], a.values[0]);
+        let m: Vec<f64> = (0..100).map(|i| c.sample(i).unwrap().values[1].as_f64().unwrap()).collect();
+        assert!(m.iter().all(|x| (0.1..=0.5).contains(x)), "truncated");
+    }
+
+    #[test]
+    fn a_latin_hypercube_puts_one_draw_in_each_stratum() {
+        let s = spec(
+            "samples = 20\nsampling = \"latin_hypercube\"\n[[parameters]]\npath = \"plant.m_r\"\nuniform = [0.5, 0.7]\n",
+        );
+        let c = Campaign::new(s, &ScenarioConfig::default()).unwrap();
+        let mut strata: Vec<usize> = (0..20)
+            .map(|i| ((c.sample(i).unwrap().values[0].as_f64().unwrap() - 0.5) / 0.01) as usize)
+            .collect();
+        strata.sort_unstable();
+        assert_eq!(strata, (0..20).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn bad_paths_ranges_and_values_are_named_before_anything_runs() {
+        let base = ScenarioConfig::default();
+        let err = |t: &str| Campaign::new(spec(t), &base).unwrap_err().to_string();
+        let e = err("samples = 5\n[[parameters]]\npath = \"plant.mass\"\nuniform = [0, 1]\n");
+        assert!(e.starts_with("parameters[0].path: `plant.mass` is not a field"), "{e}");
+        let e = err("samples = 5\n[[parameters]]\npath = \"faults[0].thrust_scale\"\nuniform = [0, 1]\n");
+        assert!(e.contains("not a field"), "no fault in the base: {e}");
+        let e = err("samples = 5\n[[parameters]]\npath = \"wind.mean_speed\"\nuniform = [2, 1]\n");
+        assert!(e.starts_with("parameters[0].uniform"), "{e}");
+        let e = err("samples = 5\n[[parameters]]\npath = \"controller\"\nchoice = [\"aismc\", \"lqr\"]\n");
+        assert!(e.starts_with("parameters[0]") && e.contains("lqr"), "{e}");
+        let e = err("samples = 5\n[[parameters]]\npath = \"plant\"\nuniform = [0, 1]\n");
+        assert!(e.contains("a table or a list"), "{e}");
+        let e = err("samples = 5\n[[parameters]]\npath = \"controller\"\nuniform = [0, 1]\n");
+        assert!(e.contains("is a name"), "{e}");
+        let e = err("samples = 0\n");
+        assert!(e.starts_with("samples"), "{e}");
+        let e = err("samples = 10000000\n[[parameters]]\npath = \"plant.g\"\ngrid = [9.7, 9.8]\n");
+        assert!(e.contains("at most"), "{e}");
+    }
+
+    #[test]
+    fn a_draw_that_breaks_a_rule_is_a_failed_sample_not_a_panic() {
+        let s = spec("samples = 10\n[[parameters]]\npath = \"plant.m_r\"\nuniform = [-1.0, -0.5]\n");
+        let c = Campaign::new(s, &ScenarioConfig::default()).unwrap();
+        let (values, e) = c.sample(0).unwrap_err();
+        assert_eq!(values.len(), 1);
+        assert_eq!(e.field(), "plant.m_r");
+    }
+}
