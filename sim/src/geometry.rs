@@ -101,6 +101,24 @@ pub fn pendulum_dir_rate(beta: f64) -> Point {
     Point::new(-beta.cos(), beta.sin())
 }
 
+/// Every body's position at `q`, in the order of [`BODIES`], each exactly as
+/// [`Body::position`] gives it, with the six directions d(Θ_k), e(β_j) evaluated once.
+pub fn positions(q: &Q, l_l: f64, l_p: &[f64; 3]) -> [Point; 10] {
+    let d: [Point; 3] = core::array::from_fn(|k| link_dir(q[ITHETA + k]));
+    let e: [Point; 3] = core::array::from_fn(|j| pendulum_dir(q[IBETA + j]));
+    core::array::from_fn(|n| {
+        let body = &BODIES[n];
+        let mut r = Point::new(q[IX], q[IZ]);
+        for k in 0..3 {
+            r += body.a[k] * l_l * d[k];
+        }
+        if let Some(j) = body.hook() {
+            r += l_p[j] * e[j];
+        }
+        r
+    })
+}
+
 impl Body {
     /// The pendulum this body hangs on, if it is a payload.
     pub fn hook(&self) -> Option<usize> {

@@ -182,6 +182,12 @@ impl Plant {
         self.state.qd[IBETA + j] = 0.0;
     }
 
+    /// Every body's position, m, in the order of [`crate::geometry::BODIES`] (rotors 1–4, link
+    /// centres 1–3, hooks 1–3), with the trigonometry done once.
+    pub fn positions(&self) -> [Point; 10] {
+        crate::geometry::positions(&self.state.q, self.params.l_l, &self.params.l_p)
+    }
+
     /// Position of MAV i (0-based), m.
     pub fn rotor_position(&self, i: usize) -> Point {
         rotor(i).position(&self.state.q, self.params.l_l, &self.params.l_p)

@@ -542,7 +542,7 @@ impl Simulation {
             self.control_tick(input, u);
         }
         let s = *self.plant.state();
-        let effects = *self.faults.effects();
+        let effects = self.faults.effects();
         let torque = core::array::from_fn(|i| {
             let k = effects.attitude_gain[i];
             let gains = AttitudeGains { kp: k * self.cfg.attitude.kp, kv: k * self.cfg.attitude.kv };
@@ -554,13 +554,13 @@ impl Simulation {
                 self.attitude_rate_d,
             )
         });
-        self.thrust =
-            motors(&effects, &self.thrust, &self.alloc.thrust, self.cfg.dt, self.plant.steps() == 0);
+        self.thrust = motors(effects, &self.thrust, &self.alloc.thrust, self.cfg.dt, self.plant.steps() == 0);
         self.air = self.wind.velocity(t0);
         let actuation = Actuation { thrust: self.thrust, torque, air: self.air };
-        let mean = self.wind.mean();
-        let airspeed = (Point::new(s.qd[IX], s.qd[IZ]) - mean).norm();
-        self.wind.step(self.cfg.dt, airspeed);
+        if self.wind.is_turbulent() {
+            let airspeed = (Point::new(s.qd[IX], s.qd[IZ]) - self.wind.mean()).norm();
+            self.wind.step(self.cfg.dt, airspeed);
+        }
         if self.plant.step(&actuation).is_err() {
             return self.finish(
                 ExitStatus::Diverged { t: self.plant.time(), reason: "plant state not finite".into() },
@@ -568,7 +568,8 @@ impl Simulation {
             );
         }
         let t = self.plant.time();
-        self.capture(t, on_event);
+        let at = self.plant.positions();
+        self.capture(t, &at, on_event);
         let phase = self.trajectory.phase(t);
         if phase != self.phase {
             on_event(Event::PhaseChange { t, from: self.phase, to: phase });
@@ -581,7 +582,8 @@ impl Simulation {
             }
             self.phase = phase;
         }
-        if let Some(status) = self.check_limits(t) {
+        // A capture changes no position (it is plastic: velocities only), so `at` still holds.
+        if let Some(status) = self.check_limits(t, &at) {
             return self.finish(status, on_event);
         }
         if t >= self.end_time - 0.5 * self.cfg.dt {
@@ -590,12 +592,12 @@ impl Simulation {
         StepOutcome::Stepped
     }
 
-    fn capture(&mut self, t: f64, on_event: &mut dyn FnMut(Event)) {
+    fn capture(&mut self, t: f64, at: &[Point; 10], on_event: &mut dyn FnMut(Event)) {
         for j in 0..3 {
             if !self.waiting[j] {
                 continue;
             }
-            let d = (self.plant.hook_position(j) - self.objects[j]).norm();
+            let d = (at[7 + j] - self.objects[j]).norm();
             self.closest[j] = self.closest[j].min(d);
             if d <= self.cfg.capture_radius {
                 let relative_speed = self.plant.hook_velocity(j).norm();
@@ -607,7 +609,8 @@ impl Simulation {
         }
     }
 
-    fn check_limits(&mut self, t: f64) -> Option<ExitStatus> {
+    /// The run's limits at `t`, the bodies at `at` (rotors, link centres, hooks: [`Plant::positions`]).
+    fn check_limits(&mut self, t: f64, at: &[Point; 10]) -> Option<ExitStatus> {
         let lim = self.cfg.limits;
         let s = *self.plant.state();
         let e = self.error();
@@ -630,19 +633,19 @@ impl Simulation {
         // once every MAV has climbed above TAKEOFF_HEIGHT, so a chain that folds before taking off is
         // reported as diverged (the cause), not as touching the ground it never left.
         if !self.airborne {
-            self.airborne = (0..4).all(|i| self.plant.rotor_position(i).y > TAKEOFF_HEIGHT);
+            self.airborne = (0..4).all(|i| at[i].y > TAKEOFF_HEIGHT);
         }
         let ground = if self.airborne { 0.0 } else { f64::NEG_INFINITY };
         for i in 0..4 {
-            if self.plant.rotor_position(i).y < ground {
+            if at[i].y < ground {
                 return Some(ExitStatus::HitGround { t, body: format!("mav{}", i + 1) });
             }
         }
         for j in 0..3 {
-            if self.plant.link_position(j).y < ground {
+            if at[4 + j].y < ground {
                 return Some(ExitStatus::HitGround { t, body: format!("link{}", j + 1) });
             }
-            if self.plant.model().loaded(j) && self.plant.hook_position(j).y < ground {
+            if self.plant.model().loaded(j) && at[7 + j].y < ground {
                 return Some(ExitStatus::HitGround { t, body: format!("payload{}", j + 1) });
             }
         }

@@ -139,6 +139,8 @@ pub fn dryden_psd(l: [f64; 2], sigma: [f64; 2], v: f64, omega: f64) -> (f64, f64
 pub struct Wind {
     config: WindConfig,
     scales: ([f64; 2], [f64; 2]),
+    /// The mean wind (x, z), m/s, computed once.
+    mean: Vector2<f64>,
     u: f64,
     a: f64,
     b: f64,
@@ -151,7 +153,8 @@ impl Wind {
         validate(&config)?;
         let scales = dryden_scales(config.turbulence_altitude, w20(config.turbulence));
         let rng = ChaCha8Rng::seed_from_u64(config.seed);
-        Ok(Self { config, scales, u: 0.0, a: 0.0, b: 0.0, rng })
+        let mean = Vector2::new(config.mean_speed * config.direction.to_radians().cos(), config.vertical);
+        Ok(Self { config, scales, mean, u: 0.0, a: 0.0, b: 0.0, rng })
     }
 
     /// The setting.
@@ -167,13 +170,17 @@ impl Wind {
 
     /// The mean wind, m/s in (x, z).
     pub fn mean(&self) -> Vector2<f64> {
-        let c = &self.config;
-        Vector2::new(c.mean_speed * c.direction.to_radians().cos(), c.vertical)
+        self.mean
+    }
+
+    /// Whether the turbulence is on (and [`Wind::step`] does anything).
+    pub fn is_turbulent(&self) -> bool {
+        self.config.turbulence != Intensity::None
     }
 
     /// Advances the turbulence by `dt` s for a chain moving at `airspeed` m/s through the air.
     pub fn step(&mut self, dt: f64, airspeed: f64) {
-        if self.config.turbulence == Intensity::None {
+        if !self.is_turbulent() {
             return;
         }
         let v = airspeed.abs().max(MIN_AIRSPEED);
@@ -199,7 +206,7 @@ impl Wind {
 
     /// The air's velocity at sim time `t`, m/s in (x, z): mean + turbulence + gusts.
     pub fn velocity(&self, t: f64) -> Vector2<f64> {
-        self.config.gusts.iter().fold(self.mean() + self.turbulence(), |v, g| v + gust_velocity(g, t))
+        self.config.gusts.iter().fold(self.mean + self.turbulence(), |v, g| v + gust_velocity(g, t))
     }
 }
 

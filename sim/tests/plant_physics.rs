@@ -303,3 +303,16 @@ fn the_step_refuses_non_finite_inputs_and_keeps_its_state() {
     assert_eq!(*plant.state(), before);
     assert_eq!(plant.steps(), 0);
 }
+
+#[test]
+fn all_positions_at_once_are_each_bodys_position_bit_for_bit() {
+    let params = PlantParams::default();
+    let mut rng = Rng(3);
+    for _ in 0..100 {
+        let q = rng.q();
+        let all = mluas_sim::geometry::positions(&q, params.l_l, &params.l_p);
+        for (body, p) in BODIES.iter().zip(all) {
+            assert_eq!(p, body.position(&q, params.l_l, &params.l_p));
+        }
+    }
+}
