@@ -109,8 +109,8 @@ pub fn positions(q: &Q, l_l: f64, l_p: &[f64; 3]) -> [Point; 10] {
     core::array::from_fn(|n| {
         let body = &BODIES[n];
         let mut r = Point::new(q[IX], q[IZ]);
-        for k in 0..3 {
-            r += body.a[k] * l_l * d[k];
+        for (a, dk) in body.a.iter().zip(&d) {
+            r += a * l_l * dk;
         }
         if let Some(j) = body.hook() {
             r += l_p[j] * e[j];

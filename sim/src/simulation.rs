@@ -636,10 +636,8 @@ impl Simulation {
             self.airborne = (0..4).all(|i| at[i].y > TAKEOFF_HEIGHT);
         }
         let ground = if self.airborne { 0.0 } else { f64::NEG_INFINITY };
-        for i in 0..4 {
-            if at[i].y < ground {
-                return Some(ExitStatus::HitGround { t, body: format!("mav{}", i + 1) });
-            }
+        if let Some(i) = at[..4].iter().position(|p| p.y < ground) {
+            return Some(ExitStatus::HitGround { t, body: format!("mav{}", i + 1) });
         }
         for j in 0..3 {
             if at[4 + j].y < ground {
