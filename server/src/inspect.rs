@@ -4,7 +4,7 @@
 use mluas_protocol::inspect::{Energy, InspectReport, InspectRequest, Positions, Reduced};
 use nalgebra::{Dim, Matrix, RawStorage};
 
-use mluas_sim::dynamics::{ChainModel, Q5, reduced, solve_spd};
+use mluas_sim::dynamics::{ChainModel, Q5, reduced};
 use mluas_sim::geometry::{Q, link, payload, rotor};
 use mluas_sim::params::{ParamError, PlantParams};
 
@@ -59,7 +59,7 @@ pub fn inspect(req: &InspectRequest) -> Result<InspectReport, InspectError> {
     let (m, bias) = model.mass_and_bias(&q, &qd);
     let thrust = model.thrust_force(&q, &req.thrust, &req.rotor_attitude);
     let friction = model.friction_force(&qd);
-    let accel = solve_spd(&m, &(thrust + friction - bias)).ok_or(InspectError::Singular)?;
+    let accel = model.accel(&q, &qd, &(thrust + friction)).ok_or(InspectError::Singular)?;
     let (kinetic, potential) = (model.kinetic_energy(&q, &qd), model.potential_energy(&q));
     let at = |p: nalgebra::Vector2<f64>| [p.x, p.y];
     let (l, lp) = (params.l_l, &params.l_p);

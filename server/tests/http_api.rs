@@ -288,12 +288,12 @@ async fn a_mission_is_flown_picked_and_reported_on_the_event_stream() {
     assert_eq!((m.mission.object.x, m.mission.altitude, m.mission.cruise_speed), (14.0, 6.5, 0.3));
     let got: ActiveMission = api.get("/api/v1/mission").await.json().await.unwrap();
     assert_eq!(got, m);
-    api.post("/api/v1/sim/resume", None).await;
-
-    // Re-planning in flight keeps the reference continuous and refuses a controller change (paused
-    // in the reach phase first: at 100× a loaded machine could otherwise reach the swoop first).
-    api.wait_for(Duration::from_secs(5), |s| s.sim_time > 5.0).await;
-    api.post("/api/v1/sim/pause", None).await;
+    // Re-planning in flight keeps the reference continuous and refuses a controller change: 5 s of
+    // the reach phase stepped while paused (running at 100×, a loaded machine's late pause could land
+    // past the point where the new plan's swoop still fits, and the re-plan would rightly be refused).
+    let st: SimStatus =
+        api.post("/api/v1/sim/step", Some(json!({"steps": 5000}))).await.json().await.unwrap();
+    assert!((st.sim_time - 5.0).abs() < 1e-9, "{}", st.sim_time);
     let s = api.state().await;
     let p = problem(api.post("/api/v1/mission", Some(json!({"controller": "pd"}))).await, 409).await;
     assert_eq!(p.field.as_deref(), Some("controller"));

@@ -17,7 +17,10 @@
 
 use nalgebra::{SMatrix, SVector};
 
-use crate::geometry::{BODIES, BodyKind, IBETA, ITHETA, IX, IZ, NQ, Point, Q, rotor};
+use crate::geometry::{
+    BODIES, BODY_COEFFICIENTS, BodyKind, FIRST_PAYLOAD, IBETA, ITHETA, IX, IZ, NQ, Point, Q, Trig, payload,
+    rotor,
+};
 use crate::params::PlantParams;
 
 /// 8×8 mass matrix.
@@ -51,45 +54,12 @@ pub struct ChainModel {
     lp: [f64; 3],
     jp: [f64; 3],
     rotor_a: [[f64; 3]; 4],
+    /// a_{p_j,k} l_l: hook j's coefficient on d(Θ_k), m.
+    hook_arm: [[f64; 3]; 3],
     /// ½ ρ (C_d A)_b of each body, kg/m, in the order of [`BODIES`] (0 for an empty hook).
     drag: [f64; 10],
     /// Whether every `drag` is zero (the air then does nothing).
     drag_free: bool,
-}
-
-/// Sines and cosines of the six chain angles, computed once per evaluation.
-struct Trig {
-    st: [f64; 3],
-    ct: [f64; 3],
-    sb: [f64; 3],
-    cb: [f64; 3],
-}
-
-impl Trig {
-    fn new(q: &Q) -> Self {
-        let mut t = Trig { st: [0.0; 3], ct: [0.0; 3], sb: [0.0; 3], cb: [0.0; 3] };
-        for k in 0..3 {
-            (t.st[k], t.ct[k]) = q[ITHETA + k].sin_cos();
-            (t.sb[k], t.cb[k]) = q[IBETA + k].sin_cos();
-        }
-        t
-    }
-    /// cos(Θ_k − Θ_l)
-    fn c_tt(&self, k: usize, l: usize) -> f64 {
-        self.ct[k] * self.ct[l] + self.st[k] * self.st[l]
-    }
-    /// sin(Θ_k − Θ_l)
-    fn s_tt(&self, k: usize, l: usize) -> f64 {
-        self.st[k] * self.ct[l] - self.ct[k] * self.st[l]
-    }
-    /// cos(Θ_k − β_j)
-    fn c_tb(&self, k: usize, j: usize) -> f64 {
-        self.ct[k] * self.cb[j] + self.st[k] * self.sb[j]
-    }
-    /// sin(Θ_k − β_j)
-    fn s_tb(&self, k: usize, j: usize) -> f64 {
-        self.st[k] * self.cb[j] - self.ct[k] * self.sb[j]
-    }
 }
 
 impl ChainModel {
@@ -130,6 +100,7 @@ impl ChainModel {
             }
         }
         let rotor_a = core::array::from_fn(|i| rotor(i).a.map(|c| c * l));
+        let hook_arm = core::array::from_fn(|j| payload(j).a.map(|c| c * l));
         Self {
             l_l: l,
             l_p: params.l_p,
@@ -145,6 +116,7 @@ impl ChainModel {
             lp,
             jp,
             rotor_a,
+            hook_arm,
             drag_free: drag.iter().all(|&d| d == 0.0),
             drag,
         }
@@ -162,81 +134,134 @@ impl ChainModel {
 
     /// M(q) and b(q, q̇) = C(q,q̇)q̇ + G(q), so that M q̈ + b = Q.
     pub fn mass_and_bias(&self, q: &Q, qd: &Q) -> (Mass, Q) {
-        self.mass_and_bias_with(&Trig::new(q), qd)
+        let t = Trig::new(q, &[0.0; 4]);
+        (self.blocks(&t).assemble(self), self.bias(&t, qd))
     }
 
-    fn mass_and_bias_with(&self, t: &Trig, qd: &Q) -> (Mass, Q) {
-        let mut m = Mass::zeros();
+    /// M(q) by blocks (see [`MassBlocks`]).
+    #[inline(always)]
+    fn blocks(&self, t: &Trig) -> MassBlocks {
+        let mut a = Mass5::zeros();
+        a[(IX, IX)] = self.m_tot;
+        a[(IZ, IZ)] = self.m_tot;
+        for k in 0..3 {
+            let (ik, ak) = (ITHETA + k, self.a[k]);
+            // M[ξ,Θ_k] = A_k d′(Θ_k)
+            a[(IX, ik)] = -ak * t.st[k];
+            a[(IZ, ik)] = -ak * t.ct[k];
+            for l in k..3 {
+                a[(ik, ITHETA + l)] = self.b[k][l] * t.c_tt(k, l);
+            }
+            a[(ik, ik)] += self.i_l;
+        }
+        let v = core::array::from_fn(|j| {
+            if !self.loaded(j) {
+                return Q5::zeros();
+            }
+            // M[ξ,β_j] = m l e′(β_j), M[Θ_k,β_j] = P_kj sin(Θ_k − β_j), divided by m l.
+            Q5::new(
+                -t.cb[j],
+                t.sb[j],
+                self.hook_arm[j][0] * t.s_tb(0, j),
+                self.hook_arm[j][1] * t.s_tb(1, j),
+                self.hook_arm[j][2] * t.s_tb(2, j),
+            )
+        });
+        MassBlocks { a, v }
+    }
+
+    /// b(q, q̇) = C(q,q̇)q̇ + G(q).
+    #[inline(always)]
+    fn bias(&self, t: &Trig, qd: &Q) -> Q {
         let mut bias = Q::zeros();
         let (td, bd) = (|k: usize| qd[ITHETA + k], |j: usize| qd[IBETA + j]);
-
-        m[(IX, IX)] = self.m_tot;
-        m[(IZ, IZ)] = self.m_tot;
         bias[IZ] = self.g * self.m_tot;
         for k in 0..3 {
             let (ik, ak) = (ITHETA + k, self.a[k]);
-            // M[ξ,Θ_k] = A_k d′(Θ_k); centripetal −A_k d(Θ_k) Θ̇_k²; gravity −g A_k cos Θ_k.
-            m[(IX, ik)] = -ak * t.st[k];
-            m[(IZ, ik)] = -ak * t.ct[k];
+            // centripetal −A_k d(Θ_k) Θ̇_k²; gravity −g A_k cos Θ_k.
             let w2 = td(k) * td(k);
             bias[IX] -= ak * t.ct[k] * w2;
             bias[IZ] += ak * t.st[k] * w2;
             bias[ik] -= self.g * ak * t.ct[k];
             for l in 0..3 {
-                let il = ITHETA + l;
-                m[(ik, il)] = self.b[k][l] * t.c_tt(k, l);
                 // −B_kl sin(Θ_l − Θ_k) Θ̇_l² = B_kl sin(Θ_k − Θ_l) Θ̇_l²
                 bias[ik] += self.b[k][l] * t.s_tt(k, l) * td(l) * td(l);
             }
-            m[(ik, ik)] += self.i_l;
         }
         for j in 0..3 {
-            let ij = IBETA + j;
             if !self.loaded(j) {
-                m[(ij, ij)] = 1.0;
                 continue;
             }
+            let ij = IBETA + j;
             let v2 = bd(j) * bd(j);
-            // M[ξ,β_j] = m l e′(β_j); centripetal −m l e(β_j) β̇_j²; gravity g m l sin β_j.
-            m[(IX, ij)] = -self.lp[j] * t.cb[j];
-            m[(IZ, ij)] = self.lp[j] * t.sb[j];
+            // centripetal −m l e(β_j) β̇_j²; gravity g m l sin β_j.
             bias[IX] += self.lp[j] * t.sb[j] * v2;
             bias[IZ] += self.lp[j] * t.cb[j] * v2;
-            m[(ij, ij)] = self.jp[j];
             bias[ij] += self.g * self.lp[j] * t.sb[j];
             for k in 0..3 {
                 let ik = ITHETA + k;
-                m[(ik, ij)] = self.p[k][j] * t.s_tb(k, j);
                 bias[ik] -= self.p[k][j] * t.c_tb(k, j) * v2;
                 bias[ij] += self.p[k][j] * t.c_tb(k, j) * td(k) * td(k);
             }
         }
-        // Symmetric: fill the lower triangle from the upper one.
-        for r in 0..NQ {
-            for c in 0..r {
-                m[(r, c)] = m[(c, r)];
+        bias
+    }
+
+    /// Solves M x = b with M given by `blocks`, `None` if M is not positive definite. The three
+    /// β_j are eliminated first, which makes no fill (no pendulum couples to another): with
+    /// M[a,β_j] = m_j l_pj v_j and M[β_j,β_j] = m_j l_pj², the Schur complement over a = (x, z, Θ) is
+    /// S = A − Σ_j m_j v_j v_jᵀ, factored S = L D Lᵀ (no square roots), and then
+    /// β̈_j = (b_βj / (m_j l_pj) − v_j · x_a) / l_pj. An empty hook's row is the identity.
+    #[inline(always)]
+    fn solve_blocks(&self, blocks: &MassBlocks, b: &Q) -> Option<Q> {
+        let mut s = blocks.a;
+        let mut r = Q5::from_fn(|i, _| b[i]);
+        for (j, v) in blocks.v.iter().enumerate() {
+            if self.loaded(j) {
+                for col in 0..5 {
+                    for row in 0..=col {
+                        s[(row, col)] -= self.loads[j] * v[row] * v[col];
+                    }
+                }
+                r -= v * (b[IBETA + j] / self.l_p[j]);
             }
         }
-        (m, bias)
+        let xa = ldl_solve(&s, &r)?;
+        let mut x = Q::zeros();
+        x.fixed_rows_mut::<5>(0).copy_from(&xa);
+        for (j, v) in blocks.v.iter().enumerate() {
+            x[IBETA + j] = if self.loaded(j) {
+                (b[IBETA + j] / self.lp[j] - v.dot(&xa)) / self.l_p[j]
+            } else {
+                b[IBETA + j]
+            };
+        }
+        Some(x)
+    }
+
+    /// Solves M(q) x = b, `None` if M is not positive definite (never for valid parameters).
+    pub fn solve(&self, q: &Q, b: &Q) -> Option<Q> {
+        self.solve_blocks(&self.blocks(&Trig::new(q, &[0.0; 4])), b)
     }
 
     /// Q_thrust = Σ_i J_riᵀ F_i with F_i = f_i [sin θ_i, cos θ_i] at rotor i (ERRATA §8):
     /// Q_x = Σ f_i sin θ_i, Q_z = Σ f_i cos θ_i, Q_Θk = −Σ_i f_i a_ik cos(Θ_k − θ_i), Q_β = 0.
     pub fn thrust_force(&self, q: &Q, thrust: &[f64; 4], attitude: &[f64; 4]) -> Q {
-        self.thrust_force_with(&Trig::new(q), thrust, attitude)
+        self.thrust_force_with(&Trig::new(q, attitude), thrust)
     }
 
-    fn thrust_force_with(&self, t: &Trig, thrust: &[f64; 4], attitude: &[f64; 4]) -> Q {
+    #[inline(always)]
+    fn thrust_force_with(&self, t: &Trig, thrust: &[f64; 4]) -> Q {
         let mut f = Q::zeros();
-        for i in 0..4 {
-            let (s, c) = attitude[i].sin_cos();
-            f[IX] += thrust[i] * s;
-            f[IZ] += thrust[i] * c;
+        for (i, &f_i) in thrust.iter().enumerate() {
+            let (s, c) = (t.sa[i], t.ca[i]);
+            f[IX] += f_i * s;
+            f[IZ] += f_i * c;
             for k in 0..3 {
                 let a = self.rotor_a[i][k];
                 if a != 0.0 {
                     // d′(Θ_k)·[s, c] = −cos(Θ_k − θ_i)
-                    f[ITHETA + k] -= thrust[i] * a * (t.ct[k] * c + t.st[k] * s);
+                    f[ITHETA + k] -= f_i * a * (t.ct[k] * c + t.st[k] * s);
                 }
             }
         }
@@ -249,46 +274,52 @@ impl ChainModel {
     /// link's rotation about its own centre is not damped). In still air Q_drag · q̇ = −Σ ½ ρ C_d A
     /// |ṙ_b|³ ≤ 0: the drag only dissipates.
     pub fn drag_force(&self, q: &Q, qd: &Q, air: &Point) -> Q {
-        self.drag_force_with(&Trig::new(q), qd, air)
+        self.drag_force_with(&Trig::new(q, &[0.0; 4]), qd, air)
     }
 
+    #[inline(always)]
     fn drag_force_with(&self, t: &Trig, qd: &Q, air: &Point) -> Q {
+        const N: usize = BODIES.len();
         let mut f = Q::zeros();
         if self.drag_free {
             return f;
         }
-        for (n, body) in BODIES.iter().enumerate() {
-            let k_drag = self.drag[n];
-            if k_drag == 0.0 {
-                continue;
+        // ṙ_b = ξ̇ + Σ_k a_bk w_k + l_p β̇ e′(β), with w_k = l_l Θ̇_k d′(Θ_k) shared by every body.
+        // Laid out body by body in arrays so that the ten norms vectorize; a body without drag
+        // (an empty hook) gets a zero force.
+        let w: [Point; 3] = core::array::from_fn(|k| self.l_l * qd[ITHETA + k] * t.link_dir_rate(k));
+        let swing: [Point; 3] =
+            core::array::from_fn(|j| self.l_p[j] * qd[IBETA + j] * t.pendulum_dir_rate(j));
+        let (mut rx, mut rz) = ([0.0f64; N], [0.0f64; N]);
+        for n in 0..N {
+            let a = &BODY_COEFFICIENTS[n];
+            rx[n] = air.x - (qd[IX] + a[0] * w[0].x + a[1] * w[1].x + a[2] * w[2].x);
+            rz[n] = air.y - (qd[IZ] + a[0] * w[0].y + a[1] * w[1].y + a[2] * w[2].y);
+        }
+        for (j, sw) in swing.iter().enumerate() {
+            rx[FIRST_PAYLOAD + j] -= sw.x;
+            rz[FIRST_PAYLOAD + j] -= sw.y;
+        }
+        let (mut fx, mut fz) = ([0.0f64; N], [0.0f64; N]);
+        for n in 0..N {
+            let k = self.drag[n] * (rx[n] * rx[n] + rz[n] * rz[n]).sqrt();
+            fx[n] = k * rx[n];
+            fz[n] = k * rz[n];
+        }
+        // Q_ξ = Σ_b F_b; Q_Θk = l_l d′(Θ_k) · Σ_b a_bk F_b; Q_βj = l_p e′(β_j) · F_pj.
+        f[IX] = fx.iter().sum();
+        f[IZ] = fz.iter().sum();
+        for k in 0..3 {
+            let (mut gx, mut gz) = (0.0, 0.0);
+            for n in 0..N {
+                gx += BODY_COEFFICIENTS[n][k] * fx[n];
+                gz += BODY_COEFFICIENTS[n][k] * fz[n];
             }
-            // ṙ_b = ξ̇ + Σ_k a_bk l_l Θ̇_k d′(Θ_k) + l_p β̇ e′(β), d′ = [−sin, −cos], e′ = [−cos β, sin β].
-            let (mut vx, mut vz) = (qd[IX], qd[IZ]);
-            for k in 0..3 {
-                let w = body.a[k] * self.l_l * qd[ITHETA + k];
-                vx -= w * t.st[k];
-                vz -= w * t.ct[k];
-            }
-            let hook = body.hook();
-            if let Some(j) = hook {
-                let w = self.l_p[j] * qd[IBETA + j];
-                vx -= w * t.cb[j];
-                vz += w * t.sb[j];
-            }
-            let (rx, rz) = (air.x - vx, air.y - vz);
-            let k = k_drag * (rx * rx + rz * rz).sqrt();
-            let (fx, fz) = (k * rx, k * rz);
-            f[IX] += fx;
-            f[IZ] += fz;
-            for kk in 0..3 {
-                let a = body.a[kk] * self.l_l;
-                if a != 0.0 {
-                    f[ITHETA + kk] -= a * (t.st[kk] * fx + t.ct[kk] * fz);
-                }
-            }
-            if let Some(j) = hook {
-                f[IBETA + j] += self.l_p[j] * (-t.cb[j] * fx + t.sb[j] * fz);
-            }
+            f[ITHETA + k] = self.l_l * t.link_dir_rate(k).dot(&Point::new(gx, gz));
+        }
+        for j in 0..3 {
+            let force = Point::new(fx[FIRST_PAYLOAD + j], fz[FIRST_PAYLOAD + j]);
+            f[IBETA + j] = self.l_p[j] * t.pendulum_dir_rate(j).dot(&force);
         }
         f
     }
@@ -303,12 +334,15 @@ impl ChainModel {
         attitude: &[f64; 4],
         air: &Point,
     ) -> Option<Q> {
-        let t = Trig::new(q);
-        let (m, bias) = self.mass_and_bias_with(&t, qd);
-        let force = self.thrust_force_with(&t, thrust, attitude)
-            + self.friction_force(qd)
-            + self.drag_force_with(&t, qd, air);
-        solve_spd(&m, &(force - bias))
+        self.accel_with(&Trig::new(q, attitude), qd, thrust, air)
+    }
+
+    /// [`Self::accel_under_thrust`] with the sines and cosines `t` of the state's angles (the
+    /// coordinates themselves enter only through them).
+    pub fn accel_with(&self, t: &Trig, qd: &Q, thrust: &[f64; 4], air: &Point) -> Option<Q> {
+        let force =
+            self.thrust_force_with(t, thrust) + self.friction_force(qd) + self.drag_force_with(t, qd, air);
+        self.solve_blocks(&self.blocks(t), &(force - self.bias(t, qd)))
     }
 
     /// Payload–link friction from the Rayleigh function ½ Σ γ_j (β̇_j − Θ̇_j)² (ERRATA §5):
@@ -327,8 +361,8 @@ impl ChainModel {
 
     /// q̈ = M⁻¹ (Q − b). `None` only if M is not positive definite (never for valid parameters).
     pub fn accel(&self, q: &Q, qd: &Q, force: &Q) -> Option<Q> {
-        let (m, bias) = self.mass_and_bias(q, qd);
-        solve_spd(&m, &(force - bias))
+        let t = Trig::new(q, &[0.0; 4]);
+        self.solve_blocks(&self.blocks(&t), &(force - self.bias(&t, qd)))
     }
 
     /// Kinetic energy of the chain ½ q̇ᵀ M q̇, J (rotor spin ½ I_r θ̇_i² excluded).
@@ -388,26 +422,59 @@ pub fn reduced(params: &PlantParams, q: &Q5, qd: &Q5) -> (Mass5, Q5) {
     (m, cqd + grav)
 }
 
-/// Solves `M x = b` for a symmetric positive-definite 8×8 `M` by an LDLᵀ factorization (no square
-/// roots), `None` if `M` is not positive definite. Written out for the fixed size: several times
-/// faster than nalgebra's generic Cholesky, which dominated the RK4 step.
-pub fn solve_spd(m: &Mass, b: &Q) -> Option<Q> {
-    const N: usize = NQ;
+/// The mass matrix by blocks: A over a = (x, z, Θ_1..3) and, for each hook j, the direction v_j
+/// of its coupling, M[a,β_j] = m_j l_pj v_j, with M[β_j,β_j] = m_j l_pj² (zero for an empty hook).
+struct MassBlocks {
+    /// Upper triangle of A (the lower is not set).
+    a: Mass5,
+    v: [Q5; 3],
+}
+
+impl MassBlocks {
+    /// The whole 8×8 M.
+    fn assemble(&self, model: &ChainModel) -> Mass {
+        let mut m = Mass::zeros();
+        for c in 0..5 {
+            for r in 0..=c {
+                m[(r, c)] = self.a[(r, c)];
+            }
+        }
+        for j in 0..3 {
+            let ij = IBETA + j;
+            if !model.loaded(j) {
+                m[(ij, ij)] = 1.0;
+                continue;
+            }
+            for r in 0..5 {
+                m[(r, ij)] = model.lp[j] * self.v[j][r];
+            }
+            m[(ij, ij)] = model.jp[j];
+        }
+        m.fill_lower_triangle_with_upper_triangle();
+        m
+    }
+}
+
+/// Solves S x = r for a symmetric positive-definite 5×5 S given by its upper triangle, by
+/// S = L D Lᵀ (no square roots); `None` if S is not positive definite. Written out for the fixed size.
+#[inline(always)]
+fn ldl_solve(s: &Mass5, r: &Q5) -> Option<Q5> {
+    const N: usize = 5;
     // Unit lower factor L (row-major) and the reciprocals of the pivots D.
     let mut l = [[0.0f64; N]; N];
     let mut inv_d = [0.0f64; N];
-    // w[k] = L[i][k]·D[k] for the row being factored.
     for i in 0..N {
+        // w[k] = L[i][k]·D[k] for the row being factored.
         let mut w = [0.0f64; N];
         for j in 0..i {
-            let mut v = m[(i, j)];
+            let mut v = s[(j, i)];
             for k in 0..j {
                 v -= w[k] * l[j][k];
             }
             w[j] = v;
             l[i][j] = v * inv_d[j];
         }
-        let mut d = m[(i, i)];
+        let mut d = s[(i, i)];
         for k in 0..i {
             d -= w[k] * l[i][k];
         }
@@ -418,19 +485,43 @@ pub fn solve_spd(m: &Mass, b: &Q) -> Option<Q> {
     }
     let mut y = [0.0f64; N];
     for i in 0..N {
-        let mut v = b[i];
-        for k in 0..i {
-            v -= l[i][k] * y[k];
-        }
-        y[i] = v;
+        y[i] = r[i] - (0..i).map(|k| l[i][k] * y[k]).sum::<f64>();
     }
-    let mut x = Q::zeros();
+    let mut x = Q5::zeros();
     for i in (0..N).rev() {
-        let mut v = y[i] * inv_d[i];
-        for k in (i + 1)..N {
-            v -= l[k][i] * x[k];
-        }
-        x[i] = v;
+        x[i] = y[i] * inv_d[i] - ((i + 1)..N).map(|k| l[k][i] * x[k]).sum::<f64>();
     }
     Some(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The block solve agrees with nalgebra's general Cholesky on the assembled mass matrices,
+    /// loaded and empty hooks alike.
+    #[test]
+    fn the_block_solve_is_a_cholesky_solve_of_the_mass_matrix() {
+        let p = PlantParams::default();
+        for (n, loads) in
+            [[0.0; 3], [0.3, 0.0, 0.5], [0.3, 0.3, 0.3], [2.0, 0.01, 1.0]].into_iter().enumerate()
+        {
+            let model = ChainModel::new(&p, loads);
+            for i in 0..20 {
+                let x = (n * 20 + i) as f64;
+                let q = Q::from_fn(|r, _| (0.7 * x + 1.3 * r as f64).sin() * if r < 2 { 5.0 } else { 1.4 });
+                let qd = Q::from_fn(|r, _| (0.3 * x - 0.9 * r as f64).cos());
+                let rhs = Q::from_fn(|r, _| (1.1 * x + 0.4 * r as f64).sin() * 20.0);
+                let (m, _) = model.mass_and_bias(&q, &qd);
+                let want = m.cholesky().expect("positive definite").solve(&rhs);
+                let got = model.solve(&q, &rhs).expect("positive definite");
+                assert!((got - want).amax() <= 1e-12 * want.amax().max(1.0), "{got} vs {want}");
+            }
+        }
+        let mut s = Mass5::identity();
+        s[(2, 2)] = 0.0;
+        assert_eq!(ldl_solve(&s, &Q5::zeros()), None);
+        s[(2, 2)] = f64::NAN;
+        assert_eq!(ldl_solve(&s, &Q5::zeros()), None);
+    }
 }

@@ -63,6 +63,20 @@ pub const BODIES: [Body; 10] = [
     body(BodyKind::Payload(2), [0.0, 0.5, 0.5]),
 ];
 
+/// Index in [`BODIES`] of payload 1 (payload j at `FIRST_PAYLOAD + j`).
+pub const FIRST_PAYLOAD: usize = 7;
+
+/// The coefficients a_bk / l_l of [`BODIES`], body by body.
+pub const BODY_COEFFICIENTS: [[f64; 3]; 10] = {
+    let mut a = [[0.0; 3]; 10];
+    let mut n = 0;
+    while n < BODIES.len() {
+        a[n] = BODIES[n].a;
+        n += 1;
+    }
+    a
+};
+
 const fn body(kind: BodyKind, a: [f64; 3]) -> Body {
     Body { kind, a }
 }
@@ -77,7 +91,7 @@ pub fn link(j: usize) -> &'static Body {
 }
 /// The payload bodies, in order 1–3.
 pub fn payload(j: usize) -> &'static Body {
-    &BODIES[7 + j]
+    &BODIES[FIRST_PAYLOAD + j]
 }
 
 /// d(Θ) = [cos Θ, −sin Θ]: the unit vector along a link.
@@ -101,15 +115,131 @@ pub fn pendulum_dir_rate(beta: f64) -> Point {
     Point::new(-beta.cos(), beta.sin())
 }
 
+/// Sines and cosines of the ten angles one evaluation of the plant needs: the links' Θ_k, the
+/// pendulums' β_j and the MAVs' attitudes θ_i. Computed once per state and shared by the positions,
+/// the mass matrix, the bias, the Jacobians of thrust and drag.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Trig {
+    /// sin Θ_k.
+    pub st: [f64; 3],
+    /// cos Θ_k.
+    pub ct: [f64; 3],
+    /// sin β_j.
+    pub sb: [f64; 3],
+    /// cos β_j.
+    pub cb: [f64; 3],
+    /// sin θ_i (MAV attitude).
+    pub sa: [f64; 4],
+    /// cos θ_i.
+    pub ca: [f64; 4],
+}
+
+/// Largest angle step |δ| that [`Trig::advanced`] takes by the angle-sum formulas, rad. Below it the
+/// series of sin δ (to δ⁷) and cos δ (to δ⁶) are exact to rounding (their first omitted terms,
+/// δ⁹/9! and δ⁸/8!, are below 2e-18 of sin δ and 2e-17 of cos δ); above it the sines and
+/// cosines are evaluated afresh.
+pub const SMALL_ANGLE: f64 = 0.03;
+
+/// (sin, cos) of θ + δ from (s, c) = (sin θ, cos θ), with `at` = θ + δ as the state holds it.
+#[inline]
+fn rotate(s: f64, c: f64, delta: f64, at: f64) -> (f64, f64) {
+    if delta.abs() > SMALL_ANGLE || delta.is_nan() {
+        return at.sin_cos();
+    }
+    // Horner forms of δ − δ³/3! + δ⁵/5! − δ⁷/7! and 1 − δ²/2! + δ⁴/4! − δ⁶/6!.
+    let d2 = delta * delta;
+    let sd = delta * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0))));
+    let cd = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0)));
+    (s * cd + c * sd, c * cd - s * sd)
+}
+
+impl Trig {
+    /// The sines and cosines at coordinates `q` and MAV attitudes `attitude`.
+    pub fn new(q: &Q, attitude: &[f64; 4]) -> Self {
+        let mut t =
+            Trig { st: [0.0; 3], ct: [0.0; 3], sb: [0.0; 3], cb: [0.0; 3], sa: [0.0; 4], ca: [0.0; 4] };
+        for k in 0..3 {
+            (t.st[k], t.ct[k]) = q[ITHETA + k].sin_cos();
+            (t.sb[k], t.cb[k]) = q[IBETA + k].sin_cos();
+        }
+        for (i, theta) in attitude.iter().enumerate() {
+            (t.sa[i], t.ca[i]) = theta.sin_cos();
+        }
+        t
+    }
+
+    /// The same at angles advanced by h·rate: `q` and `attitude` are the advanced coordinates,
+    /// `dq` and `dattitude` the rates. Small steps (|δ| ≤ [`SMALL_ANGLE`]) rotate these sines and
+    /// cosines by the angle-sum formulas; larger ones are evaluated afresh. An RK4 stage is such a
+    /// step from the step's start, so a step evaluates its sines and cosines once, not four times.
+    #[inline]
+    pub fn advanced(&self, q: &Q, attitude: &[f64; 4], h: f64, dq: &Q, dattitude: &[f64; 4]) -> Self {
+        let mut t = *self;
+        for k in 0..3 {
+            let (it, ib) = (ITHETA + k, IBETA + k);
+            (t.st[k], t.ct[k]) = rotate(self.st[k], self.ct[k], h * dq[it], q[it]);
+            (t.sb[k], t.cb[k]) = rotate(self.sb[k], self.cb[k], h * dq[ib], q[ib]);
+        }
+        for i in 0..4 {
+            (t.sa[i], t.ca[i]) = rotate(self.sa[i], self.ca[i], h * dattitude[i], attitude[i]);
+        }
+        t
+    }
+
+    /// d(Θ_k) = [cos Θ_k, −sin Θ_k].
+    pub fn link_dir(&self, k: usize) -> Point {
+        Point::new(self.ct[k], -self.st[k])
+    }
+    /// ∂d/∂Θ at Θ_k: [−sin Θ_k, −cos Θ_k].
+    pub fn link_dir_rate(&self, k: usize) -> Point {
+        Point::new(-self.st[k], -self.ct[k])
+    }
+    /// e(β_j) = −[sin β_j, cos β_j].
+    pub fn pendulum_dir(&self, j: usize) -> Point {
+        Point::new(-self.sb[j], -self.cb[j])
+    }
+    /// ∂e/∂β at β_j: [−cos β_j, sin β_j].
+    pub fn pendulum_dir_rate(&self, j: usize) -> Point {
+        Point::new(-self.cb[j], self.sb[j])
+    }
+    /// cos(Θ_k − Θ_l)
+    pub fn c_tt(&self, k: usize, l: usize) -> f64 {
+        self.ct[k] * self.ct[l] + self.st[k] * self.st[l]
+    }
+    /// sin(Θ_k − Θ_l)
+    pub fn s_tt(&self, k: usize, l: usize) -> f64 {
+        self.st[k] * self.ct[l] - self.ct[k] * self.st[l]
+    }
+    /// cos(Θ_k − β_j)
+    pub fn c_tb(&self, k: usize, j: usize) -> f64 {
+        self.ct[k] * self.cb[j] + self.st[k] * self.sb[j]
+    }
+    /// sin(Θ_k − β_j)
+    pub fn s_tb(&self, k: usize, j: usize) -> f64 {
+        self.st[k] * self.cb[j] - self.ct[k] * self.sb[j]
+    }
+}
+
 /// Every body's position at `q`, in the order of [`BODIES`], each exactly as
 /// [`Body::position`] gives it, with the six directions d(Θ_k), e(β_j) evaluated once.
 pub fn positions(q: &Q, l_l: f64, l_p: &[f64; 3]) -> [Point; 10] {
     let d: [Point; 3] = core::array::from_fn(|k| link_dir(q[ITHETA + k]));
     let e: [Point; 3] = core::array::from_fn(|j| pendulum_dir(q[IBETA + j]));
+    positions_along(q, &d, &e, l_l, l_p)
+}
+
+/// Every body's position at `q` from the sines and cosines `trig` of its angles.
+pub fn positions_with(q: &Q, trig: &Trig, l_l: f64, l_p: &[f64; 3]) -> [Point; 10] {
+    let d: [Point; 3] = core::array::from_fn(|k| trig.link_dir(k));
+    let e: [Point; 3] = core::array::from_fn(|j| trig.pendulum_dir(j));
+    positions_along(q, &d, &e, l_l, l_p)
+}
+
+fn positions_along(q: &Q, d: &[Point; 3], e: &[Point; 3], l_l: f64, l_p: &[f64; 3]) -> [Point; 10] {
     core::array::from_fn(|n| {
         let body = &BODIES[n];
         let mut r = Point::new(q[IX], q[IZ]);
-        for (a, dk) in body.a.iter().zip(&d) {
+        for (a, dk) in body.a.iter().zip(d) {
             r += a * l_l * dk;
         }
         if let Some(j) = body.hook() {

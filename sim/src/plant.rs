@@ -10,9 +10,13 @@
 //! attaches an object at a step boundary as a plastic impact: generalized momentum is conserved,
 //! `M⁺ q̇⁺ = M⁻ q̇⁻ + J_oᵀ m_o v_o`. [`Plant::release`] drops it without an impulse.
 
-use crate::dynamics::{ChainModel, solve_spd};
-use crate::geometry::{IBETA, Point, Q, link, payload, rotor};
+use crate::dynamics::ChainModel;
+use crate::geometry::{IBETA, Point, Q, Trig, link, payload, rotor};
 use crate::params::PlantParams;
+
+/// Steps between fresh evaluations of the state's sines and cosines; in between they are rotated
+/// step by step ([`Trig::advanced`]), within about TRIG_ANCHOR ulps of the fresh values.
+pub const TRIG_ANCHOR: u64 = 64;
 
 /// Continuous state of the plant.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -73,6 +77,8 @@ pub struct Plant {
     params: PlantParams,
     model: ChainModel,
     state: PlantState,
+    /// Sines and cosines of the state's angles (always those of `state`).
+    trig: Trig,
     dt: f64,
     steps: u64,
 }
@@ -80,7 +86,8 @@ pub struct Plant {
 impl Plant {
     /// A plant at `state` with empty hooks, integrating with step `dt` seconds.
     pub fn new(params: PlantParams, state: PlantState, dt: f64) -> Self {
-        Self { params, model: ChainModel::new(&params, [0.0; 3]), state, dt, steps: 0 }
+        let trig = Trig::new(&state.q, &state.attitude);
+        Self { params, model: ChainModel::new(&params, [0.0; 3]), state, trig, dt, steps: 0 }
     }
 
     /// The physical parameters.
@@ -111,14 +118,17 @@ impl Plant {
     /// Replaces the state (for example to start a run from chosen initial conditions).
     pub fn set_state(&mut self, state: PlantState) {
         self.state = state;
+        self.trig = Trig::new(&state.q, &state.attitude);
     }
 
     /// Time derivative of `s` under `u` (the right-hand side the integrator samples).
     pub fn derivative(&self, s: &PlantState, u: &Actuation) -> Result<PlantState, PlantError> {
-        let qdd = self
-            .model
-            .accel_under_thrust(&s.q, &s.qd, &u.thrust, &s.attitude, &u.air)
-            .ok_or(PlantError::Singular)?;
+        self.rate(s, &Trig::new(&s.q, &s.attitude), u)
+    }
+
+    /// [`Self::derivative`] with `t` the sines and cosines of `s`'s angles.
+    fn rate(&self, s: &PlantState, t: &Trig, u: &Actuation) -> Result<PlantState, PlantError> {
+        let qdd = self.model.accel_with(t, &s.qd, &u.thrust, &u.air).ok_or(PlantError::Singular)?;
         Ok(PlantState {
             q: s.qd,
             qd: qdd,
@@ -128,22 +138,40 @@ impl Plant {
     }
 
     /// Advances one step of classical RK4 with `u` held. On error the state is left unchanged.
+    /// Each stage is a small step from the start, so its sines and cosines are the start's rotated
+    /// ([`Trig::advanced`]): one evaluation of the ten angles' trigonometry per step, at its end.
     pub fn step(&mut self, u: &Actuation) -> Result<(), PlantError> {
         if !u.thrust.iter().chain(&u.torque).chain(u.air.iter()).all(|v| v.is_finite()) {
             return Err(PlantError::NonFinite);
         }
-        let (s, h) = (self.state, self.dt);
-        let k1 = self.derivative(&s, u)?;
-        let k2 = self.derivative(&s.axpy(0.5 * h, &k1), u)?;
-        let k3 = self.derivative(&s.axpy(0.5 * h, &k2), u)?;
-        let k4 = self.derivative(&s.axpy(h, &k3), u)?;
+        let (s, t, h) = (self.state, self.trig, self.dt);
+        let stage = |c: f64, k: &PlantState| {
+            let at = s.axpy(c * h, k);
+            let trig = t.advanced(&at.q, &at.attitude, c * h, &k.q, &k.attitude);
+            (at, trig)
+        };
+        let k1 = self.rate(&s, &t, u)?;
+        let (s2, t2) = stage(0.5, &k1);
+        let k2 = self.rate(&s2, &t2, u)?;
+        let (s3, t3) = stage(0.5, &k2);
+        let k3 = self.rate(&s3, &t3, u)?;
+        let (s4, t4) = stage(1.0, &k3);
+        let k4 = self.rate(&s4, &t4, u)?;
         // x + h/6 (k1 + 2 k2 + 2 k3 + k4), one axpy per stage.
         let next = s.axpy(h / 6.0, &k1).axpy(h / 3.0, &k2).axpy(h / 3.0, &k3).axpy(h / 6.0, &k4);
         if !next.is_finite() {
             return Err(PlantError::NonFinite);
         }
-        self.state = next;
         self.steps += 1;
+        // The end's sines and cosines: the start's rotated by the step, evaluated afresh every
+        // TRIG_ANCHOR steps so that the rotations' rounding (about an ulp each) cannot accumulate.
+        self.trig = if self.steps.is_multiple_of(TRIG_ANCHOR) {
+            Trig::new(&next.q, &next.attitude)
+        } else {
+            let turned = core::array::from_fn(|i| next.attitude[i] - s.attitude[i]);
+            t.advanced(&next.q, &next.attitude, 1.0, &(next.q - s.q), &turned)
+        };
+        self.state = next;
         Ok(())
     }
 
@@ -164,8 +192,7 @@ impl Plant {
         let mut loads = self.model.loads;
         loads[j] = mass;
         self.model = ChainModel::new(&self.params, loads);
-        let (m_after, _) = self.model.mass_and_bias(&s.q, &s.qd);
-        if let Some(qd) = solve_spd(&m_after, &momentum) {
+        if let Some(qd) = self.model.solve(&s.q, &momentum) {
             s.qd = qd;
         }
     }
@@ -178,14 +205,16 @@ impl Plant {
         let mut loads = self.model.loads;
         loads[j] = 0.0;
         self.model = ChainModel::new(&self.params, loads);
-        self.state.q[IBETA + j] = 0.0;
-        self.state.qd[IBETA + j] = 0.0;
+        let mut state = self.state;
+        state.q[IBETA + j] = 0.0;
+        state.qd[IBETA + j] = 0.0;
+        self.set_state(state);
     }
 
     /// Every body's position, m, in the order of [`crate::geometry::BODIES`] (rotors 1–4, link
     /// centres 1–3, hooks 1–3), with the trigonometry done once.
     pub fn positions(&self) -> [Point; 10] {
-        crate::geometry::positions(&self.state.q, self.params.l_l, &self.params.l_p)
+        crate::geometry::positions_with(&self.state.q, &self.trig, self.params.l_l, &self.params.l_p)
     }
 
     /// Position of MAV i (0-based), m.

@@ -21,7 +21,7 @@ use crate::attitude::{AttitudeGains, attitude_torque, wrap_angle};
 use crate::control::{Aismc, Controller, ControllerKind, Observation, Pd};
 use crate::dynamics::{Q5, reduced};
 use crate::faults::{Effects, FaultError, Faults};
-use crate::geometry::{ITHETA, IX, IZ, Point};
+use crate::geometry::{FIRST_PAYLOAD, ITHETA, IX, IZ, Point};
 use crate::mission::{Mission, MissionError, object_positions, plan};
 use crate::plant::{Actuation, Plant, PlantState};
 use crate::scenario::{ConfigError, RunLength, ScenarioConfig};
@@ -597,7 +597,7 @@ impl Simulation {
             if !self.waiting[j] {
                 continue;
             }
-            let d = (at[7 + j] - self.objects[j]).norm();
+            let d = (at[FIRST_PAYLOAD + j] - self.objects[j]).norm();
             self.closest[j] = self.closest[j].min(d);
             if d <= self.cfg.capture_radius {
                 let relative_speed = self.plant.hook_velocity(j).norm();
@@ -643,7 +643,7 @@ impl Simulation {
             if at[4 + j].y < ground {
                 return Some(ExitStatus::HitGround { t, body: format!("link{}", j + 1) });
             }
-            if self.plant.model().loaded(j) && at[7 + j].y < ground {
+            if self.plant.model().loaded(j) && at[FIRST_PAYLOAD + j].y < ground {
                 return Some(ExitStatus::HitGround { t, body: format!("payload{}", j + 1) });
             }
         }

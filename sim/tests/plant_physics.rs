@@ -316,3 +316,50 @@ fn all_positions_at_once_are_each_bodys_position_bit_for_bit() {
         }
     }
 }
+
+/// Textbook RK4 of the plant's own right-hand side (fresh sines and cosines at every stage).
+fn rk4_reference(plant: &Plant, s: &PlantState, u: &Actuation) -> PlantState {
+    let h = plant.dt();
+    let add = |a: &PlantState, k: &PlantState, c: f64| PlantState {
+        q: a.q + k.q * c,
+        qd: a.qd + k.qd * c,
+        attitude: core::array::from_fn(|i| a.attitude[i] + c * k.attitude[i]),
+        attitude_rate: core::array::from_fn(|i| a.attitude_rate[i] + c * k.attitude_rate[i]),
+    };
+    let f = |x: &PlantState| plant.derivative(x, u).unwrap();
+    let k1 = f(s);
+    let k2 = f(&add(s, &k1, 0.5 * h));
+    let k3 = f(&add(s, &k2, 0.5 * h));
+    let k4 = f(&add(s, &k3, h));
+    add(&add(&add(&add(s, &k1, h / 6.0), &k2, h / 3.0), &k3, h / 3.0), &k4, h / 6.0)
+}
+
+#[test]
+fn the_step_shares_its_trigonometry_without_changing_the_integration() {
+    let params = PlantParams::default();
+    // Fast and slow rotations: MAV 4 spins at 60 rad/s, past the angle step the series take.
+    let mut state = swinging_state();
+    state.attitude_rate[3] = 60.0;
+    let mut plant = loaded_plant(params, state, 1e-3);
+    let u = Actuation {
+        thrust: [8.0, 9.0, 9.5, 8.5],
+        torque: [0.02, -0.01, 0.0, 0.03],
+        air: Vector2::new(-4.0, 1.0),
+    };
+    let (mut worst_step, mut worst_position) = (0.0f64, 0.0f64);
+    for _ in 0..1000 {
+        let s = *plant.state();
+        let want = rk4_reference(&plant, &s, &u);
+        plant.step(&u).unwrap();
+        let got = plant.state();
+        let diff = (got.q - want.q).amax().max((got.qd - want.qd).amax());
+        worst_step = worst_step.max(diff / want.qd.amax().max(1.0));
+        let at = plant.positions();
+        for (body, p) in BODIES.iter().zip(at) {
+            worst_position = worst_position.max((p - body.position(&got.q, params.l_l, &params.l_p)).amax());
+        }
+    }
+    assert!(worst_step < 1e-12, "a step differs from RK4 by {worst_step:e}");
+    // The positions come from the rotated sines and cosines, re-evaluated every TRIG_ANCHOR steps.
+    assert!(worst_position < 1e-13, "positions differ by {worst_position:e} m");
+}

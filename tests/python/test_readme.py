@@ -288,6 +288,9 @@ def test_the_readme_on_a_clean_clone(runner: Runner):
     assert "RTF over the window" in out.stdout
     (campaign_bench,) = take("sh", r"benchmarks/campaign\.py --samples 200$")
     assert "ratio" in r.run(campaign_bench.replace("200", "10"), timeout=300).stdout
+    (instructions,) = take("sh", r"^benchmarks/instructions\.sh$")
+    out = r.run(f"{instructions} 300", timeout=300)
+    assert re.search(r"per closed-loop step: \d+ instructions", out.stdout), out.stdout
     (pacing,) = take("sh", r"pacing_baseline 60$")
     assert "p99" in r.run(pacing.replace(" 60", " 2"), timeout=30).stdout
     for cmd in take("sh", r"benchmarks/(zenoh|mavlink)_streams\.py --seconds 10$"):
