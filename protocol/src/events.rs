@@ -28,6 +28,16 @@ impl Phase {
     }
 }
 
+/// Why a hook missed its object.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum MissReason {
+    /// The hook never came within the capture radius.
+    OutOfReach,
+    /// It came within the radius only faster than `max_capture_speed`: the hook could not close.
+    TooFast,
+}
+
 /// How a run ended.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(tag = "status", rename_all = "snake_case")]
@@ -98,7 +108,7 @@ pub enum Event {
         hook: usize,
         /// Hook-to-object distance at capture, m.
         miss_distance: f64,
-        /// Hook speed relative to the (resting) object at capture, m/s.
+        /// Hook speed relative to the object at capture, m/s.
         relative_speed: f64,
     },
     /// The swoop ended with this hook's object still on the ground.
@@ -109,6 +119,13 @@ pub enum Event {
         hook: usize,
         /// Closest the hook came to its object, m.
         closest_distance: f64,
+        /// Why: the hook never came within the capture radius, or it did only faster than the
+        /// hook can close (`max_capture_speed`).
+        reason: MissReason,
+        /// The slowest relative speed at which the hook was within the capture radius, m/s
+        /// (absent if it never was).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        contact_speed: Option<f64>,
     },
     /// A fault began to act.
     FaultInjected {

@@ -22,5 +22,8 @@ pub mod state;
 pub mod streams;
 
 pub use disturbance::{Fault, FaultKind, FaultPhase, FaultRecord, WindConfig, WindState};
-pub use events::{Event, ExitStatus, Phase};
-pub use mission::{AllocationKind, ControllerKind, Mission, MissionRequest, ObjectLocation, TrajectoryKind};
+pub use events::{Event, ExitStatus, MissReason, Phase};
+pub use mission::{
+    AllocationKind, ControllerKind, Mission, MissionRequest, ObjectLocation, ObjectMotion, TrajectoryKind,
+    Waypoint,
+};

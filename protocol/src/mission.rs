@@ -18,6 +18,94 @@ pub struct ObjectLocation {
     pub z: f64,
 }
 
+/// Most waypoints in an object's path.
+pub const MAX_WAYPOINTS: usize = 16;
+
+/// A point of an object's path: where it is `t` s after its mission starts, as a displacement
+/// (dx, dz) from the place the mission gives it.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Waypoint {
+    /// Time after the mission's start, s: after the previous waypoint's.
+    pub t: f64,
+    /// Displacement along x, m.
+    pub dx: f64,
+    /// Displacement along z, m (0 if omitted: the object stays at its height).
+    #[serde(default)]
+    pub dz: f64,
+}
+
+/// The waypoints of a path: 1 to [`MAX_WAYPOINTS`], held in place (no heap, so a mission stays
+/// `Copy`); on the wire, a JSON array.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "Vec<Waypoint>", into = "Vec<Waypoint>")]
+pub struct Waypoints {
+    len: usize,
+    items: [Waypoint; MAX_WAYPOINTS],
+}
+
+impl Waypoints {
+    /// The waypoints, in order.
+    pub fn as_slice(&self) -> &[Waypoint] {
+        &self.items[..self.len]
+    }
+}
+
+impl TryFrom<Vec<Waypoint>> for Waypoints {
+    type Error = String;
+    fn try_from(v: Vec<Waypoint>) -> Result<Self, String> {
+        Self::try_from(v.as_slice())
+    }
+}
+
+impl TryFrom<&[Waypoint]> for Waypoints {
+    type Error = String;
+    fn try_from(v: &[Waypoint]) -> Result<Self, String> {
+        if v.is_empty() || v.len() > MAX_WAYPOINTS {
+            return Err(format!("a path has 1 to {MAX_WAYPOINTS} waypoints (got {})", v.len()));
+        }
+        let mut items = [Waypoint::default(); MAX_WAYPOINTS];
+        items[..v.len()].copy_from_slice(v);
+        Ok(Self { len: v.len(), items })
+    }
+}
+
+impl From<Waypoints> for Vec<Waypoint> {
+    fn from(w: Waypoints) -> Self {
+        w.as_slice().to_vec()
+    }
+}
+
+/// How an object moves, from the moment its mission starts (the mission's `start_time`). The
+/// physics moves it so; the plan predicts it so (until a live estimate says otherwise).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+#[expect(
+    clippy::large_enum_variant,
+    reason = "a path's waypoints are held in place (bounded, no heap) so that a mission stays Copy"
+)]
+pub enum ObjectMotion {
+    /// It waits where the mission places it.
+    #[default]
+    Rest,
+    /// Constant velocity from where the mission places it, m/s (|v| ≤ 5). An object on the ground
+    /// stays on it: z never goes below 0.
+    Velocity {
+        /// v_x, m/s.
+        vx: f64,
+        /// v_z, m/s (0 if omitted).
+        #[serde(default)]
+        vz: f64,
+    },
+    /// Through timed waypoints, linear between them, from its place at the mission's start, held
+    /// at the last (at most 5 m/s on any leg, never below the ground).
+    Path {
+        /// 1 to 16 waypoints, their times increasing.
+        #[schema(value_type = Vec<Waypoint>, min_items = 1, max_items = 16)]
+        waypoints: Waypoints,
+    },
+}
+
 /// Which reference to fly.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, ToSchema)]
 #[serde(rename_all = "snake_case")]
@@ -81,6 +169,8 @@ pub struct Mission {
     pub dip_duration: f64,
     /// Mass of the object waiting for each hook, kg (Table I: 0.3, 0.3, 0.4; 0 = none).
     pub object_masses: [f64; 3],
+    /// How each hook's object moves (all at rest by default, as in the paper).
+    pub object_motions: [ObjectMotion; 3],
     /// Reference variant.
     pub trajectory: TrajectoryKind,
 }
@@ -93,6 +183,7 @@ impl Default for Mission {
             altitude: 7.0,
             dip_duration: 40.0,
             object_masses: TABLE_I_OBJECT_MASSES,
+            object_motions: [ObjectMotion::Rest; 3],
             trajectory: TrajectoryKind::Paper,
         }
     }
@@ -122,6 +213,10 @@ pub struct MissionRequest {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(min_items = 3, max_items = 3)]
     pub object_masses: Option<[f64; 3]>,
+    /// How each hook's object moves, from the mission's start: three.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(min_items = 3, max_items = 3)]
+    pub object_motions: Option<[ObjectMotion; 3]>,
     /// Reference variant.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trajectory: Option<TrajectoryKind>,
@@ -142,6 +237,7 @@ impl MissionRequest {
             altitude: self.altitude.unwrap_or(base.altitude),
             dip_duration: self.dip_duration.unwrap_or(base.dip_duration),
             object_masses: self.object_masses.unwrap_or(base.object_masses),
+            object_motions: self.object_motions.unwrap_or(base.object_motions),
             trajectory: self.trajectory.unwrap_or(base.trajectory),
         }
     }
@@ -180,7 +276,8 @@ pub struct ActiveMission {
     pub grasp_time: f64,
     /// Sim time the run completes if nothing fails first, s.
     pub end_time: f64,
-    /// Where each hook's object waits, m (x, z).
+    /// Where the plan meets each hook's object, m (x, z): where it waits, or for a moving one
+    /// where it is predicted at the grasp (the intercept).
     pub objects: [crate::state::Vec2; 3],
 }
 
@@ -199,5 +296,31 @@ mod tests {
         assert_eq!(m.altitude, base.altitude);
         assert_eq!(m.object_masses, base.object_masses);
         assert!(serde_json::from_str::<MissionRequest>(r#"{"speed": 1}"#).is_err());
+    }
+
+    #[test]
+    fn motions_read_from_json_and_a_path_has_a_bound() {
+        let req: MissionRequest = serde_json::from_str(
+            r#"{"object_motions": [{"kind": "rest"}, {"kind": "velocity", "vx": -0.2},
+                {"kind": "path", "waypoints": [{"t": 10, "dx": 1}, {"t": 20, "dx": 1, "dz": 0.5}]}]}"#,
+        )
+        .unwrap();
+        let m = req.apply(&Mission::default());
+        assert_eq!(m.object_motions[1], ObjectMotion::Velocity { vx: -0.2, vz: 0.0 });
+        let ObjectMotion::Path { waypoints } = m.object_motions[2] else {
+            panic!("{:?}", m.object_motions[2])
+        };
+        assert_eq!(waypoints.as_slice()[1], Waypoint { t: 20.0, dx: 1.0, dz: 0.5 });
+        let back: Mission = serde_json::from_str(&serde_json::to_string(&m).unwrap()).unwrap();
+        assert_eq!(back, m);
+        let many =
+            format!(r#"{{"kind": "path", "waypoints": [{}]}}"#, vec![r#"{"t": 1, "dx": 0}"#; 17].join(","));
+        let e = serde_json::from_str::<ObjectMotion>(&many).unwrap_err().to_string();
+        assert!(e.contains("1 to 16 waypoints (got 17)"), "{e}");
+        assert!(serde_json::from_str::<ObjectMotion>(r#"{"kind": "path", "waypoints": []}"#).is_err());
+        assert!(
+            serde_json::from_str::<ObjectMotion>(r#"{"kind": "velocity", "vx": 1, "speed": 2}"#).is_err()
+        );
+        assert!(serde_json::from_str::<ObjectMotion>(r#"{"kind": "teleport"}"#).is_err());
     }
 }

@@ -161,8 +161,11 @@ pub struct PayloadState {
     pub beta_rate: f64,
     /// Hook position, m.
     pub position: Vec2,
-    /// Where its object waits, m, while it is still on the ground.
+    /// Where its object is, m, while it is still on the ground.
     pub object: Option<Vec2>,
+    /// How fast its object moves, m/s, while it is still on the ground.
+    #[serde(default)]
+    pub object_velocity: Option<Vec2>,
 }
 
 /// The reference at this instant.

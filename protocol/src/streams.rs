@@ -175,8 +175,8 @@ pub enum BusEvent {
     },
     /// A mission was accepted or restarted.
     Mission {
-        /// The active mission.
-        mission: ActiveMission,
+        /// The active mission (boxed: with its objects' paths it is larger than the other events).
+        mission: Box<ActiveMission>,
     },
     /// The lockstep controller stopped answering (the simulation holds), or answered again.
     Failsafe {

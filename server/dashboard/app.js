@@ -75,7 +75,7 @@
     switch (name) {
       case "phase_change": log(`t=${d.t.toFixed(2)} s phase ${d.from} → ${d.to}`); break;
       case "pick": log(`t=${d.t.toFixed(2)} s pick hook ${d.hook} (miss ${(d.miss_distance * 100).toFixed(1)} cm)`); break;
-      case "miss": log(`t=${d.t.toFixed(2)} s miss hook ${d.hook} (closest ${d.closest_distance.toFixed(3)} m)`); break;
+      case "miss": log(`t=${d.t.toFixed(2)} s miss hook ${d.hook} (closest ${d.closest_distance.toFixed(3)} m, ${d.reason.replace("_", " ")})`); break;
       case "exit": log(`exit: ${d.status.status}${d.status.reason ? " (" + d.status.reason + ")" : ""}`); summarize(); break;
       case "mission": log(`mission: object x=${d.mission.object.x} z=${d.mission.object.z}, swoop ${d.swoop_start.toFixed(1)}–${d.swoop_end.toFixed(1)} s`); break;
       case "fault_injected": log(`t=${d.t.toFixed(2)} s fault ${d.id}: ${d.fault.kind} ${describe(d.fault)}`); break;

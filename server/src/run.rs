@@ -53,6 +53,7 @@ pub fn csv_header() -> String {
     cols.extend((1..=3).map(|j| format!("load{j}")));
     cols.extend((1..=4).map(|i| format!("f{i}_applied")));
     cols.extend(["wind_x", "wind_z", "faults_active"].map(String::from));
+    cols.extend((1..=3).flat_map(|j| [format!("object{j}_x"), format!("object{j}_z")]));
     cols.join(",")
 }
 
@@ -85,7 +86,11 @@ pub fn write_timeseries(path: &Path, samples: &[Sample]) -> std::io::Result<()> 
         for v in s.rho.iter().chain(s.u.iter()).chain(&s.loads).chain(&s.thrust).chain(s.air.iter()) {
             write!(w, ",{v}")?;
         }
-        writeln!(w, ",{}", s.faults_active)?;
+        write!(w, ",{}", s.faults_active)?;
+        for p in &s.objects {
+            write!(w, ",{},{}", p.x, p.y)?;
+        }
+        writeln!(w)?;
     }
     w.flush()
 }

@@ -39,6 +39,8 @@ pub struct Snapshot {
     pub hooks: [Point; 3],
     /// Where each waiting object lies, m.
     pub objects: [Option<Point>; 3],
+    /// Each waiting object's velocity, m/s.
+    pub object_velocities: [Option<Point>; 3],
     /// Loop statistics.
     pub stats: LoopStats,
     /// Unix time of the capture, s.
@@ -69,7 +71,7 @@ pub fn active_mission(sim: &Simulation, run: u64, start: MissionStart) -> Active
         swoop_end,
         grasp_time: tr.grasp_time(),
         end_time: sim.end_time(),
-        objects: sim.objects().map(vec2),
+        objects: sim.planned_objects().map(vec2),
     }
 }
 
@@ -97,6 +99,10 @@ impl Snapshot {
             mav_velocity: core::array::from_fn(|i| plant.rotor_velocity(i)),
             hooks: core::array::from_fn(|j| plant.hook_position(j)),
             objects: core::array::from_fn(|j| waiting[j].then_some(sim.objects()[j])),
+            object_velocities: {
+                let v = sim.object_velocities();
+                core::array::from_fn(|j| waiting[j].then_some(v[j]))
+            },
             stats,
             wall_clock: std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
@@ -155,6 +161,7 @@ impl Snapshot {
                 beta_rate: finite(st.qd[IBETA + j]),
                 position: vec2(self.hooks[j]),
                 object: self.objects[j].map(vec2),
+                object_velocity: self.object_velocities[j].map(vec2),
             }),
             reference: ReferenceState {
                 position: chain_vector(&s.reference.q),

@@ -401,7 +401,7 @@ async fn answer(handle: &Handle, topic: Topic, payload: Option<&[u8]>) -> Result
         (Topic::Mission, None) => json(&handle.snapshot().mission),
         (Topic::Mission, Some(p)) => {
             let req: MissionRequest = parse_json(p)?;
-            json(&handle.request(|r| Command::Mission(req, r)).await?)
+            json(&handle.request(|r| Command::Mission(Box::new(req), r)).await?)
         }
         (Topic::Faults, None) => json(&handle.snapshot().faults),
         (Topic::Faults, Some(p)) => {

@@ -497,3 +497,47 @@ async fn health_tells_the_truth_when_the_loop_stops_and_the_server_ends() {
         .expect("the loop's death ends the server");
     api.server.shutdown().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_mission_of_moving_objects_is_planned_to_their_intercept_and_picked() {
+    let api = Api::start(|c| {
+        c.serve.time_scale = 100.0;
+        c.serve.paused = true;
+    })
+    .await;
+    // A bad motion is refused with its field, and the active mission is untouched.
+    let fast =
+        json!({"object_motions": [{"kind": "rest"}, {"kind": "velocity", "vx": 9.0}, {"kind": "rest"}]});
+    let p = problem(api.post("/api/v1/mission", Some(fast)).await, 422).await;
+    assert_eq!(p.field.as_deref(), Some("object_motions[1]"), "{p:?}");
+    let steps: Vec<Value> = (1..=17).map(|k| json!({"t": k, "dx": 0.01 * f64::from(k)})).collect();
+    let long =
+        json!({"object_motions": [{"kind": "rest"}, {"kind": "path", "waypoints": steps}, {"kind": "rest"}]});
+    let p = problem(api.post("/api/v1/mission", Some(long)).await, 422).await;
+    assert!(p.detail.contains("1 to 16 waypoints"), "{p:?}");
+    let velocity = |vx: f64| json!([{"kind": "velocity", "vx": vx}, {"kind": "velocity", "vx": vx}, {"kind": "velocity", "vx": vx}]);
+    let away = json!({"object": {"x": 0.0, "z": 0.5}, "object_motions": velocity(0.3)});
+    let p = problem(api.post("/api/v1/mission", Some(away)).await, 422).await;
+    assert_eq!(p.field.as_deref(), Some("object_motions[1]"), "{p:?}");
+    assert!(p.detail.contains("no intercept"), "{p:?}");
+    assert_eq!(api.state().await.mission.object.x, 12.5);
+
+    // Objects 7.5 m out, moving away at 0.1 m/s: the cruise at 0.25 m/s meets them at 50 s, 12.5 m.
+    let mission = json!({"object": {"x": 7.5, "z": 0.5}, "object_motions": velocity(0.1)});
+    let resp = api.post("/api/v1/mission", Some(mission)).await;
+    assert_eq!(resp.status(), 202);
+    let m: ActiveMission = resp.json().await.unwrap();
+    assert!((m.grasp_time - 50.0).abs() < 1e-6, "{}", m.grasp_time);
+    assert!((m.objects[1].x - 12.5).abs() < 1e-6, "the predicted intercept: {:?}", m.objects[1]);
+    let st: SimStatus =
+        api.post("/api/v1/sim/step", Some(json!({"steps": 10_000}))).await.json().await.unwrap();
+    assert!((st.sim_time - 10.0).abs() < 1e-9);
+    let s = api.state().await;
+    let object = s.payloads[1].object.expect("still waiting");
+    assert!((object.x - 8.5).abs() < 1e-9, "moved 0.1 m/s × 10 s: {object:?}");
+    assert_eq!(s.payloads[1].object_velocity.map(|v| v.x), Some(0.1));
+    api.post("/api/v1/sim/resume", None).await;
+    let done = api.wait_for(Duration::from_secs(20), |s| s.mode == RunMode::Ended).await;
+    assert_eq!(done.exit_status.as_ref().map(mluas_protocol::ExitStatus::name), Some("completed"));
+    assert_eq!(done.payloads.iter().filter(|p| p.attached).count(), 3, "all three picked");
+}

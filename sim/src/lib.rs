@@ -51,6 +51,7 @@ pub mod dynamics;
 pub mod faults;
 pub mod geometry;
 pub mod mission;
+pub mod objects;
 pub mod params;
 pub mod plant;
 pub mod run;

@@ -11,6 +11,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{IBETA, Point, Q, payload};
+use crate::objects::{self, Track};
 use crate::params::PlantParams;
 use crate::trajectory::{Start, Trajectory, TrajectorySpec};
 
@@ -143,7 +144,10 @@ pub fn plan(
             ));
         }
     }
-    let tr = Trajectory::new(spec(m, params, timing), start);
+    for (j, motion) in m.object_motions.iter().enumerate() {
+        objects::validate(j, motion).map_err(|e| err(&e.field, e.rule))?;
+    }
+    let tr = intercept(m, params, timing, start)?;
     // The outcome, not only the fields: every time of the plan finite, the grasp within the horizon.
     let (t1, t2) = tr.swoop_window();
     let horizon = tr.grasp_time() - start.t;
@@ -171,6 +175,70 @@ pub fn plan(
         ));
     }
     Ok(tr)
+}
+
+/// The plan's trajectory: for an object 2 at rest, the cruise's grasp over (x_o, z_o); for a
+/// moving one, over the place where the cruise meets it (the intercept: the first t at which
+/// x^d(t) = x_o(t), no earlier than the earliest swoop allows), refused with the rule where the
+/// object is already behind the chain then, or never falls behind it.
+fn intercept(
+    m: &Mission,
+    params: &PlantParams,
+    timing: &Timing,
+    start: Start,
+) -> Result<Trajectory, MissionError> {
+    let at_rest = Trajectory::new(spec(m, params, timing), start);
+    let track = Track::new(Point::new(m.object.x, m.object.z), &m.object_motions[1], start.t);
+    if track.at_rest() {
+        return Ok(at_rest);
+    }
+    let (t_c, x_c) = at_rest.cruise_start();
+    let t_min = at_rest.earliest_swoop() + 0.5 * m.dip_duration;
+    let v = m.cruise_speed;
+    match track.meet(t_c, x_c, v, t_min, start.t + MAX_PLAN_HORIZON) {
+        Some((t, false)) => {
+            let p = track.position(t);
+            let lowest = p.y + params.l_p[1] + ALTITUDE_MARGIN;
+            if m.altitude < lowest {
+                return Err(err(
+                    "altitude",
+                    format!(
+                        "the object would be at z = {:.3} m at the intercept (t = {t:.2} s): A_z must be at least {lowest:.3} m (got {})",
+                        p.y, m.altitude
+                    ),
+                ));
+            }
+            let mut s = spec(m, params, timing);
+            (s.x_o, s.z_o) = (p.x, p.y);
+            Ok(Trajectory::new(s, start))
+        }
+        Some((t, true)) => Err(err(
+            "object.x",
+            format!(
+                "no intercept: at the earliest grasp (t = {t:.2} s, after the climb and half the dip) the object \
+                 would be at x = {:.2} m, already behind hook 2's x^d = {:.2} m; place it further ahead",
+                track.position(t).x,
+                x_c + v * (t - t_c)
+            ),
+        )),
+        None => Err(err(
+            "object_motions[1]",
+            format!(
+                "no intercept: the object stays ahead of the chain cruising at {v} m/s for the {MAX_PLAN_HORIZON} s \
+                 horizon (it moves away as fast or faster)"
+            ),
+        )),
+    }
+}
+
+/// Where each hook's object is when its mission starts: hook 2's at (x_o, z_o), hooks 1 and 3's
+/// where their hooks pass in the reference shape at the grasp, displaced back by how far object 2
+/// will have moved by then (so objects that move together are all met), each moving as `m` says.
+pub fn object_tracks(tr: &Trajectory, m: &Mission, params: &PlantParams) -> [Track; 3] {
+    let middle = Track::new(Point::new(m.object.x, m.object.z), &m.object_motions[1], tr.start().t);
+    let moved = middle.position(tr.grasp_time()) - middle.placed();
+    let at_grasp = object_positions(tr, params);
+    core::array::from_fn(|j| Track::new(at_grasp[j] - moved, &m.object_motions[j], tr.start().t))
 }
 
 /// The reference of plan `tr` of mission `m`: sampled from its start to the end of its swoop,

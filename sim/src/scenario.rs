@@ -71,6 +71,9 @@ pub struct ScenarioConfig {
     pub controller: ControllerKind,
     /// Radius within which an empty hook acquires its object, m.
     pub capture_radius: f64,
+    /// Fastest hook-to-object speed at which a hook still closes on its object, m/s: a faster
+    /// contact is not a capture (a miss `too_fast` if no slower one follows).
+    pub max_capture_speed: f64,
     /// Plant parameters (Table I).
     pub plant: PlantParams,
     /// AISMC gains and options.
@@ -102,6 +105,7 @@ impl Default for ScenarioConfig {
             control_period: 1e-3,
             controller: ControllerKind::Aismc,
             capture_radius: 0.15,
+            max_capture_speed: 1.0,
             plant: PlantParams::default(),
             aismc: AismcConfig::default(),
             pd: PdConfig::default(),
@@ -257,6 +261,9 @@ impl ScenarioConfig {
         }
         if !(self.capture_radius.is_finite() && self.capture_radius > 0.0) {
             return Err(field_err("capture_radius", "must be positive", self.capture_radius));
+        }
+        if !(self.max_capture_speed.is_finite() && self.max_capture_speed > 0.0) {
+            return Err(field_err("max_capture_speed", "must be positive", self.max_capture_speed));
         }
         let a = &self.allocation;
         if !(a.f_min.is_finite() && a.f_max.is_finite() && a.f_min >= 0.0 && a.f_max > a.f_min) {

@@ -9,7 +9,6 @@
 //! changes, picks, misses and the exit conditions are checked. A run always ends with a named
 //! [`ExitStatus`], never with NaN, at the latest at the end time its [`RunLength`] gives the plan.
 
-use nalgebra::Vector2;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -22,12 +21,14 @@ use crate::control::{Aismc, Controller, ControllerKind, Observation, Pd};
 use crate::dynamics::{Q5, reduced};
 use crate::faults::{Effects, FaultError, Faults};
 use crate::geometry::{FIRST_PAYLOAD, ITHETA, IX, IZ, Point};
-use crate::mission::{Mission, MissionError, object_positions, plan};
+use crate::mission::{Mission, MissionError, object_tracks, plan};
+use crate::objects::Track;
 use crate::plant::{Actuation, Plant, PlantState};
 use crate::scenario::{ConfigError, RunLength, ScenarioConfig};
 use crate::trajectory::{Phase, Reference, Start, Trajectory};
 use crate::wind::{Wind, WindConfig, WindError};
 use mluas_protocol::disturbance::{Fault, FaultRecord};
+use mluas_protocol::events::MissReason;
 
 /// The input of one control tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -86,6 +87,8 @@ pub struct Sample {
     pub rho: Q5,
     /// Mass on each hook, kg.
     pub loads: [f64; 3],
+    /// Where each hook's object is now (a picked one: where it was picked), m.
+    pub objects: [Point; 3],
 }
 
 /// Where the chain's generalized control u comes from: one role behind one small interface, as
@@ -161,9 +164,14 @@ pub struct Simulation {
     plant: Plant,
     control: ControlSource,
     trajectory: Trajectory,
+    /// How each object moves; `objects` holds where each is now (updated every step if any moves).
+    tracks: [Track; 3],
+    moving: bool,
     objects: [Point; 3],
     waiting: [bool; 3],
     closest: [f64; 3],
+    /// The slowest hook-to-object speed of a contact too fast to capture, per hook, m/s.
+    contact_speed: [Option<f64>; 3],
     reference: Reference,
     u: Q5,
     alloc: Allocated,
@@ -270,14 +278,17 @@ impl Simulation {
             ControllerKind::Pd => ControlSource::BuiltIn(Box::new(Pd::new(cfg.pd, cfg.plant))),
             ControllerKind::External => ControlSource::External(Exchange::Idle { last: 0 }),
         };
-        let objects = object_positions(&trajectory, &cfg.plant);
+        let tracks = object_tracks(&trajectory, &cfg.mission, &cfg.plant);
         let reference = trajectory.at(0.0);
         Ok(Self {
             plant: Plant::new(cfg.plant, PlantState::default(), cfg.dt),
             control,
-            objects,
+            objects: tracks.map(|k| k.position(0.0)),
+            moving: !tracks.iter().all(Track::at_rest),
+            tracks,
             waiting: cfg.mission.object_masses.map(|m| m > 0.0),
             closest: [f64::INFINITY; 3],
+            contact_speed: [None; 3],
             phase: reference.phase,
             reference,
             trajectory,
@@ -314,9 +325,18 @@ impl Simulation {
     pub fn trajectory(&self) -> &Trajectory {
         &self.trajectory
     }
-    /// Where each hook's object is (it stays there until picked).
+    /// Where each hook's object is now (a picked one: where it was picked).
     pub fn objects(&self) -> &[Point; 3] {
         &self.objects
+    }
+    /// Each object's velocity now, m/s (zero once picked: it rides the hook).
+    pub fn object_velocities(&self) -> [Point; 3] {
+        let t = self.plant.time();
+        core::array::from_fn(|j| if self.waiting[j] { self.tracks[j].velocity(t) } else { Point::zeros() })
+    }
+    /// Where the plan predicts each object at the grasp time (the intercept), m.
+    pub fn planned_objects(&self) -> [Point; 3] {
+        self.tracks.map(|k| k.position(self.trajectory.grasp_time()))
     }
     /// How the run ended, once it has.
     pub fn exit(&self) -> Option<&ExitStatus> {
@@ -402,9 +422,17 @@ impl Simulation {
         let start = Start { t, x: r.q[0], xd: r.qd[0], z: r.q[1], zd: r.qd[1] };
         let trajectory = plan(&mission, &self.cfg.plant, &self.cfg.timing, start)?;
         let loads = self.plant.model().loads;
-        self.objects = object_positions(&trajectory, &self.cfg.plant);
         self.waiting = core::array::from_fn(|j| loads[j] == 0.0 && mission.object_masses[j] > 0.0);
+        let tracks = object_tracks(&trajectory, &mission, &self.cfg.plant);
+        for (j, track) in tracks.iter().enumerate() {
+            if self.waiting[j] {
+                self.tracks[j] = *track;
+                self.objects[j] = track.position(t);
+            }
+        }
+        self.moving = !self.tracks.iter().all(Track::at_rest);
         self.closest = [f64::INFINITY; 3];
+        self.contact_speed = [None; 3];
         self.trajectory = trajectory;
         self.end_time = self.length.end_time(&trajectory).max(t + self.cfg.dt);
         if let ControlSource::External(x) = &mut self.control {
@@ -568,6 +596,13 @@ impl Simulation {
             );
         }
         let t = self.plant.time();
+        if self.moving {
+            for j in 0..3 {
+                if self.waiting[j] {
+                    self.objects[j] = self.tracks[j].position(t);
+                }
+            }
+        }
         let at = self.plant.positions();
         self.capture(t, &at, on_event);
         let phase = self.trajectory.phase(t);
@@ -576,7 +611,14 @@ impl Simulation {
             if self.phase == Phase::Swoop {
                 for j in 0..3 {
                     if self.waiting[j] {
-                        on_event(Event::Miss { t, hook: j + 1, closest_distance: self.closest[j] });
+                        let contact_speed = self.contact_speed[j];
+                        let reason = if contact_speed.is_some() {
+                            MissReason::TooFast
+                        } else {
+                            MissReason::OutOfReach
+                        };
+                        let closest_distance = self.closest[j];
+                        on_event(Event::Miss { t, hook: j + 1, closest_distance, reason, contact_speed });
                     }
                 }
             }
@@ -600,9 +642,15 @@ impl Simulation {
             let d = (at[FIRST_PAYLOAD + j] - self.objects[j]).norm();
             self.closest[j] = self.closest[j].min(d);
             if d <= self.cfg.capture_radius {
-                let relative_speed = self.plant.hook_velocity(j).norm();
+                let velocity = self.tracks[j].velocity(t);
+                let relative_speed = (self.plant.hook_velocity(j) - velocity).norm();
+                if relative_speed > self.cfg.max_capture_speed {
+                    let slowest = self.contact_speed[j].map_or(relative_speed, |s| s.min(relative_speed));
+                    self.contact_speed[j] = Some(slowest);
+                    continue;
+                }
                 let mass = self.cfg.mission.object_masses[j] * self.faults.effects().mass_scale[j];
-                self.plant.capture(j, mass, Vector2::zeros());
+                self.plant.capture(j, mass, velocity);
                 self.waiting[j] = false;
                 on_event(Event::Pick { t, hook: j + 1, miss_distance: d, relative_speed });
             }
@@ -703,6 +751,7 @@ impl Simulation {
             },
             rho: m * qdd + bias - thrust_force,
             loads: self.plant.model().loads,
+            objects: self.objects,
         }
     }
 }

@@ -150,10 +150,11 @@ impl Trajectory {
             TrajectoryKind::Smooth => spec.ramp_time,
         };
         let climb = Quintic::new(start.z, start.zd, spec.a_z, spec.climb_time);
+        let mut tr = Self { spec, start, climb, ramp, t_grasp: 0.0 };
         // x at the end of the ramp, then cruise at v_h: solve x^d(t_grasp) = x_o.
-        let x_after_ramp = start.x + ramp * 0.5 * (start.xd + spec.v_h);
-        let t_grasp = start.t + ramp + (spec.x_o - x_after_ramp) / spec.v_h;
-        Self { spec, start, climb, ramp, t_grasp }
+        let (t_cruise, x_cruise) = tr.cruise_start();
+        tr.t_grasp = t_cruise + (spec.x_o - x_cruise) / spec.v_h;
+        tr
     }
 
     /// Where and when the reference starts.
@@ -172,6 +173,12 @@ impl Trajectory {
     /// Start and end of the swoop window, s.
     pub fn swoop_window(&self) -> (f64, f64) {
         (self.t_grasp - 0.5 * self.spec.t_g, self.t_grasp + 0.5 * self.spec.t_g)
+    }
+    /// Where the cruise at v_h begins: (time s, x^d m), after the speed ramp; from there
+    /// x^d(t) = x + v_h (t − time).
+    pub fn cruise_start(&self) -> (f64, f64) {
+        let s = &self.start;
+        (s.t + self.ramp, s.x + self.ramp * 0.5 * (s.xd + self.spec.v_h))
     }
     /// Earliest time the swoop may begin: after the climb and the speed ramp.
     pub fn earliest_swoop(&self) -> f64 {

@@ -209,7 +209,7 @@ async fn post_mission(
     State(app): State<App>,
     JsonBody(req): JsonBody<MissionRequest, false>,
 ) -> Result<Response, ApiError> {
-    let accepted = app.handle.request(|r| Command::Mission(req, r)).await?;
+    let accepted = app.handle.request(|r| Command::Mission(Box::new(req), r)).await?;
     Ok((StatusCode::ACCEPTED, [(header::LOCATION, "/api/v1/mission")], Json(accepted)).into_response())
 }
 

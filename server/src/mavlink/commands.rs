@@ -214,7 +214,7 @@ async fn mission(handle: &Handle, req: MissionRequest) -> Outcome {
     if req == MissionRequest::default() {
         return Outcome::done(Ack::Accepted); // every value NaN: nothing to change
     }
-    match handle.request(|r| Command::Mission(req, r)).await {
+    match handle.request(|r| Command::Mission(Box::new(req), r)).await {
         Ok(_) => Outcome::done(Ack::Accepted),
         Err(e) => refused(&e),
     }

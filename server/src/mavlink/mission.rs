@@ -269,7 +269,7 @@ pub async fn handle(v: &Vehicles, asker: &Asker, i: usize, from: (u8, u8), msg: 
                         v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_ERROR, &text);
                         R::MAV_MISSION_UNSUPPORTED_FRAME
                     }
-                    Ok(req) => match handle.request(|r| Command::Mission(req, r)).await {
+                    Ok(req) => match handle.request(|r| Command::Mission(Box::new(req), r)).await {
                         Ok(_) => {
                             v.missions.plans().stored = Some(up.items);
                             R::MAV_MISSION_ACCEPTED

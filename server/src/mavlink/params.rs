@@ -33,7 +33,7 @@ pub struct Param {
 
 /// What setting a parameter asks of the loop.
 enum Change {
-    Mission(MissionRequest),
+    Mission(Box<MissionRequest>),
     TimeScale(f64),
     Wind(WindConfig),
 }
@@ -41,7 +41,7 @@ enum Change {
 fn mission(f: impl FnOnce(&mut MissionRequest)) -> Result<Change, String> {
     let mut r = MissionRequest::default();
     f(&mut r);
-    Ok(Change::Mission(r))
+    Ok(Change::Mission(Box::new(r)))
 }
 
 fn wind(s: &State, f: impl FnOnce(&mut WindConfig)) -> Result<Change, String> {

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicU32, Ordering};
 
 use ::mavlink::dialects::ardupilotmega as apm;
 use mluas_protocol::streams::BusEvent;
-use mluas_protocol::{Event, Phase};
+use mluas_protocol::{Event, MissReason, Phase};
 use tokio_util::sync::CancellationToken;
 
 use super::{Asker, Vehicles};
@@ -82,8 +82,12 @@ fn event_text(e: &Event) -> String {
     match e {
         Event::PhaseChange { t, to, .. } => format!("phase {} at t={t:.2}", to.name()),
         Event::Pick { t, hook, .. } => format!("pick hook {hook} at t={t:.2}"),
-        Event::Miss { t, hook, closest_distance } => {
-            format!("miss hook {hook} at t={t:.2} ({closest_distance:.2} m)")
+        Event::Miss { t, hook, closest_distance, reason, .. } => {
+            let why = match reason {
+                MissReason::OutOfReach => "out of reach",
+                MissReason::TooFast => "too fast",
+            };
+            format!("miss hook {hook} at t={t:.2} ({closest_distance:.2} m, {why})")
         }
         Event::FaultInjected { t, id, fault } => format!("fault {id} {} at t={t:.2}", fault.kind),
         Event::FaultCleared { t, id, fault } => {

@@ -91,7 +91,7 @@ pub enum Command {
     /// Change the pacing.
     SetPace(Pace, Reply<SimStatus>),
     /// Fly a mission: a new run if the run has ended or not begun, else a re-plan in flight.
-    Mission(MissionRequest, Reply<ActiveMission>),
+    Mission(Box<MissionRequest>, Reply<ActiveMission>),
     /// Add a fault to the run (now, or at its `at`).
     InjectFault(Fault, Reply<FaultRecord>),
     /// Clear the faults a filter picks; answers how many were pending or active.

@@ -272,7 +272,7 @@ impl Core {
     /// The simulation's mission is the active one now: recorded and announced.
     pub(super) fn announce_mission(&mut self, start: MissionStart) {
         self.mission = active_mission(&self.sim, self.run, start);
-        let _ = self.notices.send(BusEvent::Mission { mission: self.mission });
+        let _ = self.notices.send(BusEvent::Mission { mission: Box::new(self.mission) });
     }
 
     fn capture(&mut self, now: Instant) -> Snapshot {

@@ -142,7 +142,7 @@ fn a_run_that_ends_refuses_pause_and_a_mission_starts_the_next() {
         matches!(r.command(Command::Pause, 1), Err(Refusal::Conflict { rule, .. }) if rule.contains("ended"))
     );
     let req = MissionRequest { cruise_speed: Some(0.3), ..Default::default() };
-    let m = r.command(|t| Command::Mission(req, t), 2).unwrap();
+    let m = r.command(|t| Command::Mission(Box::new(req), t), 2).unwrap();
     assert_eq!((m.run, m.mission.cruise_speed), (2, 0.3));
     assert_eq!(r.core.mode, RunMode::Running);
 }
@@ -206,7 +206,7 @@ fn a_replan_withdraws_the_request_out_for_the_old_reference() {
     r.core.next(r.at(2));
     assert_eq!(r.request().map(|q| q.seq), Some(2));
     let req = MissionRequest { cruise_speed: Some(0.3), ..Default::default() };
-    r.command(|t| Command::Mission(req, t), 3).unwrap();
+    r.command(|t| Command::Mission(Box::new(req), t), 3).unwrap();
     r.core.next(r.at(4));
     assert_eq!(r.request().map(|q| q.seq), Some(3), "the new reference, a new request");
     r.core.on_control(&ControlCommand { seq: 2, u: [0.0; 5], controller: None }, r.at(5));
