@@ -152,6 +152,23 @@ pub enum Event {
         /// The new setting.
         wind: WindConfig,
     },
+    /// A live estimate of the target moved the plan: the swoop now meets it at `intercept`.
+    InterceptReplanned {
+        /// When, s.
+        t: f64,
+        /// When hook 2 is now planned to reach it, s.
+        grasp_time: f64,
+        /// Where the plan predicts it then, m (x, z).
+        intercept: [f64; 2],
+    },
+    /// A live estimate made the intercept impossible in flight: the chain holds its altitude and
+    /// cruises on, without a swoop, until a new mission.
+    InterceptAborted {
+        /// When, s.
+        t: f64,
+        /// The rule the intercept broke.
+        reason: String,
+    },
     /// The run ended.
     Exit {
         /// How.
@@ -161,7 +178,7 @@ pub enum Event {
 
 impl Event {
     /// The event's kind as on the wire: `phase_change`, `pick`, `miss`, `fault_injected`,
-    /// `fault_cleared`, `wind_changed`, `exit`.
+    /// `fault_cleared`, `wind_changed`, `intercept_replanned`, `intercept_aborted`, `exit`.
     pub fn kind(&self) -> &'static str {
         match self {
             Event::PhaseChange { .. } => "phase_change",
@@ -170,6 +187,8 @@ impl Event {
             Event::FaultInjected { .. } => "fault_injected",
             Event::FaultCleared { .. } => "fault_cleared",
             Event::WindChanged { .. } => "wind_changed",
+            Event::InterceptReplanned { .. } => "intercept_replanned",
+            Event::InterceptAborted { .. } => "intercept_aborted",
             Event::Exit { .. } => "exit",
         }
     }

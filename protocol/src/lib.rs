@@ -24,6 +24,6 @@ pub mod streams;
 pub use disturbance::{Fault, FaultKind, FaultPhase, FaultRecord, WindConfig, WindState};
 pub use events::{Event, ExitStatus, MissReason, Phase};
 pub use mission::{
-    AllocationKind, ControllerKind, Mission, MissionRequest, ObjectLocation, ObjectMotion, TrajectoryKind,
-    Waypoint,
+    AllocationKind, ControllerKind, Mission, MissionRequest, ObjectLocation, ObjectMotion, TargetAccepted,
+    TargetEstimate, TargetOutcome, TrajectoryKind, Waypoint,
 };

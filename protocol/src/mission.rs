@@ -106,6 +106,60 @@ pub enum ObjectMotion {
     },
 }
 
+/// Oldest fix a target estimate may carry, s before now.
+pub const MAX_TARGET_AGE: f64 = 60.0;
+
+/// A live estimate of the target, hook 2's object (the one the plan aims at), as a tracker or a
+/// ground station reports it (`PUT /api/v1/target`, MAVLink FOLLOW_TARGET, Zenoh `target`). The
+/// latest estimate drives the plan; the object's true motion drives the physics, so an estimate
+/// that is wrong or late makes a real miss.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TargetEstimate {
+    /// Where the target was at `t`, m.
+    pub position: crate::state::Vec2,
+    /// Its velocity, m/s (at rest if omitted; |v| ≤ 5).
+    #[serde(default)]
+    pub velocity: crate::state::Vec2,
+    /// Sim time of the fix, s: not in the future, at most 60 s old (now if omitted).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub t: Option<f64>,
+}
+
+/// What an estimate did to the plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum TargetOutcome {
+    /// The plan now meets the estimate.
+    Replanned,
+    /// Kept: the plan is re-made from the latest estimate at `replan_at` (at most once a second).
+    Pending,
+    /// Kept, not planned from: the swoop is under way (a re-plan would jump Θ^d).
+    Committed,
+    /// The intercept it implies cannot be flown (`reason`): the chain holds its altitude and
+    /// cruises on without a swoop (an `intercept_aborted` event).
+    Aborted,
+}
+
+/// An estimate accepted.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct TargetAccepted {
+    /// Sim time it was taken, s.
+    pub received: f64,
+    /// What it did.
+    pub outcome: TargetOutcome,
+    /// When a pending estimate will be planned from, s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub replan_at: Option<f64>,
+    /// The plan's grasp time after it, s.
+    pub grasp_time: f64,
+    /// Where the plan meets the target after it, m.
+    pub intercept: crate::state::Vec2,
+    /// Why the intercept was aborted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+}
+
 /// Which reference to fly.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, ToSchema)]
 #[serde(rename_all = "snake_case")]

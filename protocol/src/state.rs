@@ -226,6 +226,9 @@ pub struct State {
     pub wind: WindState,
     /// The run's faults: pending, active and the latest cleared ones (at most 16).
     pub faults: Vec<FaultRecord>,
+    /// The latest live estimate of the target (hook 2's object), if one came in this run.
+    #[serde(default)]
+    pub target: Option<crate::mission::TargetEstimate>,
     /// The loop's statistics.
     pub loop_stats: LoopStats,
 }

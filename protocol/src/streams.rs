@@ -76,6 +76,11 @@ impl Keys {
     pub fn wind(&self) -> String {
         format!("{}/wind", self.prefix)
     }
+    /// `mluas/v1/{chain}/target` (queryable: no payload reads the latest estimate; a
+    /// `TargetEstimate` is one, answered with `TargetAccepted`).
+    pub fn target(&self) -> String {
+        format!("{}/target", self.prefix)
+    }
     /// `mluas/v1/{chain}/alive` (liveliness token).
     pub fn alive(&self) -> String {
         format!("{}/alive", self.prefix)

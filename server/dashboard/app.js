@@ -12,9 +12,9 @@
   const ctx = canvas.getContext("2d");
 
   // What the page knows: the last two states (for interpolation), the history, the run.
-  const live = { prev: null, last: null, lastAt: 0, run: null, trail: [], history: [], phases: {} };
+  const live = { prev: null, last: null, lastAt: 0, run: null, trail: [], history: [], phases: {}, intercepts: [] };
   // What was drawn last, in canvas pixels, for the tests (and anyone curious).
-  const drawn = { mavs: [], payloads: [], objects: [], frame: 0, scale: 0 };
+  const drawn = { mavs: [], payloads: [], objects: [], intercepts: [], frame: 0, scale: 0 };
   window.mluasDashboard = { drawn, live };
 
   // ---- the stream -------------------------------------------------------------------------
@@ -34,8 +34,8 @@
       }
     };
     source.addEventListener("state", (e) => onState(JSON.parse(e.data)));
-    for (const name of ["phase_change", "pick", "miss", "fault_injected", "fault_cleared", "wind_changed", "exit",
-      "mission", "failsafe", "lagged"]) {
+    for (const name of ["phase_change", "pick", "miss", "fault_injected", "fault_cleared", "wind_changed",
+      "intercept_replanned", "intercept_aborted", "exit", "mission", "failsafe", "lagged"]) {
       source.addEventListener(name, (e) => onEvent(name, JSON.parse(e.data)));
     }
   }
@@ -77,7 +77,12 @@
       case "pick": log(`t=${d.t.toFixed(2)} s pick hook ${d.hook} (miss ${(d.miss_distance * 100).toFixed(1)} cm)`); break;
       case "miss": log(`t=${d.t.toFixed(2)} s miss hook ${d.hook} (closest ${d.closest_distance.toFixed(3)} m, ${d.reason.replace("_", " ")})`); break;
       case "exit": log(`exit: ${d.status.status}${d.status.reason ? " (" + d.status.reason + ")" : ""}`); summarize(); break;
-      case "mission": log(`mission: object x=${d.mission.object.x} z=${d.mission.object.z}, swoop ${d.swoop_start.toFixed(1)}–${d.swoop_end.toFixed(1)} s`); break;
+      case "mission":
+        live.intercepts = d.objects;
+        log(`mission: object x=${d.mission.object.x} z=${d.mission.object.z}, swoop ${d.swoop_start.toFixed(1)}–${d.swoop_end.toFixed(1)} s`);
+        break;
+      case "intercept_replanned": log(`t=${d.t.toFixed(2)} s intercept re-planned: x=${d.intercept[0].toFixed(2)} m at ${d.grasp_time.toFixed(1)} s`); break;
+      case "intercept_aborted": log(`t=${d.t.toFixed(2)} s intercept aborted: ${d.reason}`); break;
       case "fault_injected": log(`t=${d.t.toFixed(2)} s fault ${d.id}: ${d.fault.kind} ${describe(d.fault)}`); break;
       case "fault_cleared": log(`t=${d.t.toFixed(2)} s fault ${d.id} cleared (${d.fault.kind})`); break;
       case "wind_changed": log(`t=${d.t.toFixed(2)} s wind ${d.wind.mean_speed} m/s towards ${d.wind.direction}°, turbulence ${d.wind.turbulence}`); break;
@@ -174,6 +179,18 @@
     ctx.beginPath();
     live.trail.forEach((t, i) => (i ? ctx.lineTo(px(t.x), pz(t.z)) : ctx.moveTo(px(t.x), pz(t.z))));
     ctx.stroke();
+    // Where the plan meets each object still waiting (dashed rings): for a moving one, ahead of it.
+    drawn.intercepts = [];
+    ctx.strokeStyle = "#8d6e63";
+    ctx.setLineDash([3, 3]);
+    s.payloads.forEach((p, j) => {
+      const at = live.intercepts[j];
+      if (!p.object || !at) return;
+      const [x, z] = [px(at.x), pz(at.z)];
+      ctx.beginPath(); ctx.arc(x, z, 9, 0, 2 * Math.PI); ctx.stroke();
+      drawn.intercepts.push({ hook: p.index, x, z });
+    });
+    ctx.setLineDash([]);
     // Objects waiting on the ground.
     drawn.objects = [];
     ctx.fillStyle = "#8d6e63";
@@ -307,7 +324,9 @@
   const form = $("mission");
   async function fillMission() {
     try {
-      const m = (await call("GET", "/api/v1/mission")).mission;
+      const active = await call("GET", "/api/v1/mission");
+      if (!live.intercepts.length) live.intercepts = active.objects;
+      const m = active.mission;
       const set = (name, v) => { const el = form.elements[name]; if (el && el.value === "") el.value = v; };
       set("object.x", m.object.x); set("object.z", m.object.z); set("cruise_speed", m.cruise_speed);
       set("altitude", m.altitude); set("dip_duration", m.dip_duration);

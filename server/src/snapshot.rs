@@ -41,6 +41,8 @@ pub struct Snapshot {
     pub objects: [Option<Point>; 3],
     /// Each waiting object's velocity, m/s.
     pub object_velocities: [Option<Point>; 3],
+    /// The latest live estimate of the target.
+    pub target: Option<mluas_protocol::mission::TargetEstimate>,
     /// Loop statistics.
     pub stats: LoopStats,
     /// Unix time of the capture, s.
@@ -99,6 +101,7 @@ impl Snapshot {
             mav_velocity: core::array::from_fn(|i| plant.rotor_velocity(i)),
             hooks: core::array::from_fn(|j| plant.hook_position(j)),
             objects: core::array::from_fn(|j| waiting[j].then_some(sim.objects()[j])),
+            target: sim.target().copied(),
             object_velocities: {
                 let v = sim.object_velocities();
                 core::array::from_fn(|j| waiting[j].then_some(v[j]))
@@ -174,6 +177,7 @@ impl Snapshot {
             thrust_limit: self.f_max,
             wind: WindState { config: self.wind.clone(), velocity: [finite(s.air.x), finite(s.air.y)] },
             faults: self.faults.clone(),
+            target: self.target,
             loop_stats: self.stats,
         }
     }

@@ -18,6 +18,7 @@ use std::time::Duration;
 use mluas_protocol::MissionRequest;
 use mluas_protocol::api::FaultsCleared;
 use mluas_protocol::disturbance::{Fault, FaultPhase, WindConfig};
+use mluas_protocol::mission::TargetEstimate;
 use mluas_protocol::streams::{
     ChainTelemetry, ControlCommand, ControlRequest, Keys, MAX_CONTROLLER_NAME, MavTelemetry,
     PayloadTelemetry, SimClock,
@@ -340,11 +341,18 @@ async fn events(c: Ctx) {
     }
 }
 
-/// The queryables: `state`, `mission`, `faults`, `faults/clear` and `wind`. A query without a
+/// The queryables: `state`, `mission`, `faults`, `faults/clear`, `wind` and `target`. A query without a
 /// payload reads; one with a payload asks for the change exactly as the HTTP API's route does, and
 /// a refusal is an error reply carrying the problem.
 async fn queryables(c: Ctx) {
-    let keys = [c.keys.state(), c.keys.mission(), c.keys.faults(), c.keys.faults_clear(), c.keys.wind()];
+    let keys = [
+        c.keys.state(),
+        c.keys.mission(),
+        c.keys.faults(),
+        c.keys.faults_clear(),
+        c.keys.wind(),
+        c.keys.target(),
+    ];
     let mut declared = Vec::with_capacity(keys.len());
     for key in keys {
         match c.session.declare_queryable(key).await {
@@ -352,8 +360,8 @@ async fn queryables(c: Ctx) {
             Err(e) => return tracing::error!(error = %e, "zenoh queryables"),
         }
     }
-    let [state_q, mission_q, faults_q, clear_q, wind_q] =
-        <[_; 5]>::try_from(declared).expect("five declared");
+    let [state_q, mission_q, faults_q, clear_q, wind_q, target_q] =
+        <[_; 6]>::try_from(declared).expect("six declared");
     loop {
         let (q, topic) = tokio::select! {
             q = state_q.recv_async() => (q, Topic::State),
@@ -361,6 +369,7 @@ async fn queryables(c: Ctx) {
             q = faults_q.recv_async() => (q, Topic::Faults),
             q = clear_q.recv_async() => (q, Topic::ClearFaults),
             q = wind_q.recv_async() => (q, Topic::Wind),
+            q = target_q.recv_async() => (q, Topic::Target),
             () = c.shutdown.cancelled() => return,
         };
         let Ok(q) = q else { return };
@@ -384,6 +393,7 @@ enum Topic {
     Faults,
     ClearFaults,
     Wind,
+    Target,
 }
 
 /// A clearing asked for over Zenoh: one fault, or all (no payload).
@@ -420,6 +430,11 @@ async fn answer(handle: &Handle, topic: Topic, payload: Option<&[u8]>) -> Result
         (Topic::Wind, Some(p)) => {
             let wind: WindConfig = parse_json(p)?;
             json(&handle.request(|r| Command::SetWind(wind, r)).await?)
+        }
+        (Topic::Target, None) => json(&handle.snapshot().target),
+        (Topic::Target, Some(p)) => {
+            let estimate: TargetEstimate = parse_json(p)?;
+            json(&handle.request(|r| Command::Target(estimate, r)).await?)
         }
     })
 }

@@ -141,6 +141,8 @@ async fn health_state_metrics_and_every_documented_route_exists() {
         ("/api/v1/faults", "post"),
         ("/api/v1/faults", "delete"),
         ("/api/v1/faults/{id}", "delete"),
+        ("/api/v1/target", "get"),
+        ("/api/v1/target", "put"),
     ];
     let documented: usize = paths.values().map(|p| p.as_object().unwrap().len()).sum();
 

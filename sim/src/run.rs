@@ -73,6 +73,9 @@ pub struct Summary {
     pub disturbances: Vec<Event>,
     /// Disturbance events past [`MAX_DISTURBANCE_EVENTS`], not listed.
     pub disturbance_events_dropped: u64,
+    /// Every re-plan and abort of the intercept from a live target estimate, in order (the first
+    /// [`MAX_DISTURBANCE_EVENTS`]: at most one a second).
+    pub intercepts: Vec<Event>,
     /// Error statistics per phase, in order.
     pub phases: Vec<PhaseSummary>,
     /// Largest |β_j| while hook j was loaded, rad.
@@ -139,6 +142,7 @@ pub struct Recorder {
     misses: Vec<Event>,
     disturbances: Vec<Event>,
     dropped: u64,
+    intercepts: Vec<Event>,
 }
 
 impl Recorder {
@@ -161,6 +165,11 @@ impl Recorder {
                         self.disturbances.push(e.clone());
                     } else {
                         self.dropped += 1;
+                    }
+                }
+                Event::InterceptReplanned { .. } | Event::InterceptAborted { .. } => {
+                    if self.intercepts.len() < MAX_DISTURBANCE_EVENTS {
+                        self.intercepts.push(e.clone());
                     }
                 }
                 Event::PhaseChange { .. } | Event::Exit { .. } => {}
@@ -208,6 +217,7 @@ impl Recorder {
             wind: c.wind.clone(),
             disturbances: self.disturbances.clone(),
             disturbance_events_dropped: self.dropped,
+            intercepts: self.intercepts.clone(),
             phases: self.phases.iter().map(PhaseAcc::finish).collect(),
             max_payload_swing: self.swing,
             max_z_error_after_first_pick: self.max_ez_after_pick,

@@ -21,14 +21,16 @@ use crate::control::{Aismc, Controller, ControllerKind, Observation, Pd};
 use crate::dynamics::{Q5, reduced};
 use crate::faults::{Effects, FaultError, Faults};
 use crate::geometry::{FIRST_PAYLOAD, ITHETA, IX, IZ, Point};
-use crate::mission::{Mission, MissionError, object_tracks, plan};
-use crate::objects::Track;
+use crate::mission::{MAX_PLAN_HORIZON, Mission, MissionError, ObjectLocation, object_tracks, plan};
+use crate::objects::{MAX_OBJECT_SPEED, ObjectMotion, Track};
 use crate::plant::{Actuation, Plant, PlantState};
 use crate::scenario::{ConfigError, RunLength, ScenarioConfig};
 use crate::trajectory::{Phase, Reference, Start, Trajectory};
 use crate::wind::{Wind, WindConfig, WindError};
 use mluas_protocol::disturbance::{Fault, FaultRecord};
 use mluas_protocol::events::MissReason;
+use mluas_protocol::mission::{MAX_TARGET_AGE, TargetAccepted, TargetEstimate, TargetOutcome};
+use mluas_protocol::state::Vec2;
 
 /// The input of one control tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -56,6 +58,25 @@ pub enum ReplanError {
     #[error("the run has ended")]
     Ended,
 }
+
+/// A target estimate that cannot be taken.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TargetError {
+    /// A field is invalid.
+    #[error("{field}: {rule}")]
+    Invalid {
+        /// The field, as spelled on the wire.
+        field: String,
+        /// The rule it broke.
+        rule: String,
+    },
+    /// Not now (the run has ended, or hook 2 has nothing left to pick).
+    #[error("{0}")]
+    Conflict(String),
+}
+
+/// At most one re-plan from target estimates per this interval, s: a later estimate waits for it.
+pub const REPLAN_INTERVAL: f64 = 1.0;
 
 /// One sample of everything worth logging or publishing.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -172,6 +193,14 @@ pub struct Simulation {
     closest: [f64; 3],
     /// The slowest hook-to-object speed of a contact too fast to capture, per hook, m/s.
     contact_speed: [Option<f64>; 3],
+    /// The latest live estimate of the target (hook 2's object), its `t` filled in.
+    target: Option<TargetEstimate>,
+    /// When the plan was last made from an estimate, s; whether a newer estimate waits for
+    /// [`REPLAN_INTERVAL`] to pass.
+    target_planned_at: f64,
+    target_pending: bool,
+    /// An event a command caused between steps, reported at the next step.
+    queued: Option<Event>,
     reference: Reference,
     u: Q5,
     alloc: Allocated,
@@ -289,6 +318,10 @@ impl Simulation {
             waiting: cfg.mission.object_masses.map(|m| m > 0.0),
             closest: [f64::INFINITY; 3],
             contact_speed: [None; 3],
+            target: None,
+            target_planned_at: f64::NEG_INFINITY,
+            target_pending: false,
+            queued: None,
             phase: reference.phase,
             reference,
             trajectory,
@@ -334,9 +367,134 @@ impl Simulation {
         let t = self.plant.time();
         core::array::from_fn(|j| if self.waiting[j] { self.tracks[j].velocity(t) } else { Point::zeros() })
     }
-    /// Where the plan predicts each object at the grasp time (the intercept), m.
+    /// Where the plan predicts each object at the grasp time (the intercept), m: hook 2's from
+    /// the latest live estimate if there is one.
     pub fn planned_objects(&self) -> [Point; 3] {
-        self.tracks.map(|k| k.position(self.trajectory.grasp_time()))
+        let mut at = self.tracks.map(|k| k.position(self.trajectory.grasp_time()));
+        if self.target.is_some() {
+            at[1] = Point::new(self.trajectory.spec().x_o, self.trajectory.spec().z_o);
+        }
+        at
+    }
+    /// The latest live estimate of the target, if any.
+    pub fn target(&self) -> Option<&TargetEstimate> {
+        self.target.as_ref()
+    }
+
+    /// Takes a live estimate of the target (hook 2's object): it drives the plan from now on, the
+    /// object's true motion still drives the physics. Outside the swoop the plan is re-made to
+    /// meet the estimate at once, or, within [`REPLAN_INTERVAL`] of the last such re-plan, at the
+    /// end of that interval from the latest estimate; in the swoop it is kept but not planned from
+    /// (the swoop is committed: a re-plan would jump Θ^d). An intercept that cannot be flown
+    /// aborts the swoop: the chain holds its altitude and cruises on (`intercept_aborted`).
+    pub fn update_target(&mut self, estimate: TargetEstimate) -> Result<TargetAccepted, TargetError> {
+        let invalid = |field: &str, rule: String| Err(TargetError::Invalid { field: field.into(), rule });
+        if self.exit.is_some() {
+            return Err(TargetError::Conflict("the run has ended".into()));
+        }
+        if !self.waiting[1] {
+            return Err(TargetError::Conflict(
+                "hook 2 has no object left to pick: there is no target to plan for".into(),
+            ));
+        }
+        let (p, v) = (estimate.position, estimate.velocity);
+        for (field, x) in [("position.x", p.x), ("position.z", p.z), ("velocity.x", v.x), ("velocity.z", v.z)]
+        {
+            if !x.is_finite() {
+                return invalid(field, format!("must be a finite number (got {x})"));
+            }
+        }
+        if p.z < 0.0 {
+            return invalid("position.z", format!("must be at or above the ground, z ≥ 0 (got {})", p.z));
+        }
+        if v.x.hypot(v.z) > MAX_OBJECT_SPEED {
+            return invalid(
+                "velocity",
+                format!("must be at most {MAX_OBJECT_SPEED} m/s (got {})", v.x.hypot(v.z)),
+            );
+        }
+        let now = self.plant.time();
+        let fix = estimate.t.unwrap_or(now);
+        if !(fix.is_finite() && fix <= now + 0.5 * self.cfg.dt && fix >= now - MAX_TARGET_AGE) {
+            return invalid(
+                "t",
+                format!("must be within [now − {MAX_TARGET_AGE}, now] s (now = {now}, got {fix})"),
+            );
+        }
+        self.target = Some(TargetEstimate { t: Some(fix), ..estimate });
+        let (outcome, reason) = if self.trajectory.phase(now) == Phase::Swoop {
+            (TargetOutcome::Committed, None)
+        } else if now < self.target_planned_at + REPLAN_INTERVAL {
+            self.target_pending = true;
+            (TargetOutcome::Pending, None)
+        } else {
+            match self.plan_to_target(now) {
+                Ok(()) => (TargetOutcome::Replanned, None),
+                Err(e) => (TargetOutcome::Aborted, Some(e.to_string())),
+            }
+        };
+        let spec = self.trajectory.spec();
+        Ok(TargetAccepted {
+            received: now,
+            outcome,
+            replan_at: self.target_pending.then_some(self.target_planned_at + REPLAN_INTERVAL),
+            grasp_time: self.trajectory.grasp_time(),
+            intercept: Vec2 { x: spec.x_o, z: spec.z_o },
+            reason,
+        })
+    }
+
+    /// Re-plans to meet the target where its latest estimate predicts it (constant velocity from
+    /// its fix), moving only the swoop: the plan keeps the current plan's start, so its climb and
+    /// cruise, x^d and z^d outside the swoop, are the same functions of time (no jump), and its
+    /// swoop may not begin before `now`. If that cannot be flown, plans no swoop (altitude held,
+    /// the cruise on) and says why.
+    fn plan_to_target(&mut self, now: f64) -> Result<(), MissionError> {
+        let Some(e) = self.target else { return Ok(()) };
+        let start = self.trajectory.start();
+        let fix = e.t.unwrap_or(now);
+        let (p, v) = (Point::new(e.position.x, e.position.z), Point::new(e.velocity.x, e.velocity.z));
+        // Where the estimate puts the target when the plan starts (the motion starts there).
+        let placed = p + v * (start.t - fix);
+        let mut m = self.cfg.mission;
+        m.object = ObjectLocation { x: placed.x, z: placed.y.max(0.0) };
+        m.object_motions[1] = ObjectMotion::Velocity { vx: v.x, vz: v.y };
+        self.target_planned_at = now;
+        self.target_pending = false;
+        let planned = plan(&m, &self.cfg.plant, &self.cfg.timing, start).and_then(|tr| {
+            let (t1, _) = tr.swoop_window();
+            if t1 < now {
+                return Err(MissionError {
+                    field: "object_motions[1]".into(),
+                    rule: format!(
+                        "no intercept: to meet the target at t = {:.2} s the swoop would have begun at {t1:.2} s, \
+                         before now ({now:.2} s)",
+                        tr.grasp_time()
+                    ),
+                });
+            }
+            Ok(tr)
+        });
+        let trajectory = match &planned {
+            Ok(tr) => {
+                let intercept = [tr.spec().x_o, tr.spec().z_o];
+                self.queued =
+                    Some(Event::InterceptReplanned { t: now, grasp_time: tr.grasp_time(), intercept });
+                *tr
+            }
+            Err(why) => {
+                self.queued = Some(Event::InterceptAborted { t: now, reason: why.to_string() });
+                // No swoop within the plan's horizon: the same climb and cruise, the grasp far ahead.
+                let mut held = *self.trajectory.spec();
+                let (t_c, x_c) = self.trajectory.cruise_start();
+                held.x_o = x_c + held.v_h * (now - t_c + MAX_PLAN_HORIZON);
+                Trajectory::new(held, start)
+            }
+        };
+        self.trajectory = trajectory;
+        self.end_time = self.length.end_time(&trajectory).max(now + self.cfg.dt);
+        self.phase = trajectory.phase(now);
+        planned.map(|_| ())
     }
     /// How the run ended, once it has.
     pub fn exit(&self) -> Option<&ExitStatus> {
@@ -433,6 +591,8 @@ impl Simulation {
         self.moving = !self.tracks.iter().all(Track::at_rest);
         self.closest = [f64::INFINITY; 3];
         self.contact_speed = [None; 3];
+        self.target = None;
+        self.target_pending = false;
         self.trajectory = trajectory;
         self.end_time = self.length.end_time(&trajectory).max(t + self.cfg.dt);
         if let ControlSource::External(x) = &mut self.control {
@@ -552,6 +712,16 @@ impl Simulation {
         let t0 = self.plant.time();
         if std::mem::take(&mut self.wind_changed) {
             on_event(Event::WindChanged { t: t0, wind: self.wind.config().clone() });
+        }
+        if self.target_pending {
+            if self.trajectory.phase(t0) == Phase::Swoop {
+                self.target_pending = false; // committed
+            } else if t0 >= self.target_planned_at + REPLAN_INTERVAL {
+                let _ = self.plan_to_target(t0); // an abort is its own event
+            }
+        }
+        if let Some(e) = self.queued.take() {
+            on_event(e);
         }
         if self.faults.update(t0, self.cfg.dt, on_event) {
             for (j, release) in self.faults.take_releases().into_iter().enumerate() {

@@ -1,6 +1,8 @@
 //! The paper's closed-loop experiment (§V) on the exact plant, headless through the crate's API as
 //! a campaign or another program would run it. Bounds are the measured values with a stated margin.
 
+mod common;
+
 use mluas_sim::allocation::AllocationKind;
 use mluas_sim::control::{ControllerKind, Switching};
 use mluas_sim::run::{PhaseSummary, RunOutput, Summary, run};
@@ -20,16 +22,7 @@ fn default_aismc_completes_picks_everything_and_holds_altitude() {
     let s = paper(ScenarioConfig::default()).summary;
     assert!(matches!(s.exit_status, Some(ExitStatus::Completed { .. })), "{:?}", s.exit_status);
     assert_eq!(s.steps, 100_000);
-    let mut hooks: Vec<usize> = s
-        .picks
-        .iter()
-        .map(|p| match p {
-            Event::Pick { hook, .. } => *hook,
-            other => panic!("{other:?}"),
-        })
-        .collect();
-    hooks.sort_unstable();
-    assert_eq!(hooks, [1, 2, 3], "{:?}", s.picks);
+    assert_eq!(common::picked_hooks(&s.picks), [1, 2, 3], "{:?}", s.picks);
     assert!(s.misses.is_empty());
     for p in &s.picks {
         let Event::Pick { t, miss_distance, .. } = p else { unreachable!() };

@@ -1,14 +1,19 @@
 //! Objects that move: the plan intercepts them, the physics moves them, the capture is made at
 //! their velocity (or refused as too fast), and an impossible intercept is refused with its rule.
 
-use mluas_protocol::MissReason;
+mod common;
+
+use common::picked_hooks;
+use mluas_protocol::mission::{TargetAccepted, TargetEstimate, TargetOutcome};
+use mluas_protocol::state::Vec2;
+use mluas_protocol::{MissReason, TrajectoryKind};
 use mluas_sim::mission::{Mission, ObjectLocation, Timing, plan};
 use mluas_sim::objects::{ObjectMotion, Waypoint};
 use mluas_sim::params::PlantParams;
 use mluas_sim::run::{RunOutput, run};
-use mluas_sim::scenario::ScenarioConfig;
-use mluas_sim::simulation::{Event, ExitStatus};
-use mluas_sim::trajectory::Start;
+use mluas_sim::scenario::{RunLength, ScenarioConfig};
+use mluas_sim::simulation::{Event, ExitStatus, Simulation, StepOutcome, TargetError};
+use mluas_sim::trajectory::{Phase, Reference, Start};
 
 /// The paper scenario with every object moving at `vx` along x, placed so that the cruise meets
 /// object 2 at 50 s as in the paper: x_o = (v_h − vx) · 50.
@@ -24,27 +29,19 @@ fn fly(cfg: ScenarioConfig) -> RunOutput {
     run(cfg, 100.0, 0.01).expect("a valid scenario")
 }
 
-fn picked(out: &RunOutput) -> Vec<usize> {
-    let mut hooks: Vec<usize> = out
-        .summary
-        .picks
-        .iter()
-        .map(|p| match p {
-            Event::Pick { hook, .. } => *hook,
-            other => panic!("{other:?}"),
-        })
-        .collect();
-    hooks.sort_unstable();
-    hooks
-}
-
 #[test]
 fn the_aismc_picks_all_three_objects_moving_either_way_at_up_to_two_tenths() {
     for vx in [-0.2, -0.1, 0.1, 0.2] {
         let out = fly(moving(vx));
         let s = &out.summary;
         assert!(matches!(s.exit_status, Some(ExitStatus::Completed { .. })), "vx {vx}: {:?}", s.exit_status);
-        assert_eq!(picked(&out), [1, 2, 3], "vx {vx}: picks {:?} misses {:?}", s.picks, s.misses);
+        assert_eq!(
+            picked_hooks(&out.summary.picks),
+            [1, 2, 3],
+            "vx {vx}: picks {:?} misses {:?}",
+            s.picks,
+            s.misses
+        );
         for p in &s.picks {
             let Event::Pick { t, relative_speed, .. } = p else { unreachable!() };
             // Met about the bottom of the dip (50 s). The slower the hook closes along x, the
@@ -135,4 +132,165 @@ fn the_same_moving_scenario_gives_the_same_run() {
         assert_eq!(x.state, y.state);
     }
     assert_eq!(a.summary.picks, b.summary.picks);
+}
+
+/// Flies `cfg` for `duration` s, sending the target estimate `estimate(t, sim)` at every whole
+/// second (none if it answers `None`); returns the events, the reference at every step and the
+/// estimates' answers.
+fn fly_tracked(
+    cfg: ScenarioConfig,
+    duration: f64,
+    mut estimate: impl FnMut(f64, &Simulation) -> Option<TargetEstimate>,
+) -> (Vec<Event>, Vec<Reference>, Vec<TargetAccepted>) {
+    let mut sim = Simulation::new(cfg, RunLength::fixed(duration).unwrap()).unwrap();
+    let (mut events, mut refs, mut answers) = (Vec::new(), Vec::new(), Vec::new());
+    while sim.step(&mut |e| events.push(e)) == StepOutcome::Stepped {
+        refs.push(sim.trajectory().at(sim.plant().time()));
+        let steps = sim.plant().steps();
+        if steps.is_multiple_of(1000)
+            && let Some(e) = estimate(sim.plant().time(), &sim)
+            && let Ok(a) = sim.update_target(e)
+        {
+            answers.push(a);
+        }
+    }
+    (events, refs, answers)
+}
+
+/// The truth, as a perfect tracker reports it: hook 2's object where it is, moving as it moves.
+fn truthful(t: f64, sim: &Simulation) -> Option<TargetEstimate> {
+    let (p, v) = (sim.objects()[1], sim.object_velocities()[1]);
+    Some(TargetEstimate { position: Vec2 { x: p.x, z: p.y }, velocity: Vec2 { x: v.x, z: v.y }, t: Some(t) })
+}
+
+/// The objects speed up from 0.1 to 0.15 m/s at 25 s. The mission's path says so (it is the
+/// truth the physics follows), but once estimates come in only they drive the plan, and a
+/// constant-velocity estimate learns of the change only when it happens.
+fn speeding_up() -> ScenarioConfig {
+    let mut cfg = moving(0.1);
+    cfg.mission.trajectory = TrajectoryKind::Smooth;
+    let truth = ObjectMotion::Path {
+        waypoints: vec![
+            Waypoint { t: 25.0, dx: 2.5, dz: 0.0 },
+            Waypoint { t: 100.0, dx: 2.5 + 0.15 * 75.0, dz: 0.0 },
+        ]
+        .try_into()
+        .unwrap(),
+    };
+    cfg.mission.object_motions = [truth; 3];
+    cfg
+}
+
+#[test]
+fn a_target_that_speeds_up_is_still_picked_after_a_jump_free_re_plan() {
+    let (events, refs, answers) = fly_tracked(speeding_up(), 100.0, truthful);
+    assert_eq!(picked_hooks(&events), [1, 2, 3], "{events:?}");
+    // The smooth reference cruises at x^d = 0.25 t − 1.25 after its 10 s speed ramp.
+    let replans: Vec<&Event> =
+        events.iter().filter(|e| matches!(e, Event::InterceptReplanned { .. })).collect();
+    // Before 25 s the estimates say 0.1 m/s: 0.25 t − 1.25 = 7.5 + 0.1 t at 58.33 s.
+    let Some(Event::InterceptReplanned { grasp_time, .. }) = replans.first() else { panic!("{events:?}") };
+    assert!((grasp_time - 8.75 / 0.15).abs() < 1e-6, "{grasp_time}");
+    let Some(Event::InterceptReplanned { grasp_time, intercept, .. }) = replans.last() else {
+        panic!("{events:?}")
+    };
+    // After it, 0.15 m/s: 0.25 t − 1.25 = 10 + 0.15 (t − 25) at 75 s, at x = 17.5 m.
+    assert!((grasp_time - 75.0).abs() < 1e-6, "{grasp_time}");
+    assert!((intercept[0] - 17.5).abs() < 1e-6, "{intercept:?}");
+    // In the swoop the estimates are kept, not planned from.
+    assert!(answers.iter().any(|a| a.outcome == TargetOutcome::Committed));
+    // No jump in the reference at any re-plan: from step to step q^d moves by its rate and q̇^d by
+    // its acceleration, to within a millimetre (a re-plan's jump would be metres).
+    for w in refs.windows(2) {
+        for k in 0..5 {
+            assert!((w[1].q[k] - w[0].q[k]).abs() < 1e-3, "q^d[{k}] jumps: {:?} → {:?}", w[0].q, w[1].q);
+            assert!((w[1].qd[k] - w[0].qd[k]).abs() < 1e-3, "q̇^d[{k}] jumps: {:?} → {:?}", w[0].qd, w[1].qd);
+        }
+    }
+}
+
+#[test]
+fn an_estimate_a_second_late_makes_a_measured_miss() {
+    // The hook sweeps along x through the bottom of the dip, which forgives an error in x for as
+    // long as the bottom stays within the capture radius of the ground: with the paper's 40 s dip
+    // that is about ±3 s, so a late estimate misses only when the target moves fast and the dip is
+    // short. Objects coming at 1 m/s, a 12 s smooth dip (its bottom within 0.15 m of the object's
+    // height for ±0.43 s), and a hook that closes at up to 2 m/s (it meets them at 1.25 m/s): a
+    // second late is 1 m, 0.8 s of closing, off the bottom.
+    let mut cfg = moving(-1.0);
+    cfg.mission.dip_duration = 12.0;
+    cfg.mission.trajectory = TrajectoryKind::Smooth; // Θ^d without the paper's jump at the swoop's start
+    cfg.max_capture_speed = 2.0;
+    // The tracker reports where the target was a second ago, stamped now: 1 m ahead of it.
+    let late = |t: f64, sim: &Simulation| {
+        let mut e = truthful(t, sim)?;
+        e.position.x += 1.0;
+        Some(e)
+    };
+    let (events, _, _) = fly_tracked(cfg.clone(), 60.0, late);
+    let misses: Vec<f64> = events
+        .iter()
+        .filter_map(
+            |e| if let Event::Miss { closest_distance, .. } = e { Some(*closest_distance) } else { None },
+        )
+        .collect();
+    // Measured 0.92, 0.38 and 0.32 m (hooks 1–3) against the 0.15 m radius.
+    assert_eq!(misses.len(), 3, "{events:?}");
+    assert!(misses.iter().all(|d| *d > 2.0 * cfg.capture_radius), "{misses:?}");
+    // The same estimates on time: picked.
+    let (events, _, _) = fly_tracked(cfg, 60.0, truthful);
+    assert_eq!(picked_hooks(&events), [1, 2, 3], "{events:?}");
+}
+
+#[test]
+fn estimates_are_rate_limited_checked_and_an_impossible_one_aborts_the_swoop() {
+    let mut sim = Simulation::new(moving(0.1), RunLength::fixed(100.0).unwrap()).unwrap();
+    let mut events = Vec::new();
+    for _ in 0..21_000 {
+        sim.step(&mut |e| events.push(e));
+    }
+    let at = |x: f64, vx: f64| TargetEstimate {
+        position: Vec2 { x, z: 0.5 },
+        velocity: Vec2 { x: vx, z: 0.0 },
+        t: None,
+    };
+    let first = sim.update_target(at(9.6, 0.1)).unwrap();
+    assert_eq!(first.outcome, TargetOutcome::Replanned);
+    let second = sim.update_target(at(9.6, 0.12)).unwrap();
+    assert_eq!(second.outcome, TargetOutcome::Pending);
+    assert!((second.replan_at.unwrap() - 22.0).abs() < 1e-9);
+    // Bad estimates name their field and change nothing.
+    let bad = [
+        (TargetEstimate { t: Some(25.0), ..at(9.6, 0.1) }, "t"),
+        (TargetEstimate { t: Some(-50.0), ..at(9.6, 0.1) }, "t"),
+        (at(9.6, 9.0), "velocity"),
+        (at(f64::NAN, 0.1), "position.x"),
+        (TargetEstimate { position: Vec2 { x: 9.6, z: -1.0 }, ..at(9.6, 0.1) }, "position.z"),
+    ];
+    for (e, field) in bad {
+        match sim.update_target(e) {
+            Err(TargetError::Invalid { field: f, .. }) => assert_eq!(f, field),
+            other => panic!("{field}: {other:?}"),
+        }
+    }
+    // The pending one is planned from a second after the first (the step that begins at 22 s).
+    for _ in 0..1001 {
+        sim.step(&mut |e| events.push(e));
+    }
+    let n = events.iter().filter(|e| matches!(e, Event::InterceptReplanned { .. })).count();
+    assert_eq!(n, 2, "{events:?}");
+    // An object racing away faster than the chain cruises: the swoop is aborted, the chain holds.
+    for _ in 0..1000 {
+        sim.step(&mut |e| events.push(e));
+    }
+    let gone = sim.update_target(at(10.0, 1.0)).unwrap();
+    assert_eq!(gone.outcome, TargetOutcome::Aborted);
+    assert!(gone.reason.as_deref().unwrap_or_default().contains("no intercept"), "{gone:?}");
+    sim.step(&mut |e| events.push(e));
+    assert!(matches!(events.last(), Some(Event::InterceptAborted { .. })), "{:?}", events.last());
+    for _ in 0..20_000 {
+        sim.step(&mut |e| events.push(e));
+    }
+    assert_eq!(sim.trajectory().phase(sim.plant().time()), Phase::Reach, "no swoop after an abort");
+    assert!((sim.trajectory().at(sim.plant().time()).q[1] - 7.0).abs() < 1e-9, "altitude held");
 }

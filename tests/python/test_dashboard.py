@@ -88,6 +88,9 @@ def test_the_page_loads_clean_and_draws_the_chain_where_the_state_says(serve, br
     assert rgba[3] == 255 and rgba[:3] != [255, 255, 255], rgba
     # Three objects waiting, on the ground line, ahead of the chain.
     assert len(got["objects"]) == 3 and all(o["x"] > got["mavs"][3]["x"] for o in got["objects"])
+    # Where the plan meets them (the mission's intercepts): for objects at rest, where they are.
+    assert len(got["intercepts"]) == 3, got["intercepts"]
+    assert all(abs(i["x"] - o["x"]) < 1 and abs(i["z"] - o["z"]) < 1 for i, o in zip(got["intercepts"], got["objects"]))
     plots = browser.find_elements(By.CSS_SELECTOR, "#plots .uplot")
     assert len(plots) == 6
     assert errors(browser) == []

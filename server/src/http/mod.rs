@@ -14,6 +14,7 @@ pub mod body;
 pub mod disturbance;
 pub mod openapi;
 pub mod server;
+pub mod target;
 
 use std::convert::Infallible;
 use std::pin::Pin;
@@ -94,6 +95,7 @@ pub fn router(handle: Handle, cfg: &HttpConfig, supervisor: Supervisor, metrics:
         .routes(routes!(step))
         .routes(routes!(time_scale))
         .routes(routes!(disturbance::put_wind))
+        .routes(routes!(target::put_target))
         .routes(routes!(disturbance::post_fault, disturbance::clear_faults))
         .routes(routes!(disturbance::clear_fault))
         .route_layer(axum::middleware::from_fn_with_state(app.clone(), require_token));
@@ -102,6 +104,7 @@ pub fn router(handle: Handle, cfg: &HttpConfig, supervisor: Supervisor, metrics:
         .routes(routes!(state))
         .routes(routes!(get_mission))
         .routes(routes!(disturbance::get_wind))
+        .routes(routes!(target::get_target))
         .routes(routes!(disturbance::list_faults))
         .routes(routes!(events))
         .routes(routes!(openapi))

@@ -1,7 +1,8 @@
 //! What a ground station sends, routed: each admitted frame goes to the handler of its message,
 //! ids named through the dialect. Commands ([`super::commands`]), parameters ([`super::params`]),
 //! missions ([`super::mission`]), MAVFTP ([`super::ftp`]), TIMESYNC ([`super::timesync`]),
-//! signing ([`super::signing`]) and stream rates ([`super::telemetry`]); anything else is ignored.
+//! signing ([`super::signing`]), stream rates ([`super::telemetry`]) and target estimates
+//! ([`super::follow`]); anything else is ignored.
 
 use ::mavlink::dialects::ardupilotmega as apm;
 use ::mavlink::{MAVLinkMessageRaw, Message, MessageData};
@@ -9,7 +10,7 @@ use ::mavlink::{MAVLinkMessageRaw, Message, MessageData};
 use std::sync::atomic::Ordering;
 
 use super::link::Admission;
-use super::{Asker, Vehicles, commands, ftp, mission, params, signing, telemetry, timesync};
+use super::{Asker, Vehicles, commands, follow, ftp, mission, params, signing, telemetry, timesync};
 
 /// What a refused unsigned change is told (with the ACK or echo its protocol has).
 pub const SIGNING_REQUIRED: &str = "signing required: this server takes changes only in frames signed with its key (MAVProxy: signing key <passphrase>)";
@@ -49,6 +50,7 @@ pub async fn handle_frame(v: &Vehicles, asker: &Asker, raw: &MAVLinkMessageRaw, 
         apm::MavMessage::PARAM_REQUEST_LIST(r) => params::list(v, asker, r),
         apm::MavMessage::PARAM_REQUEST_READ(r) => params::read(v, asker, r),
         apm::MavMessage::PARAM_SET(r) => params::set(v, asker, r).await,
+        apm::MavMessage::FOLLOW_TARGET(m) => follow::handle(v, asker, m).await,
         _ => {}
     }
 }
@@ -69,6 +71,7 @@ fn changes(msg: &apm::MavMessage) -> bool {
             | M::SETUP_SIGNING(_)
             | M::SET_MODE(_)
             | M::REQUEST_DATA_STREAM(_)
+            | M::FOLLOW_TARGET(_)
     )
 }
 

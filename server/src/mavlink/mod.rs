@@ -30,6 +30,7 @@ pub mod commands;
 pub mod dispatch;
 pub mod failure;
 pub mod flavour;
+pub mod follow;
 pub mod ftp;
 pub mod impairment;
 pub mod link;

@@ -98,6 +98,10 @@ fn event_text(e: &Event) -> String {
             wind.mean_speed, wind.direction, wind.turbulence
         )
         .to_lowercase(),
+        Event::InterceptReplanned { t, grasp_time, intercept } => {
+            format!("intercept x {:.1} z {:.1} at t={grasp_time:.1} (t={t:.2})", intercept[0], intercept[1])
+        }
+        Event::InterceptAborted { t, reason } => format!("intercept aborted at t={t:.2}: {reason}"),
         Event::Exit { status } => format!("run {}", status.name()),
     }
 }
@@ -109,7 +113,7 @@ fn notice_text(notice: &BusEvent) -> (apm::MavSeverity, String) {
         BusEvent::Run { event, .. } => {
             let sev = match event {
                 Event::Exit { status } if !status.is_success() => S::MAV_SEVERITY_CRITICAL,
-                Event::Miss { .. } => S::MAV_SEVERITY_WARNING,
+                Event::Miss { .. } | Event::InterceptAborted { .. } => S::MAV_SEVERITY_WARNING,
                 _ => S::MAV_SEVERITY_INFO,
             };
             (sev, event_text(event))

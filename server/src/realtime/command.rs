@@ -8,10 +8,11 @@ use mluas_protocol::MissionRequest;
 use mluas_protocol::api::SimStatus;
 use mluas_protocol::disturbance::{Fault, FaultRecord, WindConfig};
 use mluas_protocol::mission::{ActiveMission, MissionStart};
+use mluas_protocol::mission::{TargetAccepted, TargetEstimate, TargetOutcome};
 use mluas_protocol::state::RunMode;
 use mluas_sim::control::ControllerKind;
 use mluas_sim::scenario::ConfigError;
-use mluas_sim::simulation::ReplanError;
+use mluas_sim::simulation::{ReplanError, TargetError};
 use tokio::sync::oneshot;
 
 use super::core::Core;
@@ -98,6 +99,8 @@ pub enum Command {
     ClearFaults(FaultFilter, Reply<usize>),
     /// Set the wind (from the next step on, and for later runs).
     SetWind(WindConfig, Reply<WindConfig>),
+    /// A live estimate of the target (hook 2's object).
+    Target(TargetEstimate, Reply<TargetAccepted>),
 }
 
 /// Which faults a clear picks.
@@ -185,6 +188,19 @@ impl Command {
             Command::ClearFaults(filter, reply) => {
                 let n = core.sim.clear_faults(|r| filter.picks(r));
                 core.answer(reply, Ok(n), now);
+            }
+            Command::Target(estimate, reply) => {
+                let r = core.sim.update_target(estimate).map_err(|e| match e {
+                    TargetError::Invalid { field, rule } => Refusal::invalid(field, rule),
+                    TargetError::Conflict(rule) => Refusal::conflict(rule),
+                });
+                if r.as_ref().is_ok_and(|a| {
+                    a.outcome != TargetOutcome::Pending && a.outcome != TargetOutcome::Committed
+                }) {
+                    // The plan moved: recorded now, announced with its event at the next step.
+                    core.record_mission(MissionStart::Replanned);
+                }
+                core.answer(reply, r, now);
             }
             Command::SetWind(wind, reply) => {
                 let r = core

@@ -171,8 +171,13 @@ impl Core {
         self.stats.steps += 1;
         self.stats.sim_time += self.sim.config().dt;
         self.liveness.stepped(now);
+        let mut replanned = false;
         for event in events.drain(..) {
+            replanned |= matches!(event, Event::InterceptReplanned { .. } | Event::InterceptAborted { .. });
             let _ = self.notices.send(BusEvent::Run { run: self.run, event });
+        }
+        if replanned {
+            self.announce_mission(MissionStart::Replanned);
         }
         self.events = events;
         if outcome == StepOutcome::Ended {
@@ -267,6 +272,12 @@ impl Core {
         self.set_mode(mode, now);
         self.pacer.reanchor(now);
         Ok(())
+    }
+
+    /// The simulation's mission is the active one now: recorded (announced by the caller, or by
+    /// the event that comes with it).
+    pub(super) fn record_mission(&mut self, start: MissionStart) {
+        self.mission = active_mission(&self.sim, self.run, start);
     }
 
     /// The simulation's mission is the active one now: recorded and announced.

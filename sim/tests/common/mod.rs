@@ -1,7 +1,19 @@
-//! Helpers shared by the integration tests: a tiny deterministic PRNG and random states.
+//! Helpers shared by the integration tests: a tiny deterministic PRNG, random states, and the
+//! hooks a run picked.
 #![allow(dead_code)]
 
 use mluas_sim::geometry::Q;
+use mluas_sim::simulation::Event;
+
+/// The hooks (1–3) of every pick among `events`, sorted.
+pub fn picked_hooks(events: &[Event]) -> Vec<usize> {
+    let mut hooks: Vec<usize> = events
+        .iter()
+        .filter_map(|e| if let Event::Pick { hook, .. } = e { Some(*hook) } else { None })
+        .collect();
+    hooks.sort_unstable();
+    hooks
+}
 
 /// SplitMix64: deterministic, dependency-free, good enough to sample test states.
 pub struct Rng(pub u64);

@@ -1,0 +1,108 @@
+"""Moving objects and live target estimates against the real server: a mission of moving objects
+over HTTP, then estimates of the target from a ground station (pymavlink FOLLOW_TARGET), from HTTP
+(`PUT /api/v1/target`) and from Zenoh (the `target` queryable), each re-planning the swoop (an
+`intercept_replanned` event on SSE and STATUSTEXT), refused with its rule where it is bad."""
+
+from __future__ import annotations
+
+import math
+import time
+
+from conftest import EventStream
+from mavlink_helpers import collect, mserve, statustexts
+from test_zenoh import zserve
+from zenoh_helpers import query, session
+
+HOME_LAT, HOME_LON, HOME_ALT = 47.397742, 8.545594, 488.0
+EARTH_RADIUS = 6371000.0
+# Objects 7.5 m out moving away at 0.1 m/s: the cruise at 0.25 m/s meets them at 50 s, 12.5 m.
+MOVING = {"object": {"x": 7.5, "z": 0.5}, "object_motions": [{"kind": "velocity", "vx": 0.1}] * 3}
+
+
+def step(srv, n: int) -> dict:
+    r = srv.client.post("/api/v1/sim/step", json={"steps": n})
+    assert r.status_code == 200, r.text
+    return srv.state()
+
+
+def moving_mission(srv) -> dict:
+    r = srv.client.post("/api/v1/mission", json=MOVING)
+    assert r.status_code == 202, r.text
+    m = r.json()
+    assert abs(m["grasp_time"] - 50.0) < 1e-6 and abs(m["objects"][1]["x"] - 12.5) < 1e-6, m
+    return m
+
+
+def grasp_for(x: float, vx: float, t: float) -> float:
+    """When the cruise x = 0.25 t meets a target at x at time t moving at vx."""
+    return (x - vx * t) / (0.25 - vx)
+
+
+def test_follow_target_from_a_ground_station_replans_the_swoop(serve):
+    srv, gcs, _ = mserve(serve, "--paused")
+    events = EventStream(srv.url)
+    moving_mission(srv)
+    s = step(srv, 21_000)  # past the climb: a re-plan may swoop as soon as it needs
+    obj = s["payloads"][1]["object"]
+    assert abs(obj["x"] - (7.5 + 0.1 * 21.0)) < 1e-9, obj
+    collect(gcs, 0.3)
+    # The target seen moving faster than the mission said: 0.12 m/s north (the heading), at 21 s.
+    lat = HOME_LAT + math.degrees(obj["x"] / EARTH_RADIUS)
+    gcs.mav.follow_target_send(21_000, 0b11, int(round(lat * 1e7)), int(round(HOME_LON * 1e7)), HOME_ALT + 0.5,
+                               [0.12, 0.0, 0.0], [0.0] * 3, [0.0] * 4, [0.0] * 3, [0.0] * 3, 0)
+    # (1e-7° of latitude is 1.1 cm, which moves the intercept by 0.09 s at a 0.13 m/s closing.)
+    want = grasp_for(obj["x"], 0.12, 21.0)
+    deadline = time.monotonic() + 5
+    while abs(srv.client.get("/api/v1/mission").json()["grasp_time"] - want) > 0.1:
+        assert time.monotonic() < deadline, srv.client.get("/api/v1/mission").json()
+        time.sleep(0.05)
+    target = srv.client.get("/api/v1/target").json()
+    assert abs(target["velocity"]["x"] - 0.12) < 1e-6 and target["t"] == 21.0, target
+    assert abs(target["position"]["x"] - obj["x"]) < 0.02, target
+    step(srv, 1)
+    replanned = events.wait_for("intercept_replanned")[0]
+    assert abs(replanned["grasp_time"] - want) < 0.1, replanned
+    got = collect(gcs, 1.5, ["STATUSTEXT"])
+    assert any(t.startswith("intercept x ") for t in statustexts(got)), statustexts(got)
+
+    # A fix from the future is refused with its rule, as a STATUSTEXT (FOLLOW_TARGET has no ACK).
+    gcs.mav.follow_target_send(99_000, 0b11, int(round(lat * 1e7)), int(round(HOME_LON * 1e7)), HOME_ALT + 0.5,
+                               [0.12, 0.0, 0.0], [0.0] * 3, [0.0] * 4, [0.0] * 3, [0.0] * 3, 0)
+    got = collect(gcs, 1.5, ["STATUSTEXT"])
+    assert any(t.startswith("FOLLOW_TARGET refused: t: must be within") for t in statustexts(got)), statustexts(got)
+
+
+def test_target_estimates_over_http_and_zenoh_are_planned_at_most_once_a_second(serve):
+    srv, ep = zserve(serve, "--paused")
+    moving_mission(srv)
+    s = step(srv, 21_000)
+    x = s["payloads"][1]["object"]["x"]
+    r = srv.client.put("/api/v1/target", json={"position": {"x": x, "z": 0.5}, "velocity": {"x": 0.1, "z": 0.0}})
+    assert r.status_code == 200, r.text
+    first = r.json()
+    assert first["outcome"] == "replanned" and abs(first["grasp_time"] - 50.0) < 1e-6, first
+    with session(ep) as z:
+        # A second estimate within the second waits for it, and the latest is planned from.
+        ((ok, second),) = query(z, "mluas/v1/default/target",
+                                {"position": {"x": x, "z": 0.5}, "velocity": {"x": 0.12, "z": 0.0}})
+        assert ok and second["outcome"] == "pending" and abs(second["replan_at"] - 22.0) < 1e-9, second
+        ((ok, bad),) = query(z, "mluas/v1/default/target", {"position": {"x": x, "z": -1.0}})
+        assert not ok and bad["status"] == 422 and bad["field"] == "position.z", bad
+        ((ok, latest),) = query(z, "mluas/v1/default/target")
+        assert ok and latest["velocity"]["x"] == 0.12, latest
+    step(srv, 1001)  # the step that begins at 22 s plans from the pending one
+    assert abs(srv.client.get("/api/v1/mission").json()["grasp_time"] - grasp_for(x, 0.12, 21.0)) < 0.01
+    # Bad input: a problem naming the field, and nothing changed.
+    r = srv.client.put("/api/v1/target", json={"position": {"x": x, "z": 0.5}, "velocity": {"x": 7.0, "z": 0.0}})
+    assert r.status_code == 422 and r.headers["content-type"] == "application/problem+json", r.text
+    assert r.json()["field"] == "velocity"
+    r = srv.client.put("/api/v1/target", json={"position": {"x": x}})
+    assert r.status_code == 422 and "position" in r.json()["detail"], r.text
+    # An object racing away (a second after the last re-plan): the swoop is aborted with its reason.
+    step(srv, 1000)
+    events = EventStream(srv.url)
+    r = srv.client.put("/api/v1/target", json={"position": {"x": x, "z": 0.5}, "velocity": {"x": 1.0, "z": 0.0}})
+    assert r.status_code == 200 and r.json()["outcome"] == "aborted", r.text
+    step(srv, 1)
+    aborted = events.wait_for("intercept_aborted")[0]
+    assert "no intercept" in aborted["reason"], aborted
