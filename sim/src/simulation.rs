@@ -423,6 +423,7 @@ impl Simulation {
         }
         self.target = Some(TargetEstimate { t: Some(fix), ..estimate });
         let (outcome, reason) = if self.trajectory.phase(now) == Phase::Swoop {
+            self.target_pending = false;
             (TargetOutcome::Committed, None)
         } else if now < self.target_planned_at + REPLAN_INTERVAL {
             self.target_pending = true;
@@ -437,7 +438,8 @@ impl Simulation {
         Ok(TargetAccepted {
             received: now,
             outcome,
-            replan_at: self.target_pending.then_some(self.target_planned_at + REPLAN_INTERVAL),
+            replan_at: (outcome == TargetOutcome::Pending)
+                .then_some(self.target_planned_at + REPLAN_INTERVAL),
             grasp_time: self.trajectory.grasp_time(),
             intercept: Vec2 { x: spec.x_o, z: spec.z_o },
             reason,

@@ -198,7 +198,9 @@ fn a_target_that_speeds_up_is_still_picked_after_a_jump_free_re_plan() {
     assert!((grasp_time - 75.0).abs() < 1e-6, "{grasp_time}");
     assert!((intercept[0] - 17.5).abs() < 1e-6, "{intercept:?}");
     // In the swoop the estimates are kept, not planned from.
-    assert!(answers.iter().any(|a| a.outcome == TargetOutcome::Committed));
+    let committed: Vec<&TargetAccepted> =
+        answers.iter().filter(|a| a.outcome == TargetOutcome::Committed).collect();
+    assert!(!committed.is_empty() && committed.iter().all(|a| a.replan_at.is_none()), "{committed:?}");
     // No jump in the reference at any re-plan: from step to step q^d moves by its rate and q̇^d by
     // its acceleration, to within a millimetre (a re-plan's jump would be metres).
     for w in refs.windows(2) {
