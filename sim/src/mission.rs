@@ -63,6 +63,12 @@ pub const MAX_REFERENCE_ACCEL: f64 = 9.81;
 /// Instants at which a plan's reference is checked.
 const CHECK_SAMPLES: usize = 400;
 
+/// The lowest A_z that leaves the dip's bottom [`ALTITUDE_MARGIN`] above an object at height z_o
+/// (hook 2 hangs l_p below the chain's centre), m.
+fn lowest_altitude(z_o: f64, params: &PlantParams) -> f64 {
+    z_o + params.l_p[1] + ALTITUDE_MARGIN
+}
+
 fn err(field: &str, rule: String) -> MissionError {
     MissionError { field: field.to_string(), rule }
 }
@@ -120,7 +126,7 @@ pub fn plan(
     if m.object.z < 0.0 {
         return Err(err("object.z", format!("must be at or above the ground, z ≥ 0 (got {})", m.object.z)));
     }
-    let lowest = m.object.z + params.l_p[1] + ALTITUDE_MARGIN;
+    let lowest = lowest_altitude(m.object.z, params);
     if m.altitude < lowest || m.altitude > MAX_ALTITUDE {
         return Err(err(
             "altitude",
@@ -198,7 +204,7 @@ fn intercept(
     match track.meet(t_c, x_c, v, t_min, start.t + MAX_PLAN_HORIZON) {
         Some((t, false)) => {
             let p = track.position(t);
-            let lowest = p.y + params.l_p[1] + ALTITUDE_MARGIN;
+            let lowest = lowest_altitude(p.y, params);
             if m.altitude < lowest {
                 return Err(err(
                     "altitude",
