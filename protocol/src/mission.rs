@@ -134,7 +134,8 @@ pub enum TargetOutcome {
     Replanned,
     /// Kept: the plan is re-made from the latest estimate at `replan_at` (at most once a second).
     Pending,
-    /// Kept, not planned from: the swoop is under way (a re-plan would jump Θ^d).
+    /// Kept, not planned from: the swoop is under way (a re-plan would jump Θ^d), or the swoop
+    /// that would meet it should have begun already (`reason`): the planned swoop is flown.
     Committed,
     /// The intercept it implies cannot be flown (`reason`): the chain holds its altitude and
     /// cruises on without a swoop (an `intercept_aborted` event).
@@ -155,7 +156,7 @@ pub struct TargetAccepted {
     pub grasp_time: f64,
     /// Where the plan meets the target after it, m.
     pub intercept: crate::state::Vec2,
-    /// Why the intercept was aborted.
+    /// Why the intercept was aborted, or the planned swoop kept.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
 }

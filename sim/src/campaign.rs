@@ -15,7 +15,7 @@
 //!
 //! **Indices and seeds.** Sample i lies in grid cell i / samples and is draw i mod samples of it;
 //! its random values come from ChaCha8 seeded by the campaign's seed on stream i (each parameter in
-//! order), and its own seed (the noise's and the wind's, unless varied) is splitmix64 of
+//! order), and its own seed (the noise's, the wind's and the tracker's, unless varied) is splitmix64 of
 //! (seed, i).
 
 use rand::{RngExt, SeedableRng};
@@ -102,6 +102,29 @@ pub struct Parameter {
     /// Every one of these values (the full grid).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub grid: Option<Vec<Value>>,
+    /// Fields that follow a numeric parameter's value v, each set to `offset + scale · v` (an
+    /// object placed where a cruise at v_h meets it at a set time, x_o = v_h T − T·v_x): at most
+    /// [`MAX_PARAMETERS`].
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub derived: Vec<Derived>,
+}
+
+/// A field set from a parameter's value v: `offset + scale · v`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Derived {
+    /// The field's path in the scenario (a number).
+    pub path: String,
+    /// Its value per unit of the parameter's (1 if omitted).
+    #[serde(default = "one")]
+    pub scale: f64,
+    /// Its value when the parameter's is 0 (0 if omitted).
+    #[serde(default)]
+    pub offset: f64,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 /// A campaign (`campaign.toml`), without its base scenario.
@@ -281,6 +304,24 @@ impl Campaign {
                     Draw::Choice(values.clone())
                 }
             };
+            if p.derived.len() > MAX_PARAMETERS {
+                return Err(bad(field("derived"), format!("at most {MAX_PARAMETERS} fields")));
+            }
+            for (i, d) in p.derived.iter().enumerate() {
+                let at = format!("parameters[{k}].derived[{i}]");
+                if !slot(&mut probe, &d.path).is_some_and(|v| v.is_number()) {
+                    return Err(bad(
+                        format!("{at}.path"),
+                        format!("`{}` is not a number of the scenario", d.path),
+                    ));
+                }
+                if !(d.scale.is_finite() && d.offset.is_finite()) {
+                    return Err(bad(format!("{at}.scale"), "scale and offset must be finite numbers"));
+                }
+                if !numeric {
+                    return Err(bad(format!("{at}.path"), "only a numeric parameter derives fields"));
+                }
+            }
             if matches!(draw, Draw::Uniform(..) | Draw::Normal(_)) && !numeric {
                 return Err(bad(
                     field("path"),
@@ -318,10 +359,17 @@ impl Campaign {
         Ok(campaign)
     }
 
-    /// Writes `v` at every path of parameter `k` (checked in [`Campaign::new`]).
+    /// Writes `v` at every path of parameter `k`, and the fields it derives (checked in
+    /// [`Campaign::new`]).
     fn put(&self, tree: &mut Value, k: usize, v: &Value) {
-        for path in self.spec.parameters[k].path.all() {
+        let p = &self.spec.parameters[k];
+        for path in p.path.all() {
             *slot(tree, path).expect("checked in new") = v.clone();
+        }
+        if let Some(x) = v.as_f64() {
+            for d in &p.derived {
+                *slot(tree, &d.path).expect("checked in new") = Value::from(d.offset + d.scale * x);
+            }
         }
     }
 
@@ -349,7 +397,7 @@ impl Campaign {
         rng.set_stream(index);
         let seed = mix(self.spec.seed ^ mix(index));
         let mut tree = self.base.clone();
-        for key in ["noise", "wind"] {
+        for key in ["noise", "wind", "tracker"] {
             if let Some(s) = tree.get_mut(key).and_then(|t| t.get_mut("seed")) {
                 *s = Value::from(seed & crate::wind::MAX_SEED);
             }
@@ -475,6 +523,27 @@ mod tests {
         assert!(e.starts_with("samples"), "{e}");
         let e = err("samples = 10000000\n[[parameters]]\npath = \"plant.g\"\ngrid = [9.7, 9.8]\n");
         assert!(e.contains("at most"), "{e}");
+    }
+
+    #[test]
+    fn a_parameter_derives_fields_from_its_value() {
+        // Objects at v_x, placed where the paper's cruise meets hook 2's at 50 s.
+        let s = spec(
+            "samples = 1\n[[parameters]]\npath = \"mission.object_motions[1].vx\"\ngrid = [-0.5, 0.1]\n\
+             derived = [{ path = \"mission.object.x\", scale = -50.0, offset = 12.5 }]\n",
+        );
+        let mut base = ScenarioConfig::default();
+        base.mission.object_motions[1] = crate::objects::ObjectMotion::Velocity { vx: 0.0, vz: 0.0 };
+        let c = Campaign::new(s, &base).unwrap();
+        let xs: Vec<f64> = (0..2).map(|i| c.sample(i).unwrap().scenario.mission.object.x).collect();
+        assert_eq!(xs, [37.5, 7.5]);
+        let err = |t: &str| Campaign::new(spec(t), &base).unwrap_err().to_string();
+        let e = err("samples = 1\n[[parameters]]\npath = \"plant.m_r\"\nuniform = [0.5, 0.6]\n\
+                     derived = [{ path = \"controller\" }]\n");
+        assert!(e.starts_with("parameters[0].derived[0].path") && e.contains("not a number"), "{e}");
+        let e = err("samples = 1\n[[parameters]]\npath = \"controller\"\ngrid = [\"pd\"]\n\
+                     derived = [{ path = \"plant.m_r\" }]\n");
+        assert!(e.contains("only a numeric parameter"), "{e}");
     }
 
     #[test]

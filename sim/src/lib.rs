@@ -40,6 +40,7 @@
 //!   Monte-Carlo campaign, each a pure function of the campaign and its index.
 //! - [`wind`]: the air: a mean wind, Dryden turbulence and "1 − cosine" gusts; the plant's drag
 //!   makes it act ([`dynamics`]).
+//! - [`tracker`]: a simulated tracker of the target, its fixes noisy and late as configured.
 //! - [`faults`]: injected faults (motors, attitude loops, loads, sensors, data link), their
 //!   schedule and combined effect.
 
@@ -57,5 +58,6 @@ pub mod plant;
 pub mod run;
 pub mod scenario;
 pub mod simulation;
+pub mod tracker;
 pub mod trajectory;
 pub mod wind;

@@ -66,6 +66,9 @@ pub struct Summary {
     pub picks: Vec<Event>,
     /// Every miss.
     pub misses: Vec<Event>,
+    /// Hooks (1–3) whose object still waits: missed, or never swooped for (an aborted intercept,
+    /// a run that ended first).
+    pub unpicked: Vec<usize>,
     /// The wind last set (the config's, unless it was changed during the run).
     pub wind: crate::wind::WindConfig,
     /// Every fault injected or cleared and every change of wind, in order (the first
@@ -214,6 +217,7 @@ impl Recorder {
             trajectory: format!("{:?}", c.mission.trajectory).to_lowercase(),
             picks: self.picks.clone(),
             misses: self.misses.clone(),
+            unpicked: (1..=3).filter(|&h| sim.waiting()[h - 1]).collect(),
             wind: c.wind.clone(),
             disturbances: self.disturbances.clone(),
             disturbance_events_dropped: self.dropped,

@@ -11,6 +11,7 @@ use crate::attitude::AttitudeGains;
 use crate::control::{AismcConfig, ControllerKind, PdConfig};
 use crate::mission::{MissionError, Timing};
 use crate::params::{ParamError, PlantParams};
+use crate::tracker::TrackerConfig;
 use crate::trajectory::Trajectory;
 use crate::wind::WindConfig;
 
@@ -96,6 +97,9 @@ pub struct ScenarioConfig {
     pub wind: WindConfig,
     /// Timed faults (`[[faults]]`, at most [`crate::faults::MAX_FAULTS`]; none by default).
     pub faults: Vec<Fault>,
+    /// A simulated tracker of the target feeding the plan live estimates (`[tracker]`; none by
+    /// default).
+    pub tracker: TrackerConfig,
 }
 
 impl Default for ScenarioConfig {
@@ -117,6 +121,7 @@ impl Default for ScenarioConfig {
             noise: Noise::default(),
             wind: WindConfig::default(),
             faults: Vec::new(),
+            tracker: TrackerConfig::default(),
         }
     }
 }
@@ -320,6 +325,7 @@ impl ScenarioConfig {
             }
         }
         crate::wind::validate(&self.wind)?;
+        self.tracker.validate().map_err(|(field, rule)| ConfigError::Field { field, rule })?;
         crate::faults::Faults::new(&self.faults)?;
         // The outcome too: the mission must plan (a finite reference within its limits).
         crate::mission::plan(&self.mission, &self.plant, &self.timing, crate::trajectory::Start::default())?;

@@ -25,6 +25,7 @@ use crate::mission::{MAX_PLAN_HORIZON, Mission, MissionError, ObjectLocation, ob
 use crate::objects::{MAX_OBJECT_SPEED, ObjectMotion, Track};
 use crate::plant::{Actuation, Plant, PlantState};
 use crate::scenario::{ConfigError, RunLength, ScenarioConfig};
+use crate::tracker::Tracker;
 use crate::trajectory::{Phase, Reference, Start, Trajectory};
 use crate::wind::{Wind, WindConfig, WindError};
 use mluas_protocol::disturbance::{Fault, FaultRecord};
@@ -167,6 +168,15 @@ pub struct StaleControl {
     pub seq: u64,
 }
 
+/// What re-planning to a target estimate did.
+enum Retarget {
+    Replanned,
+    /// The current plan kept, and why.
+    Kept(String),
+    /// No swoop, and why.
+    Aborted(String),
+}
+
 /// What a call to [`Simulation::step`] did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum StepOutcome {
@@ -199,6 +209,10 @@ pub struct Simulation {
     /// [`REPLAN_INTERVAL`] to pass.
     target_planned_at: f64,
     target_pending: bool,
+    /// Whether the plan has a swoop (not since an intercept was aborted).
+    swoop_planned: bool,
+    /// The simulated tracker, if the scenario has one.
+    tracker: Option<Tracker>,
     /// An event a command caused between steps, reported at the next step.
     queued: Option<Event>,
     reference: Reference,
@@ -321,6 +335,8 @@ impl Simulation {
             target: None,
             target_planned_at: f64::NEG_INFINITY,
             target_pending: false,
+            swoop_planned: true,
+            tracker: cfg.tracker.is_active().then(|| Tracker::new(cfg.tracker, 0.0)),
             queued: None,
             phase: reference.phase,
             reference,
@@ -430,8 +446,9 @@ impl Simulation {
             (TargetOutcome::Pending, None)
         } else {
             match self.plan_to_target(now) {
-                Ok(()) => (TargetOutcome::Replanned, None),
-                Err(e) => (TargetOutcome::Aborted, Some(e.to_string())),
+                Retarget::Replanned => (TargetOutcome::Replanned, None),
+                Retarget::Kept(why) => (TargetOutcome::Committed, Some(why)),
+                Retarget::Aborted(why) => (TargetOutcome::Aborted, Some(why)),
             }
         };
         let spec = self.trajectory.spec();
@@ -449,10 +466,11 @@ impl Simulation {
     /// Re-plans to meet the target where its latest estimate predicts it (constant velocity from
     /// its fix), moving only the swoop: the plan keeps the current plan's start, so its climb and
     /// cruise, x^d and z^d outside the swoop, are the same functions of time (no jump), and its
-    /// swoop may not begin before `now`. If that cannot be flown, plans no swoop (altitude held,
-    /// the cruise on) and says why.
-    fn plan_to_target(&mut self, now: f64) -> Result<(), MissionError> {
-        let Some(e) = self.target else { return Ok(()) };
+    /// swoop may not begin before `now`. A swoop that would have had to begin already keeps the
+    /// current one (committed: the best that can still be flown); an intercept that cannot be
+    /// flown at all plans no swoop (altitude held, the cruise on), said once, when the swoop goes.
+    fn plan_to_target(&mut self, now: f64) -> Retarget {
+        let Some(e) = self.target else { return Retarget::Replanned };
         let start = self.trajectory.start();
         let fix = e.t.unwrap_or(now);
         let (p, v) = (Point::new(e.position.x, e.position.z), Point::new(e.velocity.x, e.velocity.z));
@@ -463,41 +481,45 @@ impl Simulation {
         m.object_motions[1] = ObjectMotion::Velocity { vx: v.x, vz: v.y };
         self.target_planned_at = now;
         self.target_pending = false;
-        let planned = plan(&m, &self.cfg.plant, &self.cfg.timing, start).and_then(|tr| {
-            let (t1, _) = tr.swoop_window();
-            if t1 < now {
-                return Err(MissionError {
-                    field: "object_motions[1]".into(),
-                    rule: format!(
-                        "no intercept: to meet the target at t = {:.2} s the swoop would have begun at {t1:.2} s, \
-                         before now ({now:.2} s)",
-                        tr.grasp_time()
-                    ),
-                });
-            }
-            Ok(tr)
-        });
-        let trajectory = match &planned {
-            Ok(tr) => {
+        let why = match plan(&m, &self.cfg.plant, &self.cfg.timing, start) {
+            Ok(tr) if tr.swoop_window().0 >= now => {
                 let intercept = [tr.spec().x_o, tr.spec().z_o];
                 self.queued =
                     Some(Event::InterceptReplanned { t: now, grasp_time: tr.grasp_time(), intercept });
-                *tr
+                self.swoop_planned = true;
+                self.set_trajectory(tr, now);
+                return Retarget::Replanned;
             }
-            Err(why) => {
-                self.queued = Some(Event::InterceptAborted { t: now, reason: why.to_string() });
-                // No swoop within the plan's horizon: the same climb and cruise, the grasp far ahead.
-                let mut held = *self.trajectory.spec();
-                let (t_c, x_c) = self.trajectory.cruise_start();
-                held.x_o = x_c + held.v_h * (now - t_c + MAX_PLAN_HORIZON);
-                Trajectory::new(held, start)
+            Ok(tr) => {
+                let late = format!(
+                    "to meet the target at t = {:.2} s the swoop would have begun at {:.2} s, before now ({now:.2} s)",
+                    tr.grasp_time(),
+                    tr.swoop_window().0
+                );
+                if self.swoop_planned {
+                    return Retarget::Kept(format!("{late}: the planned swoop is kept"));
+                }
+                format!("object_motions[1]: no intercept: {late}")
             }
+            Err(e) => e.to_string(),
         };
+        if std::mem::replace(&mut self.swoop_planned, false) {
+            self.queued = Some(Event::InterceptAborted { t: now, reason: why.clone() });
+        }
+        // No swoop within the plan's horizon: the same climb and cruise, the grasp far ahead.
+        let mut held = *self.trajectory.spec();
+        let (t_c, x_c) = self.trajectory.cruise_start();
+        held.x_o = x_c + held.v_h * (now - t_c + MAX_PLAN_HORIZON);
+        self.set_trajectory(Trajectory::new(held, start), now);
+        Retarget::Aborted(why)
+    }
+
+    fn set_trajectory(&mut self, trajectory: Trajectory, now: f64) {
         self.trajectory = trajectory;
         self.end_time = self.length.end_time(&trajectory).max(now + self.cfg.dt);
         self.phase = trajectory.phase(now);
-        planned.map(|_| ())
     }
+
     /// How the run ended, once it has.
     pub fn exit(&self) -> Option<&ExitStatus> {
         self.exit.as_ref()
@@ -595,6 +617,10 @@ impl Simulation {
         self.contact_speed = [None; 3];
         self.target = None;
         self.target_pending = false;
+        self.swoop_planned = true;
+        if let Some(k) = &mut self.tracker {
+            k.restart(t);
+        }
         self.trajectory = trajectory;
         self.end_time = self.length.end_time(&trajectory).max(t + self.cfg.dt);
         if let ControlSource::External(x) = &mut self.control {
@@ -714,6 +740,15 @@ impl Simulation {
         let t0 = self.plant.time();
         if std::mem::take(&mut self.wind_changed) {
             on_event(Event::WindChanged { t: t0, wind: self.wind.config().clone() });
+        }
+        if self.waiting[1]
+            && let Some(fix) = self.tracker.as_mut().and_then(|k| {
+                let target = &self.tracks[1];
+                k.poll(t0, |t| (target.position(t), target.velocity(t)))
+            })
+        {
+            // A fix the estimate's rules refuse is the tracker's loss (it is not a command).
+            let _ = self.update_target(fix);
         }
         if self.target_pending {
             if self.trajectory.phase(t0) == Phase::Swoop {

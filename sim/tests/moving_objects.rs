@@ -296,3 +296,62 @@ fn estimates_are_rate_limited_checked_and_an_impossible_one_aborts_the_swoop() {
     assert_eq!(sim.trajectory().phase(sim.plant().time()), Phase::Reach, "no swoop after an abort");
     assert!((sim.trajectory().at(sim.plant().time()).q[1] - 7.0).abs() < 1e-9, "altitude held");
 }
+
+#[test]
+fn a_simulated_tracker_a_second_late_misses_unless_its_fixes_carry_their_time() {
+    use mluas_sim::tracker::{Timestamp, TrackerConfig};
+    // As above, the late estimates now from the scenario's own tracker: fixes every 0.2 s, a
+    // second old when they arrive.
+    let mut cfg = moving(-1.0);
+    cfg.mission.dip_duration = 12.0;
+    cfg.mission.trajectory = TrajectoryKind::Smooth;
+    cfg.max_capture_speed = 2.0;
+    let tracker =
+        TrackerConfig { period: 0.2, delay: 1.0, timestamp: Timestamp::Arrival, ..Default::default() };
+    let late = ScenarioConfig { tracker, ..cfg.clone() };
+    let out = run(late.clone(), 60.0, 0.01).unwrap();
+    assert!(
+        out.summary.intercepts.len() > 10,
+        "re-planned about once a second: {:?}",
+        out.summary.intercepts
+    );
+    let misses: Vec<&Event> = out.summary.misses.iter().collect();
+    assert_eq!(misses.len(), 3, "{:?}", out.summary);
+    // Stamped with the time they were measured, the planner extrapolates them over the delay.
+    let stamped =
+        ScenarioConfig { tracker: TrackerConfig { timestamp: Timestamp::Measured, ..tracker }, ..cfg };
+    let out = run(stamped, 60.0, 0.01).unwrap();
+    assert_eq!(out.summary.picks.len(), 3, "{:?}", out.summary);
+    // Noise is seeded: the same scenario gives the same run.
+    let noisy = ScenarioConfig { tracker: TrackerConfig { position_std: 0.1, seed: 4, ..tracker }, ..late };
+    let (a, b) = (run(noisy.clone(), 60.0, 0.01).unwrap(), run(noisy, 60.0, 0.01).unwrap());
+    assert_eq!(a.summary.intercepts, b.summary.intercepts);
+    assert_eq!(a.summary.misses, b.summary.misses);
+}
+
+#[test]
+fn an_estimate_that_would_need_the_swoop_begun_already_keeps_the_planned_one() {
+    // moving(0.1): the swoop begins at 30 s for the grasp at 50 s. Half a second before, an
+    // estimate puts the target 0.5 m nearer: the cruise (closing at 0.15 m/s) would meet it 3.3 s
+    // earlier, a swoop begun at 26.7 s. That cannot be flown now, but the planned one still can:
+    // it is kept, not aborted.
+    let mut sim = Simulation::new(moving(0.1), RunLength::fixed(100.0).unwrap()).unwrap();
+    let mut events = Vec::new();
+    while sim.plant().time() < 29.5 {
+        sim.step(&mut |e| events.push(e));
+    }
+    let grasp = sim.trajectory().grasp_time();
+    let truth = sim.objects()[1];
+    let nearer = TargetEstimate {
+        position: Vec2 { x: truth.x - 0.5, z: truth.y },
+        velocity: Vec2 { x: 0.1, z: 0.0 },
+        t: None,
+    };
+    let kept = sim.update_target(nearer).unwrap();
+    assert_eq!(kept.outcome, TargetOutcome::Committed, "{kept:?}");
+    assert!(kept.reason.as_deref().is_some_and(|r| r.contains("kept")), "{kept:?}");
+    assert_eq!(sim.trajectory().grasp_time(), grasp);
+    while sim.step(&mut |e| events.push(e)) == StepOutcome::Stepped {}
+    assert!(!events.iter().any(|e| matches!(e, Event::InterceptAborted { .. })), "{events:?}");
+    assert_eq!(picked_hooks(&events), [1, 2, 3], "the planned swoop meets the true target");
+}

@@ -267,6 +267,11 @@ def test_the_readme_on_a_clean_clone(runner: Runner):
     r.run(f"{campaign} --shard 1/20", timeout=600)
     report = (r.clone / "out" / "mass_wind" / "report.md").read_text()
     assert "| aismc | 50 |" in report and "| pd | 50 |" in report, report
+    # The moving-object campaign, one shard of 28 (40 of its 1120 runs): its grid table is there.
+    (moving,) = take("sh", r"-- campaign --config inputs/campaigns/moving_delay\.toml --out out/moving_delay$")
+    r.run(f"{moving} --shard 1/28", timeout=600)
+    report = (r.clone / "out" / "moving_delay" / "report.md").read_text()
+    assert "Success by grid cell" in report and "| aismc | 0 | 0.5 |" in report, report
     (ray,) = take("sh", r"^mluas campaign .* --ray ")
     small = r.clone / "small.toml"
     small.write_text('samples = 4\nduration = 30.0\n[[parameters]]\npath = "wind.mean_speed"\nuniform = [0.0, 3.0]\n'

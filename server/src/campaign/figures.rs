@@ -18,25 +18,91 @@ fn number(r: &Row, column: &str) -> Option<f64> {
     r.values.get(column).and_then(serde_json::Value::as_f64)
 }
 
-/// The numeric varied parameters (every row has a number there) and their ranges.
-fn numeric(columns: &[String], rows: &[&Row]) -> Vec<(String, f64, f64)> {
+/// How a numeric parameter's values fall into cells: one per value when it takes at most
+/// [`BINS`] values (a grid), else [`BINS`] equal bins over its range.
+pub(super) struct Axis {
+    /// The parameter's column.
+    pub name: String,
+    /// The cells' edges, increasing (one more than the cells).
+    pub edges: Vec<f64>,
+    /// The value each cell stands for (a grid's value, a bin's centre).
+    pub centres: Vec<f64>,
+    /// Whether each cell is one value.
+    pub levels: bool,
+}
+
+impl Axis {
+    /// The axis of `values` (at least two different), finite.
+    fn of(name: &str, values: &[f64]) -> Self {
+        let mut levels = values.to_vec();
+        levels.sort_by(f64::total_cmp);
+        levels.dedup();
+        let (lo, hi) = (levels[0], levels[levels.len() - 1]);
+        let one_each = levels.len() <= BINS;
+        let (edges, centres) = if one_each {
+            // Between two values, half-way; the ends as far out as the nearest gap's half.
+            let gap = |a: usize, b: usize| 0.5 * (levels[b] - levels[a]);
+            let n = levels.len();
+            let mut edges = vec![lo - gap(0, 1)];
+            edges.extend(levels.windows(2).map(|w| 0.5 * (w[0] + w[1])));
+            edges.push(hi + gap(n - 2, n - 1));
+            (edges, levels)
+        } else {
+            let w = (hi - lo) / BINS as f64;
+            let edges = (0..=BINS).map(|b| lo + w * b as f64).collect();
+            (edges, (0..BINS).map(|b| lo + w * (b as f64 + 0.5)).collect())
+        };
+        Self { name: name.to_string(), edges, centres, levels: one_each }
+    }
+
+    /// The number of cells.
+    pub fn len(&self) -> usize {
+        self.centres.len()
+    }
+
+    /// The cell of `x`.
+    pub fn cell(&self, x: f64) -> usize {
+        self.edges[1..self.len()].iter().take_while(|&&e| x >= e).count()
+    }
+
+    /// The axis's range, from the first edge to the last.
+    fn range(&self) -> std::ops::Range<f64> {
+        self.edges[0]..self.edges[self.len()]
+    }
+}
+
+/// The numeric varied parameters (every row has a finite number there, not all the same), as axes.
+pub(super) fn numeric(columns: &[String], rows: &[&Row]) -> Vec<Axis> {
     columns
         .iter()
         .filter_map(|c| {
-            let v: Option<Vec<f64>> = rows.iter().map(|r| number(r, c)).collect();
-            let v = v.filter(|v| !v.is_empty())?;
-            let (lo, hi) =
-                v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
-            (hi > lo).then(|| (c.clone(), lo, hi))
+            let v: Option<Vec<f64>> = rows.iter().map(|r| number(r, c).filter(|x| x.is_finite())).collect();
+            let v = v.filter(|v| v.iter().any(|&x| x != v[0]))?;
+            Some(Axis::of(c, &v))
         })
         .collect()
 }
 
-fn bin(x: f64, lo: f64, hi: f64) -> usize {
-    (((x - lo) / (hi - lo) * BINS as f64) as usize).min(BINS - 1)
+/// The successes and runs in each cell of `x` × `y` (`y` of one cell when `None`).
+pub(super) fn tally(rows: &[&Row], x: &Axis, y: Option<&Axis>) -> Vec<Vec<(usize, usize)>> {
+    let ny = y.map_or(1, Axis::len);
+    let mut t = vec![vec![(0, 0); ny]; x.len()];
+    for r in rows {
+        let Some(i) = number(r, &x.name).map(|v| x.cell(v)) else { continue };
+        let j = match y {
+            Some(y) => match number(r, &y.name) {
+                Some(v) => y.cell(v),
+                None => continue,
+            },
+            None => 0,
+        };
+        t[i][j].0 += usize::from(success(r));
+        t[i][j].1 += 1;
+    }
+    t
 }
 
-fn by_controller<'a>(rows: &[&'a Row]) -> BTreeMap<&'a str, Vec<&'a Row>> {
+pub(super) fn by_controller<'a>(rows: &[&'a Row]) -> BTreeMap<&'a str, Vec<&'a Row>> {
     let mut by: BTreeMap<&str, Vec<&Row>> = BTreeMap::new();
     for r in rows {
         by.entry(r.controller.as_str()).or_default().push(r);
@@ -55,7 +121,8 @@ pub fn draw(dir: &Path, columns: &[String], rows: &[&Row]) -> anyhow::Result<Vec
     let mut files = Vec::new();
     let params = numeric(columns, rows);
     let by = by_controller(rows);
-    for (c, lo, hi) in &params {
+    for axis in &params {
+        let c = &axis.name;
         let file = format!("success_vs_{}.png", slug(c));
         let path = dir.join(&file);
         let root = BitMapBackend::new(&path, (900, 500)).into_drawing_area();
@@ -65,22 +132,14 @@ pub fn draw(dir: &Path, columns: &[String], rows: &[&Row]) -> anyhow::Result<Vec
             .margin(12)
             .x_label_area_size(36)
             .y_label_area_size(50)
-            .build_cartesian_2d(*lo..*hi, 0.0..1.05)?;
+            .build_cartesian_2d(axis.range(), 0.0..1.05)?;
         chart.configure_mesh().x_desc(c.as_str()).y_desc("P(success)").draw()?;
         for (k, (controller, rs)) in by.iter().enumerate() {
-            let mut n = [0usize; BINS];
-            let mut ok = [0usize; BINS];
-            for r in rs {
-                if let Some(x) = number(r, c) {
-                    let b = bin(x, *lo, *hi);
-                    n[b] += 1;
-                    ok[b] += usize::from(success(r));
-                }
-            }
-            let width = (hi - lo) / BINS as f64;
-            let points: Vec<(f64, f64)> = (0..BINS)
-                .filter(|&b| n[b] > 0)
-                .map(|b| (lo + (b as f64 + 0.5) * width, ok[b] as f64 / n[b] as f64))
+            let points: Vec<(f64, f64)> = tally(rs, axis, None)
+                .iter()
+                .zip(&axis.centres)
+                .filter(|(t, _)| t[0].1 > 0)
+                .map(|(t, &x)| (x, t[0].0 as f64 / t[0].1 as f64))
                 .collect();
             let colour = COLOURS[k % COLOURS.len()];
             chart
@@ -93,7 +152,7 @@ pub fn draw(dir: &Path, columns: &[String], rows: &[&Row]) -> anyhow::Result<Vec
         root.present()?;
         files.push(file);
     }
-    if let [(cx, x0, x1), (cy, y0, y1), ..] = params.as_slice() {
+    if let [ax, ay, ..] = params.as_slice() {
         for (controller, rs) in &by {
             let file = format!("heatmap_{controller}.png");
             let path = dir.join(&file);
@@ -104,28 +163,22 @@ pub fn draw(dir: &Path, columns: &[String], rows: &[&Row]) -> anyhow::Result<Vec
                 .margin(12)
                 .x_label_area_size(36)
                 .y_label_area_size(50)
-                .build_cartesian_2d(*x0..*x1, *y0..*y1)?;
-            chart.configure_mesh().x_desc(cx.as_str()).y_desc(cy.as_str()).disable_mesh().draw()?;
-            let mut n = [[0usize; BINS]; BINS];
-            let mut ok = [[0usize; BINS]; BINS];
-            for r in rs {
-                if let (Some(x), Some(y)) = (number(r, cx), number(r, cy)) {
-                    let (i, j) = (bin(x, *x0, *x1), bin(y, *y0, *y1));
-                    n[i][j] += 1;
-                    ok[i][j] += usize::from(success(r));
-                }
-            }
-            let (wx, wy) = ((x1 - x0) / BINS as f64, (y1 - y0) / BINS as f64);
+                .build_cartesian_2d(ax.range(), ay.range())?;
+            chart.configure_mesh().x_desc(ax.name.as_str()).y_desc(ay.name.as_str()).disable_mesh().draw()?;
+            let t = tally(rs, ax, Some(ay));
             chart.draw_series(
-                (0..BINS).flat_map(|i| (0..BINS).map(move |j| (i, j))).filter(|&(i, j)| n[i][j] > 0).map(
-                    |(i, j)| {
-                        let p = ok[i][j] as f64 / n[i][j] as f64;
+                (0..ax.len())
+                    .flat_map(|i| (0..ay.len()).map(move |j| (i, j)))
+                    .filter(|&(i, j)| t[i][j].1 > 0)
+                    .map(|(i, j)| {
+                        let p = t[i][j].0 as f64 / t[i][j].1 as f64;
                         // Red (never) to green (always).
                         let colour = RGBColor((220.0 * (1.0 - p)) as u8, (170.0 * p) as u8 + 40, 60);
-                        let (xa, ya) = (x0 + i as f64 * wx, y0 + j as f64 * wy);
-                        Rectangle::new([(xa, ya), (xa + wx, ya + wy)], colour.filled())
-                    },
-                ),
+                        Rectangle::new(
+                            [(ax.edges[i], ay.edges[j]), (ax.edges[i + 1], ay.edges[j + 1])],
+                            colour.filled(),
+                        )
+                    }),
             )?;
             root.present()?;
             files.push(file);

@@ -1,15 +1,16 @@
-//! A campaign's report: per controller, how often the swoop succeeds (completed, nothing missed)
+//! A campaign's report: per controller, how often the swoop succeeds (completed, every object picked)
 //! with a 95 % Wilson interval, quantiles of the error metrics over the successful runs, and the
 //! failure causes counted.
 
 use std::collections::BTreeMap;
 use std::fmt::Write;
 
+use super::figures::{by_controller, numeric, tally};
 use super::rows::Row;
 
-/// Whether a run succeeded: it completed and missed nothing.
+/// Whether a run succeeded: it completed and picked every object.
 pub fn success(r: &Row) -> bool {
-    r.exit == "completed" && r.misses == 0
+    r.exit == "completed" && r.misses == 0 && r.unpicked == 0
 }
 
 /// The 95 % Wilson score interval of `k` successes in `n` trials.
@@ -53,10 +54,7 @@ pub fn markdown(paths: &[String], rows: &[&Row], figures: &[String]) -> String {
         rows.len(),
         if paths.is_empty() { "nothing".into() } else { paths.join(", ") }
     );
-    let mut by: BTreeMap<&str, Vec<&Row>> = BTreeMap::new();
-    for r in rows {
-        by.entry(r.controller.as_str()).or_default().push(r);
-    }
+    let by = by_controller(rows);
     md.push_str("| controller | runs | success | 95 % interval |\n|---|---|---|---|\n");
     for (c, rs) in &by {
         let k = rs.iter().filter(|r| success(r)).count();
@@ -69,6 +67,31 @@ pub fn markdown(paths: &[String], rows: &[&Row], figures: &[String]) -> String {
             100.0 * lo,
             100.0 * hi
         );
+    }
+    if let [x, y, ..] = numeric(paths, rows).as_slice()
+        && x.levels
+        && y.levels
+    {
+        let _ = writeln!(
+            md,
+            "\nSuccess by grid cell: successes / runs, {} down, {} across.",
+            x.name.replace('|', "\\|"),
+            y.name.replace('|', "\\|")
+        );
+        for (c, rs) in &by {
+            let _ = write!(md, "\n| {c} |");
+            for v in &y.centres {
+                let _ = write!(md, " {v} |");
+            }
+            let _ = writeln!(md, "\n|---|{}", "---|".repeat(y.len()));
+            for (v, cells) in x.centres.iter().zip(tally(rs, x, Some(y))) {
+                let _ = write!(md, "| {v} |");
+                for (k, n) in cells {
+                    let _ = if n == 0 { write!(md, " – |") } else { write!(md, " {k}/{n} |") };
+                }
+                md.push('\n');
+            }
+        }
     }
     md.push_str("\nOver the successful runs: quantiles p5 / p50 / p95.\n\n");
     md.push_str("| controller | max \\|e_z\\| after 1st pick (m) | swoop RMS e_z (m) | max payload swing (deg) |\n|---|---|---|---|\n");
@@ -92,7 +115,11 @@ pub fn markdown(paths: &[String], rows: &[&Row], figures: &[String]) -> String {
         let mut causes: BTreeMap<String, usize> = BTreeMap::new();
         for r in rs.iter().filter(|r| !success(r)) {
             *causes
-                .entry(if r.exit == "completed" { "completed with a miss".into() } else { cause(r) })
+                .entry(match r.exit.as_str() {
+                    "completed" if r.misses > 0 => "completed with a miss".into(),
+                    "completed" => "completed, an object never swooped for (intercept aborted)".into(),
+                    _ => cause(r),
+                })
                 .or_default() += 1;
         }
         for (why, n) in causes {
@@ -121,5 +148,23 @@ mod tests {
         let v = [1.0, 2.0, 3.0, 4.0, 5.0];
         assert_eq!((quantile(&v, 0.0), quantile(&v, 0.5), quantile(&v, 1.0)), (1.0, 3.0, 5.0));
         assert_eq!(quantile(&v, 0.125), 1.5);
+    }
+
+    #[test]
+    fn a_two_parameter_grid_is_tabled_cell_by_cell_and_an_unpicked_object_is_no_success() {
+        let paths = ["v".to_string(), "d".to_string()];
+        let row = |i: u64, v: f64, d: f64, unpicked: u64| {
+            let values = [("v".to_string(), v.into()), ("d".to_string(), d.into())].into();
+            Row { exit: "completed".into(), unpicked, ..Row::invalid(i, 0, values, "aismc", String::new()) }
+        };
+        let rows = [row(0, -1.0, 0.0, 0), row(1, -1.0, 0.0, 3), row(2, 0.5, 0.0, 0), row(3, 0.5, 2.0, 1)];
+        let refs: Vec<&Row> = rows.iter().collect();
+        let md = markdown(&paths, &refs, &[]);
+        assert!(
+            md.contains("| aismc | 0 | 2 |\n|---|---|---|\n| -1 | 1/2 | – |\n| 0.5 | 1/1 | 0/1 |"),
+            "{md}"
+        );
+        assert!(md.contains("| aismc | 4 | 50.0 % |"), "{md}");
+        assert!(md.contains("an object never swooped for"), "{md}");
     }
 }

@@ -43,6 +43,20 @@ pub struct Row {
     pub picks: u64,
     /// Objects missed.
     pub misses: u64,
+    /// Objects not picked by the end: missed, or never swooped for.
+    #[serde(default)]
+    pub unpicked: u64,
+    /// Largest hook-to-object distance over the objects, m: at the pick, or the closest a
+    /// missing hook came (0 when no object was there to pick).
+    #[serde(default)]
+    pub max_miss_distance: f64,
+    /// Largest hook speed relative to its object at a pick, or at a contact too fast to close,
+    /// m/s.
+    #[serde(default)]
+    pub max_relative_speed: f64,
+    /// Swoops aborted because the intercept a target estimate implied could not be flown.
+    #[serde(default)]
+    pub intercept_aborts: u64,
     /// RMS of e_x and e_z over the swoop, m.
     pub swoop_rms_x: f64,
     /// RMS of e_z over the swoop, m.
@@ -101,6 +115,19 @@ impl Row {
             exit_time,
             picks: count("pick"),
             misses: count("miss"),
+            unpicked: s.unpicked.len() as u64,
+            max_miss_distance: s.picks.iter().chain(&s.misses).fold(0.0, |m, e| match e {
+                Event::Pick { miss_distance: d, .. } | Event::Miss { closest_distance: d, .. } => m.max(*d),
+                _ => m,
+            }),
+            max_relative_speed: s.picks.iter().chain(&s.misses).fold(0.0, |m, e| match e {
+                Event::Pick { relative_speed: v, .. } | Event::Miss { contact_speed: Some(v), .. } => {
+                    m.max(*v)
+                }
+                _ => m,
+            }),
+            intercept_aborts: s.intercepts.iter().filter(|e| Event::kind(e) == "intercept_aborted").count()
+                as u64,
             swoop_rms_x: phase("swoop").map_or(0.0, |p| p.rms.x),
             swoop_rms_z: phase("swoop").map_or(0.0, |p| p.rms.z),
             swoop_max_x: phase("swoop").map_or(0.0, |p| p.max.x),
@@ -133,6 +160,10 @@ impl Row {
             exit_time: 0.0,
             picks: 0,
             misses: 0,
+            unpicked: 0,
+            max_miss_distance: 0.0,
+            max_relative_speed: 0.0,
+            intercept_aborts: 0,
             swoop_rms_x: 0.0,
             swoop_rms_z: 0.0,
             swoop_max_x: 0.0,
@@ -190,7 +221,7 @@ impl Recorder {
 type Column<T> = (&'static str, fn(&Row) -> T);
 
 /// The numeric columns, in order.
-const NUMBERS: [Column<f64>; 11] = [
+const NUMBERS: [Column<f64>; 13] = [
     ("exit_time", |r| r.exit_time),
     ("swoop_rms_x", |r| r.swoop_rms_x),
     ("swoop_rms_z", |r| r.swoop_rms_z),
@@ -202,14 +233,18 @@ const NUMBERS: [Column<f64>; 11] = [
     ("wall_time_s", |r| r.wall_time_s),
     ("picks", |r| r.picks as f64),
     ("misses", |r| r.misses as f64),
+    ("max_miss_distance", |r| r.max_miss_distance),
+    ("max_relative_speed", |r| r.max_relative_speed),
 ];
 /// The count columns, in order (the first two, index and seed, lead every row).
-const COUNTS: [Column<u64>; 5] = [
+const COUNTS: [Column<u64>; 7] = [
     ("index", |r| r.index),
     ("seed", |r| r.seed),
     ("saturated_steps", |r| r.saturated_steps),
     ("singular_allocations", |r| r.singular_allocations),
     ("steps", |r| r.steps),
+    ("unpicked", |r| r.unpicked),
+    ("intercept_aborts", |r| r.intercept_aborts),
 ];
 
 /// A varied parameter's value as text (a name as is, a number in shortest round-trip form).
