@@ -334,7 +334,13 @@ pub struct ActiveMission {
     /// Where the plan meets each hook's object, m (x, z): where it waits, or for a moving one
     /// where it is predicted at the grasp (the intercept).
     pub objects: [crate::state::Vec2; 3],
+    /// The planned swoop: the reference centre (x^d, z^d) at [`SWOOP_PATH_POINTS`] evenly spaced
+    /// times from `swoop_start` to `swoop_end`, m (re-planned with the intercept).
+    pub swoop_path: [crate::state::Vec2; SWOOP_PATH_POINTS],
 }
+
+/// Points of [`ActiveMission::swoop_path`].
+pub const SWOOP_PATH_POINTS: usize = 32;
 
 #[cfg(test)]
 mod tests {

@@ -81,6 +81,16 @@ impl Keys {
     pub fn target(&self) -> String {
         format!("{}/target", self.prefix)
     }
+    /// `mluas/v1/{chain}/target/estimates` (the server subscribes: a tracker that publishes rather
+    /// than queries puts each `TargetEstimate` here; the newest 8 are kept, older ones dropped).
+    pub fn target_estimates(&self) -> String {
+        format!("{}/target/estimates", self.prefix)
+    }
+    /// `mluas/v1/{chain}/target/refused` (the problem of each estimate put on
+    /// `target/estimates` and refused: a put has no reply).
+    pub fn target_refused(&self) -> String {
+        format!("{}/target/refused", self.prefix)
+    }
     /// `mluas/v1/{chain}/alive` (liveliness token).
     pub fn alive(&self) -> String {
         format!("{}/alive", self.prefix)

@@ -12,9 +12,9 @@
   const ctx = canvas.getContext("2d");
 
   // What the page knows: the last two states (for interpolation), the history, the run.
-  const live = { prev: null, last: null, lastAt: 0, run: null, trail: [], history: [], phases: {}, intercepts: [] };
+  const live = { prev: null, last: null, lastAt: 0, run: null, trail: [], history: [], phases: {}, intercepts: [], path: [] };
   // What was drawn last, in canvas pixels, for the tests (and anyone curious).
-  const drawn = { mavs: [], payloads: [], objects: [], intercepts: [], frame: 0, scale: 0 };
+  const drawn = { mavs: [], payloads: [], objects: [], intercepts: [], path: [], frame: 0, scale: 0 };
   window.mluasDashboard = { drawn, live };
 
   // ---- the stream -------------------------------------------------------------------------
@@ -79,6 +79,7 @@
       case "exit": log(`exit: ${d.status.status}${d.status.reason ? " (" + d.status.reason + ")" : ""}`); summarize(); break;
       case "mission":
         live.intercepts = d.objects;
+        live.path = d.swoop_path;
         log(`mission: object x=${d.mission.object.x} z=${d.mission.object.z}, swoop ${d.swoop_start.toFixed(1)}–${d.swoop_end.toFixed(1)} s`);
         break;
       case "intercept_replanned": log(`t=${d.t.toFixed(2)} s intercept re-planned: x=${d.intercept[0].toFixed(2)} m at ${d.grasp_time.toFixed(1)} s`); break;
@@ -179,6 +180,15 @@
     ctx.beginPath();
     live.trail.forEach((t, i) => (i ? ctx.lineTo(px(t.x), pz(t.z)) : ctx.moveTo(px(t.x), pz(t.z))));
     ctx.stroke();
+    // The planned swoop (dashed), the reference centre through the dip: re-drawn at each re-plan.
+    drawn.path = live.path.map((p) => ({ x: px(p.x), z: pz(p.z) }));
+    ctx.strokeStyle = "rgba(31, 111, 235, 0.45)";
+    ctx.lineWidth = 1.5;
+    ctx.setLineDash([6, 4]);
+    ctx.beginPath();
+    drawn.path.forEach((p, i) => (i ? ctx.lineTo(p.x, p.z) : ctx.moveTo(p.x, p.z)));
+    ctx.stroke();
+    ctx.setLineDash([]);
     // Where the plan meets each object still waiting (dashed rings): for a moving one, ahead of it.
     drawn.intercepts = [];
     ctx.strokeStyle = "#8d6e63";
@@ -326,6 +336,7 @@
     try {
       const active = await call("GET", "/api/v1/mission");
       if (!live.intercepts.length) live.intercepts = active.objects;
+      if (!live.path.length) live.path = active.swoop_path;
       const m = active.mission;
       const set = (name, v) => { const el = form.elements[name]; if (el && el.value === "") el.value = v; };
       set("object.x", m.object.x); set("object.z", m.object.z); set("cruise_speed", m.cruise_speed);

@@ -5,7 +5,7 @@
 
 use mluas_protocol::ExitStatus;
 use mluas_protocol::disturbance::{FaultRecord, WindConfig, WindState};
-use mluas_protocol::mission::{ActiveMission, MissionStart};
+use mluas_protocol::mission::{ActiveMission, MissionStart, SWOOP_PATH_POINTS};
 use mluas_protocol::state::{
     ChainState, ChainVector, Clock, LoopStats, MavState, PayloadState, ReferenceState, RunMode, State, Vec2,
 };
@@ -74,6 +74,11 @@ pub fn active_mission(sim: &Simulation, run: u64, start: MissionStart) -> Active
         grasp_time: tr.grasp_time(),
         end_time: sim.end_time(),
         objects: sim.planned_objects().map(vec2),
+        swoop_path: core::array::from_fn(|k| {
+            let t = swoop_start + (swoop_end - swoop_start) * k as f64 / (SWOOP_PATH_POINTS - 1) as f64;
+            let q = tr.at(t).q;
+            vec2(Point::new(q[0], q[1]))
+        }),
     }
 }
 

@@ -184,6 +184,8 @@ impl Streams {
         supervisor.spawn("zenoh.events", move || events(c.clone()));
         let c = ctx.clone();
         supervisor.spawn("zenoh.queryables", move || queryables(c.clone()));
+        let c = ctx.clone();
+        supervisor.spawn("zenoh.target", move || target_estimates(c.clone()));
         // The receiver outlives a restart of the task that reads it.
         let requests = Arc::new(tokio::sync::Mutex::new(requests));
         supervisor.spawn("zenoh.lockstep", move || lockstep(ctx.clone(), requests.clone()));
@@ -382,6 +384,38 @@ async fn queryables(c: Ctx) {
             Ok(body) => q.reply(q.key_expr().clone(), body).encoding(Encoding::APPLICATION_JSON).await,
             Err(problem) => q.reply_err(problem).encoding(Encoding::APPLICATION_JSON).await,
         };
+    }
+}
+
+/// Estimates a tracker puts on `target/estimates`, taken as the `target` queryable takes one (a
+/// put has no reply: a refusal's problem is put on `target/refused` and counted). The newest 8
+/// wait; older ones are dropped, as a newer estimate supersedes them.
+async fn target_estimates(c: Ctx) {
+    let subscriber = c
+        .session
+        .declare_subscriber(c.keys.target_estimates())
+        .with(zenoh::handlers::RingChannel::new(8))
+        .await;
+    let refused =
+        c.session.declare_publisher(c.keys.target_refused()).encoding(Encoding::APPLICATION_JSON).await;
+    let (subscriber, refused) = match (subscriber, refused) {
+        (Ok(s), Ok(p)) => (s, p),
+        (Err(e), _) | (_, Err(e)) => return tracing::error!(error = %e, "zenoh target subscriber"),
+    };
+    loop {
+        let sample = tokio::select! {
+            s = subscriber.recv_async() => s,
+            () = c.shutdown.cancelled() => return,
+        };
+        let Ok(sample) = sample else { return };
+        let payload = sample.payload().to_bytes();
+        if let Err(e) = answer(&c.handle, Topic::Target, Some(&payload)).await {
+            c.stats.rejected.fetch_add(1, Ordering::Relaxed);
+            tracing::debug!(problem = %e.0.detail, "zenoh target estimate refused");
+            if let Err(e) = refused.put(json(&e.0)).await {
+                c.stats.put_failed("target/refused", &e);
+            }
+        }
     }
 }
 

@@ -91,8 +91,38 @@ def test_the_page_loads_clean_and_draws_the_chain_where_the_state_says(serve, br
     # Where the plan meets them (the mission's intercepts): for objects at rest, where they are.
     assert len(got["intercepts"]) == 3, got["intercepts"]
     assert all(abs(i["x"] - o["x"]) < 1 and abs(i["z"] - o["z"]) < 1 for i, o in zip(got["intercepts"], got["objects"]))
+    # The planned swoop, its lowest point above hook 2's object (the dip's bottom: the hook, l_p
+    # below the centre, reaches the object there).
+    path = got["path"]
+    assert len(path) == 32, path
+    bottom = max(path, key=lambda p: p["z"])  # pixels down
+    assert abs(bottom["x"] - got["intercepts"][1]["x"]) < 0.5 * scale, (bottom, got["intercepts"])
     plots = browser.find_elements(By.CSS_SELECTOR, "#plots .uplot")
     assert len(plots) == 6
+    assert errors(browser) == []
+
+
+def test_a_re_planned_swoop_is_redrawn_where_the_new_intercept_is(serve, browser):
+    srv = serve("--paused")
+    moving = {"object": {"x": 7.5, "z": 0.5}, "object_motions": [{"kind": "velocity", "vx": 0.1}] * 3}
+    assert srv.client.post("/api/v1/mission", json=moving).status_code == 202
+    srv.client.post("/api/v1/sim/step", json={"steps": 21000}).raise_for_status()
+    browser.get(srv.url + "/")
+    until(lambda: browser.find_element(By.ID, "link").text == "live", what="the stream")
+    before = until(lambda: (g := drawn(browser)) and len(g["path"]) == 32 and g, what="the swoop drawn")
+    x = srv.state()["payloads"][1]["object"]["x"]
+    # The target seen moving faster (0.12 m/s): met later, further on.
+    r = srv.client.put("/api/v1/target", json={"position": {"x": x, "z": 0.5}, "velocity": {"x": 0.12, "z": 0.0}})
+    assert r.status_code == 200 and r.json()["outcome"] == "replanned", r.text
+    srv.client.post("/api/v1/sim/step", json={"steps": 1}).raise_for_status()
+    intercept = r.json()["intercept"]["x"]
+    after = until(lambda: (g := drawn(browser)) and g["path"] != before["path"] and g, what="the swoop re-drawn")
+    bottom = max(after["path"], key=lambda p: p["z"])
+    old_bottom = max(before["path"], key=lambda p: p["z"])
+    assert bottom["x"] > old_bottom["x"] + 0.5 * after["scale"], (bottom, old_bottom)
+    assert abs(after["intercepts"][1]["x"] - bottom["x"]) < 0.5 * after["scale"], (after["intercepts"], bottom)
+    assert intercept > 12.5
+    until(lambda: "intercept re-planned" in browser.find_element(By.ID, "log").text, what="the re-plan logged")
     assert errors(browser) == []
 
 

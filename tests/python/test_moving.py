@@ -1,17 +1,20 @@
 """Moving objects and live target estimates against the real server: a mission of moving objects
 over HTTP, then estimates of the target from a ground station (pymavlink FOLLOW_TARGET), from HTTP
 (`PUT /api/v1/target`) and from Zenoh (the `target` queryable), each re-planning the swoop (an
-`intercept_replanned` event on SSE and STATUSTEXT), refused with its rule where it is bad."""
+`intercept_replanned` event on SSE and STATUSTEXT), refused with its rule where it is bad; and a
+tracker that publishes its estimates on Zenoh (`target/estimates`), hearing refusals on
+`target/refused`."""
 
 from __future__ import annotations
 
+import json
 import math
 import time
 
 from conftest import EventStream
 from mavlink_helpers import collect, mserve, statustexts
 from test_zenoh import zserve
-from zenoh_helpers import query, session
+from zenoh_helpers import Collector, query, session
 
 HOME_LAT, HOME_LON, HOME_ALT = 47.397742, 8.545594, 488.0
 EARTH_RADIUS = 6371000.0
@@ -106,3 +109,32 @@ def test_target_estimates_over_http_and_zenoh_are_planned_at_most_once_a_second(
     step(srv, 1)
     aborted = events.wait_for("intercept_aborted")[0]
     assert "no intercept" in aborted["reason"], aborted
+
+
+def test_a_tracker_that_publishes_on_zenoh_replans_and_hears_its_refusals(serve):
+    srv, ep = zserve(serve, "--paused")
+    moving_mission(srv)
+    s = step(srv, 21_000)
+    x = s["payloads"][1]["object"]["x"]
+    with session(ep) as z:
+        refused = Collector(z, "mluas/v1/default/target/refused")
+        time.sleep(0.5)  # the subscriptions meet
+        z.put("mluas/v1/default/target/estimates",
+              json.dumps({"position": {"x": x, "z": 0.5}, "velocity": {"x": 0.12, "z": 0.0}, "t": 21.0}))
+        deadline = time.monotonic() + 5
+        while srv.client.get("/api/v1/target").json() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        target = srv.client.get("/api/v1/target").json()
+        assert target is not None and target["velocity"]["x"] == 0.12, target
+        assert abs(srv.client.get("/api/v1/mission").json()["grasp_time"] - grasp_for(x, 0.12, 21.0)) < 0.01
+        # A bad estimate and a payload that is not JSON: each refused with its problem, nothing changed.
+        z.put("mluas/v1/default/target/estimates", json.dumps({"position": {"x": x, "z": -1.0}}))
+        z.put("mluas/v1/default/target/estimates", b"\xff not json")
+        deadline = time.monotonic() + 5
+        while len(refused.samples) < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        problems = [p for _, p in refused.samples]
+        assert len(problems) == 2 and problems[0]["status"] == 422 and problems[0]["field"] == "position.z", problems
+        assert problems[1]["status"] in (400, 422), problems
+        assert srv.client.get("/api/v1/target").json() == target
+        refused.close()
