@@ -49,6 +49,16 @@ impl Waypoints {
     pub fn as_slice(&self) -> &[Waypoint] {
         &self.items[..self.len]
     }
+
+    /// Appends `w`; `false` (and nothing appended) if there are [`MAX_WAYPOINTS`] already.
+    pub fn push(&mut self, w: Waypoint) -> bool {
+        let room = self.len < MAX_WAYPOINTS;
+        if room {
+            self.items[self.len] = w;
+            self.len += 1;
+        }
+        room
+    }
 }
 
 impl TryFrom<Vec<Waypoint>> for Waypoints {

@@ -54,6 +54,7 @@ pub fn csv_header() -> String {
     cols.extend((1..=4).map(|i| format!("f{i}_applied")));
     cols.extend(["wind_x", "wind_z", "faults_active"].map(String::from));
     cols.extend((1..=3).flat_map(|j| [format!("object{j}_x"), format!("object{j}_z")]));
+    cols.extend(["target_x", "target_z", "intercept_x", "intercept_z", "grasp_time"].map(String::from));
     cols.join(",")
 }
 
@@ -90,7 +91,11 @@ pub fn write_timeseries(path: &Path, samples: &[Sample]) -> std::io::Result<()> 
         for p in &s.objects {
             write!(w, ",{},{}", p.x, p.y)?;
         }
-        writeln!(w)?;
+        match s.target {
+            Some(p) => write!(w, ",{},{}", p.x, p.y)?,
+            None => write!(w, ",,")?,
+        }
+        writeln!(w, ",{},{},{}", s.intercept.x, s.intercept.y, s.grasp_time)?;
     }
     w.flush()
 }

@@ -111,6 +111,13 @@ pub struct Sample {
     pub loads: [f64; 3],
     /// Where each hook's object is now (a picked one: where it was picked), m.
     pub objects: [Point; 3],
+    /// Where the latest live estimate puts the target (hook 2's object) now, extrapolated from
+    /// its fix at its velocity, m; `None` without an estimate.
+    pub target: Option<Point>,
+    /// Where the plan meets the target: (x_o, z_o) at the grasp, m (far ahead after an abort).
+    pub intercept: Point,
+    /// When the plan meets it, s.
+    pub grasp_time: f64,
 }
 
 /// Where the chain's generalized control u comes from: one role behind one small interface, as
@@ -959,6 +966,13 @@ impl Simulation {
             rho: m * qdd + bias - thrust_force,
             loads: self.plant.model().loads,
             objects: self.objects,
+            target: self.target.map(|e| {
+                let age = self.plant.time() - e.t.unwrap_or(self.plant.time());
+                let p = Point::new(e.position.x + e.velocity.x * age, e.position.z + e.velocity.z * age);
+                Point::new(p.x, p.y.max(0.0))
+            }),
+            intercept: Point::new(self.trajectory.spec().x_o, self.trajectory.spec().z_o),
+            grasp_time: self.trajectory.grasp_time(),
         }
     }
 }

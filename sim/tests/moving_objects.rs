@@ -322,6 +322,20 @@ fn a_simulated_tracker_a_second_late_misses_unless_its_fixes_carry_their_time() 
         ScenarioConfig { tracker: TrackerConfig { timestamp: Timestamp::Measured, ..tracker }, ..cfg };
     let out = run(stamped, 60.0, 0.01).unwrap();
     assert_eq!(out.summary.picks.len(), 3, "{:?}", out.summary);
+    // The samples carry the estimate (extrapolated to now: the truth, for a stamped fix of a
+    // constant velocity) and the plan's intercept (the last re-plan's).
+    let s = out.samples.iter().find(|s| s.t > 20.0).unwrap();
+    assert!((s.target.unwrap() - s.objects[1]).norm() < 1e-9, "{:?} {:?}", s.target, s.objects);
+    let Some(Event::InterceptReplanned { intercept, grasp_time, .. }) = out
+        .summary
+        .intercepts
+        .iter()
+        .rev()
+        .find(|e| matches!(e, Event::InterceptReplanned { t, .. } if *t <= s.t))
+    else {
+        panic!("{:?}", out.summary.intercepts)
+    };
+    assert_eq!(([s.intercept.x, s.intercept.y], s.grasp_time), (*intercept, *grasp_time));
     // Noise is seeded: the same scenario gives the same run.
     let noisy = ScenarioConfig { tracker: TrackerConfig { position_std: 0.1, seed: 4, ..tracker }, ..late };
     let (a, b) = (run(noisy.clone(), 60.0, 0.01).unwrap(), run(noisy, 60.0, 0.01).unwrap());

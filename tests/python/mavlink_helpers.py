@@ -70,3 +70,22 @@ def signed_gcs(gcs_port: int, passphrase: str | None):
     if passphrase is not None:
         gcs.setup_signing(hashlib.sha256(passphrase.encode()).digest(), sign_outgoing=True)
     return gcs
+
+
+def wait_type(gcs, t: str, timeout: float = 2.0, **fields):
+    until = time.monotonic() + timeout
+    while time.monotonic() < until:
+        m = gcs.recv_match(type=t, blocking=True, timeout=0.2)
+        if m is not None and all(getattr(m, k) == v for k, v in fields.items()):
+            return m
+    raise AssertionError(f"no {t} {fields}")
+
+
+def download(gcs, sysid: int) -> list:
+    gcs.mav.mission_request_list_send(sysid, 1)
+    n = wait_type(gcs, "MISSION_COUNT").count
+    items = []
+    for seq in range(n):
+        gcs.mav.mission_request_int_send(sysid, 1, seq)
+        items.append(wait_type(gcs, "MISSION_ITEM_INT", seq=seq))
+    return items

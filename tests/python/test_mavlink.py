@@ -15,7 +15,9 @@ os.environ.setdefault("MAVLINK20", "1")  # pymavlink speaks MAVLink 2 from its f
 from pymavlink import mavutil  # noqa: E402
 
 from conftest import metric  # noqa: E402
-from mavlink_helpers import collect, command, free_udp_port, mserve, signed_gcs, statustexts  # noqa: E402
+from mavlink_helpers import (  # noqa: E402
+    collect, command, download, free_udp_port, mserve, signed_gcs, statustexts, wait_type,
+)
 
 HOME_LAT, HOME_LON = 47.397742, 8.545594
 _S = mavutil.mavlink
@@ -195,25 +197,6 @@ def test_parameters_are_the_sims_and_setting_one_changes_its_behaviour(serve):
     gcs.mav.param_request_read_send(1, 1, b"SIM_TIME_SCALE", -1)
     m = gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=2)
     assert m.param_id == "SIM_TIME_SCALE" and m.param_value == 1.0
-
-
-def wait_type(gcs, t: str, timeout: float = 2.0, **fields):
-    until = time.monotonic() + timeout
-    while time.monotonic() < until:
-        m = gcs.recv_match(type=t, blocking=True, timeout=0.2)
-        if m is not None and all(getattr(m, k) == v for k, v in fields.items()):
-            return m
-    raise AssertionError(f"no {t} {fields}")
-
-
-def download(gcs, sysid: int) -> list:
-    gcs.mav.mission_request_list_send(sysid, 1)
-    n = wait_type(gcs, "MISSION_COUNT").count
-    items = []
-    for seq in range(n):
-        gcs.mav.mission_request_int_send(sysid, 1, seq)
-        items.append(wait_type(gcs, "MISSION_ITEM_INT", seq=seq))
-    return items
 
 
 def test_a_mission_uploaded_over_mavlink_is_the_sims_and_the_chain_flies_it(serve):

@@ -11,8 +11,10 @@ import json
 import math
 import time
 
+import pytest
+
 from conftest import EventStream
-from mavlink_helpers import collect, mserve, statustexts
+from mavlink_helpers import collect, download, mavutil, mserve, statustexts, wait_type
 from test_zenoh import zserve
 from zenoh_helpers import Collector, query, session
 
@@ -138,3 +140,50 @@ def test_a_tracker_that_publishes_on_zenoh_replans_and_hears_its_refusals(serve)
         assert problems[1]["status"] in (400, 422), problems
         assert srv.client.get("/api/v1/target").json() == target
         refused.close()
+
+
+def upload(gcs, plan: list[tuple]) -> list:
+    """Uploads `plan` ((command, frame, params 1-4, x, y, z) each) to vehicle 1; the MISSION_ACK and
+    STATUSTEXTs that answer it."""
+    gcs.mav.mission_count_send(1, 1, len(plan), 0)
+    for k, (cmd, frame, params, x, y, z) in enumerate(plan):
+        wait_type(gcs, "MISSION_REQUEST_INT", seq=k)
+        gcs.mav.mission_item_int_send(1, 1, k, frame, cmd, int(k == 0), 1, *params, x, y, z)
+    return collect(gcs, 0.8, ["MISSION_ACK", "STATUSTEXT"])
+
+
+def test_a_plan_uploaded_over_mavlink_carries_the_objects_motions(serve):
+    srv, gcs, _ = mserve(serve, "--paused")
+    collect(gcs, 0.3)
+    rel, plain = mavutil.mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavutil.mavlink.MAV_FRAME_MISSION
+
+    def at(x: float) -> list[tuple]:
+        """Take-off, the paper's speed and the object x m along the heading."""
+        lat = HOME_LAT + math.degrees(x / EARTH_RADIUS)
+        return [(22, rel, (0, 0, 0, 0), int(HOME_LAT * 1e7), int(HOME_LON * 1e7), 7.0),
+                (178, plain, (1, 0.25, -1, 0), 0, 0, 0.0),
+                (16, rel, (0, 0, 0, 0), int(round(lat * 1e7)), int(round(HOME_LON * 1e7)), 0.5)]
+    place = at(7.5)
+    # USER_1 (31010): every object (hook 0) moving away at 0.1 m/s: met at 50 s, 12.5 m, as over HTTP.
+    got = upload(gcs, place + [(31010, plain, (0, 0.1, 0, 0), 0, 0, 0.0)])
+    acks = [m for m in got if m.get_type() == "MISSION_ACK"]
+    assert acks and acks[0].type == mavutil.mavlink.MAV_MISSION_ACCEPTED, statustexts(got)
+    active = srv.client.get("/api/v1/mission").json()
+    assert active["mission"]["object_motions"] == [{"kind": "velocity", "vx": pytest.approx(0.1), "vz": 0.0}] * 3
+    assert abs(active["grasp_time"] - 50.0) < 0.1 and abs(active["objects"][1]["x"] - 12.5) < 0.02, active
+    assert [i.command for i in download(gcs, 1)] == [22, 178, 16, 31010]
+    # A path for hook 3 (USER_2, 31011) and the others at rest (the paper's place): the mission says so.
+    place = at(12.5)
+    got = upload(gcs, place + [(31011, plain, (3, 10, 1.0, 0), 0, 0, 0.0), (31011, plain, (3, 20, 1.5, 0), 0, 0, 0.0)])
+    assert [m.type for m in got if m.get_type() == "MISSION_ACK"] == [mavutil.mavlink.MAV_MISSION_ACCEPTED], statustexts(got)
+    motions = srv.client.get("/api/v1/mission").json()["mission"]["object_motions"]
+    assert motions[:2] == [{"kind": "rest"}] * 2 and len(motions[2]["waypoints"]) == 2, motions
+    # Refused, each with its rule, and nothing changed: a hook that is not one; a speed past the rule.
+    before = srv.client.get("/api/v1/mission").json()
+    got = upload(gcs, place + [(31010, plain, (5, 0.1, 0, 0), 0, 0, 0.0)])
+    assert [m.type for m in got if m.get_type() == "MISSION_ACK"] == [mavutil.mavlink.MAV_MISSION_INVALID_PARAM1]
+    assert any("mission item 3: param 1 is the hook" in t for t in statustexts(got)), statustexts(got)
+    got = upload(gcs, place + [(31010, plain, (2, 9.0, 0, 0), 0, 0, 0.0)])
+    assert [m.type for m in got if m.get_type() == "MISSION_ACK"] == [mavutil.mavlink.MAV_MISSION_INVALID]
+    assert any("object_motions[1]" in t and "5 m/s" in t for t in statustexts(got)), statustexts(got)
+    assert srv.client.get("/api/v1/mission").json() == before

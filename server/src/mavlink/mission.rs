@@ -6,17 +6,22 @@
 //! | `NAV_TAKEOFF` (22), z | cruise altitude A_z above home, m |
 //! | `DO_CHANGE_SPEED` (178), param 2 | cruise speed v_h, m/s |
 //! | `NAV_WAYPOINT` (16), lat/lon/alt | the object: x_o = the point's distance along the heading, z_o = its altitude above home (the last waypoint wins) |
+//! | `USER_1` (31010), params 1–3 | object velocity: hook 1–3 (0: all three), v_x along the heading and v_z up, m/s |
+//! | `USER_2` (31011), params 1–4 | object path waypoint: hook 1–3 (0: all three), t after the mission's start (s), d_x along the heading and d_z up (m); in order, 1 to 16 per hook |
 //!
+//! MAVLink has no command for an object's motion, so the two reserved user commands carry it
+//! (frame `MISSION`): a plan is the whole of the motions, and an object no item moves is at rest.
 //! Other items are kept (and downloaded back) but do not change the mission. An uploaded plan is
-//! validated as a whole: MISSION_ACK `ACCEPTED`, `INVALID` (a value breaks a rule) or `DENIED` (not
-//! now: during the swoop). A download without an upload describes the active mission in those three
-//! items. Only `mission_type` MISSION is handled; fence and rally download as empty plans, and their
+//! validated as a whole: MISSION_ACK `ACCEPTED`, `INVALID` (a value breaks a rule; `INVALID_PARAM1`
+//! a motion's hook), `UNSUPPORTED_FRAME` or `DENIED` (not now: during the swoop). A download without
+//! an upload describes the active mission in those items. Only `mission_type` MISSION is handled; fence and rally download as empty plans, and their
 //! uploads get `UNSUPPORTED`. A plan holds
 //! at most [`MAX_ITEMS`] items. Every answer goes to the asker alone.
 
 use ::mavlink::dialects::ardupilotmega as apm;
+use mluas_protocol::mission::{MAX_WAYPOINTS, Waypoint, Waypoints};
 use mluas_protocol::state::State;
-use mluas_protocol::{MissionRequest, ObjectLocation};
+use mluas_protocol::{MissionRequest, ObjectLocation, ObjectMotion};
 
 use super::world::{Home, Scaling, SimPoint};
 use super::{Asker, Vehicles};
@@ -41,6 +46,13 @@ pub struct Item {
     pub y: i32,
     /// Altitude (or z).
     pub z: f32,
+}
+
+impl Item {
+    /// An item of `command` with `params` and no position (frame `MISSION`): an object's motion.
+    fn user(command: apm::MavCmd, params: [f32; 4]) -> Self {
+        Self { command, frame: apm::MavFrame::MAV_FRAME_MISSION, params, x: 0, y: 0, z: 0.0 }
+    }
 }
 
 /// An upload in progress.
@@ -89,8 +101,37 @@ pub fn as_int(msg: apm::MavMessage) -> apm::MavMessage {
     }
 }
 
-/// The three items that describe the active mission.
+/// The items that describe the active mission: take-off, speed and the object's waypoint, then
+/// the objects' motions (none while all are at rest; one set for all three when they move alike).
 pub fn describe(home: &Home, s: &State) -> Vec<Item> {
+    let m = &s.mission;
+    let mut items = place(home, s);
+    let motions = &m.object_motions;
+    let alike = motions.iter().all(|x| x == &motions[0]);
+    for (hook, motion) in motions.iter().enumerate() {
+        if alike && hook > 0 {
+            break;
+        }
+        let hook = if alike { 0.0 } else { (hook + 1) as f32 };
+        let item = Item::user;
+        match motion {
+            ObjectMotion::Rest => {}
+            ObjectMotion::Velocity { vx, vz } => {
+                items.push(item(apm::MavCmd::MAV_CMD_USER_1, [hook, *vx as f32, *vz as f32, 0.0]));
+            }
+            ObjectMotion::Path { waypoints } => items.extend(
+                waypoints
+                    .as_slice()
+                    .iter()
+                    .map(|w| item(apm::MavCmd::MAV_CMD_USER_2, [hook, w.t as f32, w.dx as f32, w.dz as f32])),
+            ),
+        }
+    }
+    items
+}
+
+/// Take-off, speed and the object's waypoint.
+fn place(home: &Home, s: &State) -> Vec<Item> {
     let m = &s.mission;
     let (lat, lon) = home.lat_lon(m.object.x);
     let rel = apm::MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT;
@@ -123,30 +164,88 @@ pub fn describe(home: &Home, s: &State) -> Vec<Item> {
     ]
 }
 
+/// Why an uploaded plan cannot be a mission request: the text for STATUSTEXT and the
+/// MISSION_ACK result.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanError {
+    /// What is wrong, naming the item.
+    pub text: String,
+    /// The MISSION_ACK result.
+    pub result: apm::MavMissionResult,
+}
+
 /// The mission request an uploaded plan asks for; its positions are read in their frames
-/// ([`Home::from_frame`]). An item in a frame the sim cannot place, or a waypoint without a full
-/// position, is refused (the error says which item).
-pub fn request_of(home: &Home, items: &[Item]) -> Result<MissionRequest, String> {
+/// ([`Home::from_frame`]). An item in a frame the sim cannot place, a waypoint without a full
+/// position, or a motion item that names no hook or mixes a velocity with a path is refused (the
+/// error says which item). The values themselves are the mission's to check, with their field.
+pub fn request_of(home: &Home, items: &[Item]) -> Result<MissionRequest, PlanError> {
     let mut r = MissionRequest::default();
+    let mut motions = [ObjectMotion::Rest; 3];
     for (seq, it) in items.iter().enumerate() {
+        let refuse =
+            |text: String, result| Err(PlanError { text: format!("mission item {seq}: {text}"), result });
         let point = || {
             home.from_frame(it.frame as u8, f64::from(it.x), f64::from(it.y), f64::from(it.z), Scaling::Int)
-                .map_err(|e| format!("mission item {seq}: {e}"))
+                .map_err(|e| PlanError {
+                    text: format!("mission item {seq}: {e}"),
+                    result: apm::MavMissionResult::MAV_MISSION_UNSUPPORTED_FRAME,
+                })
         };
+        let [p1, p2, p3, p4] = it.params.map(f64::from);
         match it.command {
             apm::MavCmd::MAV_CMD_NAV_TAKEOFF => r.altitude = point()?.z.or(r.altitude),
-            apm::MavCmd::MAV_CMD_DO_CHANGE_SPEED => r.cruise_speed = Some(f64::from(it.params[1])),
+            apm::MavCmd::MAV_CMD_DO_CHANGE_SPEED => r.cruise_speed = Some(p2),
             apm::MavCmd::MAV_CMD_NAV_WAYPOINT => match point()? {
                 SimPoint { x: Some(x), z: Some(z) } => r.object = Some(ObjectLocation { x, z }),
                 _ => {
-                    return Err(format!(
-                        "mission item {seq}: a waypoint needs a latitude, a longitude and an altitude"
-                    ));
+                    return refuse(
+                        "a waypoint needs a latitude, a longitude and an altitude".into(),
+                        apm::MavMissionResult::MAV_MISSION_INVALID,
+                    );
                 }
             },
+            apm::MavCmd::MAV_CMD_USER_1 | apm::MavCmd::MAV_CMD_USER_2 => {
+                if !(p1.fract() == 0.0 && (0.0..=3.0).contains(&p1)) {
+                    return refuse(
+                        format!("param 1 is the hook, 1 to 3 or 0 for all three (got {p1})"),
+                        apm::MavMissionResult::MAV_MISSION_INVALID_PARAM1,
+                    );
+                }
+                let hooks = if p1 == 0.0 { 0..3 } else { (p1 as usize - 1)..(p1 as usize) };
+                for j in hooks {
+                    let w = Waypoint { t: p2, dx: p3, dz: p4 };
+                    match (&mut motions[j], it.command) {
+                        (m @ ObjectMotion::Rest, apm::MavCmd::MAV_CMD_USER_1) => {
+                            *m = ObjectMotion::Velocity { vx: p2, vz: p3 };
+                        }
+                        (m @ ObjectMotion::Rest, _) => {
+                            *m =
+                                ObjectMotion::Path { waypoints: Waypoints::try_from(&[w][..]).expect("one") };
+                        }
+                        (ObjectMotion::Path { waypoints }, apm::MavCmd::MAV_CMD_USER_2) => {
+                            if !waypoints.push(w) {
+                                return refuse(
+                                    format!("hook {}'s path has more than {MAX_WAYPOINTS} waypoints", j + 1),
+                                    apm::MavMissionResult::MAV_MISSION_INVALID,
+                                );
+                            }
+                        }
+                        _ => {
+                            return refuse(
+                                format!(
+                                    "hook {}'s object has a motion already: one velocity, or one path",
+                                    j + 1
+                                ),
+                                apm::MavMissionResult::MAV_MISSION_INVALID,
+                            );
+                        }
+                    }
+                }
+            }
             _ => {}
         }
     }
+    r.object_motions = Some(motions);
     Ok(r)
 }
 
@@ -265,9 +364,9 @@ pub async fn handle(v: &Vehicles, asker: &Asker, i: usize, from: (u8, u8), msg: 
             }
             if let Some(up) = done {
                 let result = match request_of(&v.home, &up.items) {
-                    Err(text) => {
-                        v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_ERROR, &text);
-                        R::MAV_MISSION_UNSUPPORTED_FRAME
+                    Err(e) => {
+                        v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_ERROR, &e.text);
+                        e.result
                     }
                     Ok(req) => match handle.request(|r| Command::Mission(Box::new(req), r)).await {
                         Ok(_) => {
@@ -327,6 +426,50 @@ mod tests {
         assert!((r.cruise_speed.unwrap() - s.mission.cruise_speed).abs() < 1e-6);
         let o = r.object.unwrap();
         assert!((o.x - 14.0).abs() < 0.02 && (o.z - 0.4).abs() < 1e-6, "{o:?}");
+    }
+
+    #[test]
+    fn motions_travel_as_user_items_and_a_bad_one_names_its_item() {
+        let home = Home { heading: 30.0, ..Home::default() };
+        let mut s = initial_state();
+        let path = ObjectMotion::Path {
+            waypoints: Waypoints::try_from(
+                &[Waypoint { t: 10.0, dx: 1.0, dz: 0.0 }, Waypoint { t: 20.0, dx: 1.5, dz: 0.25 }][..],
+            )
+            .unwrap(),
+        };
+        let velocity = ObjectMotion::Velocity { vx: -0.25, vz: 0.0 };
+        s.mission.object_motions = [velocity, path, ObjectMotion::Rest];
+        let items = describe(&home, &s);
+        assert_eq!(items.len(), 3 + 1 + 2, "{items:?}");
+        assert_eq!(request_of(&home, &items).unwrap().object_motions, Some(s.mission.object_motions));
+        // Alike: one item for all three.
+        s.mission.object_motions = [velocity; 3];
+        let items = describe(&home, &s);
+        assert_eq!((items.len(), items[3].params[0]), (4, 0.0));
+        assert_eq!(request_of(&home, &items).unwrap().object_motions, Some([velocity; 3]));
+        // A plan with no motion items: every object at rest.
+        let still = request_of(&home, &items[..3]).unwrap();
+        assert_eq!(still.object_motions, Some([ObjectMotion::Rest; 3]));
+        // A hook that is not one; a velocity and a path for the same object; a 17th waypoint.
+        let user = Item::user;
+        let bad = |items: &[Item]| request_of(&home, items).unwrap_err();
+        let e = bad(&[user(apm::MavCmd::MAV_CMD_USER_1, [4.0, 0.1, 0.0, 0.0])]);
+        assert_eq!(e.result, apm::MavMissionResult::MAV_MISSION_INVALID_PARAM1);
+        assert!(e.text.starts_with("mission item 0: param 1 is the hook"), "{e:?}");
+        let e = bad(&[
+            user(apm::MavCmd::MAV_CMD_USER_1, [2.0, 0.1, 0.0, 0.0]),
+            user(apm::MavCmd::MAV_CMD_USER_2, [0.0, 5.0, 0.1, 0.0]),
+        ]);
+        assert!(e.text.starts_with("mission item 1: hook 2's object has a motion already"), "{e:?}");
+        let many: Vec<Item> = (1..=17)
+            .map(|k| user(apm::MavCmd::MAV_CMD_USER_2, [3.0, k as f32, 0.1 * k as f32, 0.0]))
+            .collect();
+        assert!(
+            bad(&many).text.starts_with("mission item 16: hook 3's path has more than 16"),
+            "{:?}",
+            bad(&many)
+        );
     }
 
     fn initial_state() -> State {
