@@ -312,6 +312,12 @@ fn motors(faults: &Effects, last: &[f64; 4], asked: &[f64; 4], dt: f64, first: b
     })
 }
 
+/// Where estimate `e` predicts the target at `t`: at constant velocity from its fix, m.
+fn predicted(e: &TargetEstimate, t: f64) -> Point {
+    let age = t - e.t.unwrap_or(t);
+    Point::new(e.position.x + e.velocity.x * age, e.position.z + e.velocity.z * age)
+}
+
 /// Height every MAV must pass before ground contact counts as a failure, m.
 pub const TAKEOFF_HEIGHT: f64 = 0.1;
 
@@ -479,10 +485,9 @@ impl Simulation {
     fn plan_to_target(&mut self, now: f64) -> Retarget {
         let Some(e) = self.target else { return Retarget::Replanned };
         let start = self.trajectory.start();
-        let fix = e.t.unwrap_or(now);
-        let (p, v) = (Point::new(e.position.x, e.position.z), Point::new(e.velocity.x, e.velocity.z));
         // Where the estimate puts the target when the plan starts (the motion starts there).
-        let placed = p + v * (start.t - fix);
+        let placed = predicted(&e, start.t);
+        let v = Point::new(e.velocity.x, e.velocity.z);
         let mut m = self.cfg.mission;
         m.object = ObjectLocation { x: placed.x, z: placed.y.max(0.0) };
         m.object_motions[1] = ObjectMotion::Velocity { vx: v.x, vz: v.y };
@@ -967,8 +972,7 @@ impl Simulation {
             loads: self.plant.model().loads,
             objects: self.objects,
             target: self.target.map(|e| {
-                let age = self.plant.time() - e.t.unwrap_or(self.plant.time());
-                let p = Point::new(e.position.x + e.velocity.x * age, e.position.z + e.velocity.z * age);
+                let p = predicted(&e, self.plant.time());
                 Point::new(p.x, p.y.max(0.0))
             }),
             intercept: Point::new(self.trajectory.spec().x_o, self.trajectory.spec().z_o),

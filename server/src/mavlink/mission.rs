@@ -108,11 +108,8 @@ pub fn describe(home: &Home, s: &State) -> Vec<Item> {
     let mut items = place(home, s);
     let motions = &m.object_motions;
     let alike = motions.iter().all(|x| x == &motions[0]);
-    for (hook, motion) in motions.iter().enumerate() {
-        if alike && hook > 0 {
-            break;
-        }
-        let hook = if alike { 0.0 } else { (hook + 1) as f32 };
+    for (j, motion) in motions.iter().enumerate().take(if alike { 1 } else { 3 }) {
+        let hook = if alike { 0.0 } else { (j + 1) as f32 };
         let item = Item::user;
         match motion {
             ObjectMotion::Rest => {}
