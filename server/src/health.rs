@@ -6,7 +6,6 @@
 
 use std::time::{Duration, Instant};
 
-use mluas_protocol::ControllerKind;
 use mluas_protocol::api::{Health, HealthStatus, LoopHealth};
 use mluas_protocol::state::RunMode;
 
@@ -30,8 +29,8 @@ pub fn assess(handle: &Handle, supervisor: &Supervisor, started: Instant) -> Hea
         problems
             .push(format!("the simulation loop has not woken for {:.3} s", live.heartbeat_age.as_secs_f64()));
     }
-    // Stepping built-in control at a pace: the last step is at most 50 periods old.
-    let paced = snap.mode == RunMode::Running && snap.mission.controller != ControllerKind::External;
+    // Stepping at the clock's pace (not the controller's): the last step is at most 50 periods old.
+    let paced = snap.mode == RunMode::Running && !snap.paced_by_controller;
     let limit = match snap.clock.time_scale {
         s if s > 0.0 => PACE_FLOOR.max(Duration::from_secs_f64((PACE_PERIODS * snap.dt / s).min(3600.0))),
         _ => PACE_FLOOR,

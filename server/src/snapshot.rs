@@ -55,6 +55,26 @@ pub struct Snapshot {
     pub wind: WindConfig,
     /// The run's faults (no allocation while there are none).
     pub faults: Vec<FaultRecord>,
+    /// Whether the run's controller paces its steps (it has held a control tick: lockstep), so
+    /// that a step is due when it answers rather than by the clock.
+    pub paced_by_controller: bool,
+}
+
+/// What the loop adds to the simulation's state in a snapshot.
+#[derive(Debug, Clone, Copy)]
+pub struct LoopState {
+    /// Run number.
+    pub run: u64,
+    /// Whether the loop is stepping.
+    pub mode: RunMode,
+    /// Pacing.
+    pub clock: Clock,
+    /// The mission flown.
+    pub mission: ActiveMission,
+    /// Loop statistics.
+    pub stats: LoopStats,
+    /// Whether the run's controller paces its steps.
+    pub paced_by_controller: bool,
 }
 
 /// The active mission of `sim`, as the wire reports it.
@@ -84,14 +104,8 @@ pub fn active_mission(sim: &Simulation, run: u64, start: MissionStart) -> Active
 
 impl Snapshot {
     /// Captures `sim` now.
-    pub fn capture(
-        sim: &Simulation,
-        run: u64,
-        mode: RunMode,
-        clock: Clock,
-        mission: ActiveMission,
-        stats: LoopStats,
-    ) -> Self {
+    pub fn capture(sim: &Simulation, l: LoopState) -> Self {
+        let LoopState { run, mode, clock, mission, stats, paced_by_controller } = l;
         let plant = sim.plant();
         let waiting = sim.waiting();
         Self {
@@ -119,6 +133,7 @@ impl Snapshot {
             f_max: sim.config().allocation.f_max,
             wind: sim.wind().config().clone(),
             faults: sim.faults().to_vec(),
+            paced_by_controller,
         }
     }
 

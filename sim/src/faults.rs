@@ -142,6 +142,23 @@ impl Default for Effects {
 }
 
 impl Effects {
+    /// The thrust each motor delivers this step of `dt`: the allocation's `asked`, scaled by its
+    /// thrust loss, held where it was (`last`) while stuck, through its added lag
+    /// f ← f + (1 − e^(−dt/τ))(target − f). On the first step `last` is taken to be the target.
+    pub fn delivered_thrust(&self, last: &[f64; 4], asked: &[f64; 4], dt: f64, first: bool) -> [f64; 4] {
+        core::array::from_fn(|i| {
+            let target = asked[i] * self.thrust_scale[i];
+            if first {
+                return target;
+            }
+            if self.thrust_stuck[i] {
+                return last[i];
+            }
+            let tau = self.motor_lag[i];
+            if tau > 0.0 { last[i] + (1.0 - (-dt / tau).exp()) * (target - last[i]) } else { target }
+        })
+    }
+
     fn add(&mut self, kind: &FaultKind) {
         let m = |i: u8| usize::from(i - 1);
         match *kind {
@@ -318,6 +335,24 @@ mod tests {
 
     fn motor(mav: u8, k: f64, at: f64, until: Option<f64>) -> Fault {
         Fault { at: Some(at), until, kind: FaultKind::Motor { mav, thrust_scale: k } }
+    }
+
+    #[test]
+    fn motors_deliver_their_share_hold_when_stuck_and_lag() {
+        let mut e = Effects::default();
+        e.thrust_scale[0] = 0.5;
+        e.thrust_stuck[1] = true;
+        e.motor_lag[2] = 0.1;
+        let (last, asked) = ([1.0; 4], [3.0; 4]);
+        assert_eq!(
+            e.delivered_thrust(&last, &asked, 1e-3, true),
+            [1.5, 3.0, 3.0, 3.0],
+            "the first step: targets"
+        );
+        let f = e.delivered_thrust(&last, &asked, 1e-3, false);
+        assert_eq!((f[0], f[1], f[3]), (1.5, 1.0, 3.0));
+        let lagged = 1.0 + (1.0 - (-0.01f64).exp()) * 2.0;
+        assert!((f[2] - lagged).abs() < 1e-15, "one step of the lag: {}", f[2]);
     }
 
     #[test]

@@ -477,14 +477,14 @@ mod tests {
         .unwrap();
         let mission = crate::snapshot::active_mission(&sim, 1, mluas_protocol::mission::MissionStart::NewRun);
         let clock = crate::realtime::Pace::Scaled(1.0).clock();
-        crate::snapshot::Snapshot::capture(
-            &sim,
-            1,
-            mluas_protocol::state::RunMode::Paused,
+        let state = crate::snapshot::LoopState {
+            run: 1,
+            mode: mluas_protocol::state::RunMode::Paused,
             clock,
             mission,
-            Default::default(),
-        )
-        .to_state()
+            stats: Default::default(),
+            paced_by_controller: false,
+        };
+        crate::snapshot::Snapshot::capture(&sim, state).to_state()
     }
 }

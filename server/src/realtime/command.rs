@@ -10,7 +10,6 @@ use mluas_protocol::disturbance::{Fault, FaultRecord, WindConfig};
 use mluas_protocol::mission::{ActiveMission, MissionStart};
 use mluas_protocol::mission::{TargetAccepted, TargetEstimate, TargetOutcome};
 use mluas_protocol::state::RunMode;
-use mluas_sim::control::ControllerKind;
 use mluas_sim::scenario::ConfigError;
 use mluas_sim::simulation::{ReplanError, TargetError};
 use tokio::sync::oneshot;
@@ -142,7 +141,7 @@ impl FaultFilter {
 impl Command {
     /// Applies the command to the loop at `now` and answers it.
     pub(super) fn apply(self, core: &mut Core, now: Instant) {
-        core.stats.commands += 1;
+        core.count_command();
         match self {
             Command::Pause(reply) => {
                 let r = pause(core, now);
@@ -157,12 +156,12 @@ impl Command {
                 core.answer(reply, r, now);
             }
             Command::Reset(reply) => {
-                let cfg = core.sim.config().clone();
+                let cfg = core.sim().config().clone();
                 let r = core.start_run(cfg, now).map(|()| core.status());
                 core.answer(reply, r, now);
             }
             Command::SetPace(pace, reply) => {
-                core.pacer.set_pace(pace, now);
+                core.set_pace(pace, now);
                 let status = core.status();
                 core.answer(reply, Ok(status), now);
             }
@@ -171,12 +170,12 @@ impl Command {
                 core.answer(reply, r, now);
             }
             Command::InjectFault(fault, reply) => {
-                let r = if core.mode == RunMode::Ended {
+                let r = if core.mode() == RunMode::Ended {
                     Err(Refusal::conflict(ENDED))
                 } else {
-                    core.sim.inject(fault).map_err(|e| Refusal::invalid(e.field, e.rule)).map(|id| {
+                    core.sim_mut().inject(fault).map_err(|e| Refusal::invalid(e.field, e.rule)).map(|id| {
                         *core
-                            .sim
+                            .sim()
                             .faults()
                             .iter()
                             .find(|r| r.id == id)
@@ -186,11 +185,11 @@ impl Command {
                 core.answer(reply, r, now);
             }
             Command::ClearFaults(filter, reply) => {
-                let n = core.sim.clear_faults(|r| filter.picks(r));
+                let n = core.sim_mut().clear_faults(|r| filter.picks(r));
                 core.answer(reply, Ok(n), now);
             }
             Command::Target(estimate, reply) => {
-                let r = core.sim.update_target(estimate).map_err(|e| match e {
+                let r = core.sim_mut().update_target(estimate).map_err(|e| match e {
                     TargetError::Invalid { field, rule } => Refusal::invalid(field, rule),
                     TargetError::Conflict(rule) => Refusal::conflict(rule),
                 });
@@ -204,9 +203,9 @@ impl Command {
             }
             Command::SetWind(wind, reply) => {
                 let r = core
-                    .sim
+                    .sim_mut()
                     .set_wind(wind)
-                    .map(|()| core.sim.wind().config().clone())
+                    .map(|()| core.sim().wind().config().clone())
                     .map_err(|e| Refusal::invalid(e.field, e.rule));
                 core.answer(reply, r, now);
             }
@@ -217,7 +216,7 @@ impl Command {
 const ENDED: &str = "the run has ended: send a mission or a reset";
 
 fn pause(core: &mut Core, now: Instant) -> Result<SimStatus, Refusal> {
-    match core.mode {
+    match core.mode() {
         RunMode::Running | RunMode::Failsafe => {
             core.set_mode(RunMode::Paused, now);
             Ok(core.status())
@@ -228,7 +227,7 @@ fn pause(core: &mut Core, now: Instant) -> Result<SimStatus, Refusal> {
 }
 
 fn resume(core: &mut Core, now: Instant) -> Result<SimStatus, Refusal> {
-    match core.mode {
+    match core.mode() {
         RunMode::Paused => {
             core.set_mode(RunMode::Running, now);
             Ok(core.status())
@@ -242,13 +241,8 @@ fn resume(core: &mut Core, now: Instant) -> Result<SimStatus, Refusal> {
 }
 
 fn step(core: &mut Core, n: u64, now: Instant) -> Result<SimStatus, Refusal> {
-    if core.mode != RunMode::Paused {
+    if core.mode() != RunMode::Paused {
         return Err(Refusal::conflict("single-stepping needs the simulation paused"));
-    }
-    if core.sim.config().controller == ControllerKind::External {
-        return Err(Refusal::conflict(
-            "single-stepping is not available in lockstep: the external controller paces the steps",
-        ));
     }
     if !(1..=MAX_STEPS_PER_COMMAND).contains(&n) {
         return Err(Refusal::invalid("steps", format!("must be in [1, {MAX_STEPS_PER_COMMAND}] (got {n})")));
@@ -258,8 +252,13 @@ fn step(core: &mut Core, n: u64, now: Instant) -> Result<SimStatus, Refusal> {
         if k % STEP_CHUNK == 0 && core.stopping() {
             break;
         }
-        core.step_once(now);
-        if core.mode == RunMode::Ended {
+        if !core.step_once(now) {
+            return Err(Refusal::conflict(format!(
+                "single-stepping stopped after {k} of {n} steps: the run's controller has not answered its \
+                 control tick (in lockstep the controller paces the steps: resume instead)"
+            )));
+        }
+        if core.mode() == RunMode::Ended {
             break;
         }
     }
@@ -267,14 +266,14 @@ fn step(core: &mut Core, n: u64, now: Instant) -> Result<SimStatus, Refusal> {
 }
 
 fn mission(core: &mut Core, req: &MissionRequest, now: Instant) -> Result<ActiveMission, Refusal> {
-    let current = core.sim.config();
+    let current = core.sim().config();
     let mut cfg = current.clone();
     cfg.mission = req.apply(&current.mission);
     cfg.controller = req.controller.unwrap_or(current.controller);
     cfg.allocation.kind = req.allocation.unwrap_or(current.allocation.kind);
-    if core.mode == RunMode::Ended || core.sim.plant().steps() == 0 {
+    if core.mode() == RunMode::Ended || core.sim().plant().steps() == 0 {
         core.start_run(cfg, now)?;
-        return Ok(core.mission);
+        return Ok(core.mission());
     }
     for (field, changed) in [
         ("controller", cfg.controller != current.controller),
@@ -290,12 +289,12 @@ fn mission(core: &mut Core, req: &MissionRequest, now: Instant) -> Result<Active
             });
         }
     }
-    core.sim.replan(cfg.mission).map_err(|e| match e {
+    core.sim_mut().replan(cfg.mission).map_err(|e| match e {
         ReplanError::Mission(m) => Refusal::Invalid { field: m.field, rule: m.rule },
         other => Refusal::conflict(other.to_string()),
     })?;
     core.announce_mission(MissionStart::Replanned);
-    Ok(core.mission)
+    Ok(core.mission())
 }
 
 #[cfg(test)]

@@ -1,9 +1,10 @@
-//! The loop's state machine, with its clock injected: the run lifecycle (the run's simulation, its
-//! number, mode and mission), when the next step is due, the step and what it publishes. No thread
-//! and no sleeping here ([`super`] owns those), so the tests drive it with instants of their own.
+//! The loop's state machine, with its clock injected: it composes the parts that own their state
+//! (the run [`Lifecycle`], the [`Pacing`], the [`Metering`] and the [`Outbox`]) and says, at each
+//! instant, whether to step or how long to wait. No thread and no sleeping here ([`super`] owns
+//! those), so the tests drive it with instants of their own.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use arc_swap::ArcSwap;
@@ -12,24 +13,25 @@ use mluas_protocol::api::SimStatus;
 use mluas_protocol::mission::{ActiveMission, MissionStart};
 use mluas_protocol::state::{LoopStats, RunMode};
 use mluas_protocol::streams::{BusEvent, ControlCommand};
-use mluas_sim::control::ControllerKind;
-use mluas_sim::dynamics::Q5;
-use mluas_sim::scenario::{ConfigError, RunLength, ScenarioConfig};
+use mluas_sim::scenario::{ConfigError, ScenarioConfig};
 use mluas_sim::simulation::{Simulation, StepOutcome};
-use tokio::sync::broadcast;
 
 use super::command::{Refusal, Reply};
+use super::lifecycle::Lifecycle;
 use super::liveness::Liveness;
-use super::lockstep::{Lockstep, Wait, check_control_source};
-use super::meter::Meter;
-use super::pacing::{Histogram, Pacer, RESYNC_PERIODS};
+use super::lockstep::{ExternalController, Offer, Wait};
+use super::meter::Metering;
+use super::outbox::Outbox;
+use super::pacing::{Pace, Pacing};
 use super::{LoopConfig, Shared};
-use crate::snapshot::{Snapshot, active_mission};
+use crate::snapshot::{LoopState, Snapshot};
 
 /// Paced at a period of at least this, the loop publishes a snapshot after every step, s.
 const PUBLISH_EVERY_STEP_PERIOD: f64 = 100e-6;
 /// Faster (and free-running), it publishes at most once per this interval of wall time.
 const PUBLISH_INTERVAL: Duration = Duration::from_micros(1000);
+/// How long a held run waits at most when no controller could answer (not reached: refused).
+const NO_CONTROLLER_WAIT: Duration = Duration::from_secs(1);
 
 /// What the loop should do next.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -42,271 +44,264 @@ pub enum Next {
 
 /// The loop's own state: everything on the simulation thread.
 pub struct Core {
-    pub(super) sim: Simulation,
-    length: RunLength,
-    run: u64,
-    pub(super) mission: ActiveMission,
-    pub(super) mode: RunMode,
-    pub(super) pacer: Pacer,
-    lockstep: Option<Lockstep>,
-    notices: broadcast::Sender<BusEvent>,
-    published: Arc<ArcSwap<Snapshot>>,
-    events: Vec<Event>,
-    histogram: Histogram,
-    pub(super) stats: LoopStats,
-    meter: Meter,
-    dropped: Arc<AtomicU64>,
-    owner: Arc<super::lockstep::Owner>,
+    run: Lifecycle,
+    pacing: Pacing,
+    metering: Metering,
+    outbox: Outbox,
     liveness: Arc<Liveness>,
-    stop: Arc<std::sync::atomic::AtomicBool>,
-    last_publish: Instant,
+    stop: Arc<AtomicBool>,
 }
 
 impl Core {
     /// The loop of `cfg` at `now`, its first snapshot published.
     pub fn new(cfg: LoopConfig, shared: Shared, now: Instant) -> Result<Self, ConfigError> {
-        check_control_source(cfg.scenario.controller, cfg.lockstep.is_some())?;
-        let sim = Simulation::new(cfg.scenario, cfg.length)?;
-        let mission = active_mission(&sim, 1, MissionStart::NewRun);
+        let external = cfg.lockstep.map(|link| ExternalController::new(link, shared.owner.clone()));
         let mode = if cfg.start_paused { RunMode::Paused } else { RunMode::Running };
-        let first = Snapshot::capture(&sim, 1, mode, cfg.pace.clock(), mission, LoopStats::default());
-        Ok(Self {
-            sim,
-            length: cfg.length,
+        let run = Lifecycle::new(cfg.scenario, cfg.length, mode, external)?;
+        let state = LoopState {
             run: 1,
-            mission,
             mode,
-            pacer: Pacer::new(cfg.pace, now),
-            lockstep: cfg.lockstep.map(|link| Lockstep::new(link, shared.owner.clone())),
-            owner: shared.owner,
-            notices: shared.notices,
-            published: Arc::new(ArcSwap::from_pointee(first)),
-            events: Vec::with_capacity(16),
-            histogram: Histogram::default(),
+            clock: cfg.pace.clock(),
+            mission: run.mission(),
             stats: LoopStats::default(),
-            meter: Meter::new(!cfg.start_paused, now),
-            dropped: shared.dropped,
+            paced_by_controller: false,
+        };
+        let first = Snapshot::capture(run.sim(), state);
+        Ok(Self {
+            run,
+            pacing: Pacing::new(cfg.pace, now),
+            metering: Metering::new(!cfg.start_paused, now, shared.dropped, shared.owner),
+            outbox: Outbox::new(shared.notices, first, now),
             liveness: shared.liveness,
             stop: shared.stop,
-            last_publish: now,
         })
     }
 
     /// Where the snapshots are published.
     pub fn published(&self) -> Arc<ArcSwap<Snapshot>> {
-        self.published.clone()
+        self.outbox.published()
     }
 
     /// Whether the loop is meant to step (running, or held in the lockstep failsafe).
     pub fn is_stepping(&self) -> bool {
-        matches!(self.mode, RunMode::Running | RunMode::Failsafe)
+        matches!(self.run.mode(), RunMode::Running | RunMode::Failsafe)
     }
 
-    /// What to do at `now`: step, or wait for input until a deadline (the next tick's, or the
-    /// lockstep timeout's). Enters the lockstep failsafe when the controller has been silent.
+    /// What to do at `now`: step, or wait for input until a deadline (the next tick's, or, while
+    /// the controller holds the tick, its timeout's). Enters the lockstep failsafe when the
+    /// controller has been silent for the timeout.
     pub fn next(&mut self, now: Instant) -> Next {
         if !self.is_stepping() {
             return Next::Wait(None);
         }
-        if let Some((seq, input)) = self.sim.lockstep_request() {
-            let failsafe = self.mode == RunMode::Failsafe;
-            let wait = match self.lockstep.as_mut() {
-                Some(link) => link.wait(seq, &input, self.run, self.sim.config(), failsafe, now),
-                // Refused at start and on every new run; kept safe here: hold as for a silent controller.
-                None => Wait::Silent(now + Duration::from_secs(1)),
-            };
-            return match wait {
-                Wait::Silent(_) if !failsafe => {
-                    let timeout = self.lockstep.as_ref().map_or(Duration::ZERO, Lockstep::timeout);
-                    self.set_failsafe(true, &format!("no command for request {seq} within {timeout:?}"), now);
-                    self.next(now) // in the failsafe now: the request goes out again at once
-                }
-                Wait::Until(t) | Wait::Silent(t) => Next::Wait(Some(t)),
-            };
+        let failsafe = self.run.mode() == RunMode::Failsafe;
+        match self.run.wait(failsafe, now) {
+            None | Some(Wait::Answered) => {}
+            Some(Wait::Silent(_)) if !failsafe => {
+                let reason = format!("no command within {:?}", self.timeout());
+                self.set_failsafe(true, &reason, now);
+                return self.next(now); // in the failsafe now: the request goes out again at once
+            }
+            Some(Wait::Until(t) | Wait::Silent(t)) => return Next::Wait(Some(t)),
         }
-        match self.pacer.deadline(self.sim.config().dt) {
+        match self.pacing.deadline(self.sim().config().dt) {
             Some(deadline) if deadline > now => Next::Wait(Some(deadline)),
             _ => Next::Step,
         }
     }
 
-    /// The tick that [`Core::next`] said was due at `now`: its lateness measured, one step taken.
+    /// The tick that [`Core::next`] said was due at `now`: one step taken, its lateness measured,
+    /// the state published (every step when paced slowly enough, else at most every
+    /// [`PUBLISH_INTERVAL`]).
     pub fn step(&mut self, now: Instant) {
-        let dt = self.sim.config().dt;
-        let lockstep = self.sim.config().controller == ControllerKind::External;
-        if let (Some(deadline), Some(period)) = (self.pacer.deadline(dt), self.pacer.pace.period(dt)) {
-            let late = now.saturating_duration_since(deadline).as_secs_f64();
-            if lockstep && late > period {
-                // The external controller sets the pace: no catching up on its delays.
-                self.pacer.reanchor(now);
-            } else {
-                self.histogram.record(late * 1e6);
-                if late > period {
-                    self.stats.overruns += 1;
-                }
-                if late > RESYNC_PERIODS * period {
-                    self.stats.resyncs += 1;
-                    self.pacer.reanchor(now);
-                }
-            }
-        }
         if !self.step_once(now) {
             return;
         }
-        self.pacer.tick();
-        let every_step = self.pacer.pace.period(dt).is_some_and(|p| p >= PUBLISH_EVERY_STEP_PERIOD);
-        if every_step || !self.is_stepping() || now - self.last_publish >= PUBLISH_INTERVAL {
+        let dt = self.sim().config().dt;
+        self.pacing.stepped(dt, now, self.run.paced_by_controller());
+        let every_step = self.pacing.pace().period(dt).is_some_and(|p| p >= PUBLISH_EVERY_STEP_PERIOD);
+        if every_step || !self.is_stepping() || now - self.outbox.last_publish() >= PUBLISH_INTERVAL {
             self.publish(now);
         }
     }
 
-    /// One physics step, with its events sent out; false if none was taken (an answer is missing).
+    /// One physics step, with its events sent out; false if none was taken (the controller holds
+    /// the tick).
     pub(super) fn step_once(&mut self, now: Instant) -> bool {
-        let mut events = std::mem::take(&mut self.events);
-        let outcome = self.sim.step(&mut |e| events.push(e));
+        let mut events = self.outbox.take_events();
+        let was_paced = self.run.paced_by_controller();
+        let outcome = self.run.step(&mut |e| events.push(e));
         if outcome == StepOutcome::AwaitingControl {
-            self.events = events;
+            self.outbox.restore(events);
+            // The request goes out now: its timeout counts from here.
+            let _ = self.run.wait(self.run.mode() == RunMode::Failsafe, now);
+            if !was_paced {
+                self.publish(now); // the services see who paces the run from its first held tick
+            }
             return false;
         }
-        self.stats.steps += 1;
-        self.stats.sim_time += self.sim.config().dt;
+        self.metering.stepped(self.sim().config().dt);
         self.liveness.stepped(now);
-        let mut replanned = false;
+        let replanned = events
+            .iter()
+            .any(|e| matches!(e, Event::InterceptReplanned { .. } | Event::InterceptAborted { .. }));
+        let run = self.run.number();
         for event in events.drain(..) {
-            replanned |= matches!(event, Event::InterceptReplanned { .. } | Event::InterceptAborted { .. });
-            let _ = self.notices.send(BusEvent::Run { run: self.run, event });
+            self.outbox.notify(BusEvent::Run { run, event });
         }
+        self.outbox.restore(events);
         if replanned {
             self.announce_mission(MissionStart::Replanned);
         }
-        self.events = events;
         if outcome == StepOutcome::Ended {
             self.set_mode(RunMode::Ended, now);
         }
         true
     }
 
-    /// An external controller's answer.
+    /// An external controller's answer at `now` (a taken one ends the failsafe).
     pub fn on_control(&mut self, cmd: &ControlCommand, now: Instant) {
-        let controller = cmd.controller.as_deref();
-        if self.lockstep.as_ref().is_some_and(|l| !l.may_answer(controller)) {
-            self.owner.refuse();
-            self.stats.foreign_controls = self.owner.foreign();
-            return;
-        }
-        if self.sim.answer(cmd.seq, Q5::from(cmd.u)).is_err() {
-            self.stats.stale_controls += 1;
-            return;
-        }
-        if let Some(l) = self.lockstep.as_mut() {
-            l.answered_by(controller);
-        }
-        if self.mode == RunMode::Failsafe {
+        let offer = self.run.offer(cmd);
+        self.metering.offered(offer);
+        if offer == Offer::Taken && self.run.mode() == RunMode::Failsafe {
             self.set_failsafe(false, "the external controller answered again", now);
         }
     }
 
+    /// Sets the mode at `now`, starting or stopping the running clock (the deadlines re-anchor
+    /// when it starts).
     pub(super) fn set_mode(&mut self, mode: RunMode, now: Instant) {
-        let was_running = self.meter.is_running();
         let running = matches!(mode, RunMode::Running | RunMode::Failsafe);
-        self.meter.set_running(running, now);
+        let was_running = self.metering.set_running(running, now);
         if running && !was_running {
-            self.pacer.reanchor(now);
+            self.pacing.reanchor(now);
         }
-        self.mode = mode;
+        self.run.set_mode(mode);
     }
 
     fn set_failsafe(&mut self, active: bool, reason: &str, now: Instant) {
-        if active == (self.mode == RunMode::Failsafe) {
+        if active == (self.run.mode() == RunMode::Failsafe) {
             return;
         }
         if active {
-            self.stats.failsafes += 1;
-            self.mode = RunMode::Failsafe;
+            self.metering.failsafe();
+            self.run.set_mode(RunMode::Failsafe);
         } else {
-            self.mode = RunMode::Running;
-            self.pacer.reanchor(now);
+            self.run.set_mode(RunMode::Running);
+            self.pacing.reanchor(now);
         }
         let notice = BusEvent::Failsafe {
-            run: self.run,
+            run: self.run.number(),
             active,
-            sim_time: self.sim.plant().time(),
+            sim_time: self.sim().plant().time(),
             reason: reason.into(),
         };
-        let _ = self.notices.send(notice);
+        self.outbox.notify(notice);
         self.publish(now);
     }
 
-    pub(super) fn status(&self) -> SimStatus {
-        SimStatus {
-            mode: self.mode,
-            clock: self.pacer.pace.clock(),
-            sim_time: self.sim.plant().time(),
-            steps: self.sim.plant().steps(),
-            run: self.run,
-        }
+    /// How long the external controller is waited for before the failsafe.
+    fn timeout(&self) -> Duration {
+        self.run.timeout().unwrap_or(NO_CONTROLLER_WAIT)
     }
 
     /// Publishes the state a command left, then answers it: whoever reads the state after the
-    /// answer sees the command applied.
+    /// answer sees the command applied. The tick is asked again (the command may have withdrawn it).
     pub(super) fn answer<T>(&mut self, reply: Reply<T>, r: Result<T, Refusal>, now: Instant) {
+        self.run.unhold();
         self.publish(now);
         let _ = reply.send(r);
     }
 
     /// A new run of `cfg` from the ground at t = 0: running unless the loop is paused.
     pub(super) fn start_run(&mut self, cfg: ScenarioConfig, now: Instant) -> Result<(), Refusal> {
-        check_control_source(cfg.controller, self.lockstep.is_some())?;
-        let mut sim = Simulation::new(cfg, self.length)?;
-        sim.number_requests_after(self.sim.last_request());
-        self.sim = sim;
-        self.run += 1;
-        if let Some(l) = self.lockstep.as_mut() {
-            l.new_run();
-        }
-        self.announce_mission(MissionStart::NewRun);
-        if self.mode == RunMode::Failsafe {
+        self.run.start(cfg)?;
+        self.outbox.notify(BusEvent::Mission { mission: Box::new(self.run.mission()) });
+        if self.run.mode() == RunMode::Failsafe {
             self.set_failsafe(false, "a new run started", now);
         }
-        let mode = if self.mode == RunMode::Paused { RunMode::Paused } else { RunMode::Running };
+        let mode = if self.run.mode() == RunMode::Paused { RunMode::Paused } else { RunMode::Running };
         self.set_mode(mode, now);
-        self.pacer.reanchor(now);
+        self.pacing.reanchor(now);
         Ok(())
     }
 
     /// The simulation's mission is the active one now: recorded (announced by the caller, or by
     /// the event that comes with it).
     pub(super) fn record_mission(&mut self, start: MissionStart) {
-        self.mission = active_mission(&self.sim, self.run, start);
+        self.run.record_mission(start);
     }
 
     /// The simulation's mission is the active one now: recorded and announced.
     pub(super) fn announce_mission(&mut self, start: MissionStart) {
-        self.mission = active_mission(&self.sim, self.run, start);
-        let _ = self.notices.send(BusEvent::Mission { mission: Box::new(self.mission) });
+        self.run.record_mission(start);
+        self.outbox.notify(BusEvent::Mission { mission: Box::new(self.run.mission()) });
     }
 
-    fn capture(&mut self, now: Instant) -> Snapshot {
-        if self.meter.read(self.stats.sim_time, now) {
-            self.stats.lateness = self.histogram.lateness();
-            self.stats.real_time_factor = self.meter.real_time_factor;
-        }
-        self.stats.wall_time = self.meter.wall_running(now);
-        self.stats.real_time_factor_total = self.meter.real_time_factor_total(self.stats.sim_time, now);
-        self.stats.commands_dropped = self.dropped.load(Ordering::Relaxed);
-        self.stats.foreign_controls = self.owner.foreign();
-        Snapshot::capture(&self.sim, self.run, self.mode, self.pacer.pace.clock(), self.mission, self.stats)
+    /// Counts a command applied.
+    pub(super) fn count_command(&mut self) {
+        self.metering.command();
+    }
+
+    /// The loop's thread starts at `now`: the clocks run from here.
+    pub(super) fn begin(&mut self, now: Instant) {
+        self.set_mode(self.run.mode(), now);
+        self.pacing.reanchor(now);
+    }
+
+    /// The pace.
+    pub(super) fn pace(&self) -> Pace {
+        self.pacing.pace()
+    }
+
+    /// Changes the pacing from `now`.
+    pub(super) fn set_pace(&mut self, pace: Pace, now: Instant) {
+        self.pacing.set_pace(pace, now);
+    }
+
+    /// The run's simulation.
+    pub(super) fn sim(&self) -> &Simulation {
+        self.run.sim()
+    }
+    /// The same, to change.
+    pub(super) fn sim_mut(&mut self) -> &mut Simulation {
+        self.run.sim_mut()
+    }
+    /// The loop's mode.
+    pub(super) fn mode(&self) -> RunMode {
+        self.run.mode()
+    }
+    /// The active mission.
+    pub(super) fn mission(&self) -> ActiveMission {
+        self.run.mission()
+    }
+    /// The status answered to commands.
+    pub(super) fn status(&self) -> SimStatus {
+        self.run.status(self.pacing.pace().clock())
     }
 
     /// Whether the loop has been asked to stop (a long command checks it between chunks).
     pub(super) fn stopping(&self) -> bool {
-        self.stop.load(std::sync::atomic::Ordering::Acquire)
+        self.stop.load(Ordering::Acquire)
+    }
+
+    /// The loop's figures at `now`.
+    pub(super) fn stats(&mut self, now: Instant) -> LoopStats {
+        self.metering.stats(&self.pacing, now)
     }
 
     /// Publishes the snapshot of `now`.
     pub(super) fn publish(&mut self, now: Instant) {
-        let snap = self.capture(now);
-        self.published.store(Arc::new(snap));
-        self.last_publish = now;
+        let stats = self.stats(now);
+        let r = &self.run;
+        let state = LoopState {
+            run: r.number(),
+            mode: r.mode(),
+            clock: self.pacing.pace().clock(),
+            mission: r.mission(),
+            stats,
+            paced_by_controller: r.paced_by_controller(),
+        };
+        self.outbox.publish(Snapshot::capture(r.sim(), state), now);
     }
 }

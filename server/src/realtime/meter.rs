@@ -1,7 +1,14 @@
 //! The loop's wall-time accounting: how long it has been running (not paused, not ended) and the
 //! real-time factor, sim seconds per wall second, over the last second and over all running time.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
+
+use mluas_protocol::state::LoopStats;
+
+use super::lockstep::{Offer, Owner};
+use super::pacing::Pacing;
 
 /// How often the last-second real-time factor is re-measured.
 pub const RTF_EVERY: Duration = Duration::from_millis(100);
@@ -74,6 +81,69 @@ impl Meter {
     pub fn real_time_factor_total(&self, sim_time: f64, now: Instant) -> f64 {
         let wall = self.wall_running(now);
         if wall > 0.0 { sim_time / wall } else { 0.0 }
+    }
+}
+
+/// The loop's figures: the running clock and real-time factor, and what it has counted.
+pub(super) struct Metering {
+    meter: Meter,
+    /// The counters, and the figures of the last reading.
+    stats: LoopStats,
+    /// Commands refused because the queue was full (counted by the services).
+    dropped: Arc<AtomicU64>,
+    /// Lockstep answers refused as another controller's (counted where they arrive).
+    owner: Arc<Owner>,
+}
+
+impl Metering {
+    /// Figures from `now`, the clock running or not.
+    pub(super) fn new(running: bool, now: Instant, dropped: Arc<AtomicU64>, owner: Arc<Owner>) -> Self {
+        Self { meter: Meter::new(running, now), stats: LoopStats::default(), dropped, owner }
+    }
+
+    /// Starts or stops the running clock at `now`; whether it was running.
+    pub(super) fn set_running(&mut self, running: bool, now: Instant) -> bool {
+        let was = self.meter.is_running();
+        self.meter.set_running(running, now);
+        was
+    }
+
+    /// Counts a physics step of `dt`.
+    pub(super) fn stepped(&mut self, dt: f64) {
+        self.stats.steps += 1;
+        self.stats.sim_time += dt;
+    }
+
+    /// Counts a command applied.
+    pub(super) fn command(&mut self) {
+        self.stats.commands += 1;
+    }
+
+    /// Counts the lockstep failsafe entered.
+    pub(super) fn failsafe(&mut self) {
+        self.stats.failsafes += 1;
+    }
+
+    /// Counts a lockstep answer refused as stale (a foreign one is counted by its [`Owner`]).
+    pub(super) fn offered(&mut self, offer: Offer) {
+        if offer == Offer::Stale {
+            self.stats.stale_controls += 1;
+        }
+    }
+
+    /// The figures at `now` (re-measuring the last second's when due).
+    pub(super) fn stats(&mut self, pacing: &Pacing, now: Instant) -> LoopStats {
+        let s = &mut self.stats;
+        if self.meter.read(s.sim_time, now) {
+            s.lateness = pacing.lateness();
+            s.real_time_factor = self.meter.real_time_factor;
+        }
+        s.wall_time = self.meter.wall_running(now);
+        s.real_time_factor_total = self.meter.real_time_factor_total(s.sim_time, now);
+        (s.overruns, s.resyncs) = pacing.counts();
+        s.commands_dropped = self.dropped.load(Ordering::Relaxed);
+        s.foreign_controls = self.owner.foreign();
+        *s
     }
 }
 

@@ -10,20 +10,25 @@
 //! at once instead of blocking anyone. An external controller's answers come through a one-slot
 //! channel of their own.
 //!
-//! - [`core`]: the state machine, with the clock injected (run lifecycle, the step, publishing).
+//! - [`core`]: the state machine, with the clock injected, composed of parts that own their state:
+//!   [`lifecycle`] (the run, its mode and mission, the controller that flies it), [`pacing`]
+//!   ([`Pace`], the absolute-deadline clock and the lateness histogram), [`meter`] (running wall
+//!   time, the real-time factor and the counters) and [`outbox`] (the published snapshot and the
+//!   notices).
 //! - [`command`]: the commands, their refusals, one `apply` each.
-//! - [`pacing`]: [`Pace`], the absolute-deadline clock and the lateness histogram.
-//! - [`meter`]: running wall time and the real-time factor.
-//! - [`lockstep`]: the external controller's side of the exchange, and the failsafe.
+//! - [`lockstep`]: the external controller (a controller in another process, answering each
+//!   control tick over the wire), its numbering, owner binding and resend.
 //! - [`priority`]: the thread's real-time scheduling while paced.
 //! - here: [`spawn`], the [`Handle`] services hold, the thread and its stop ([`LoopThread`], which
 //!   also stops the thread when dropped, so a test that panics leaves no 1 kHz thread behind).
 
 mod command;
 mod core;
+mod lifecycle;
 mod liveness;
 mod lockstep;
 mod meter;
+mod outbox;
 mod pacing;
 mod priority;
 
@@ -342,9 +347,7 @@ pub fn spawn(cfg: LoopConfig) -> Result<(Handle, LoopThread), ConfigError> {
             .spawn(move || {
                 let _finished = FinishGuard(&liveness);
                 set_timer_slack();
-                let now = Instant::now();
-                core.set_mode(core.mode, now);
-                core.pacer.reanchor(now);
+                core.begin(Instant::now());
                 run(&mut core, &inputs, &stop, &liveness);
             })
             .expect("spawn the simulation thread")
@@ -364,7 +367,7 @@ fn run(core: &mut Core, inputs: &Inputs, stop: &AtomicBool, liveness: &Liveness)
         while let Some(input) = inputs.try_recv() {
             core.on_input(input, Instant::now());
         }
-        scheduling.apply(core.pacer.pace != Pace::FreeRunning);
+        scheduling.apply(core.pace() != Pace::FreeRunning);
         let now = Instant::now();
         liveness.beat(now);
         match core.next(now) {

@@ -95,6 +95,74 @@ impl Pacer {
     }
 }
 
+/// The loop's pacing: the clock, how late its ticks start, and what it did about it.
+pub(super) struct Pacing {
+    pacer: Pacer,
+    histogram: Histogram,
+    overruns: u64,
+    resyncs: u64,
+}
+
+impl Pacing {
+    /// Paced at `pace` from `now`.
+    pub(super) fn new(pace: Pace, now: Instant) -> Self {
+        Self { pacer: Pacer::new(pace, now), histogram: Histogram::default(), overruns: 0, resyncs: 0 }
+    }
+
+    /// The pace.
+    pub(super) fn pace(&self) -> Pace {
+        self.pacer.pace
+    }
+
+    /// Changes the pace, from `now`.
+    pub(super) fn set_pace(&mut self, pace: Pace, now: Instant) {
+        self.pacer.set_pace(pace, now);
+    }
+
+    /// Restarts the deadlines from `now`.
+    pub(super) fn reanchor(&mut self, now: Instant) {
+        self.pacer.reanchor(now);
+    }
+
+    /// When the next step of `dt` is due (`None`: free-running).
+    pub(super) fn deadline(&self, dt: f64) -> Option<Instant> {
+        self.pacer.deadline(dt)
+    }
+
+    /// A step of `dt` was taken at `now`: its lateness recorded (a tick over a period late is an
+    /// overrun; over [`RESYNC_PERIODS`], the clock re-anchors), and the tick counted. When the
+    /// controller paces the steps (`by_controller`), a late step is its delay: the clock
+    /// re-anchors without catching up.
+    pub(super) fn stepped(&mut self, dt: f64, now: Instant, by_controller: bool) {
+        if let (Some(deadline), Some(period)) = (self.pacer.deadline(dt), self.pacer.pace.period(dt)) {
+            let late = now.saturating_duration_since(deadline).as_secs_f64();
+            if by_controller && late > period {
+                self.pacer.reanchor(now);
+            } else {
+                self.histogram.record(late * 1e6);
+                if late > period {
+                    self.overruns += 1;
+                }
+                if late > RESYNC_PERIODS * period {
+                    self.resyncs += 1;
+                    self.pacer.reanchor(now);
+                }
+            }
+        }
+        self.pacer.tick();
+    }
+
+    /// Tick lateness so far.
+    pub(super) fn lateness(&self) -> Lateness {
+        self.histogram.lateness()
+    }
+
+    /// (overruns, resyncs) so far.
+    pub(super) fn counts(&self) -> (u64, u64) {
+        (self.overruns, self.resyncs)
+    }
+}
+
 /// Tick lateness histogram: 1 µs buckets below 10 ms, 1 ms buckets from 10 ms to 1 s, one
 /// overflow bucket. Fixed size, allocated once.
 pub struct Histogram {

@@ -97,12 +97,12 @@ fn steps_are_taken_at_their_absolute_deadlines_and_late_ticks_are_counted() {
     r.core.step(r.at(1));
     // Three periods late: an overrun, and the deadlines do not move (sim time catches up).
     r.core.step(r.at(5));
-    assert_eq!(r.core.stats.overruns, 1);
+    assert_eq!(r.core.stats(r.at(0)).overruns, 1);
     assert_eq!(r.core.next(r.at(5)), Next::Step, "tick 3 was due at 3 ms");
     assert_eq!(r.steps(), 3, "published after every step at 1 kHz");
     // Far behind (a suspended process): re-anchored instead of racing.
     r.core.step(r.at(500));
-    assert_eq!(r.core.stats.resyncs, 1);
+    assert_eq!(r.core.stats(r.at(0)).resyncs, 1);
     assert_eq!(r.core.next(r.at(500)), Next::Wait(Some(r.at(501))));
 }
 
@@ -131,7 +131,7 @@ fn pause_step_resume_and_reset_follow_the_run_lifecycle() {
 fn a_run_that_ends_refuses_pause_and_a_mission_starts_the_next() {
     let mut r = rig(Pace::FreeRunning, false, false);
     let mut n = 0;
-    while r.core.mode != RunMode::Ended {
+    while r.core.mode() != RunMode::Ended {
         assert_eq!(r.core.next(r.at(0)), Next::Step, "free-running: always due");
         r.core.step(r.at(0));
         n += 1;
@@ -144,40 +144,43 @@ fn a_run_that_ends_refuses_pause_and_a_mission_starts_the_next() {
     let req = MissionRequest { cruise_speed: Some(0.3), ..Default::default() };
     let m = r.command(|t| Command::Mission(Box::new(req), t), 2).unwrap();
     assert_eq!((m.run, m.mission.cruise_speed), (2, 0.3));
-    assert_eq!(r.core.mode, RunMode::Running);
+    assert_eq!(r.core.mode(), RunMode::Running);
 }
 
 #[test]
-fn lockstep_waits_for_each_answer_and_refuses_stale_ones() {
+fn lockstep_holds_each_tick_until_its_answer_and_refuses_stale_ones() {
     let mut r = rig(Pace::FreeRunning, false, true);
-    let Next::Wait(Some(until)) = r.core.next(r.at(0)) else { panic!("waits for the controller") };
-    assert_eq!(until, r.at(100), "until the timeout");
+    assert_eq!(r.core.next(r.at(0)), Next::Step, "the tick is tried");
+    r.core.step(r.at(0));
+    assert_eq!(r.steps(), 0, "held: the controller has not answered");
     let req = r.request().expect("request 1 is out");
     assert_eq!((req.seq, req.run), (1, 1));
+    assert_eq!(r.core.next(r.at(0)), Next::Wait(Some(r.at(100))), "waits until the timeout");
     r.core.next(r.at(10));
     assert!(r.request().is_none(), "sent once, not on every look");
     r.core.on_control(&ControlCommand { seq: 7, u: [0.0; 5], controller: None }, r.at(11));
     r.core.on_control(&ControlCommand { seq: 1, u: [f64::NAN; 5], controller: None }, r.at(11));
-    assert_eq!(r.core.stats.stale_controls, 2, "a wrong seq and a non-finite u are refused");
+    assert_eq!(r.core.stats(r.at(11)).stale_controls, 2, "a wrong seq and a non-finite u are refused");
     r.core.on_control(&ControlCommand { seq: 1, u: [0.0, 8.0, 0.0, 0.0, 0.0], controller: None }, r.at(12));
     assert_eq!(r.core.next(r.at(12)), Next::Step);
     r.core.step(r.at(12));
     assert_eq!(r.steps(), 1);
-    r.core.next(r.at(13));
+    r.core.step(r.at(13));
     assert_eq!(r.request().map(|q| q.seq), Some(2), "the next tick asks again");
     r.core.on_control(&ControlCommand { seq: 1, u: [0.0; 5], controller: None }, r.at(14));
-    assert_eq!(r.core.stats.stale_controls, 3, "an answer to an answered request is stale");
+    assert_eq!(r.core.stats(r.at(14)).stale_controls, 3, "an answer to an answered request is stale");
 }
 
 #[test]
 fn a_silent_controller_holds_the_run_in_the_failsafe_until_it_answers() {
     let mut r = rig(Pace::FreeRunning, false, true);
-    r.core.next(r.at(0));
+    r.core.step(r.at(0));
     assert_eq!(r.request().map(|q| q.seq), Some(1));
+    r.core.next(r.at(0));
     r.core.next(r.at(99));
-    assert_eq!(r.core.mode, RunMode::Running, "not yet");
+    assert_eq!(r.core.mode(), RunMode::Running, "not yet");
     r.core.next(r.at(100));
-    assert_eq!((r.core.mode, r.core.stats.failsafes), (RunMode::Failsafe, 1));
+    assert_eq!((r.core.mode(), r.core.stats(r.at(100)).failsafes), (RunMode::Failsafe, 1));
     assert_eq!(r.failsafe_notices(), [true]);
     assert_eq!(r.request().map(|q| q.seq), Some(1), "re-sent on entering the failsafe");
     r.core.next(r.at(150));
@@ -186,12 +189,13 @@ fn a_silent_controller_holds_the_run_in_the_failsafe_until_it_answers() {
     assert_eq!(r.request().map(|q| q.seq), Some(1), "and every timeout after");
     assert!(matches!(r.command(Command::Resume, 201), Err(Refusal::Conflict { .. })));
     r.core.on_control(&ControlCommand { seq: 1, u: [0.0; 5], controller: None }, r.at(210));
-    assert_eq!(r.core.mode, RunMode::Running);
+    assert_eq!(r.core.mode(), RunMode::Running);
     assert_eq!(r.failsafe_notices(), [false]);
     r.core.step(r.at(210));
+    assert_eq!(r.core.status().steps, 1);
     // A new run continues the numbering, so the old run's answers cannot pass for the new one's.
     r.command(Command::Reset, 211).unwrap();
-    r.core.next(r.at(212));
+    r.core.step(r.at(212));
     let q = r.request().unwrap();
     assert_eq!((q.seq, q.run), (2, 2));
 }
@@ -199,19 +203,32 @@ fn a_silent_controller_holds_the_run_in_the_failsafe_until_it_answers() {
 #[test]
 fn a_replan_withdraws_the_request_out_for_the_old_reference() {
     let mut r = rig(Pace::FreeRunning, false, true);
-    r.core.next(r.at(0));
+    r.core.step(r.at(0));
     r.request().unwrap();
     r.core.on_control(&ControlCommand { seq: 1, u: [0.0; 5], controller: None }, r.at(1));
     r.core.step(r.at(1));
-    r.core.next(r.at(2));
+    r.core.step(r.at(2));
     assert_eq!(r.request().map(|q| q.seq), Some(2));
     let req = MissionRequest { cruise_speed: Some(0.3), ..Default::default() };
     r.command(|t| Command::Mission(Box::new(req), t), 3).unwrap();
-    r.core.next(r.at(4));
+    assert_eq!(r.core.next(r.at(4)), Next::Step, "the new reference is asked about at once");
+    r.core.step(r.at(4));
     assert_eq!(r.request().map(|q| q.seq), Some(3), "the new reference, a new request");
     r.core.on_control(&ControlCommand { seq: 2, u: [0.0; 5], controller: None }, r.at(5));
-    assert_eq!(r.core.stats.stale_controls, 1, "the withdrawn request's answer is stale");
+    assert_eq!(r.core.stats(r.at(5)).stale_controls, 1, "the withdrawn request's answer is stale");
     assert!(matches!(r.core.next(r.at(6)), Next::Wait(_)));
+}
+
+#[test]
+fn single_stepping_a_run_whose_controller_paces_it_is_refused_with_nothing_stepped() {
+    let mut r = rig(Pace::FreeRunning, true, true);
+    let e = r.command(|t| Command::Step(10, t), 0).unwrap_err();
+    assert!(
+        matches!(&e, Refusal::Conflict { rule, .. } if rule.starts_with("single-stepping stopped after 0 of 10")),
+        "{e}"
+    );
+    assert_eq!(r.steps(), 0);
+    assert!(r.core.published().load().paced_by_controller, "the services see who paces the run");
 }
 
 #[test]
@@ -230,21 +247,21 @@ fn a_run_is_bound_to_the_first_controller_that_answers_it() {
     let answer = |r: &mut Rig, seq: u64, who: &str| {
         r.core.on_control(&ControlCommand { seq, u: [0.0; 5], controller: Some(who.into()) }, r.at(seq));
     };
-    r.core.next(r.at(0));
+    r.core.step(r.at(0));
     assert_eq!(r.request().unwrap().controller, None, "bound to no one yet");
     answer(&mut r, 1, "pilot");
     r.core.step(r.at(1));
-    r.core.next(r.at(1));
+    r.core.step(r.at(1));
     assert_eq!(r.request().unwrap().controller.as_deref(), Some("pilot"), "requests say who owns the run");
     assert!(r.owner.admits(Some("pilot")) && !r.owner.admits(Some("intruder")) && !r.owner.admits(None));
     answer(&mut r, 2, "intruder");
-    assert_eq!(r.core.stats.foreign_controls, 1, "another controller is refused");
+    assert_eq!(r.core.stats(r.at(2)).foreign_controls, 1, "another controller is refused");
     assert_eq!(r.core.next(r.at(2)), Next::Wait(Some(r.at(101))), "and its answer is not taken");
     answer(&mut r, 2, "pilot");
     assert_eq!(r.core.next(r.at(3)), Next::Step);
     // A new run is bound afresh.
     r.command(Command::Reset, 4).unwrap();
-    r.core.next(r.at(5));
+    r.core.step(r.at(5));
     let seq = r.request().unwrap().seq;
     assert!(r.owner.admits(Some("intruder")), "the services see the new run unbound");
     answer(&mut r, seq, "intruder");

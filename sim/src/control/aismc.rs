@@ -10,7 +10,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{Controller, Observation};
+use std::task::Poll;
+
+use super::{ControlInput, Controller, Observation};
 use crate::dynamics::{Q5, reduced};
 use crate::params::PlantParams;
 use crate::trajectory::Reference;
@@ -88,7 +90,22 @@ impl Aismc {
 }
 
 impl Controller for Aismc {
-    fn control(&mut self, obs: &Observation, r: &Reference, dt: f64) -> Q5 {
+    fn poll(&mut self, input: &ControlInput) -> Poll<Q5> {
+        Poll::Ready(self.control(&input.obs, &input.reference, input.period))
+    }
+
+    fn adaptive_gains(&self) -> Option<Q5> {
+        Some(self.eta)
+    }
+
+    fn sliding_surface(&self) -> Option<Q5> {
+        Some(self.sigma)
+    }
+}
+
+impl Aismc {
+    /// The generalized control for this control period of length `dt` seconds (eqs 10–17).
+    pub fn control(&mut self, obs: &Observation, r: &Reference, dt: f64) -> Q5 {
         let c = &self.cfg;
         let e = obs.q - r.q;
         let ed = obs.qd - r.qd;
@@ -123,13 +140,5 @@ impl Controller for Aismc {
         }
         self.sigma = sigma;
         u_o + u_w
-    }
-
-    fn adaptive_gains(&self) -> Option<Q5> {
-        Some(self.eta)
-    }
-
-    fn sliding_surface(&self) -> Option<Q5> {
-        Some(self.sigma)
     }
 }

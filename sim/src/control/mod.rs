@@ -1,11 +1,21 @@
-//! Chain controllers behind one small interface (like RotorPy's): given the chain's state and the
-//! reference, return the generalized control u = [u_x, u_z, u_Θ1, u_Θ2, u_Θ3] of eq (9). Allocation
-//! to MAV thrusts and attitudes happens downstream ([`crate::allocation`]).
+//! Chain controllers behind one small interface (like RotorPy's): given a control tick's input
+//! (the chain's observed state and the reference), answer the generalized control
+//! u = [u_x, u_z, u_Θ1, u_Θ2, u_Θ3] of eq (9), or "not yet". Allocation to MAV thrusts and
+//! attitudes happens downstream ([`crate::allocation`]).
+//!
+//! Control is a poll ([`Controller::poll`]), so a controller elsewhere is just another
+//! controller, as ArduPilot SITL's JSON backend is just another `Aircraft`: the built-in ones
+//! ([`Aismc`], [`Pd`]) answer at once; one that asks a process over the wire answers
+//! [`Poll::Pending`] until its answer is in, and the simulation holds the tick (stepping nothing)
+//! and asks again with the same input.
 
 pub mod aismc;
 pub mod pd;
 
+use std::task::Poll;
+
 use crate::dynamics::Q5;
+use crate::params::PlantParams;
 use crate::trajectory::Reference;
 
 pub use aismc::{Aismc, AismcConfig, Switching};
@@ -21,10 +31,26 @@ pub struct Observation {
     pub qd: Q5,
 }
 
+/// The input of one control tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlInput {
+    /// Sim time of the tick, s.
+    pub t: f64,
+    /// The control period, s.
+    pub period: f64,
+    /// What the controller observes.
+    pub obs: Observation,
+    /// The reference at `t`.
+    pub reference: Reference,
+}
+
 /// A chain controller.
 pub trait Controller: Send {
-    /// The generalized control for this control period of length `dt` seconds.
-    fn control(&mut self, obs: &Observation, reference: &Reference, dt: f64) -> Q5;
+    /// The generalized control u for the control tick of `input` (held for `input.period`), or
+    /// [`Poll::Pending`]: not yet. The simulation then steps nothing and polls again with the same
+    /// input until the answer is ready; a withdrawn tick (the plan changed) is polled with a new
+    /// input.
+    fn poll(&mut self, input: &ControlInput) -> Poll<Q5>;
     /// Adaptive gains H = diag(η), if the controller has any.
     fn adaptive_gains(&self) -> Option<Q5> {
         None
@@ -32,5 +58,21 @@ pub trait Controller: Send {
     /// The sliding variable σ, if the controller has one.
     fn sliding_surface(&self) -> Option<Q5> {
         None
+    }
+}
+
+/// The built-in controller of `kind` for the plant `params`; `None` for
+/// [`ControllerKind::External`], which is flown by a controller outside the simulation (the
+/// server's lockstep link) and handed to it ready-made.
+pub fn built_in(
+    kind: ControllerKind,
+    aismc: AismcConfig,
+    pd: PdConfig,
+    params: PlantParams,
+) -> Option<Box<dyn Controller>> {
+    match kind {
+        ControllerKind::Aismc => Some(Box::new(Aismc::new(aismc, params))),
+        ControllerKind::Pd => Some(Box::new(Pd::new(pd, params))),
+        ControllerKind::External => None,
     }
 }

@@ -4,7 +4,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{Controller, Observation};
+use std::task::Poll;
+
+use super::{ControlInput, Controller, Observation};
 use crate::dynamics::{Q5, reduced};
 use crate::params::PlantParams;
 use crate::trajectory::Reference;
@@ -41,7 +43,14 @@ impl Pd {
 }
 
 impl Controller for Pd {
-    fn control(&mut self, obs: &Observation, r: &Reference, _dt: f64) -> Q5 {
+    fn poll(&mut self, input: &ControlInput) -> Poll<Q5> {
+        Poll::Ready(self.control(&input.obs, &input.reference))
+    }
+}
+
+impl Pd {
+    /// The generalized control: PD on the error around the nominal model's feedforward.
+    pub fn control(&self, obs: &Observation, r: &Reference) -> Q5 {
         let (m, bias) = reduced(&self.params, &r.q, &r.qd);
         let e = obs.q - r.q;
         let ed = obs.qd - r.qd;

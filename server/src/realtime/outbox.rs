@@ -1,0 +1,65 @@
+//! What the loop sends out: the snapshot it publishes (an `ArcSwap`: a reader never blocks the
+//! writer) and its notices (a broadcast: a slow listener lags, the loop never waits), with the
+//! buffer a step's events are gathered in (allocated once).
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use arc_swap::ArcSwap;
+use mluas_protocol::Event;
+use mluas_protocol::streams::BusEvent;
+use tokio::sync::broadcast;
+
+use crate::snapshot::Snapshot;
+
+/// The loop's outbox.
+pub(super) struct Outbox {
+    notices: broadcast::Sender<BusEvent>,
+    published: Arc<ArcSwap<Snapshot>>,
+    events: Vec<Event>,
+    last_publish: Instant,
+}
+
+impl Outbox {
+    /// The outbox with `first` published at `now`.
+    pub(super) fn new(notices: broadcast::Sender<BusEvent>, first: Snapshot, now: Instant) -> Self {
+        Self {
+            notices,
+            published: Arc::new(ArcSwap::from_pointee(first)),
+            events: Vec::with_capacity(16),
+            last_publish: now,
+        }
+    }
+
+    /// Where the snapshots are published.
+    pub(super) fn published(&self) -> Arc<ArcSwap<Snapshot>> {
+        self.published.clone()
+    }
+
+    /// Sends a notice (no listener: dropped).
+    pub(super) fn notify(&self, notice: BusEvent) {
+        let _ = self.notices.send(notice);
+    }
+
+    /// The empty event buffer, to gather a step's events in; give it back with [`Outbox::restore`].
+    pub(super) fn take_events(&mut self) -> Vec<Event> {
+        std::mem::take(&mut self.events)
+    }
+
+    /// The event buffer back, emptied (its capacity kept).
+    pub(super) fn restore(&mut self, mut events: Vec<Event>) {
+        events.clear();
+        self.events = events;
+    }
+
+    /// Publishes `snap` at `now`.
+    pub(super) fn publish(&mut self, snap: Snapshot, now: Instant) {
+        self.published.store(Arc::new(snap));
+        self.last_publish = now;
+    }
+
+    /// When the last snapshot was published.
+    pub(super) fn last_publish(&self) -> Instant {
+        self.last_publish
+    }
+}
