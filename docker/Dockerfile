@@ -12,11 +12,14 @@ WORKDIR /src
 # The workspace manifests first, so the dependency layer is cached while only sources change.
 COPY Cargo.toml Cargo.lock ./
 COPY protocol protocol
+COPY sim sim
 COPY server server
+COPY batch batch
+COPY cli cli
 COPY clients/rust clients/rust
 RUN --mount=type=cache,target=/usr/local/cargo/registry \
     --mount=type=cache,target=/src/target \
-    cargo build --release --locked -p mluas-server \
+    cargo build --release --locked --bin mluas-server \
     && install -D target/release/mluas-server /out/mluas-server
 
 # --- run -----------------------------------------------------------------------------------------

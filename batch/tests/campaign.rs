@@ -4,7 +4,11 @@
 
 use std::path::{Path, PathBuf};
 
-use mluas_server::campaign::{self, Options, Shard, rows};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use mluas_batch::campaign::{self, Base, Options, Shard, rows};
+use mluas_sim::scenario::ScenarioConfig;
 use parquet::file::reader::{FileReader, SerializedFileReader};
 use parquet::record::RowAccessor;
 
@@ -38,8 +42,28 @@ fn dir(name: &str) -> PathBuf {
     d
 }
 
+/// A base as a scenario alone (the command line reads it as a whole configuration file).
+fn scenarios(base: Base<'_>) -> anyhow::Result<ScenarioConfig> {
+    let text = match base {
+        Base::File(f) => std::fs::read_to_string(f)?,
+        Base::Table(t) => t.to_string(),
+    };
+    let s: ScenarioConfig = toml::from_str(&text)?;
+    s.validate()?;
+    Ok(s)
+}
+
 fn options(file: &Path, out: &Path) -> Options {
-    Options { config: file.to_path_buf(), out: out.to_path_buf(), jobs: 2, shard: None, only: None }
+    let stop = Arc::new(AtomicBool::new(false));
+    Options {
+        config: file.to_path_buf(),
+        out: out.to_path_buf(),
+        jobs: 2,
+        shard: None,
+        only: None,
+        scenarios,
+        stop,
+    }
 }
 
 fn same(a: &std::collections::BTreeMap<u64, rows::Row>, b: &std::collections::BTreeMap<u64, rows::Row>) {

@@ -51,7 +51,7 @@ fn the_run_command_writes_the_summary_the_timeseries_and_the_figures() {
     assert_eq!(s["max_payload_swing"].as_array().unwrap().len(), 3);
     assert!(s["max_z_error_after_first_pick"].as_f64().unwrap() < 0.02);
     assert!(s["wall_time_s"].as_f64().unwrap() > 0.0);
-    for f in mluas_server::plots::figure_files() {
+    for f in mluas_batch::plots::figure_files() {
         assert!(std::fs::metadata(dir.join(f)).unwrap().len() > 10_000, "{f}");
     }
     let csv = std::fs::read_to_string(dir.join("timeseries.csv")).unwrap();

@@ -17,22 +17,19 @@
 //! - [`mavlink`]: the MAVLink ground-station interface (four vehicles on one UDP endpoint, and TCP).
 //! - [`streams`]: the Zenoh telemetry, queryables, liveliness and lockstep link.
 //! - [`serve`]: starting and stopping the loop and its services.
-//! - [`run`], [`plots`], [`inspect`]: the headless commands (runs with their files, the figures,
-//!   the model at one state); [`campaign`]: Monte-Carlo campaigns on every core.
+//!
+//! The headless commands (runs, figures, campaigns) are `mluas-batch`'s; the command line that
+//! calls both is `mluas-cli`.
 
 pub mod access;
-pub mod campaign;
 pub mod config;
 pub mod dashboard;
 pub mod health;
 pub mod http;
-pub mod inspect;
 pub mod mavlink;
 pub mod metrics;
-pub mod plots;
 pub mod problem;
 pub mod realtime;
-pub mod run;
 pub mod serve;
 pub mod snapshot;
 pub mod streams;

@@ -170,7 +170,7 @@ def test_the_readme_on_a_clean_clone(runner: Runner):
     }
 
     # Quick start: the server on its embedded defaults, with the documented command (it builds first).
-    (serve_cmd,) = take("sh", r"^cargo run --release -p mluas-server -- serve$")
+    (serve_cmd,) = take("sh", r"^cargo run --release --bin mluas-server -- serve$")
     server = r.start(serve_cmd)
     ready = wait_ready(server, timeout=1200)
     documented = json.loads(re.search(r'`(\{"event":"ready".*?\})`', readme).group(1))
@@ -248,7 +248,7 @@ def test_the_readme_on_a_clean_clone(runner: Runner):
     r.stop(lock)
 
     # Headless runs, the figures, inspect.
-    for cmd in take("sh", r"^cargo run --release -p mluas-server -- (run|compare) "):
+    for cmd in take("sh", r"^cargo run --release --bin mluas-server -- (run|compare) "):
         r.run(cmd, timeout=600)
         out = r.clone / cmd.split("--out ")[1].split()[0]
         if "-- run " in cmd:

@@ -5,8 +5,8 @@
 //!   `[[parameters]]`) and `base`, the scenario: a file name (relative to the campaign file; the
 //!   same TOML as `run --config`) or a `[base]` table.
 //! - `DIR/rows.jsonl` records each run as it finishes; a campaign started again on the same `DIR`
-//!   skips the samples recorded there (resume), and Ctrl-C stops taking new samples and keeps what
-//!   finished. `results.csv`, `results.parquet` and `report.md` are written at the end.
+//!   skips the samples recorded there (resume), and a stop (the caller's flag: Ctrl-C on the
+//!   command line) stops taking new samples and keeps what finished. `results.csv`, `results.parquet` and `report.md` are written at the end.
 //! - `--shard K/N` runs the samples i with i mod N = K − 1; `campaign merge` joins the shards'
 //!   records into one.
 
@@ -24,6 +24,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use mluas_sim::campaign::{Campaign, CampaignSpec};
 use mluas_sim::run::run;
+use mluas_sim::scenario::ScenarioConfig;
 use serde_json::Value;
 
 use rows::Row;
@@ -59,6 +60,20 @@ impl Shard {
     }
 }
 
+/// A campaign's `base`: a configuration file (relative paths already joined to the campaign
+/// file's folder), or the text of a `[base]` table.
+#[derive(Debug, Clone, Copy)]
+pub enum Base<'a> {
+    /// `base = "FILE"`.
+    File(&'a Path),
+    /// `[base]`, as a TOML document.
+    Table(&'a str),
+}
+
+/// How a configuration (file or text) becomes the scenario it holds: the command line's own
+/// configuration loader (`run --config` reads the same files).
+pub type ScenarioLoader = fn(Base<'_>) -> anyhow::Result<ScenarioConfig>;
+
 /// What to run.
 #[derive(Debug, Clone)]
 pub struct Options {
@@ -72,22 +87,24 @@ pub struct Options {
     pub shard: Option<Shard>,
     /// Only this sample.
     pub only: Option<u64>,
+    /// How `base` is read.
+    pub scenarios: ScenarioLoader,
+    /// Set to stop taking samples (what finished is kept).
+    pub stop: Arc<AtomicBool>,
 }
 
-/// Reads a campaign file: its spec and its base scenario.
-pub fn load(path: &Path) -> anyhow::Result<Campaign> {
+/// Reads a campaign file: its spec and its base scenario (read by `scenarios`).
+pub fn load(path: &Path, scenarios: ScenarioLoader) -> anyhow::Result<Campaign> {
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     let mut table: toml::Table =
         toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {}", path.display(), e.message()))?;
     let base = match table.remove("base") {
-        None => mluas_sim::scenario::ScenarioConfig::default(),
+        None => ScenarioConfig::default(),
         Some(toml::Value::String(file)) => {
             let file = path.parent().unwrap_or(Path::new(".")).join(file);
-            crate::config::load(Some(&file)).with_context(|| format!("base = {}", file.display()))?.scenario
+            scenarios(Base::File(&file)).with_context(|| format!("base = {}", file.display()))?
         }
-        Some(toml::Value::Table(t)) => {
-            crate::config::parse(&toml::to_string(&t)?).context("[base]")?.scenario
-        }
+        Some(toml::Value::Table(t)) => scenarios(Base::Table(&toml::to_string(&t)?)).context("[base]")?,
         Some(other) => anyhow::bail!("base: must be a file name or a table (got {other})"),
     };
     let spec: CampaignSpec = table
@@ -96,18 +113,15 @@ pub fn load(path: &Path) -> anyhow::Result<Campaign> {
     Ok(Campaign::new(spec, &base)?)
 }
 
-/// A campaign stopped by Ctrl-C: what finished is recorded, and the same command resumes.
+/// A campaign stopped before its end: what finished is recorded, and the same command resumes.
 #[derive(Debug, thiserror::Error)]
 #[error("interrupted: the runs that finished are recorded; run the same command again to resume")]
 pub struct Interrupted;
 
-/// Set by Ctrl-C: stop taking samples.
-static STOP: AtomicBool = AtomicBool::new(false);
-
 /// Runs the campaign of `o`, skipping the samples already recorded in its directory. The rows
 /// done, and whether it was interrupted.
 pub fn execute(o: &Options) -> anyhow::Result<(usize, bool)> {
-    let campaign = load(&o.config)?;
+    let campaign = load(&o.config, o.scenarios)?;
     std::fs::create_dir_all(&o.out)?;
     std::fs::write(o.out.join("campaign.json"), serde_json::to_string_pretty(campaign.spec())? + "\n")?;
     let done = rows::read(&o.out)?;
@@ -120,12 +134,6 @@ pub fn execute(o: &Options) -> anyhow::Result<(usize, bool)> {
             .filter(|&i| o.shard.is_none_or(|s| s.holds(i)) && !done.contains_key(&i))
             .collect(),
     };
-    // A second Ctrl-C while stopping is the default: the process ends at once.
-    let _ = ctrlc::set_handler(|| {
-        if STOP.swap(true, Ordering::SeqCst) {
-            std::process::exit(130);
-        }
-    });
     let mut recorder = rows::Recorder::open(&o.out)?;
     let progress = Progress::new(todo.len() as u64, done.len());
     let next = AtomicU64::new(0);
@@ -134,9 +142,9 @@ pub fn execute(o: &Options) -> anyhow::Result<(usize, bool)> {
     let mut finished = 0;
     std::thread::scope(|scope| -> anyhow::Result<()> {
         for _ in 0..o.jobs.max(1) {
-            let (tx, todo, next, campaign) = (tx.clone(), &todo, &next, campaign.clone());
+            let (tx, todo, next, campaign, stop) = (tx.clone(), &todo, &next, campaign.clone(), &o.stop);
             scope.spawn(move || {
-                while !STOP.load(Ordering::SeqCst) {
+                while !stop.load(Ordering::SeqCst) {
                     let k = next.fetch_add(1, Ordering::SeqCst) as usize;
                     let Some(&i) = todo.get(k) else { break };
                     if tx.send(run_sample(&campaign, i)).is_err() {
@@ -155,7 +163,7 @@ pub fn execute(o: &Options) -> anyhow::Result<(usize, bool)> {
     })?;
     progress.finish();
     write_results(&o.out, &parameter_paths(&serde_json::to_value(campaign.spec())?))?;
-    Ok((finished, STOP.load(Ordering::SeqCst)))
+    Ok((finished, o.stop.load(Ordering::SeqCst)))
 }
 
 /// Runs sample `i` to its row.
