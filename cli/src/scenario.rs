@@ -81,9 +81,9 @@ pub fn inspect(path: &Path) -> anyhow::Result<String> {
 }
 
 /// The configuration file with the scenario overrides applied.
-/// The configuration file of `o` with its overrides.
+/// The configuration file of `o` with its overrides, not yet checked (its command checks it once).
 pub fn load_config(o: &Overrides) -> anyhow::Result<Config> {
-    let mut cfg = mluas_server::config::load(o.config.as_deref())?;
+    let mut cfg = mluas_server::config::read(o.config.as_deref())?;
     if let Some(a) = o.allocation {
         cfg.scenario.allocation.kind = match a {
             Alloc::Exact => AllocationKind::Exact,
@@ -109,7 +109,9 @@ pub fn controller_kind(c: Ctrl) -> ControllerKind {
 }
 
 fn scenario_config(s: &Scenario) -> anyhow::Result<ScenarioConfig> {
-    Ok(load_config(&s.overrides)?.scenario)
+    let cfg = load_config(&s.overrides)?;
+    cfg.validate()?;
+    Ok(cfg.scenario)
 }
 
 fn execute(cfg: ScenarioConfig, s: &Scenario, dir: &Path) -> anyhow::Result<Timed> {

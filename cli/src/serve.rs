@@ -108,7 +108,7 @@ pub struct Serve {
     /// The autopilot the four vehicles declare themselves as, with its mode numbers: px4 (the
     /// default: MAVSDK, QGroundControl) or ardupilot (ArduCopter modes) [config: mavlink.flavour]
     #[arg(long, value_enum, value_name = "FLAVOUR", env = "MLUAS_MAVLINK_FLAVOUR")]
-    mavlink_flavour: Option<mluas_server::mavlink::flavour::Flavour>,
+    mavlink_flavour: Option<mluas_server::config::Flavour>,
     /// Write every MAVLink frame sent and received to this `.tlog`.
     #[arg(long, value_name = "FILE", env = "MLUAS_MAVLINK_TLOG")]
     mavlink_tlog: Option<PathBuf>,
@@ -171,7 +171,7 @@ impl Serve {
             cfg.http.api_token_file = Some(f.clone());
         }
         if self.protected {
-            cfg.access.mode = mluas_server::access::AccessMode::Protected;
+            cfg.access.mode = mluas_server::config::AccessMode::Protected;
         }
         cfg.access.expose_open |= self.expose_open;
         if let Some(x) = self.time_scale {

@@ -5,8 +5,8 @@
 //! The flow is one way: the loop steps the simulation and publishes; the services read and queue
 //! commands; no service imports another.
 //!
-//! - [`config`]: the TOML configuration file, every service's table in one place.
-//! - [`access`]: who may change the simulation, over every interface.
+//! - [`config`]: the TOML configuration file, one table per service, each validating itself;
+//!   [`config::access`]: who may change the simulation, over every interface.
 //! - [`realtime`]: the real-time loop thread that owns the simulation during `serve`.
 //! - [`snapshot`]: what the loop publishes after each step, and its wire form.
 //! - [`problem`]: problem bodies and strict JSON parsing, shared by every interface.
@@ -21,7 +21,6 @@
 //! The headless commands (runs, figures, campaigns) are `mluas-batch`'s; the command line that
 //! calls both is `mluas-cli`.
 
-pub mod access;
 pub mod config;
 pub mod dashboard;
 pub mod health;

@@ -67,7 +67,7 @@ impl Server {
         let (handle, thread) = realtime::spawn(LoopConfig {
             scenario: cfg.scenario.clone(),
             length: cfg.serve.length()?,
-            pace: cfg.serve.pace()?,
+            pace: realtime::Pace::of(&cfg.serve)?,
             start_paused: cfg.serve.paused,
             queue: cfg.serve.command_queue,
             lockstep,

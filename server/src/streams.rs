@@ -35,7 +35,7 @@ use mluas_protocol::state::State;
 use prometheus_client::collector::Collector;
 use prometheus_client::encoding::DescriptorEncoder;
 
-use crate::config::ZenohConfig;
+use crate::config::{ZenohConfig, session_config};
 use crate::metrics::{Metrics, counter};
 use crate::problem::{ApiError, parse_json};
 use crate::realtime::{Command, FaultFilter, Handle, Heard, Listener};
@@ -43,78 +43,6 @@ use crate::supervise::Supervisor;
 
 /// Longest the session may take to close at shutdown.
 const CLOSE_TIMEOUT: Duration = Duration::from_millis(500);
-
-/// The Zenoh session configuration for `cfg`.
-pub fn session_config(cfg: &ZenohConfig) -> anyhow::Result<zenoh::Config> {
-    let mut c = match &cfg.config_file {
-        Some(path) => zenoh::Config::from_file(path)
-            .map_err(|e| anyhow::anyhow!("zenoh.config_file: {}: {e}", path.display()))?,
-        None => zenoh::Config::default(),
-    };
-    for (key, value) in [
-        ("mode", to_json5(&cfg.mode)),
-        ("listen/endpoints", to_json5(&cfg.listen)),
-        ("connect/endpoints", to_json5(&cfg.connect)),
-        ("scouting/multicast/enabled", to_json5(&cfg.multicast_scouting)),
-        // The advanced publishers' caches (late joiners) need timestamps.
-        ("timestamping/enabled", to_json5(&true)),
-    ] {
-        c.insert_json5(key, &value).map_err(|e| anyhow::anyhow!("zenoh config {key} = {value}: {e}"))?;
-    }
-    // The session's credentials (Zenoh user/password authentication), when given here rather
-    // than in the JSON5 file. (The error never repeats the value: it may be the password.)
-    for (key, value) in
-        [("transport/auth/usrpwd/user", &cfg.user), ("transport/auth/usrpwd/password", &cfg.password)]
-    {
-        if let Some(v) = value {
-            c.insert_json5(key, &to_json5(v)).map_err(|e| anyhow::anyhow!("zenoh config {key}: {e}"))?;
-        }
-    }
-    Ok(c)
-}
-
-/// The JSON of `key` in `c`, if it is set (not `null`).
-fn setting(c: &zenoh::Config, key: &str) -> Option<serde_json::Value> {
-    c.get_json(key)
-        .ok()
-        .and_then(|j| serde_json::from_str(&j).ok())
-        .filter(|v: &serde_json::Value| !v.is_null())
-}
-
-/// Whether the Zenoh side of `cfg` is closed, as protected access requires: a session that accepts
-/// connections (it listens) authenticates them against a user/password dictionary and applies an
-/// access control list that denies by default; a session that connects out (to a router, which then
-/// enforces these) has credentials to authenticate with.
-pub fn check_protected(cfg: &ZenohConfig) -> anyhow::Result<()> {
-    let c = session_config(cfg)?;
-    if !cfg.listen.is_empty() {
-        anyhow::ensure!(
-            setting(&c, "transport/auth/usrpwd/dictionary_file").is_some(),
-            "zenoh.config_file: protected access needs transport.auth.usrpwd.dictionary_file, so that only \
-             sessions with a user and password connect (README, Access; docs/zenoh/protected.json5)"
-        );
-        anyhow::ensure!(
-            setting(&c, "access_control/enabled") == Some(serde_json::Value::Bool(true))
-                && setting(&c, "access_control/default_permission") == Some(serde_json::json!("deny")),
-            "zenoh.config_file: protected access needs access_control enabled with default_permission \"deny\", \
-             so that only the users it allows query `mission` or put `control/command`"
-        );
-    }
-    if !cfg.connect.is_empty() {
-        anyhow::ensure!(
-            setting(&c, "transport/auth/usrpwd/user").is_some()
-                && setting(&c, "transport/auth/usrpwd/password").is_some(),
-            "zenoh.user: protected access needs this session's credentials to connect with (zenoh.user and \
-             zenoh.password_file, or transport.auth.usrpwd in zenoh.config_file)"
-        );
-    }
-    Ok(())
-}
-
-/// A value as a JSON5 literal (JSON is JSON5).
-fn to_json5<T: Serialize + ?Sized>(v: &T) -> String {
-    serde_json::to_string(v).unwrap_or_default()
-}
 
 /// The running Zenoh service.
 pub struct Streams {

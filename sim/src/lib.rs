@@ -41,6 +41,7 @@
 //! - [`wind`]: the air: a mean wind, Dryden turbulence and "1 − cosine" gusts; the plant's drag
 //!   makes it act ([`dynamics`]).
 //! - [`tracker`]: a simulated tracker of the target, its fixes noisy and late as configured.
+//! - [`rule`]: the interval a number must lie in, checked and said one way everywhere.
 //! - [`faults`]: injected faults (motors, attitude loops, loads, sensors, data link), their
 //!   schedule and combined effect.
 
@@ -58,6 +59,7 @@ pub mod mission;
 pub mod objects;
 pub mod params;
 pub mod plant;
+pub mod rule;
 pub mod run;
 pub mod scenario;
 mod sensors;

@@ -18,18 +18,8 @@
 
 use ::mavlink::dialects::ardupilotmega as apm;
 use mluas_protocol::state::{RunMode, State};
-use serde::{Deserialize, Serialize};
 
-/// The autopilot the vehicles declare themselves as (`mavlink.flavour`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum Flavour {
-    /// PX4: what MAVSDK and QGroundControl's PX4 plugin expect.
-    #[default]
-    Px4,
-    /// ArduPilot (ArduCopter mode numbers).
-    Ardupilot,
-}
+pub use crate::config::Flavour;
 
 /// The chain's flight modes, as every flavour names them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -128,7 +128,7 @@ impl Link {
         base: u8,
         signing: Signing,
         tlog: Option<Tlog>,
-        access: crate::access::AccessConfig,
+        access: crate::config::access::AccessConfig,
     ) -> Self {
         Self {
             socket,
@@ -238,7 +238,7 @@ impl Link {
     }
 
     /// Admits a received frame: logs it (SETUP_SIGNING excepted: it carries the key), and checks
-    /// it against the signing policy of the access model ([`crate::access`]). `None`: dropped and
+    /// it against the signing policy of the access model ([`crate::config::access`]). `None`: dropped and
     /// counted, not to be handled.
     pub fn admit(&self, raw: &MAVLinkMessageRaw) -> Option<Admission> {
         let bytes = match raw {

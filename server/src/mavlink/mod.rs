@@ -56,8 +56,8 @@ use ::mavlink::dialects::ardupilotmega as apm;
 use tokio::net::UdpSocket;
 use tokio_util::sync::CancellationToken;
 
-use crate::access::AccessConfig;
 use crate::config::MavlinkConfig;
+use crate::config::access::AccessConfig;
 use crate::metrics::Metrics;
 use crate::realtime::Handle;
 use crate::supervise::Supervisor;

@@ -2,31 +2,10 @@
 //! along the heading, z up), and the conversions between sim coordinates and latitude, longitude
 //! and altitude.
 
-use serde::{Deserialize, Serialize};
+pub use crate::config::Home;
 
 /// Mean Earth radius used for the local flat-Earth mapping, m.
 const EARTH_RADIUS: f64 = 6_371_000.0;
-
-/// Where the sim's origin is in the world.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Home {
-    /// Latitude of the origin, deg.
-    pub lat: f64,
-    /// Longitude of the origin, deg.
-    pub lon: f64,
-    /// Altitude of the ground at the origin (AMSL), m.
-    pub alt: f64,
-    /// Direction of the sim's +x, deg clockwise from north.
-    pub heading: f64,
-}
-
-impl Default for Home {
-    fn default() -> Self {
-        // PX4 SITL's default home (Zürich), flying north.
-        Self { lat: 47.397742, lon: 8.545594, alt: 488.0, heading: 0.0 }
-    }
-}
 
 impl Home {
     /// (lat, lon) in degrees of a point `x` m along the heading from the origin.

@@ -14,7 +14,8 @@ use mluas_sim::scenario::{ConfigError, RunLength, ScenarioConfig};
 use mluas_sim::simulation::{Simulation, StepOutcome};
 
 use super::command::Refusal;
-use super::lockstep::{ExternalController, Offer, Wait, check_control_source};
+use super::lockstep::{ExternalController, Offer, Wait};
+use crate::config::check_control_source;
 use crate::snapshot::active_mission;
 
 /// The run and what flies it.

@@ -21,10 +21,9 @@ use std::time::{Duration, Instant};
 use arc_swap::ArcSwapOption;
 
 use mluas_protocol::streams::{ControlCommand, ControlRequest, ReducedModel};
-use mluas_sim::control::{ControlInput, Controller, ControllerKind};
+use mluas_sim::control::{ControlInput, Controller};
 use mluas_sim::dynamics::{Q5, reduced};
 use mluas_sim::params::PlantParams;
-use mluas_sim::scenario::ConfigError;
 
 /// The loop's side of the lockstep link to an external controller.
 #[derive(Debug, Clone)]
@@ -34,20 +33,6 @@ pub struct LockstepLink {
     pub requests: tokio::sync::mpsc::Sender<ControlRequest>,
     /// How long the loop waits for an answer before the failsafe.
     pub timeout: Duration,
-}
-
-/// The one check that a control source can fly: `external` needs the lockstep link (the Zenoh
-/// session). The config file, the loop's start and every new run ask it.
-pub fn check_control_source(kind: ControllerKind, have_link: bool) -> Result<(), ConfigError> {
-    if kind == ControllerKind::External && !have_link {
-        return Err(ConfigError::Field {
-            field: "controller".into(),
-            rule:
-                "`external` needs the Zenoh session (enable [zenoh]: `zenoh.enabled = true`, no --no-zenoh)"
-                    .into(),
-        });
-    }
-    Ok(())
 }
 
 /// The controller the current run is bound to, shared with the services: another controller's

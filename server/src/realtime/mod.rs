@@ -46,8 +46,8 @@ use tokio_util::sync::CancellationToken;
 
 pub use command::{Command, FaultFilter, MAX_STEPS_PER_COMMAND, Refusal, Reply};
 pub use liveness::{HEARTBEAT_LIMIT, Reading as LoopReading};
-pub use lockstep::{LockstepLink, check_control_source};
-pub use pacing::{Pace, RESYNC_PERIODS, TIME_SCALE_RANGE};
+pub use lockstep::LockstepLink;
+pub use pacing::{Pace, RESYNC_PERIODS};
 
 use self::core::{Core, Next};
 use self::liveness::{FinishGuard, Liveness};

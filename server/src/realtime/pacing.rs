@@ -11,16 +11,16 @@ use std::time::{Duration, Instant};
 use mluas_protocol::state::{Clock, ClockKind, Lateness};
 
 use super::command::Refusal;
+use crate::config::{ServeConfig, TIME_SCALE_RANGE};
 
 /// A loop this many periods behind re-anchors its clock.
 pub const RESYNC_PERIODS: f64 = 100.0;
-/// Accepted range of `time_scale`.
-pub const TIME_SCALE_RANGE: (f64, f64) = (0.01, 1000.0);
 
 /// How the loop paces sim time against wall time.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Pace {
-    /// `time_scale` sim seconds per wall second (1 = real time), in [`TIME_SCALE_RANGE`].
+    /// `time_scale` sim seconds per wall second (1 = real time), in
+    /// [`crate::config::TIME_SCALE_RANGE`].
     Scaled(f64),
     /// As fast as possible.
     FreeRunning,
@@ -30,12 +30,18 @@ impl Pace {
     /// `time_scale` sim seconds per wall second: the one check of a time scale, wherever it comes
     /// from (the config file, HTTP, a MAVLink parameter). The refusal names `time_scale`.
     pub fn scaled(time_scale: f64) -> Result<Self, Refusal> {
-        let (lo, hi) = TIME_SCALE_RANGE;
-        if time_scale.is_finite() && (lo..=hi).contains(&time_scale) {
-            Ok(Pace::Scaled(time_scale))
-        } else {
-            Err(Refusal::invalid("time_scale", format!("must be in [{lo}, {hi}] (got {time_scale})")))
+        TIME_SCALE_RANGE
+            .check(time_scale)
+            .map(Pace::Scaled)
+            .map_err(|rule| Refusal::invalid("time_scale", rule))
+    }
+
+    /// The pace `[serve]` asks for.
+    pub fn of(serve: &ServeConfig) -> Result<Self, Refusal> {
+        if serve.free_running {
+            return Ok(Pace::FreeRunning);
         }
+        Self::scaled(serve.time_scale).map_err(|r| r.renamed("serve.time_scale"))
     }
 
     /// The wire form.

@@ -21,7 +21,7 @@ use std::net::{IpAddr, SocketAddr};
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::Config;
+use super::Config;
 
 /// Open or protected.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -127,7 +127,7 @@ pub fn check(cfg: &Config) -> anyhow::Result<Vec<String>> {
         );
     }
     if cfg.zenoh.enabled {
-        crate::streams::check_protected(&cfg.zenoh)?;
+        super::zenoh::check_protected(&cfg.zenoh)?;
     }
     Ok(Vec::new())
 }
