@@ -101,9 +101,9 @@ impl From<RequestError> for ApiError {
 
 impl From<Refusal> for ApiError {
     fn from(r: Refusal) -> Self {
-        match r {
-            Refusal::Invalid { field, rule } => Self::invalid(field, rule),
-            Refusal::Conflict { field, rule } => Self::conflict(field, rule),
+        match r.field {
+            Some(field) if r.is_invalid() => Self::invalid(field, r.rule),
+            field => Self::conflict(field, r.rule),
         }
     }
 }

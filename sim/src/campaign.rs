@@ -24,6 +24,7 @@ use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
+use crate::rule::Range;
 use crate::scenario::{ConfigError, ScenarioConfig};
 
 /// Most samples a campaign may have (grid cells × samples), so that its plan and results stay
@@ -241,9 +242,7 @@ impl Campaign {
         if spec.samples == 0 {
             return Err(bad("samples", "must be at least 1"));
         }
-        if !(spec.duration.is_finite() && spec.duration > 0.0 && spec.duration <= 86_400.0) {
-            return Err(bad("duration", format!("must be in (0, 86400] s (got {})", spec.duration)));
-        }
+        Range::above(0.0, 86_400.0, "s").check(spec.duration).map_err(|r| bad("duration", r))?;
         if spec.parameters.len() > MAX_PARAMETERS {
             return Err(bad("parameters", format!("at most {MAX_PARAMETERS}")));
         }

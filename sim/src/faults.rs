@@ -9,6 +9,7 @@
 use mluas_protocol::disturbance::{Fault, FaultKind, FaultPhase, FaultRecord};
 
 use crate::geometry::Point;
+use crate::rule::Range;
 
 pub use mluas_protocol::disturbance::LinkDirection;
 
@@ -34,13 +35,8 @@ fn bad(prefix: &str, field: &str, rule: String) -> FaultError {
 /// Checks `f`, naming its fields under `prefix` (`faults[2]`, or `""` for a live request).
 pub fn validate(f: &Fault, prefix: &str) -> Result<(), FaultError> {
     let within = |field: &str, v: f64, lo: f64, hi: f64, open_lo: bool| {
-        let ok = v.is_finite() && v <= hi && if open_lo { v > lo } else { v >= lo };
-        let lo_bracket = if open_lo { '(' } else { '[' };
-        if ok {
-            Ok(())
-        } else {
-            Err(bad(prefix, field, format!("must be in {lo_bracket}{lo}, {hi}] (got {v})")))
-        }
+        let range = if open_lo { Range::above(lo, hi, "") } else { Range::closed(lo, hi, "") };
+        range.check(v).map(|_| ()).map_err(|rule| bad(prefix, field, rule))
     };
     let index = |field: &str, v: u8, n: u8| {
         if (1..=n).contains(&v) {

@@ -28,9 +28,12 @@ pub enum TargetError {
         /// The rule it broke.
         rule: String,
     },
-    /// Not now (the run has ended, or hook 2 has nothing left to pick).
-    #[error("{0}")]
-    Conflict(String),
+    /// The run has ended.
+    #[error("the run has ended")]
+    Ended,
+    /// Hook 2 has no object left to pick.
+    #[error("hook 2 has no object left to pick: there is no target to plan for")]
+    NoTarget,
 }
 
 /// What a plan from an estimate starts from: the mission and model, and the plan flown now.

@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use crate::geometry::{IBETA, Point, Q, payload};
 use crate::objects::{self, Track};
 use crate::params::PlantParams;
+use crate::rule::Range;
 use crate::trajectory::{Start, Trajectory, TrajectorySpec};
 
 pub use mluas_protocol::mission::{Mission, ObjectLocation, TABLE_I_OBJECT_MASSES};
@@ -111,12 +112,7 @@ pub fn plan(
             return Err(err(field, format!("must be a finite number (got {v})")));
         }
     }
-    if m.cruise_speed <= 0.0 || m.cruise_speed > MAX_CRUISE_SPEED {
-        return Err(err(
-            "cruise_speed",
-            format!("must be in (0, {MAX_CRUISE_SPEED}] m/s (got {})", m.cruise_speed),
-        ));
-    }
+    Range::above(0.0, MAX_CRUISE_SPEED, "m/s").check(m.cruise_speed).map_err(|r| err("cruise_speed", r))?;
     if m.object.x.abs() > MAX_OBJECT_DISTANCE {
         return Err(err(
             "object.x",
@@ -136,18 +132,10 @@ pub fn plan(
             ),
         ));
     }
-    if m.dip_duration <= 0.0 || m.dip_duration > MAX_DIP_DURATION {
-        return Err(err(
-            "dip_duration",
-            format!("must be in (0, {MAX_DIP_DURATION}] s (got {})", m.dip_duration),
-        ));
-    }
-    for (j, m) in m.object_masses.iter().enumerate() {
-        if !(0.0..=MAX_OBJECT_MASS).contains(m) {
-            return Err(err(
-                &format!("object_masses[{j}]"),
-                format!("must be in [0, {MAX_OBJECT_MASS}] kg (got {m})"),
-            ));
+    Range::above(0.0, MAX_DIP_DURATION, "s").check(m.dip_duration).map_err(|r| err("dip_duration", r))?;
+    for (j, &m) in m.object_masses.iter().enumerate() {
+        if let Err(rule) = Range::closed(0.0, MAX_OBJECT_MASS, "kg").check(m) {
+            return Err(err(&format!("object_masses[{j}]"), rule));
         }
     }
     for (j, motion) in m.object_motions.iter().enumerate() {

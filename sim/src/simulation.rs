@@ -354,12 +354,10 @@ impl Simulation {
     /// from in the swoop; an intercept that cannot be flown aborts the swoop).
     pub fn update_target(&mut self, estimate: TargetEstimate) -> Result<TargetAccepted, TargetError> {
         if self.exit.is_some() {
-            return Err(TargetError::Conflict("the run has ended".into()));
+            return Err(TargetError::Ended);
         }
         if !self.captures.waiting()[1] {
-            return Err(TargetError::Conflict(
-                "hook 2 has no object left to pick: there is no target to plan for".into(),
-            ));
+            return Err(TargetError::NoTarget);
         }
         let now = self.plant.time();
         let ctx = Planning::of(&self.cfg, &self.trajectory);

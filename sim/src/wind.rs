@@ -32,6 +32,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
+use crate::rule::Range;
+
 /// Feet per metre.
 const FT_PER_M: f64 = 1.0 / 0.3048;
 /// m/s per knot.
@@ -97,19 +99,17 @@ pub fn validate(c: &WindConfig) -> Result<(), WindError> {
     if c.seed > MAX_SEED {
         return Err(bad("seed", "must be at most 2^53 − 1 (a JavaScript client carries it exactly)"));
     }
-    if !(c.turbulence_altitude.is_finite() && (0.0..=300.0).contains(&c.turbulence_altitude)) {
-        return Err(bad("turbulence_altitude", "must be in [0, 300] m"));
-    }
+    Range::closed(0.0, 300.0, "m")
+        .check(c.turbulence_altitude)
+        .map_err(|r| bad("turbulence_altitude", &r))?;
     if c.gusts.len() > MAX_GUSTS {
         return Err(bad("gusts", &format!("at most {MAX_GUSTS}")));
     }
     for (k, g) in c.gusts.iter().enumerate() {
-        if !(g.start.is_finite() && (0.0..=1e6).contains(&g.start)) {
-            return Err(bad(format!("gusts[{k}].start"), "must be in [0, 1e6] s"));
-        }
-        if !(g.duration.is_finite() && g.duration > 0.0 && g.duration <= 3600.0) {
-            return Err(bad(format!("gusts[{k}].duration"), "must be in (0, 3600] s"));
-        }
+        Range::closed(0.0, 1e6, "s").check(g.start).map_err(|r| bad(format!("gusts[{k}].start"), &r))?;
+        Range::above(0.0, 3600.0, "s")
+            .check(g.duration)
+            .map_err(|r| bad(format!("gusts[{k}].duration"), &r))?;
         speed(&format!("gusts[{k}].amplitude_x"), g.amplitude_x)?;
         speed(&format!("gusts[{k}].amplitude_z"), g.amplitude_z)?;
     }

@@ -30,7 +30,7 @@ use super::flavour::{AVAILABLE, Flavour, Intent, Mode};
 use super::telemetry::{is_telemetry, requested_interval};
 use super::world::{Scaling, SimPoint, given};
 use super::{Asker, Vehicles};
-use crate::realtime::{Command, Handle, Refusal, RequestError};
+use crate::realtime::{Command, Handle, RefusalKind, RequestError};
 
 /// MAV_RESULT values.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -199,12 +199,8 @@ fn answer(v: &Vehicles, asker: &Asker, cmd: &RawCommand, from: (u8, u8), outcome
 /// A refused request as an outcome: its ACK, and its rule as the text.
 fn refused(e: &RequestError) -> Outcome {
     match e {
-        RequestError::Refused(Refusal::Invalid { field, rule }) => {
-            Outcome::refused(Ack::Denied, format!("{field}: {rule}"))
-        }
-        RequestError::Refused(Refusal::Conflict { rule, .. }) => {
-            Outcome::refused(Ack::TemporarilyRejected, rule.clone())
-        }
+        RequestError::Refused(r) if r.is_invalid() => Outcome::refused(Ack::Denied, r.message()),
+        RequestError::Refused(r) => Outcome::refused(Ack::TemporarilyRejected, r.rule.clone()),
         RequestError::QueueFull => Outcome::refused(Ack::TemporarilyRejected, "busy: try again"),
         RequestError::Stopped => Outcome::done(Ack::Failed),
     }
@@ -226,7 +222,7 @@ async fn pause_or_resume(handle: &Handle, resume: bool) -> Result<Option<SimStat
     match r {
         Ok(status) => Ok(Some(status)),
         // Already in the asked-for state: nothing to do, done.
-        Err(RequestError::Refused(Refusal::Conflict { rule, .. })) if rule.contains("already") => Ok(None),
+        Err(RequestError::Refused(r)) if r.kind == RefusalKind::Already => Ok(None),
         Err(e) => Err(refused(&e)),
     }
 }

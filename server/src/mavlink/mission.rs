@@ -25,7 +25,7 @@ use mluas_protocol::{MissionRequest, ObjectLocation, ObjectMotion};
 
 use super::world::{Home, Scaling, SimPoint};
 use super::{Asker, Vehicles};
-use crate::realtime::{Command, Refusal, RequestError};
+use crate::realtime::{Command, RequestError};
 
 /// Most items an uploaded plan may have (the mission needs three); a longer one is refused with
 /// MISSION_ACK `NO_SPACE`.
@@ -370,8 +370,8 @@ pub async fn handle(v: &Vehicles, asker: &Asker, i: usize, from: (u8, u8), msg: 
                             v.missions.plans().stored = Some(up.items);
                             R::MAV_MISSION_ACCEPTED
                         }
-                        Err(RequestError::Refused(Refusal::Invalid { field, rule })) => {
-                            let text = format!("mission {field}: {rule}");
+                        Err(RequestError::Refused(r)) if r.is_invalid() => {
+                            let text = format!("mission {}", r.message());
                             v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_ERROR, &text);
                             R::MAV_MISSION_INVALID
                         }

@@ -22,55 +22,75 @@ pub const MAX_STEPS_PER_COMMAND: u64 = 100_000;
 /// A `step` command checks for a stop every this many steps (about 1 ms of work).
 const STEP_CHUNK: u64 = 1000;
 
-/// A command refused by the loop.
+/// Why the loop refused a command: what code and tests branch on (never the rule's words).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RefusalKind {
+    /// A field breaks its rule (HTTP 422; every other kind is 409, not now).
+    Invalid,
+    /// The loop is in the asked-for mode already (pause while paused): nothing to do.
+    Already,
+    /// The run has ended: send a mission or a reset.
+    Ended,
+    /// Not in the loop's current mode (single-stepping while running, resuming in the failsafe).
+    Mode,
+    /// The run's controller paces the steps (lockstep), so they cannot be single-stepped.
+    ControllerPaces,
+    /// The chain is in the swoop: its plan is committed.
+    Swooping,
+    /// The field changes only with a new run.
+    NewRunOnly,
+    /// There is nothing for it to act on (hook 2 has no object left to target).
+    NothingToDo,
+}
+
+/// A command refused by the loop: its kind, the field that asked for it, and the rule, said for
+/// people.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum Refusal {
-    /// A field is invalid (HTTP 422).
-    #[error("{field}: {rule}")]
-    Invalid {
-        /// The field, as spelled on the wire.
-        field: String,
-        /// The rule it broke.
-        rule: String,
-    },
-    /// The command is not valid in the loop's current mode (HTTP 409).
-    #[error("{rule}")]
-    Conflict {
-        /// The field that asked for it, if one did.
-        field: Option<String>,
-        /// Why not now.
-        rule: String,
-    },
+#[error("{}", self.message())]
+pub struct Refusal {
+    /// Why.
+    pub kind: RefusalKind,
+    /// The field at fault or that asked for it, as spelled on the wire (always set when invalid).
+    pub field: Option<String>,
+    /// The rule, in words.
+    pub rule: String,
 }
 
 impl Refusal {
     /// `field` breaks `rule`.
     pub fn invalid(field: impl Into<String>, rule: impl Into<String>) -> Self {
-        Refusal::Invalid { field: field.into(), rule: rule.into() }
+        Self { kind: RefusalKind::Invalid, field: Some(field.into()), rule: rule.into() }
     }
 
     /// Not now, for `rule`.
-    pub fn conflict(rule: impl Into<String>) -> Self {
-        Refusal::Conflict { field: None, rule: rule.into() }
+    pub fn conflict(kind: RefusalKind, rule: impl Into<String>) -> Self {
+        Self { kind, field: None, rule: rule.into() }
+    }
+
+    /// Whether a field broke its rule (rather than: not now).
+    pub fn is_invalid(&self) -> bool {
+        self.kind == RefusalKind::Invalid
+    }
+
+    /// "field: rule" when invalid, else the rule.
+    pub fn message(&self) -> String {
+        match (&self.field, self.is_invalid()) {
+            (Some(field), true) => format!("{field}: {}", self.rule),
+            _ => self.rule.clone(),
+        }
     }
 
     /// The same refusal about the field as another interface spells it (`time_scale` is
     /// `serve.time_scale` in the file and `SIM_TIME_SCALE` over MAVLink).
     #[must_use]
     pub fn renamed(self, field: &str) -> Self {
-        match self {
-            Refusal::Invalid { rule, .. } => Refusal::Invalid { field: field.into(), rule },
-            Refusal::Conflict { rule, field: Some(_) } => {
-                Refusal::Conflict { field: Some(field.into()), rule }
-            }
-            c @ Refusal::Conflict { field: None, .. } => c,
-        }
+        Self { field: self.field.map(|_| field.into()), ..self }
     }
 }
 
 impl From<ConfigError> for Refusal {
     fn from(e: ConfigError) -> Self {
-        Refusal::Invalid { field: e.field(), rule: e.rule() }
+        Refusal::invalid(e.field(), e.rule())
     }
 }
 
@@ -171,7 +191,7 @@ impl Command {
             }
             Command::InjectFault(fault, reply) => {
                 let r = if core.mode() == RunMode::Ended {
-                    Err(Refusal::conflict(ENDED))
+                    Err(Refusal::conflict(RefusalKind::Ended, ENDED))
                 } else {
                     core.sim_mut().inject(fault).map_err(|e| Refusal::invalid(e.field, e.rule)).map(|id| {
                         *core
@@ -191,7 +211,8 @@ impl Command {
             Command::Target(estimate, reply) => {
                 let r = core.sim_mut().update_target(estimate).map_err(|e| match e {
                     TargetError::Invalid { field, rule } => Refusal::invalid(field, rule),
-                    TargetError::Conflict(rule) => Refusal::conflict(rule),
+                    e @ TargetError::Ended => Refusal::conflict(RefusalKind::Ended, e.to_string()),
+                    e @ TargetError::NoTarget => Refusal::conflict(RefusalKind::NothingToDo, e.to_string()),
                 });
                 if r.as_ref().is_ok_and(|a| {
                     a.outcome != TargetOutcome::Pending && a.outcome != TargetOutcome::Committed
@@ -221,8 +242,8 @@ fn pause(core: &mut Core, now: Instant) -> Result<SimStatus, Refusal> {
             core.set_mode(RunMode::Paused, now);
             Ok(core.status())
         }
-        RunMode::Paused => Err(Refusal::conflict("the simulation is already paused")),
-        RunMode::Ended => Err(Refusal::conflict(ENDED)),
+        RunMode::Paused => Err(Refusal::conflict(RefusalKind::Already, "the simulation is already paused")),
+        RunMode::Ended => Err(Refusal::conflict(RefusalKind::Ended, ENDED)),
     }
 }
 
@@ -232,17 +253,18 @@ fn resume(core: &mut Core, now: Instant) -> Result<SimStatus, Refusal> {
             core.set_mode(RunMode::Running, now);
             Ok(core.status())
         }
-        RunMode::Running => Err(Refusal::conflict("the simulation is already running")),
+        RunMode::Running => Err(Refusal::conflict(RefusalKind::Already, "the simulation is already running")),
         RunMode::Failsafe => Err(Refusal::conflict(
+            RefusalKind::Mode,
             "the simulation is running, held in the lockstep failsafe until the external controller answers",
         )),
-        RunMode::Ended => Err(Refusal::conflict(ENDED)),
+        RunMode::Ended => Err(Refusal::conflict(RefusalKind::Ended, ENDED)),
     }
 }
 
 fn step(core: &mut Core, n: u64, now: Instant) -> Result<SimStatus, Refusal> {
     if core.mode() != RunMode::Paused {
-        return Err(Refusal::conflict("single-stepping needs the simulation paused"));
+        return Err(Refusal::conflict(RefusalKind::Mode, "single-stepping needs the simulation paused"));
     }
     if !(1..=MAX_STEPS_PER_COMMAND).contains(&n) {
         return Err(Refusal::invalid("steps", format!("must be in [1, {MAX_STEPS_PER_COMMAND}] (got {n})")));
@@ -253,10 +275,13 @@ fn step(core: &mut Core, n: u64, now: Instant) -> Result<SimStatus, Refusal> {
             break;
         }
         if !core.step_once(now) {
-            return Err(Refusal::conflict(format!(
-                "single-stepping stopped after {k} of {n} steps: the run's controller has not answered its \
+            return Err(Refusal::conflict(
+                RefusalKind::ControllerPaces,
+                format!(
+                    "single-stepping stopped after {k} of {n} steps: the run's controller has not answered its \
                  control tick (in lockstep the controller paces the steps: resume instead)"
-            )));
+                ),
+            ));
         }
         if core.mode() == RunMode::Ended {
             break;
@@ -280,7 +305,8 @@ fn mission(core: &mut Core, req: &MissionRequest, now: Instant) -> Result<Active
         ("allocation", cfg.allocation.kind != current.allocation.kind),
     ] {
         if changed {
-            return Err(Refusal::Conflict {
+            return Err(Refusal {
+                kind: RefusalKind::NewRunOnly,
                 field: Some(field.into()),
                 rule: format!(
                     "`{field}` can only change on a new run: pause, reset, then send the mission \
@@ -290,8 +316,9 @@ fn mission(core: &mut Core, req: &MissionRequest, now: Instant) -> Result<Active
         }
     }
     core.sim_mut().replan(cfg.mission).map_err(|e| match e {
-        ReplanError::Mission(m) => Refusal::Invalid { field: m.field, rule: m.rule },
-        other => Refusal::conflict(other.to_string()),
+        ReplanError::Mission(m) => Refusal::invalid(m.field, m.rule),
+        e @ ReplanError::Swooping => Refusal::conflict(RefusalKind::Swooping, e.to_string()),
+        e @ ReplanError::Ended => Refusal::conflict(RefusalKind::Ended, e.to_string()),
     })?;
     core.announce_mission(MissionStart::Replanned);
     Ok(core.mission())

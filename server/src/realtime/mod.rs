@@ -44,7 +44,7 @@ use mluas_sim::scenario::{ConfigError, RunLength, ScenarioConfig};
 use tokio::sync::{broadcast, oneshot};
 use tokio_util::sync::CancellationToken;
 
-pub use command::{Command, FaultFilter, MAX_STEPS_PER_COMMAND, Refusal, Reply};
+pub use command::{Command, FaultFilter, MAX_STEPS_PER_COMMAND, Refusal, RefusalKind, Reply};
 pub use liveness::{HEARTBEAT_LIMIT, Reading as LoopReading};
 pub use lockstep::LockstepLink;
 pub use pacing::{Pace, RESYNC_PERIODS};

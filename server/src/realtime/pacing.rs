@@ -254,7 +254,7 @@ mod tests {
         assert_eq!(Pace::scaled(10.0), Ok(Pace::Scaled(10.0)));
         for bad in [0.0, 0.009, 1000.5, f64::NAN, f64::INFINITY, -1.0] {
             let e = Pace::scaled(bad).unwrap_err();
-            assert!(matches!(&e, Refusal::Invalid { field, .. } if field == "time_scale"), "{bad}: {e}");
+            assert!(e.is_invalid() && e.field.as_deref() == Some("time_scale"), "{bad}: {e}");
         }
         let t0 = Instant::now();
         let mut p = Pacer::new(Pace::Scaled(2.0), t0);

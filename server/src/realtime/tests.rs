@@ -13,7 +13,7 @@ use mluas_sim::scenario::{RunLength, ScenarioConfig};
 use tokio::sync::{broadcast, mpsc, oneshot};
 
 use super::core::{Core, Next};
-use super::{Command, LockstepLink, LoopConfig, Pace, Refusal, Shared};
+use super::{Command, LockstepLink, LoopConfig, Pace, Refusal, RefusalKind, Shared};
 
 const MS: Duration = Duration::from_millis(1);
 
@@ -113,17 +113,17 @@ fn pause_step_resume_and_reset_follow_the_run_lifecycle() {
     let st: SimStatus = r.command(Command::Pause, 1).unwrap();
     assert_eq!((st.mode, st.steps), (RunMode::Paused, 1));
     assert_eq!(r.core.next(r.at(50)), Next::Wait(None), "paused: nothing is due");
-    assert!(matches!(r.command(Command::Pause, 2), Err(Refusal::Conflict { .. })));
+    assert_eq!(r.command(Command::Pause, 2).unwrap_err().kind, RefusalKind::Already);
     let st = r.command(|t| Command::Step(10, t), 3).unwrap();
     assert_eq!((st.mode, st.steps), (RunMode::Paused, 11));
     assert!(
-        matches!(r.command(|t| Command::Step(0, t), 3), Err(Refusal::Invalid { field, .. }) if field == "steps")
+        matches!(r.command(|t| Command::Step(0, t), 3), Err(Refusal { kind: RefusalKind::Invalid, field: Some(f), .. }) if f == "steps")
     );
     let st = r.command(Command::Reset, 4).unwrap();
     assert_eq!((st.run, st.steps, st.mode), (2, 0, RunMode::Paused), "reset keeps the pause");
     let st = r.command(Command::Resume, 5).unwrap();
     assert_eq!(st.mode, RunMode::Running);
-    assert!(matches!(r.command(|t| Command::Step(1, t), 6), Err(Refusal::Conflict { .. })));
+    assert_eq!(r.command(|t| Command::Step(1, t), 6).unwrap_err().kind, RefusalKind::Mode);
     assert_eq!(r.core.next(r.at(5)), Next::Step, "resuming re-anchors the deadlines at now");
 }
 
@@ -138,9 +138,7 @@ fn a_run_that_ends_refuses_pause_and_a_mission_starts_the_next() {
     }
     assert_eq!(n, 100_000, "the paper scenario completes at 100 s");
     assert_eq!(r.core.next(r.at(0)), Next::Wait(None));
-    assert!(
-        matches!(r.command(Command::Pause, 1), Err(Refusal::Conflict { rule, .. }) if rule.contains("ended"))
-    );
+    assert!(matches!(r.command(Command::Pause, 1), Err(Refusal { kind: RefusalKind::Ended, .. })));
     let req = MissionRequest { cruise_speed: Some(0.3), ..Default::default() };
     let m = r.command(|t| Command::Mission(Box::new(req), t), 2).unwrap();
     assert_eq!((m.run, m.mission.cruise_speed), (2, 0.3));
@@ -187,7 +185,7 @@ fn a_silent_controller_holds_the_run_in_the_failsafe_until_it_answers() {
     assert!(r.request().is_none());
     r.core.next(r.at(200));
     assert_eq!(r.request().map(|q| q.seq), Some(1), "and every timeout after");
-    assert!(matches!(r.command(Command::Resume, 201), Err(Refusal::Conflict { .. })));
+    assert_eq!(r.command(Command::Resume, 201).unwrap_err().kind, RefusalKind::Mode);
     r.core.on_control(&ControlCommand { seq: 1, u: [0.0; 5], controller: None }, r.at(210));
     assert_eq!(r.core.mode(), RunMode::Running);
     assert_eq!(r.failsafe_notices(), [false]);
@@ -224,7 +222,7 @@ fn single_stepping_a_run_whose_controller_paces_it_is_refused_with_nothing_stepp
     let mut r = rig(Pace::FreeRunning, true, true);
     let e = r.command(|t| Command::Step(10, t), 0).unwrap_err();
     assert!(
-        matches!(&e, Refusal::Conflict { rule, .. } if rule.starts_with("single-stepping stopped after 0 of 10")),
+        e.kind == RefusalKind::ControllerPaces && e.rule.starts_with("single-stepping stopped after 0 of 10"),
         "{e}"
     );
     assert_eq!(r.steps(), 0);
