@@ -2,12 +2,12 @@
 //! problem body every error carries.
 
 use serde::{Deserialize, Serialize};
-use utoipa::ToSchema;
 
 use crate::state::{Clock, RunMode};
 
 /// `GET /api/v1/health`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Health {
     /// `ok`; `degraded` (answered with 503: the loop is off its pace or a service task is down) or
     /// `failed` (503: the simulation loop has stopped).
@@ -29,7 +29,8 @@ pub struct Health {
 }
 
 /// The server's overall health.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum HealthStatus {
     /// Everything runs.
@@ -41,7 +42,8 @@ pub enum HealthStatus {
 }
 
 /// The simulation loop's liveness: its thread wakes at least every 20 ms and steps at its pace.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct LoopHealth {
     /// The loop's thread is running and woke within the last second.
     pub alive: bool,
@@ -56,7 +58,8 @@ pub struct LoopHealth {
 }
 
 /// One supervised service task.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct TaskHealth {
     /// Which task (`mavlink.receive`, `zenoh.telemetry`, ...).
     pub name: String,
@@ -73,7 +76,8 @@ pub struct TaskHealth {
 /// `PUT /api/v1/sim/time-scale`: exactly one of the two fields (its schema says so with a `oneOf`:
 /// `{"time_scale": x}` or `{"free_running": true}`, the other field absent, `null` or, for
 /// `free_running`, `false`; see [`TimeScaleRequest::exact_schema`]).
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct TimeScaleRequest {
     /// Sim seconds per wall second, in [0.01, 1000] (1 = real time).
@@ -112,12 +116,13 @@ impl TimeScaleRequest {
 
 /// `POST /api/v1/sim/step` (optional body; empty or `null` is one step): how many physics steps to
 /// take while paused.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct StepRequest {
     /// Steps, in [1, 100000] (default 1).
     #[serde(default = "one")]
-    #[schema(minimum = 1, maximum = 100_000)]
+    #[cfg_attr(feature = "openapi", schema(minimum = 1, maximum = 100_000))]
     pub steps: u64,
 }
 
@@ -132,14 +137,16 @@ impl Default for StepRequest {
 }
 
 /// The answer to a clearing of faults.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct FaultsCleared {
     /// How many faults were pending or active and are now cleared.
     pub cleared: usize,
 }
 
 /// The answer to every simulation control: where the loop stands once the command was applied.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct SimStatus {
     /// Whether the loop is stepping.
     pub mode: RunMode,
@@ -155,7 +162,8 @@ pub struct SimStatus {
 
 /// An error (RFC 9457 `application/problem+json`), with the offending field and the rule it broke
 /// where there is one.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Problem {
     /// A URI naming the kind of problem, e.g. `urn:mluas:problem:invalid-field`.
     #[serde(rename = "type")]

@@ -5,7 +5,6 @@
 //! and makes them act.
 
 use serde::{Deserialize, Serialize};
-use utoipa::ToSchema;
 
 /// An integer that may be written as a whole float (`4.0`, as JSON Schema counts integers and
 /// JavaScript writes them); anything else is refused with the range of `T`.
@@ -20,7 +19,8 @@ fn whole<'de, D: serde::Deserializer<'de>, T: TryFrom<u64>>(d: D) -> Result<T, D
 }
 
 /// A Dryden turbulence intensity (MIL-F-8785C), by its wind speed at 20 ft.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Intensity {
     /// No turbulence.
@@ -35,51 +35,53 @@ pub enum Intensity {
 }
 
 /// One "1 − cosine" discrete gust: v(t) = (A/2)(1 − cos(2π (t − start)/duration)) in its window.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Gust {
     /// When it starts, s of sim time (≥ 0).
-    #[schema(minimum = 0.0, maximum = 1e6)]
+    #[cfg_attr(feature = "openapi", schema(minimum = 0.0, maximum = 1e6))]
     pub start: f64,
     /// How long it lasts, s, in (0, 3600].
-    #[schema(exclusive_minimum = 0.0, maximum = 3600.0)]
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0, maximum = 3600.0))]
     pub duration: f64,
     /// Its peak along x, m/s, within ±50.
     #[serde(default)]
-    #[schema(minimum = -50.0, maximum = 50.0)]
+    #[cfg_attr(feature = "openapi", schema(minimum = -50.0, maximum = 50.0))]
     pub amplitude_x: f64,
     /// Its peak along z (up), m/s, within ±50.
     #[serde(default)]
-    #[schema(minimum = -50.0, maximum = 50.0)]
+    #[cfg_attr(feature = "openapi", schema(minimum = -50.0, maximum = 50.0))]
     pub amplitude_z: f64,
 }
 
 /// The wind of a run (`[wind]`, `PUT /api/v1/wind`). Calm by default.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct WindConfig {
     /// Mean horizontal speed, m/s, within ±50.
-    #[schema(minimum = -50.0, maximum = 50.0)]
+    #[cfg_attr(feature = "openapi", schema(minimum = -50.0, maximum = 50.0))]
     pub mean_speed: f64,
     /// Where the mean wind blows *towards*, deg from the sim's +x (only speed · cos(direction)
     /// acts on the planar chain), within ±36 000.
-    #[schema(minimum = -36000.0, maximum = 36000.0)]
+    #[cfg_attr(feature = "openapi", schema(minimum = -36000.0, maximum = 36000.0))]
     pub direction: f64,
     /// Mean vertical wind, m/s (up positive), within ±50.
-    #[schema(minimum = -50.0, maximum = 50.0)]
+    #[cfg_attr(feature = "openapi", schema(minimum = -50.0, maximum = 50.0))]
     pub vertical: f64,
     /// Dryden turbulence intensity.
     pub turbulence: Intensity,
     /// The altitude the turbulence scales are taken at, m, in [0, 300] (floored at 10 ft).
-    #[schema(minimum = 0.0, maximum = 300.0)]
+    #[cfg_attr(feature = "openapi", schema(minimum = 0.0, maximum = 300.0))]
     pub turbulence_altitude: f64,
     /// Seed of the turbulence: the same seed, the same gust history. At most 2⁵³ − 1, so that a
     /// JavaScript client carries it exactly.
-    #[schema(minimum = 0, maximum = 9_007_199_254_740_991_u64)]
+    #[cfg_attr(feature = "openapi", schema(minimum = 0, maximum = 9_007_199_254_740_991_u64))]
     #[serde(deserialize_with = "whole")]
     pub seed: u64,
     /// Discrete gusts, at most 8.
-    #[schema(max_items = 8)]
+    #[cfg_attr(feature = "openapi", schema(max_items = 8))]
     pub gusts: Vec<Gust>,
 }
 
@@ -98,7 +100,8 @@ impl Default for WindConfig {
 }
 
 /// The wind now: its setting and the air's velocity at the chain.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct WindState {
     /// The setting.
     pub config: WindConfig,
@@ -107,7 +110,8 @@ pub struct WindState {
 }
 
 /// Which way a data-link fault acts, seen from the vehicle.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum LinkDirection {
     /// Frames the vehicle sends (telemetry).
@@ -131,62 +135,63 @@ impl LinkDirection {
 }
 
 /// What fails. MAVs are numbered 1–4 left to right, hooks 1–3.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum FaultKind {
     /// Thrust loss: MAV `mav` delivers `thrust_scale` ∈ [0, 1] of the thrust it is asked for
     /// (0: a dead motor).
     Motor {
         /// The MAV, 1–4.
-        #[schema(minimum = 1, maximum = 4)]
+        #[cfg_attr(feature = "openapi", schema(minimum = 1, maximum = 4))]
         #[serde(deserialize_with = "whole")]
         mav: u8,
         /// k ∈ [0, 1].
-        #[schema(minimum = 0.0, maximum = 1.0)]
+        #[cfg_attr(feature = "openapi", schema(minimum = 0.0, maximum = 1.0))]
         thrust_scale: f64,
     },
     /// Thrust stuck at the value it had when the fault began.
     MotorStuck {
         /// The MAV, 1–4.
-        #[schema(minimum = 1, maximum = 4)]
+        #[cfg_attr(feature = "openapi", schema(minimum = 1, maximum = 4))]
         #[serde(deserialize_with = "whole")]
         mav: u8,
     },
     /// An added first-order motor lag: ḟ = (f_asked − f)/τ.
     MotorLag {
         /// The MAV, 1–4.
-        #[schema(minimum = 1, maximum = 4)]
+        #[cfg_attr(feature = "openapi", schema(minimum = 1, maximum = 4))]
         #[serde(deserialize_with = "whole")]
         mav: u8,
         /// τ, s, in (0, 10].
-        #[schema(exclusive_minimum = 0.0, maximum = 10.0)]
+        #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0, maximum = 10.0))]
         time_constant: f64,
     },
     /// Attitude-loop degradation: MAV `mav`'s attitude gains scaled by `gain_scale` ∈ [0, 1].
     Attitude {
         /// The MAV, 1–4.
-        #[schema(minimum = 1, maximum = 4)]
+        #[cfg_attr(feature = "openapi", schema(minimum = 1, maximum = 4))]
         #[serde(deserialize_with = "whole")]
         mav: u8,
         /// Scale on k_p and k_v, in [0, 1].
-        #[schema(minimum = 0.0, maximum = 1.0)]
+        #[cfg_attr(feature = "openapi", schema(minimum = 0.0, maximum = 1.0))]
         gain_scale: f64,
     },
     /// The object for hook `hook` weighs `mass_scale` × the mission's (nominal) mass: the
     /// controller and the plan are not told. Acts on the object's capture.
     ObjectMass {
         /// The hook, 1–3.
-        #[schema(minimum = 1, maximum = 3)]
+        #[cfg_attr(feature = "openapi", schema(minimum = 1, maximum = 3))]
         #[serde(deserialize_with = "whole")]
         hook: u8,
         /// Scale on the nominal mass, in (0, 10].
-        #[schema(exclusive_minimum = 0.0, maximum = 10.0)]
+        #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0, maximum = 10.0))]
         mass_scale: f64,
     },
     /// Hook `hook` releases its object (a drop, without an impulse: the chain keeps its velocity).
     Release {
         /// The hook, 1–3.
-        #[schema(minimum = 1, maximum = 3)]
+        #[cfg_attr(feature = "openapi", schema(minimum = 1, maximum = 3))]
         #[serde(deserialize_with = "whole")]
         hook: u8,
     },
@@ -194,11 +199,11 @@ pub enum FaultKind {
     PositionBias {
         /// On x, m, within ±10.
         #[serde(default)]
-        #[schema(minimum = -10.0, maximum = 10.0)]
+        #[cfg_attr(feature = "openapi", schema(minimum = -10.0, maximum = 10.0))]
         x: f64,
         /// On z, m, within ±10.
         #[serde(default)]
-        #[schema(minimum = -10.0, maximum = 10.0)]
+        #[cfg_attr(feature = "openapi", schema(minimum = -10.0, maximum = 10.0))]
         z: f64,
     },
     /// The position measurement (x, z and their rates) drops out: the controller sees the last
@@ -210,7 +215,7 @@ pub enum FaultKind {
         #[serde(default)]
         direction: LinkDirection,
         /// Fraction lost, in [0, 1].
-        #[schema(minimum = 0.0, maximum = 1.0)]
+        #[cfg_attr(feature = "openapi", schema(minimum = 0.0, maximum = 1.0))]
         rate: f64,
     },
     /// The data link delays every frame by this long, s, in [0, 5].
@@ -219,7 +224,7 @@ pub enum FaultKind {
         #[serde(default)]
         direction: LinkDirection,
         /// Added latency, s.
-        #[schema(minimum = 0.0, maximum = 5.0)]
+        #[cfg_attr(feature = "openapi", schema(minimum = 0.0, maximum = 5.0))]
         latency: f64,
     },
     /// The data link is down: no frame leaves the vehicle and none reaches it.
@@ -267,16 +272,17 @@ impl std::fmt::Display for FaultKind {
 }
 
 /// A fault and when it acts: `[[faults]]` in a config, the body of `POST /api/v1/faults`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(try_from = "FaultFields")]
 pub struct Fault {
     /// When it begins, s of sim time, not before now (absent: at once).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(minimum = 0.0, maximum = 1e6)]
+    #[cfg_attr(feature = "openapi", schema(minimum = 0.0, maximum = 1e6))]
     pub at: Option<f64>,
     /// When it ends, s of sim time, after `at` (absent: until cleared).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(minimum = 0.0, maximum = 1e6)]
+    #[cfg_attr(feature = "openapi", schema(minimum = 0.0, maximum = 1e6))]
     pub until: Option<f64>,
     /// What fails.
     #[serde(flatten)]
@@ -308,7 +314,8 @@ impl TryFrom<FaultFields> for Fault {
 }
 
 /// Where a fault stands.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum FaultPhase {
     /// Waiting for its `at`.
@@ -320,7 +327,8 @@ pub enum FaultPhase {
 }
 
 /// A fault of the run, numbered.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct FaultRecord {
     /// Its number in this run (1, 2, ...), for clearing it.
     pub id: u32,

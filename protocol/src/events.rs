@@ -1,12 +1,12 @@
 //! Mission phases (Table II), how a run ends, and the events a run reports.
 
 use serde::{Deserialize, Serialize};
-use utoipa::ToSchema;
 
 use crate::disturbance::{Fault, WindConfig};
 
 /// A mission phase (Table II).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Phase {
     /// Reaching A_z and v_h.
@@ -29,7 +29,8 @@ impl Phase {
 }
 
 /// Why a hook missed its object.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum MissReason {
     /// The hook never came within the capture radius.
@@ -39,7 +40,8 @@ pub enum MissReason {
 }
 
 /// How a run ended.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(tag = "status", rename_all = "snake_case")]
 pub enum ExitStatus {
     /// Ran for the requested duration.
@@ -88,7 +90,8 @@ impl ExitStatus {
 }
 
 /// Something that happened during a run.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Event {
     /// The reference entered a new phase.

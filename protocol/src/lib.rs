@@ -1,6 +1,7 @@
 //! Serde types that cross mluas's wire. Every interface (the `inspect` command, the HTTP API, Zenoh,
 //! the MAVLink bridge's mission mapping) speaks these types, so clients reuse them instead of
-//! re-declaring them. Each type also derives its OpenAPI schema (utoipa).
+//! re-declaring them. With the `openapi` feature (the server's), each type also derives its OpenAPI schema (utoipa);
+//! without it the crate needs serde alone, so the pure core does not build utoipa.
 //!
 //! **Owns:** the shape of every message. **Must not touch:** behaviour (no I/O, no validation
 //! beyond what serde enforces; the server and the simulation decide what is valid).

@@ -4,17 +4,17 @@
 //! exactly the same rules.
 
 use serde::{Deserialize, Serialize};
-use utoipa::ToSchema;
 
 /// Object location, m.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct ObjectLocation {
     /// x_o: along the flight direction, m: within ±10 km of the origin.
-    #[schema(minimum = -10000.0, maximum = 10000.0)]
+    #[cfg_attr(feature = "openapi", schema(minimum = -10000.0, maximum = 10000.0))]
     pub x: f64,
     /// z_o: height above the ground, m.
-    #[schema(minimum = 0.0, maximum = 120.0)]
+    #[cfg_attr(feature = "openapi", schema(minimum = 0.0, maximum = 120.0))]
     pub z: f64,
 }
 
@@ -23,7 +23,8 @@ pub const MAX_WAYPOINTS: usize = 16;
 
 /// A point of an object's path: where it is `t` s after its mission starts, as a displacement
 /// (dx, dz) from the place the mission gives it.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Waypoint {
     /// Time after the mission's start, s: after the previous waypoint's.
@@ -88,7 +89,8 @@ impl From<Waypoints> for Vec<Waypoint> {
 
 /// How an object moves, from the moment its mission starts (the mission's `start_time`). The
 /// physics moves it so; the plan predicts it so (until a live estimate says otherwise).
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 #[expect(
     clippy::large_enum_variant,
@@ -111,7 +113,7 @@ pub enum ObjectMotion {
     /// at the last (at most 5 m/s on any leg, never below the ground).
     Path {
         /// 1 to 16 waypoints, their times increasing.
-        #[schema(value_type = Vec<Waypoint>, min_items = 1, max_items = 16)]
+        #[cfg_attr(feature = "openapi", schema(value_type = Vec<Waypoint>, min_items = 1, max_items = 16))]
         waypoints: Waypoints,
     },
 }
@@ -123,7 +125,8 @@ pub const MAX_TARGET_AGE: f64 = 60.0;
 /// ground station reports it (`PUT /api/v1/target`, MAVLink FOLLOW_TARGET, Zenoh `target`). The
 /// latest estimate drives the plan; the object's true motion drives the physics, so an estimate
 /// that is wrong or late makes a real miss.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct TargetEstimate {
     /// Where the target was at `t`, m.
@@ -137,7 +140,8 @@ pub struct TargetEstimate {
 }
 
 /// What an estimate did to the plan.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum TargetOutcome {
     /// The plan now meets the estimate.
@@ -153,7 +157,8 @@ pub enum TargetOutcome {
 }
 
 /// An estimate accepted.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct TargetAccepted {
     /// Sim time it was taken, s.
     pub received: f64,
@@ -172,7 +177,8 @@ pub struct TargetAccepted {
 }
 
 /// Which reference to fly.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum TrajectoryKind {
     /// Eq (18) and the printed Θ^d, ERRATA §10 reading (iv).
@@ -183,7 +189,8 @@ pub enum TrajectoryKind {
 }
 
 /// Which built-in controller flies the chain.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum ControllerKind {
     /// Adaptive integral sliding mode (§III).
@@ -207,7 +214,8 @@ impl ControllerKind {
 }
 
 /// Which thrust allocation turns u into MAV thrusts.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum AllocationKind {
     /// Inverse of the true generalized-force map (ERRATA §8).
@@ -221,7 +229,8 @@ pub enum AllocationKind {
 pub const TABLE_I_OBJECT_MASSES: [f64; 3] = [0.3, 0.3, 0.4];
 
 /// A picking mission.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct Mission {
     /// (x_o, z_o): where hook 2's object is (Table I: 12.5 m, 0.5 m).
@@ -256,7 +265,8 @@ impl Default for Mission {
 
 /// A mission submitted to the running server (`POST /api/v1/mission`). Every field is optional:
 /// a missing field keeps the value of the active mission (the configured one after a reset).
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct MissionRequest {
     /// Where hook 2's object is, m.
@@ -264,23 +274,23 @@ pub struct MissionRequest {
     pub object: Option<ObjectLocation>,
     /// v_h, m/s: (0, 5].
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(exclusive_minimum = 0.0, maximum = 5.0)]
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0, maximum = 5.0))]
     pub cruise_speed: Option<f64>,
     /// A_z, m: [z_o + l_p + 0.5, 120].
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(minimum = 0.0, maximum = 120.0)]
+    #[cfg_attr(feature = "openapi", schema(minimum = 0.0, maximum = 120.0))]
     pub altitude: Option<f64>,
     /// t_g, s: (0, 3600].
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(exclusive_minimum = 0.0, maximum = 3600.0)]
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0, maximum = 3600.0))]
     pub dip_duration: Option<f64>,
     /// Mass of the object waiting for each hook, kg: three, each in [0, 2].
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(min_items = 3, max_items = 3)]
+    #[cfg_attr(feature = "openapi", schema(min_items = 3, max_items = 3))]
     pub object_masses: Option<[f64; 3]>,
     /// How each hook's object moves, from the mission's start: three.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(min_items = 3, max_items = 3)]
+    #[cfg_attr(feature = "openapi", schema(min_items = 3, max_items = 3))]
     pub object_motions: Option<[ObjectMotion; 3]>,
     /// Reference variant.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -309,7 +319,8 @@ impl MissionRequest {
 }
 
 /// How an accepted mission was started.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum MissionStart {
     /// A new run from rest on the ground at the origin, t = 0.
@@ -319,7 +330,8 @@ pub enum MissionStart {
 }
 
 /// The mission being flown, as planned.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ActiveMission {
     /// Run number: 1 for the run the server started with, +1 on each reset or new run.
     pub run: u64,

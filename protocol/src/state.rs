@@ -5,14 +5,14 @@
 //! MAV attitude θ_i > 0 tilts its thrust towards +x. Every number is finite.
 
 use serde::{Deserialize, Serialize};
-use utoipa::ToSchema;
 
 use crate::disturbance::{FaultRecord, WindState};
 use crate::events::{ExitStatus, Phase};
 use crate::mission::{AllocationKind, ControllerKind, Mission};
 
 /// A point or a velocity in the vertical plane.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Vec2 {
     /// Along the flight direction.
     pub x: f64,
@@ -21,7 +21,8 @@ pub struct Vec2 {
 }
 
 /// Whether the loop is stepping.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum RunMode {
     /// Stepping.
@@ -36,7 +37,8 @@ pub enum RunMode {
 }
 
 /// How sim time is paced against wall time.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum ClockKind {
     /// One sim second per wall second.
@@ -48,7 +50,8 @@ pub enum ClockKind {
 }
 
 /// The pacing of the loop.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Clock {
     /// Pacing kind.
     pub kind: ClockKind,
@@ -57,7 +60,8 @@ pub struct Clock {
 }
 
 /// Tick lateness: how long after its deadline a step started, µs.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Lateness {
     /// Median, µs.
     pub p50_us: f64,
@@ -69,7 +73,8 @@ pub struct Lateness {
 
 /// The loop's measurements of itself since the server started (lateness and overruns: paced modes
 /// only).
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct LoopStats {
     /// Physics steps taken, all runs.
     pub steps: u64,
@@ -102,7 +107,8 @@ pub struct LoopStats {
 }
 
 /// The chain's generalized coordinates [x, z, Θ1, Θ2, Θ3] or anything shaped like them.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ChainVector {
     /// x (chain centre), m or its derivative.
     pub x: f64,
@@ -113,7 +119,8 @@ pub struct ChainVector {
 }
 
 /// The chain's reduced state.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ChainState {
     /// q = [x, z, Θ1, Θ2, Θ3], m and rad.
     pub position: ChainVector,
@@ -122,7 +129,8 @@ pub struct ChainState {
 }
 
 /// One MAV.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct MavState {
     /// 1–4, left to right.
     pub index: usize,
@@ -147,7 +155,8 @@ pub struct MavState {
 }
 
 /// One pendulum payload (hook) hanging from a link's centre.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct PayloadState {
     /// 1–3.
     pub index: usize,
@@ -169,7 +178,8 @@ pub struct PayloadState {
 }
 
 /// The reference at this instant.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ReferenceState {
     /// q^d.
     pub position: ChainVector,
@@ -180,7 +190,8 @@ pub struct ReferenceState {
 }
 
 /// Everything about the running simulation, as of one step.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct State {
     /// Sim time, s (zero at the start of each run).
     pub sim_time: f64,

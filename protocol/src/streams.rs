@@ -16,7 +16,6 @@
 //! | `mluas/v1/{chain}/control/command` | [`ControlCommand`] (controller → server) | subscription |
 
 use serde::{Deserialize, Serialize};
-use utoipa::ToSchema;
 
 use crate::events::{Event, Phase};
 use crate::mission::ActiveMission;
@@ -106,7 +105,8 @@ impl Keys {
 }
 
 /// One MAV's telemetry: the header of every stream, then the MAV's state as in `/api/v1/state`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct MavTelemetry {
     /// Sim time, s.
     pub sim_time: f64,
@@ -122,7 +122,8 @@ pub struct MavTelemetry {
 }
 
 /// The chain's state.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ChainTelemetry {
     /// Sim time, s.
     pub sim_time: f64,
@@ -147,7 +148,8 @@ pub struct ChainTelemetry {
 }
 
 /// One payload's state, as in `/api/v1/state`, after the stream header.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct PayloadTelemetry {
     /// Sim time, s.
     pub sim_time: f64,
@@ -161,7 +163,8 @@ pub struct PayloadTelemetry {
 }
 
 /// The simulation clock.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct SimClock {
     /// Sim time, s.
     pub sim_time: f64,
@@ -178,7 +181,8 @@ pub struct SimClock {
 }
 
 /// What goes out on `mluas/v1/{chain}/events`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum BusEvent {
     /// An event of the run.
@@ -207,7 +211,8 @@ pub enum BusEvent {
 }
 
 /// The reduced model of eq (9) at one state: M(q) q̈ + C(q, q̇) q̇ + G(q) = u.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ReducedModel {
     /// M, row-major 5×5.
     pub mass: [[f64; 5]; 5],
@@ -217,7 +222,8 @@ pub struct ReducedModel {
 
 /// Lockstep, server → controller: the state of this control period. The server holds until it
 /// gets the [`ControlCommand`] with the same `seq`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ControlRequest {
     /// Request number, from 1 (per server start), with no gaps.
     pub seq: u64,
@@ -249,7 +255,8 @@ pub struct ControlRequest {
 
 /// Lockstep, controller → server: the generalized control u = [u_x, u_z, u_Θ1, u_Θ2, u_Θ3] (N,
 /// N·m) for request `seq`; the server allocates it to the MAVs exactly as for its own controllers.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct ControlCommand {
     /// The request answered.
@@ -266,9 +273,12 @@ pub struct ControlCommand {
 pub const MAX_CONTROLLER_NAME: usize = 64;
 
 /// The JSON Schema (2020-12, as OpenAPI 3.1 components) of every Zenoh payload, by type name.
+#[cfg(feature = "openapi")]
 pub fn schemas() -> Vec<(String, utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>)> {
     let mut out = Vec::new();
-    fn add<T: ToSchema>(out: &mut Vec<(String, utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>)>) {
+    fn add<T: utoipa::ToSchema>(
+        out: &mut Vec<(String, utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>)>,
+    ) {
         out.push((T::name().into_owned(), T::schema()));
         T::schemas(out);
     }
@@ -297,6 +307,11 @@ mod tests {
         assert_eq!(k.mav_telemetry(3), "mluas/v1/alpha/mav/3/telemetry");
         assert_eq!(k.payload_state(1), "mluas/v1/alpha/payload/1/state");
         assert_eq!(k.control_command(), "mluas/v1/alpha/control/command");
+    }
+
+    #[cfg(feature = "openapi")]
+    #[test]
+    fn every_payload_has_its_schema() {
         let names: Vec<String> = schemas().into_iter().map(|(n, _)| n).collect();
         for n in ["MavTelemetry", "ControlRequest", "ControlCommand", "State", "Vec2"] {
             assert!(names.iter().any(|x| x == n), "{n} missing from {names:?}");
