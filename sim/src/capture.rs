@@ -76,14 +76,16 @@ impl Captures {
     }
 
     /// After a plant step to `t` with the bodies at `at` ([`Plant::positions`]): moves the objects,
-    /// and captures each waiting one its hook reaches within `rule`, with mass `masses[j]`, kg.
+    /// and captures each waiting one its hook reaches within `rule`, with mass `masses.0[j]` kg
+    /// scaled by `masses.1[j]` (a fault's).
+    #[inline]
     pub(crate) fn step(
         &mut self,
         t: f64,
         plant: &mut Plant,
         at: &[Point; 10],
         rule: CaptureRule,
-        masses: [f64; 3],
+        masses: (&[f64; 3], &[f64; 3]),
         on_event: &mut dyn FnMut(Event),
     ) {
         if self.moving {
@@ -109,7 +111,7 @@ impl Captures {
                 self.contact_speed[j] = Some(slowest);
                 continue;
             }
-            plant.capture(j, masses[j], velocity);
+            plant.capture(j, masses.0[j] * masses.1[j], velocity);
             self.waiting[j] = false;
             on_event(Event::Pick { t, hook: j + 1, miss_distance: d, relative_speed });
         }
@@ -179,13 +181,13 @@ mod tests {
         let o = c.objects()[0];
         let mut events = Vec::new();
         let near = hook_at(0, o + Point::new(0.1, 0.0));
-        c.step(1.0, &mut plant, &near, RULE, [0.5; 3], &mut |e| events.push(e));
+        c.step(1.0, &mut plant, &near, RULE, (&[0.5; 3], &[1.0; 3]), &mut |e| events.push(e));
         assert_eq!(c.waiting(), [false, true, true]);
         assert_eq!(plant.model().loads[0], 0.5, "the object's mass is on the hook");
         assert!(
             matches!(events[..], [Event::Pick { hook: 1, miss_distance, .. }] if (miss_distance - 0.1).abs() < 1e-12)
         );
-        c.step(1.1, &mut plant, &hook_at(0, o), RULE, [0.5; 3], &mut |e| events.push(e));
+        c.step(1.1, &mut plant, &hook_at(0, o), RULE, (&[0.5; 3], &[1.0; 3]), &mut |e| events.push(e));
         assert_eq!(events.len(), 1, "a picked object is not picked again");
     }
 
@@ -193,9 +195,16 @@ mod tests {
     fn misses_say_how_near_each_hook_came_and_a_fast_contact_is_too_fast() {
         let (mut c, mut plant) = rig(&Mission::default());
         let o = c.objects()[1];
-        c.step(1.0, &mut plant, &hook_at(1, o + Point::new(0.4, 0.0)), RULE, [0.5; 3], &mut |_| {});
+        c.step(
+            1.0,
+            &mut plant,
+            &hook_at(1, o + Point::new(0.4, 0.0)),
+            RULE,
+            (&[0.5; 3], &[1.0; 3]),
+            &mut |_| {},
+        );
         let fast = CaptureRule { max_speed: -1.0, ..RULE }; // every contact is too fast
-        c.step(1.1, &mut plant, &hook_at(2, c.objects()[2]), fast, [0.5; 3], &mut |_| {});
+        c.step(1.1, &mut plant, &hook_at(2, c.objects()[2]), fast, (&[0.5; 3], &[1.0; 3]), &mut |_| {});
         let mut misses = Vec::new();
         c.misses(2.0, &mut |e| misses.push(e));
         assert_eq!(misses.len(), 3);
@@ -217,7 +226,7 @@ mod tests {
         let mission = Mission::default();
         let (mut c, mut plant) = rig(&mission);
         let o = c.objects()[0];
-        c.step(1.0, &mut plant, &hook_at(0, o), RULE, [0.5; 3], &mut |_| {});
+        c.step(1.0, &mut plant, &hook_at(0, o), RULE, (&[0.5; 3], &[1.0; 3]), &mut |_| {});
         let mut further = mission;
         further.object.x += 2.0;
         let p = PlantParams::default();

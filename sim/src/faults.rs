@@ -141,6 +141,7 @@ impl Effects {
     /// The thrust each motor delivers this step of `dt`: the allocation's `asked`, scaled by its
     /// thrust loss, held where it was (`last`) while stuck, through its added lag
     /// f ← f + (1 − e^(−dt/τ))(target − f). On the first step `last` is taken to be the target.
+    #[inline]
     pub fn delivered_thrust(&self, last: &[f64; 4], asked: &[f64; 4], dt: f64, first: bool) -> [f64; 4] {
         core::array::from_fn(|i| {
             let target = asked[i] * self.thrust_scale[i];

@@ -289,3 +289,43 @@ impl Body {
         self.jacobian(q, l_l, l_p) * qd
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_level_chain_lies_along_x_with_its_hooks_hanging_below_the_link_centres() {
+        let (l_l, l_p) = (1.0, [0.5; 3]);
+        let q = Q::zeros();
+        let at = positions(&q, l_l, &l_p);
+        // Rotors at the joints and ends, spaced by l_l; link centres between them; hooks l_p below.
+        for i in 1..4 {
+            assert!(((at[i] - at[i - 1]).norm() - l_l).abs() < 1e-12, "rotors {i}");
+        }
+        for j in 0..3 {
+            let centre = (at[j] + at[j + 1]) / 2.0;
+            assert!((at[4 + j] - centre).norm() < 1e-12, "link {j}");
+            assert!((at[FIRST_PAYLOAD + j] - (centre - Point::new(0.0, l_p[j]))).norm() < 1e-12, "hook {j}");
+        }
+        assert_eq!(link_dir(0.0), Point::new(1.0, 0.0));
+        assert!(
+            (link_dir(std::f64::consts::FRAC_PI_2) - Point::new(0.0, -1.0)).norm() < 1e-12,
+            "clockwise-positive"
+        );
+    }
+
+    #[test]
+    fn the_trigonometry_of_a_step_matches_sin_and_cos_and_advances_exactly() {
+        let q = Q::from_fn(|r, _| 0.1 * r as f64 - 0.2);
+        let t = Trig::new(&q, &[0.0; 4]);
+        for k in 0..3 {
+            assert!((t.link_dir(k) - link_dir(q[ITHETA + k])).norm() < 1e-15);
+            assert!((t.pendulum_dir(k) - pendulum_dir(q[IBETA + k])).norm() < 1e-15);
+        }
+        let dq = Q::from_element(0.01);
+        let next = t.advanced(&q, &[0.0; 4], 0.5, &dq, &[0.0; 4]);
+        let moved = q + dq * 0.5;
+        assert!((next.link_dir(1) - link_dir(moved[ITHETA + 1])).norm() < 1e-14, "rotated, not re-evaluated");
+    }
+}

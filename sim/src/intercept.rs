@@ -127,6 +127,11 @@ impl Intercept {
         })
     }
 
+    /// Whether an estimate waits for its interval to pass.
+    pub(crate) fn is_pending(&self) -> bool {
+        self.pending
+    }
+
     /// When a pending estimate will be planned from, s.
     pub(crate) fn replan_at(&self) -> Option<f64> {
         self.pending.then_some(self.planned_at + REPLAN_INTERVAL)

@@ -37,6 +37,7 @@ pub(crate) struct Checked<'a> {
 
 impl Watch {
     /// Checks `c` against `lim`: how the run ended, if it has.
+    #[inline]
     pub(crate) fn check(&mut self, lim: &Limits, c: Checked) -> Option<ExitStatus> {
         let t = c.t;
         let names = ["x", "z", "theta1", "theta2", "theta3"];
@@ -75,6 +76,7 @@ impl Watch {
     /// no ground contact: the ground is armed once every MAV has climbed above [`TAKEOFF_HEIGHT`],
     /// so a chain that folds before taking off is reported as diverged (the cause), not as
     /// touching the ground it never left.
+    #[inline]
     fn below_ground(&mut self, at: &[Point; 10], loaded: [bool; 3]) -> Option<String> {
         if !self.airborne {
             self.airborne = (0..4).all(|i| at[i].y > TAKEOFF_HEIGHT);

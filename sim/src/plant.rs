@@ -255,3 +255,40 @@ impl Plant {
         self.model.friction_force(&self.state.qd).dot(&self.state.qd)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{IX, IZ};
+
+    #[test]
+    fn with_no_thrust_the_chain_falls_at_g_and_time_advances_by_steps() {
+        let mut p = Plant::new(PlantParams::default(), PlantState::default(), 1e-3);
+        let u = Actuation { thrust: [0.0; 4], torque: [0.0; 4], air: Point::zeros() };
+        for _ in 0..10 {
+            p.step(&u).unwrap();
+        }
+        assert_eq!(p.steps(), 10);
+        assert!((p.time() - 0.01).abs() < 1e-15);
+        let g = PlantParams::default().g;
+        let zd = p.state().qd[IZ];
+        // ż = −g t, less what the drag takes at 0.1 m/s (never more than a few µm/s here).
+        assert!(zd >= -g * 0.01 && zd + g * 0.01 < 1e-5, "ż = {zd}");
+        assert!(p.state().qd[IX].abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_capture_loads_the_hook_and_a_release_empties_it() {
+        let mut p = Plant::new(PlantParams::default(), PlantState::default(), 1e-3);
+        assert!(!p.model().loaded(1));
+        p.capture(1, 0.4, Point::zeros());
+        assert!(p.model().loaded(1) && p.model().loads[1] == 0.4);
+        let before = p.model().total_mass();
+        p.release(1);
+        assert!(!p.model().loaded(1));
+        assert!((before - p.model().total_mass() - 0.4).abs() < 1e-12);
+        let mut bad = *p.state();
+        bad.q[IX] = f64::NAN;
+        assert!(!bad.is_finite());
+    }
+}

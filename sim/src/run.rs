@@ -263,3 +263,18 @@ pub fn run(cfg: ScenarioConfig, duration: f64, log_period: f64) -> Result<RunOut
     }
     Ok(RunOutput { summary: recorder.summary(&sim), samples, events })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_run_is_summarised_with_its_picks_and_refuses_an_external_controller() {
+        let out = run(ScenarioConfig::default(), 100.0, 0.5).unwrap();
+        assert!(out.summary.exit_status.as_ref().is_some_and(ExitStatus::is_success));
+        assert_eq!(out.summary.picks.len(), 3, "the paper's swoop picks all three");
+        assert_eq!(out.samples.len(), 201, "t = 0 and every 0.5 s");
+        let external = ScenarioConfig { controller: ControllerKind::External, ..ScenarioConfig::default() };
+        assert!(run(external, 1.0, 0.01).is_err());
+    }
+}

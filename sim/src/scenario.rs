@@ -332,3 +332,32 @@ impl ScenarioConfig {
         Ok(ratio.round() as u64)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn validation_gives_the_steps_per_control_period_and_names_a_bad_field() {
+        let mut cfg = ScenarioConfig::default();
+        cfg.control_period = 10.0 * cfg.dt;
+        assert_eq!(cfg.validate(), Ok(10));
+        cfg.control_period = 1.5 * cfg.dt;
+        assert_eq!(cfg.validate().unwrap_err().field(), "control_period");
+        let cfg = ScenarioConfig { dt: 0.5, ..ScenarioConfig::default() };
+        let e = cfg.validate().unwrap_err();
+        assert_eq!((e.field(), e.rule()), ("dt".to_string(), "must be in (0, 0.01] s (got 0.5)".to_string()));
+    }
+
+    #[test]
+    fn a_settling_run_lasts_past_its_swoop() {
+        let cfg = ScenarioConfig::default();
+        let tr =
+            crate::mission::plan(&cfg.mission, &cfg.plant, &cfg.timing, crate::trajectory::Start::default())
+                .unwrap();
+        assert_eq!(RunLength::fixed(100.0).unwrap().end_time(&tr), 100.0);
+        let short = RunLength::settling(10.0).unwrap().end_time(&tr);
+        assert!(short >= tr.swoop_window().1 + SETTLE_HOLD - 1e-9, "{short}");
+        assert!(RunLength::fixed(f64::NAN).is_err());
+    }
+}

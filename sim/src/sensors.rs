@@ -37,6 +37,7 @@ impl Sensors {
 
     /// The input of a control tick of `period` now: the observation (noise sampled once, then
     /// any position bias or dropout of `faults`) and the reference.
+    #[inline]
     pub(crate) fn input(
         &mut self,
         plant: &Plant,

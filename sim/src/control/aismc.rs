@@ -142,3 +142,28 @@ impl Aismc {
         u_o + u_w
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trajectory::Phase;
+
+    #[test]
+    fn the_gains_adapt_only_while_off_the_surface_and_the_integral_builds() {
+        let p = PlantParams::default();
+        let mut c = Aismc::new(AismcConfig::default(), p);
+        let mut q = Q5::zeros();
+        q[1] = 7.0;
+        let r = Reference { q, qd: Q5::zeros(), qdd: Q5::zeros(), phase: Phase::Stabilise };
+        let eta0 = c.adaptive_gains().unwrap();
+        c.control(&Observation { q, qd: Q5::zeros() }, &r, 1e-3);
+        assert_eq!(c.sliding_surface(), Some(Q5::zeros()), "on the reference σ = 0");
+        assert_eq!(c.adaptive_gains().unwrap(), eta0, "and H does not grow");
+        let mut off = q;
+        off[1] -= 0.2;
+        c.control(&Observation { q: off, qd: Q5::zeros() }, &r, 1e-3);
+        let sigma = c.sliding_surface().unwrap();
+        assert!(sigma[1] < 0.0, "below: σ_z < 0");
+        assert!(c.adaptive_gains().unwrap()[1] > eta0[1], "η_z grows with |σ_z|");
+    }
+}

@@ -76,3 +76,28 @@ pub fn built_in(
         ControllerKind::External => None,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dynamics::Q5;
+    use crate::mission::{Mission, Timing, plan};
+    use crate::trajectory::Start;
+
+    #[test]
+    fn the_built_in_controllers_answer_at_once_and_external_is_not_built_in() {
+        let p = PlantParams::default();
+        assert!(built_in(ControllerKind::External, AismcConfig::default(), PdConfig::default(), p).is_none());
+        let tr = plan(&Mission::default(), &p, &Timing::default(), Start::default()).unwrap();
+        let input = ControlInput {
+            t: 0.0,
+            period: 1e-3,
+            obs: Observation { q: Q5::zeros(), qd: Q5::zeros() },
+            reference: tr.at(0.0),
+        };
+        for kind in [ControllerKind::Aismc, ControllerKind::Pd] {
+            let mut c = built_in(kind, AismcConfig::default(), PdConfig::default(), p).unwrap();
+            assert!(matches!(c.poll(&input), Poll::Ready(u) if u.iter().all(|v| v.is_finite())), "{kind:?}");
+        }
+    }
+}

@@ -57,3 +57,25 @@ impl Pd {
         -Q5::from(self.cfg.kp).component_mul(&e) - Q5::from(self.cfg.kv).component_mul(&ed) + m * r.qdd + bias
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trajectory::Phase;
+
+    #[test]
+    fn on_the_reference_pd_is_its_feedforward_and_an_error_is_pushed_back() {
+        let p = PlantParams::default();
+        let pd = Pd::new(PdConfig::default(), p);
+        let mut q = Q5::zeros();
+        q[1] = 7.0;
+        let r = Reference { q, qd: Q5::zeros(), qdd: Q5::zeros(), phase: Phase::Stabilise };
+        let (m, bias) = reduced(&p, &r.q, &r.qd);
+        let on = pd.control(&Observation { q, qd: Q5::zeros() }, &r);
+        assert!((on - (m * r.qdd + bias)).amax() < 1e-12, "hover feedforward");
+        let mut low = q;
+        low[1] -= 0.1;
+        let pushed = pd.control(&Observation { q: low, qd: Q5::zeros() }, &r);
+        assert!(pushed[1] > on[1], "below the reference: more lift");
+    }
+}

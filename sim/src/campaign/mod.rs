@@ -21,11 +21,16 @@
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
-use serde::{Deserialize, Serialize};
 use serde_json::Value;
+
+mod draw;
+mod spec;
 
 use crate::rule::Range;
 use crate::scenario::{ConfigError, ScenarioConfig};
+
+use draw::{Draw, slot};
+pub use spec::{CampaignSpec, Derived, Parameter, Paths, Sampling, TruncatedNormal};
 
 /// Most samples a campaign may have (grid cells × samples), so that its plan and results stay
 /// within memory.
@@ -34,139 +39,6 @@ pub const MAX_RUNS: u64 = 10_000_000;
 pub const MAX_PARAMETERS: usize = 32;
 /// Most values a `choice` or `grid` may list.
 pub const MAX_VALUES: usize = 1000;
-
-/// How the uniform parameters are drawn.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum Sampling {
-    /// Independently.
-    #[default]
-    Random,
-    /// By Latin hypercube over the samples of each grid cell.
-    LatinHypercube,
-}
-
-/// A truncated normal distribution.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TruncatedNormal {
-    /// Mean.
-    pub mean: f64,
-    /// Standard deviation (> 0).
-    pub std: f64,
-    /// Lowest value kept.
-    pub min: f64,
-    /// Highest value kept.
-    pub max: f64,
-}
-
-/// Where a parameter's value goes: one field, or several that take the same value (the three
-/// object masses as one "payload mass").
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
-pub enum Paths {
-    /// One field.
-    One(String),
-    /// Several fields, one value.
-    Many(Vec<String>),
-}
-
-impl Paths {
-    /// The fields.
-    pub fn all(&self) -> &[String] {
-        match self {
-            Paths::One(p) => std::slice::from_ref(p),
-            Paths::Many(ps) => ps,
-        }
-    }
-}
-
-/// One varied parameter: its path (or paths) and exactly one distribution.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Parameter {
-    /// The field's path in the scenario (`wind.mean_speed`, `mission.object_masses[1]`), or a
-    /// list of paths that all take the value.
-    pub path: Paths,
-    /// Its name in the results (default: the path, or the paths joined by `+`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub name: Option<String>,
-    /// Uniform on [lo, hi].
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub uniform: Option<[f64; 2]>,
-    /// Truncated normal.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub normal: Option<TruncatedNormal>,
-    /// One of these values, equally likely.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub choice: Option<Vec<Value>>,
-    /// Every one of these values (the full grid).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub grid: Option<Vec<Value>>,
-    /// Fields that follow a numeric parameter's value v, each set to `offset + scale · v` (an
-    /// object placed where a cruise at v_h meets it at a set time, x_o = v_h T − T·v_x): at most
-    /// [`MAX_PARAMETERS`].
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub derived: Vec<Derived>,
-}
-
-/// A field set from a parameter's value v: `offset + scale · v`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Derived {
-    /// The field's path in the scenario (a number).
-    pub path: String,
-    /// Its value per unit of the parameter's (1 if omitted).
-    #[serde(default = "one")]
-    pub scale: f64,
-    /// Its value when the parameter's is 0 (0 if omitted).
-    #[serde(default)]
-    pub offset: f64,
-}
-
-fn one() -> f64 {
-    1.0
-}
-
-/// A campaign (`campaign.toml`), without its base scenario.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CampaignSpec {
-    /// Random draws per grid cell (the whole campaign without a grid).
-    pub samples: u64,
-    /// The campaign's seed.
-    #[serde(default)]
-    pub seed: u64,
-    /// Simulated duration of each run, s.
-    #[serde(default = "default_duration")]
-    pub duration: f64,
-    /// How uniform parameters are drawn.
-    #[serde(default)]
-    pub sampling: Sampling,
-    /// The varied parameters.
-    #[serde(default)]
-    pub parameters: Vec<Parameter>,
-}
-
-fn default_duration() -> f64 {
-    100.0
-}
-
-impl Parameter {
-    /// Its name in the results.
-    pub fn column(&self) -> String {
-        self.name.clone().unwrap_or_else(|| self.path.all().join("+"))
-    }
-}
-
-/// A parameter's distribution, checked.
-#[derive(Debug, Clone, PartialEq)]
-enum Draw {
-    Uniform(f64, f64),
-    Normal(TruncatedNormal),
-    Choice(Vec<Value>),
-    Grid(Vec<Value>),
-}
 
 /// A campaign ready to give its samples: the base scenario as a value tree and the checked
 /// distributions.
@@ -206,32 +78,6 @@ fn mix(mut z: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// One segment of a path: a name, and an index into it if it is a list.
-fn segments(path: &str) -> Option<Vec<(&str, Option<usize>)>> {
-    path.split('.')
-        .map(|seg| match seg.split_once('[') {
-            None if !seg.is_empty() => Some((seg, None)),
-            Some((name, rest)) if !name.is_empty() => {
-                let index = rest.strip_suffix(']')?.parse().ok()?;
-                Some((name, Some(index)))
-            }
-            _ => None,
-        })
-        .collect()
-}
-
-/// The value at `path` in `tree`, for changing it.
-fn slot<'a>(tree: &'a mut Value, path: &str) -> Option<&'a mut Value> {
-    let mut at = tree;
-    for (name, index) in segments(path)? {
-        at = at.as_object_mut()?.get_mut(name)?;
-        if let Some(k) = index {
-            at = at.as_array_mut()?.get_mut(k)?;
-        }
-    }
-    Some(at)
-}
-
 impl Campaign {
     /// The campaign of `spec` over `base`; every path, range and the size are checked (a path must
     /// name a number or a name that the base scenario has: a fault's field needs the fault in the
@@ -246,86 +92,12 @@ impl Campaign {
         if spec.parameters.len() > MAX_PARAMETERS {
             return Err(bad("parameters", format!("at most {MAX_PARAMETERS}")));
         }
-        let mut draws = Vec::new();
+        let mut draws = Vec::with_capacity(spec.parameters.len());
         let mut cells: u64 = 1;
         for (k, p) in spec.parameters.iter().enumerate() {
-            let field = |f: &str| format!("parameters[{k}].{f}");
-            if p.path.all().is_empty() || p.path.all().len() > MAX_PARAMETERS {
-                return Err(bad(field("path"), format!("must name 1 to {MAX_PARAMETERS} fields")));
-            }
-            let mut probe = tree.clone();
-            let mut numeric = true;
-            for path in p.path.all() {
-                let Some(leaf) = slot(&mut probe, path) else {
-                    return Err(bad(field("path"), format!("`{path}` is not a field of the scenario")));
-                };
-                if !(leaf.is_number() || leaf.is_string()) {
-                    return Err(bad(field("path"), format!("`{path}` is a table or a list, not a value")));
-                }
-                numeric &= leaf.is_number();
-            }
-            let given = [p.uniform.is_some(), p.normal.is_some(), p.choice.is_some(), p.grid.is_some()];
-            if given.iter().filter(|&&g| g).count() != 1 {
-                return Err(bad(field("path"), "give exactly one of uniform, normal, choice, grid"));
-            }
-            let draw = if let Some([lo, hi]) = p.uniform {
-                if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                    return Err(bad(field("uniform"), format!("need finite lo < hi (got [{lo}, {hi}])")));
-                }
-                Draw::Uniform(lo, hi)
-            } else if let Some(n) = p.normal {
-                let finite = [n.mean, n.std, n.min, n.max].iter().all(|v| v.is_finite());
-                if !(finite && n.std > 0.0 && n.min < n.max) {
-                    return Err(bad(field("normal"), "need finite values, std > 0 and min < max"));
-                }
-                // Rejection must end: keep at least 1e-4 of the mass inside [min, max].
-                let z = |x: f64| (x - n.mean) / n.std;
-                if z(n.max) < -3.7 || z(n.min) > 3.7 {
-                    return Err(bad(field("normal"), "[min, max] lies more than 3.7 std from the mean"));
-                }
-                Draw::Normal(n)
-            } else {
-                let (name, values) = match (&p.choice, &p.grid) {
-                    (Some(v), _) => ("choice", v),
-                    (_, Some(v)) => ("grid", v),
-                    _ => unreachable!("one distribution given"),
-                };
-                if values.is_empty() || values.len() > MAX_VALUES {
-                    return Err(bad(field(name), format!("must list 1 to {MAX_VALUES} values")));
-                }
-                if let Some(v) = values.iter().find(|v| !(v.is_number() || v.is_string())) {
-                    return Err(bad(field(name), format!("values must be numbers or names (got {v})")));
-                }
-                if name == "grid" {
-                    cells = cells.saturating_mul(values.len() as u64);
-                    Draw::Grid(values.clone())
-                } else {
-                    Draw::Choice(values.clone())
-                }
-            };
-            if p.derived.len() > MAX_PARAMETERS {
-                return Err(bad(field("derived"), format!("at most {MAX_PARAMETERS} fields")));
-            }
-            for (i, d) in p.derived.iter().enumerate() {
-                let at = format!("parameters[{k}].derived[{i}]");
-                if !slot(&mut probe, &d.path).is_some_and(|v| v.is_number()) {
-                    return Err(bad(
-                        format!("{at}.path"),
-                        format!("`{}` is not a number of the scenario", d.path),
-                    ));
-                }
-                if !(d.scale.is_finite() && d.offset.is_finite()) {
-                    return Err(bad(format!("{at}.scale"), "scale and offset must be finite numbers"));
-                }
-                if !numeric {
-                    return Err(bad(format!("{at}.path"), "only a numeric parameter derives fields"));
-                }
-            }
-            if matches!(draw, Draw::Uniform(..) | Draw::Normal(_)) && !numeric {
-                return Err(bad(
-                    field("path"),
-                    format!("`{}` is a name: vary it with choice or grid", p.column()),
-                ));
+            let draw = p.draw(k, &tree)?;
+            if let Draw::Grid(values) = &draw {
+                cells = cells.saturating_mul(values.len() as u64);
             }
             draws.push(draw);
         }

@@ -18,8 +18,8 @@ use crate::allocation::{Allocated, allocate};
 use crate::attitude::{AttitudeGains, attitude_torque, wrap_angle};
 use crate::capture::{CaptureRule, Captures};
 use crate::control::{ControlInput, Controller, built_in};
-use crate::dynamics::{Q5, reduced};
-use crate::faults::{Effects, FaultError, Faults};
+use crate::dynamics::Q5;
+use crate::faults::{FaultError, Faults};
 use crate::geometry::{ITHETA, IX, IZ, Point};
 use crate::intercept::{Intercept, Planning};
 use crate::limits::{Checked, Watch};
@@ -33,8 +33,11 @@ use mluas_protocol::disturbance::{Fault, FaultRecord};
 use mluas_protocol::mission::{TargetAccepted, TargetEstimate};
 use mluas_protocol::state::Vec2;
 
+mod view;
+
 pub use crate::intercept::{REPLAN_INTERVAL, TargetError};
 pub use crate::limits::TAKEOFF_HEIGHT;
+pub use view::Sample;
 
 /// Why a mission could not be re-planned in flight.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -48,47 +51,6 @@ pub enum ReplanError {
     /// The run has ended.
     #[error("the run has ended")]
     Ended,
-}
-
-/// One sample of everything worth logging or publishing.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Sample {
-    /// Plant time, s.
-    pub t: f64,
-    /// Reference phase.
-    pub phase: Phase,
-    /// Plant state.
-    pub state: PlantState,
-    /// Reference.
-    pub reference: Reference,
-    /// e = q − q^d over [x, z, Θ1, Θ2, Θ3].
-    pub error: Q5,
-    /// Generalized control u.
-    pub u: Q5,
-    /// Thrust allocation held this step.
-    pub allocation: Allocated,
-    /// f_i the motors delivered this step, N (the allocation's after any motor fault).
-    pub thrust: [f64; 4],
-    /// The air's velocity at the chain this step, m/s in (x, z).
-    pub air: Point,
-    /// How many faults are acting.
-    pub faults_active: usize,
-    /// Adaptive gains η (AISMC only).
-    pub gains: Option<Q5>,
-    /// Payload disturbance ρ = M q̈ + C q̇ + G − Q with the reduced model and the true thrust force
-    /// (ERRATA §7): what the payloads and friction do to the chain.
-    pub rho: Q5,
-    /// Mass on each hook, kg.
-    pub loads: [f64; 3],
-    /// Where each hook's object is now (a picked one: where it was picked), m.
-    pub objects: [Point; 3],
-    /// Where the latest live estimate puts the target (hook 2's object) now, extrapolated from
-    /// its fix at its velocity, m; `None` without an estimate.
-    pub target: Option<Point>,
-    /// Where the plan meets the target: (x_o, z_o) at the grasp, m (far ahead after an abort).
-    pub intercept: Point,
-    /// When the plan meets it, s.
-    pub grasp_time: f64,
 }
 
 /// What a call to [`Simulation::step`] did.
@@ -202,24 +164,23 @@ impl Simulation {
         let t0 = self.plant.time();
         self.update_world(t0, on_event);
         if self.is_control_tick() {
-            // Reference and observation to the controller; its u to the allocation.
-            let input = match self.asked {
-                Some(input) => input,
-                None => *self.asked.insert(self.sensors.input(
-                    &self.plant,
-                    &self.trajectory,
-                    self.cfg.control_period,
-                    self.faults.effects(),
-                )),
-            };
-            let Poll::Ready(u) = self.controller.poll(&input) else { return StepOutcome::AwaitingControl };
+            // Reference and observation to the controller (held until it answers); its u to the
+            // allocation.
+            if self.asked.is_none() {
+                let effects = self.faults.effects();
+                let period = self.cfg.control_period;
+                self.asked = Some(self.sensors.input(&self.plant, &self.trajectory, period, effects));
+            }
+            let input = self.asked.as_ref().expect("asked above");
+            let Poll::Ready(u) = self.controller.poll(input) else { return StepOutcome::AwaitingControl };
+            let (reference, period) = (input.reference, input.period);
             self.asked = None;
             if !u.iter().all(|v| v.is_finite()) {
                 // Kept out of the record: the last finite u stays the logged one.
                 let reason = "the controller's u is not finite".to_string();
                 return self.finish(ExitStatus::Diverged { t: t0, reason }, on_event);
             }
-            self.allocate(input, u);
+            self.allocate(reference, period, u);
         }
         let actuation = self.actuation(t0);
         if self.plant.step(&actuation).is_err() {
@@ -229,10 +190,8 @@ impl Simulation {
         let t = self.plant.time();
         let at = self.plant.positions();
         let rule = CaptureRule { radius: self.cfg.capture_radius, max_speed: self.cfg.max_capture_speed };
-        let masses = self.cfg.mission.object_masses;
-        let scale = self.faults.effects().mass_scale;
-        let masses = core::array::from_fn(|j| masses[j] * scale[j]);
-        self.captures.step(t, &mut self.plant, &at, rule, masses, on_event);
+        let (masses, scale) = (&self.cfg.mission.object_masses, &self.faults.effects().mass_scale);
+        self.captures.step(t, &mut self.plant, &at, rule, (masses, scale), on_event);
         let phase = self.trajectory.phase(t);
         if phase != self.phase {
             on_event(Event::PhaseChange { t, from: self.phase, to: phase });
@@ -263,6 +222,7 @@ impl Simulation {
 
     /// Before the step at `t0`: a new wind is said, the tracker's fix and a pending estimate
     /// re-plan the intercept, and the faults begin and end on time.
+    #[inline]
     fn update_world(&mut self, t0: f64, on_event: &mut dyn FnMut(Event)) {
         if std::mem::take(&mut self.wind_changed) {
             on_event(Event::WindChanged { t: t0, wind: self.wind.config().clone() });
@@ -273,8 +233,9 @@ impl Simulation {
             // A fix the estimate's rules refuse is the tracker's loss (it is not a command).
             let _ = self.update_target(fix);
         }
-        let ctx = Planning::of(&self.cfg, &self.trajectory);
-        if let Some(tr) = self.intercept.due(t0, ctx) {
+        if self.intercept.is_pending()
+            && let Some(tr) = self.intercept.due(t0, Planning::of(&self.cfg, &self.trajectory))
+        {
             self.set_trajectory(tr, t0);
         }
         if let Some(e) = self.intercept.take_event() {
@@ -289,23 +250,26 @@ impl Simulation {
         }
     }
 
-    /// The control tick's u, allocated to each MAV's thrust and attitude, held until the next.
-    fn allocate(&mut self, input: ControlInput, u: Q5) {
+    /// The control tick's u (for `reference`, held `period` s), allocated to each MAV's thrust
+    /// and attitude, held until the next.
+    #[inline]
+    fn allocate(&mut self, reference: Reference, period: f64, u: Q5) {
         let s = self.plant.state();
         let theta = [s.q[ITHETA], s.q[ITHETA + 1], s.q[ITHETA + 2]];
         let previous = self.held.alloc.attitude;
         let alloc = allocate(&self.cfg.allocation, &u, theta, self.cfg.plant.l_l);
         // θ̇^d by a backward difference over the control period (zero on the first tick).
         let attitude_rate_d =
-            if self.plant.steps() == 0 { 0.0 } else { wrap_angle(alloc.attitude - previous) / input.period };
+            if self.plant.steps() == 0 { 0.0 } else { wrap_angle(alloc.attitude - previous) / period };
         if alloc.singular {
             self.singular_steps += 1;
         }
-        self.held = Held { reference: input.reference, u, alloc, attitude_rate_d };
+        self.held = Held { reference, u, alloc, attitude_rate_d };
     }
 
     /// What drives the plant this step: the attitude loops' torques, the motors' thrust (through
     /// their faults), and the air (the turbulence advanced a step).
+    #[inline]
     fn actuation(&mut self, t0: f64) -> Actuation {
         let s = *self.plant.state();
         let effects = self.faults.effects();
@@ -426,121 +390,67 @@ impl Simulation {
     }
 }
 
-/// What a run shows: its parts, state and the sample of the current step.
-impl Simulation {
-    /// The configuration.
-    pub fn config(&self) -> &ScenarioConfig {
-        &self.cfg
-    }
-    /// The plant.
-    pub fn plant(&self) -> &Plant {
-        &self.plant
-    }
-    /// The controller.
-    pub fn controller(&self) -> &dyn Controller {
-        &*self.controller
-    }
-    /// The planned reference.
-    pub fn trajectory(&self) -> &Trajectory {
-        &self.trajectory
-    }
-    /// Where each hook's object is now (a picked one: where it was picked).
-    pub fn objects(&self) -> &[Point; 3] {
-        self.captures.objects()
-    }
-    /// Each object's velocity now, m/s (zero once picked: it rides the hook).
-    pub fn object_velocities(&self) -> [Point; 3] {
-        self.captures.velocities(self.plant.time())
-    }
-    /// Where the plan predicts each object at the grasp time (the intercept), m: hook 2's from
-    /// the latest live estimate if there is one.
-    pub fn planned_objects(&self) -> [Point; 3] {
-        let grasp = self.trajectory.grasp_time();
-        let mut at: [Point; 3] = core::array::from_fn(|j| self.captures.track(j).position(grasp));
-        if self.intercept.estimate().is_some() {
-            at[1] = Point::new(self.trajectory.spec().x_o, self.trajectory.spec().z_o);
-        }
-        at
-    }
-    /// The latest live estimate of the target, if any.
-    pub fn target(&self) -> Option<&TargetEstimate> {
-        self.intercept.estimate()
-    }
-    /// How the run ended, once it has.
-    pub fn exit(&self) -> Option<&ExitStatus> {
-        self.exit.as_ref()
-    }
-    /// Steps each MAV spent at a thrust limit.
-    pub fn saturated_steps(&self) -> [u64; 4] {
-        self.watch.saturated_steps()
-    }
-    /// Control ticks whose allocation was singular.
-    pub fn singular_steps(&self) -> u64 {
-        self.singular_steps
-    }
-    /// Whether each hook's object is still waiting on the ground.
-    pub fn waiting(&self) -> [bool; 3] {
-        self.captures.waiting()
-    }
-    /// Sim time at which the run completes, s (its [`RunLength`] applied to the current plan).
-    pub fn end_time(&self) -> f64 {
-        self.end_time
-    }
-    /// The wind.
-    pub fn wind(&self) -> &Wind {
-        &self.wind
-    }
-    /// The air's velocity at the chain in the last step, m/s in (x, z).
-    pub fn air(&self) -> Point {
-        self.air
-    }
-    /// The run's faults.
-    pub fn faults(&self) -> &[FaultRecord] {
-        self.faults.records()
-    }
-    /// What the active faults do.
-    pub fn fault_effects(&self) -> &Effects {
-        self.faults.effects()
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A controller that answers every tick after being asked twice, with the inputs it saw.
+    struct Slow {
+        asked: Vec<ControlInput>,
     }
 
-    /// e = q − q^d over [x, z, Θ1, Θ2, Θ3] against the reference of the last control tick.
-    pub fn error(&self) -> Q5 {
-        Q5::from_fn(|i, _| self.plant.state().q[i]) - self.held.reference.q
+    impl Controller for Slow {
+        fn poll(&mut self, input: &ControlInput) -> Poll<Q5> {
+            self.asked.push(*input);
+            if self.asked.len() % 2 == 1 { Poll::Pending } else { Poll::Ready(Q5::zeros()) }
+        }
     }
 
-    /// Everything worth logging about the current step.
-    pub fn sample(&self) -> Sample {
-        let s = *self.plant.state();
-        let q5: Q5 = s.q.fixed_rows::<5>(0).into();
-        let qd5: Q5 = s.qd.fixed_rows::<5>(0).into();
-        let torque = [0.0; 4];
-        let qdd = self
-            .plant
-            .derivative(&s, &Actuation { thrust: self.thrust, torque, air: self.air })
-            .map(|d| d.qd.fixed_rows::<5>(0).into())
-            .unwrap_or_else(|_| Q5::zeros());
-        let (m, bias) = reduced(&self.cfg.plant, &q5, &qd5);
-        let thrust_force: Q5 =
-            self.plant.model().thrust_force(&s.q, &self.thrust, &s.attitude).fixed_rows::<5>(0).into();
-        let t = self.plant.time();
-        Sample {
-            t,
-            phase: self.trajectory.phase(t),
-            state: s,
-            reference: self.held.reference,
-            error: q5 - self.held.reference.q,
-            u: self.held.u,
-            allocation: self.held.alloc,
-            thrust: self.thrust,
-            air: self.air,
-            faults_active: self.faults.active(),
-            gains: self.controller.adaptive_gains(),
-            rho: m * qdd + bias - thrust_force,
-            loads: self.plant.model().loads,
-            objects: *self.captures.objects(),
-            target: self.intercept.predicted(t),
-            intercept: Point::new(self.trajectory.spec().x_o, self.trajectory.spec().z_o),
-            grasp_time: self.trajectory.grasp_time(),
+    fn slow() -> Simulation {
+        let c = Box::new(Slow { asked: Vec::new() });
+        Simulation::with_controller(ScenarioConfig::default(), RunLength::fixed(10.0).unwrap(), c).unwrap()
+    }
+
+    #[test]
+    fn a_controller_that_is_not_ready_holds_the_tick_and_is_asked_again_with_the_same_input() {
+        let mut sim = slow();
+        assert_eq!(sim.step(&mut |_| {}), StepOutcome::AwaitingControl);
+        assert_eq!((sim.plant().steps(), sim.plant().time()), (0, 0.0), "nothing stepped");
+        assert_eq!(sim.step(&mut |_| {}), StepOutcome::Stepped);
+        assert_eq!(sim.plant().steps(), 1);
+        assert_eq!(sim.step(&mut |_| {}), StepOutcome::AwaitingControl, "the next tick asks again");
+    }
+
+    #[test]
+    fn a_replan_withdraws_the_tick_asked_for_the_old_reference() {
+        let mut sim = slow();
+        assert_eq!(sim.step(&mut |_| {}), StepOutcome::AwaitingControl);
+        assert!(sim.asked.is_some(), "the tick's input is held");
+        let mut m = sim.config().mission;
+        m.cruise_speed = 0.3;
+        sim.replan(m).unwrap();
+        assert!(sim.asked.is_none(), "withdrawn: the next poll samples the new reference");
+        assert_eq!(sim.step(&mut |_| {}), StepOutcome::Stepped);
+        assert_eq!(sim.config().mission.cruise_speed, 0.3);
+    }
+
+    #[test]
+    fn a_non_finite_answer_ends_the_run_as_diverged() {
+        struct Broken;
+        impl Controller for Broken {
+            fn poll(&mut self, _: &ControlInput) -> Poll<Q5> {
+                Poll::Ready(Q5::from_element(f64::NAN))
+            }
         }
+        let cfg = ScenarioConfig::default();
+        let mut sim =
+            Simulation::with_controller(cfg, RunLength::fixed(10.0).unwrap(), Box::new(Broken)).unwrap();
+        let mut events = Vec::new();
+        assert_eq!(sim.step(&mut |e| events.push(e)), StepOutcome::Ended);
+        assert!(
+            matches!(sim.exit(), Some(ExitStatus::Diverged { reason, .. }) if reason.contains("not finite"))
+        );
+        assert!(matches!(events.last(), Some(Event::Exit { .. })));
+        assert_eq!(sim.step(&mut |_| {}), StepOutcome::Ended, "an ended run stays ended");
     }
 }
