@@ -33,6 +33,50 @@ pub const DRAIN_TIMEOUT: Duration = Duration::from_millis(500);
 /// channel drops a re-send, and the failsafe re-sends again a timeout later).
 const LOCKSTEP_REQUESTS: usize = 4;
 
+/// The services of `cfg` around the loop of `handle`, each bound before the next starts: the HTTP
+/// listener, MAVLink, Zenoh, then HTTP serving (with every service's metrics) and the logger.
+async fn start_services(
+    cfg: &Config,
+    handle: &Handle,
+    supervisor: &Supervisor,
+    requests: tokio::sync::mpsc::Receiver<mluas_protocol::streams::ControlRequest>,
+) -> anyhow::Result<(SocketAddr, Option<Mavlink>, Option<Streams>)> {
+    let listener = tokio::net::TcpListener::bind(cfg.http.listen)
+        .await
+        .map_err(|e| anyhow::anyhow!("http.listen: cannot listen on {}: {e}", cfg.http.listen))?;
+    let http_addr = listener.local_addr()?;
+    let mut metrics = Metrics::new(handle.clone());
+    metrics.register(supervisor.collector());
+    let f_max = cfg.scenario.allocation.f_max;
+    let mavlink = if cfg.mavlink.enabled {
+        Some(Mavlink::start(&cfg.mavlink, handle.clone(), f_max, cfg.access, &mut metrics, supervisor).await?)
+    } else {
+        None
+    };
+    let streams = if cfg.zenoh.enabled {
+        Some(Streams::start(&cfg.zenoh, handle.clone(), requests, &mut metrics, supervisor).await?)
+    } else {
+        None
+    };
+    let stats = Arc::new(HttpStats::default());
+    metrics.register(Box::new(HttpCollector(stats.clone())));
+    let router = crate::http::router(handle.clone(), &cfg.http, supervisor.clone(), Arc::new(metrics))
+        .layer(http::server::catch_panic(stats.panics.clone()));
+    let limits = http::server::Limits {
+        max_connections: cfg.http.max_connections,
+        header_read_timeout: Duration::from_secs_f64(cfg.http.header_read_timeout),
+    };
+    let listener = Arc::new(listener);
+    let shutdown = supervisor.shutdown().clone();
+    supervisor.spawn("http.accept", move || {
+        let (l, r, s, stop) = (listener.clone(), router.clone(), stats.clone(), shutdown.clone());
+        http::server::serve(l, r, limits, s, stop, DRAIN_TIMEOUT)
+    });
+    let (h, stop) = (handle.clone(), supervisor.shutdown().clone());
+    supervisor.spawn("logger", move || log_notices(h.clone(), stop.clone()));
+    Ok((http_addr, mavlink, streams))
+}
+
 /// Why `serve` stopped without being asked to: the simulation loop's thread ended. This is the one
 /// fatal failure (services are restarted by their supervisor; the loop cannot be without losing
 /// the run). `mluas-server serve` then exits with status 1.
@@ -75,56 +119,7 @@ impl Server {
         let supervisor = Supervisor::new(CancellationToken::new());
         // The services, in order; if one cannot start, those started stop with the loop (the
         // thread stops when dropped).
-        let services = async {
-            let listener = tokio::net::TcpListener::bind(cfg.http.listen)
-                .await
-                .map_err(|e| anyhow::anyhow!("http.listen: cannot listen on {}: {e}", cfg.http.listen))?;
-            let http_addr = listener.local_addr()?;
-            let mut metrics = Metrics::new(handle.clone());
-            metrics.register(supervisor.collector());
-            let mavlink = if cfg.mavlink.enabled {
-                let f_max = cfg.scenario.allocation.f_max;
-                Some(
-                    Mavlink::start(
-                        &cfg.mavlink,
-                        handle.clone(),
-                        f_max,
-                        cfg.access,
-                        &mut metrics,
-                        &supervisor,
-                    )
-                    .await?,
-                )
-            } else {
-                None
-            };
-            let streams = if cfg.zenoh.enabled {
-                Some(
-                    Streams::start(&cfg.zenoh, handle.clone(), requests_rx, &mut metrics, &supervisor)
-                        .await?,
-                )
-            } else {
-                None
-            };
-            let stats = Arc::new(HttpStats::default());
-            metrics.register(Box::new(HttpCollector(stats.clone())));
-            let router =
-                crate::http::router(handle.clone(), &cfg.http, supervisor.clone(), Arc::new(metrics))
-                    .layer(http::server::catch_panic(stats.panics.clone()));
-            let limits = http::server::Limits {
-                max_connections: cfg.http.max_connections,
-                header_read_timeout: Duration::from_secs_f64(cfg.http.header_read_timeout),
-            };
-            let listener = Arc::new(listener);
-            let shutdown = supervisor.shutdown().clone();
-            supervisor.spawn("http.accept", move || {
-                let (l, r, s, stop) = (listener.clone(), router.clone(), stats.clone(), shutdown.clone());
-                http::server::serve(l, r, limits, s, stop, DRAIN_TIMEOUT)
-            });
-            let (h, stop) = (handle.clone(), supervisor.shutdown().clone());
-            supervisor.spawn("logger", move || log_notices(h.clone(), stop.clone()));
-            anyhow::Ok((http_addr, mavlink, streams))
-        };
+        let services = start_services(&cfg, &handle, &supervisor, requests_rx);
         let (http_addr, mavlink, streams) = match services.await {
             Ok(s) => s,
             Err(e) => {

@@ -118,72 +118,87 @@ fn slug(c: &str) -> String {
 /// Draws every figure into `dir`; the files written.
 pub fn draw(dir: &Path, columns: &[String], rows: &[&Row]) -> anyhow::Result<Vec<String>> {
     register_font();
-    let mut files = Vec::new();
     let params = numeric(columns, rows);
     let by = by_controller(rows);
+    let mut files = Vec::new();
     for axis in &params {
-        let c = &axis.name;
-        let file = format!("success_vs_{}.png", slug(c));
-        let path = dir.join(&file);
-        let root = BitMapBackend::new(&path, (900, 500)).into_drawing_area();
-        root.fill(&WHITE)?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(format!("success probability against {c}"), ("sans-serif", 20))
-            .margin(12)
-            .x_label_area_size(36)
-            .y_label_area_size(50)
-            .build_cartesian_2d(axis.range(), 0.0..1.05)?;
-        chart.configure_mesh().x_desc(c.as_str()).y_desc("P(success)").draw()?;
-        for (k, (controller, rs)) in by.iter().enumerate() {
-            let points: Vec<(f64, f64)> = tally(rs, axis, None)
-                .iter()
-                .zip(&axis.centres)
-                .filter(|(t, _)| t[0].1 > 0)
-                .map(|(t, &x)| (x, t[0].0 as f64 / t[0].1 as f64))
-                .collect();
-            let colour = COLOURS[k % COLOURS.len()];
-            chart
-                .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))?
-                .label(controller.to_uppercase())
-                .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], colour.stroke_width(2)));
-            chart.draw_series(points.into_iter().map(|p| Circle::new(p, 4, colour.filled())))?;
-        }
-        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
-        root.present()?;
-        files.push(file);
+        files.push(success_curve(dir, axis, &by)?);
     }
     if let [ax, ay, ..] = params.as_slice() {
         for (controller, rs) in &by {
-            let file = format!("heatmap_{controller}.png");
-            let path = dir.join(&file);
-            let root = BitMapBackend::new(&path, (700, 600)).into_drawing_area();
-            root.fill(&WHITE)?;
-            let mut chart = ChartBuilder::on(&root)
-                .caption(format!("{}: success probability", controller.to_uppercase()), ("sans-serif", 20))
-                .margin(12)
-                .x_label_area_size(36)
-                .y_label_area_size(50)
-                .build_cartesian_2d(ax.range(), ay.range())?;
-            chart.configure_mesh().x_desc(ax.name.as_str()).y_desc(ay.name.as_str()).disable_mesh().draw()?;
-            let t = tally(rs, ax, Some(ay));
-            chart.draw_series(
-                (0..ax.len())
-                    .flat_map(|i| (0..ay.len()).map(move |j| (i, j)))
-                    .filter(|&(i, j)| t[i][j].1 > 0)
-                    .map(|(i, j)| {
-                        let p = t[i][j].0 as f64 / t[i][j].1 as f64;
-                        // Red (never) to green (always).
-                        let colour = RGBColor((220.0 * (1.0 - p)) as u8, (170.0 * p) as u8 + 40, 60);
-                        Rectangle::new(
-                            [(ax.edges[i], ay.edges[j]), (ax.edges[i + 1], ay.edges[j + 1])],
-                            colour.filled(),
-                        )
-                    }),
-            )?;
-            root.present()?;
-            files.push(file);
+            files.push(heat_map(dir, controller, rs, ax, ay)?);
         }
     }
+    files.push(error_histogram(dir, rows)?);
+    Ok(files)
+}
+
+/// The success probability against parameter `axis`, one curve per controller.
+fn success_curve(dir: &Path, axis: &Axis, by: &BTreeMap<&str, Vec<&Row>>) -> anyhow::Result<String> {
+    let c = &axis.name;
+    let file = format!("success_vs_{}.png", slug(c));
+    let path = dir.join(&file);
+    let root = BitMapBackend::new(&path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(format!("success probability against {c}"), ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(50)
+        .build_cartesian_2d(axis.range(), 0.0..1.05)?;
+    chart.configure_mesh().x_desc(c.as_str()).y_desc("P(success)").draw()?;
+    for (k, (controller, rs)) in by.iter().enumerate() {
+        let points: Vec<(f64, f64)> = tally(rs, axis, None)
+            .iter()
+            .zip(&axis.centres)
+            .filter(|(t, _)| t[0].1 > 0)
+            .map(|(t, &x)| (x, t[0].0 as f64 / t[0].1 as f64))
+            .collect();
+        let colour = COLOURS[k % COLOURS.len()];
+        chart
+            .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))?
+            .label(controller.to_uppercase())
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], colour.stroke_width(2)));
+        chart.draw_series(points.into_iter().map(|p| Circle::new(p, 4, colour.filled())))?;
+    }
+    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+    root.present()?;
+    Ok(file)
+}
+
+/// Controller `controller`'s success probability over parameters `ax` × `ay`, cell by cell.
+fn heat_map(dir: &Path, controller: &str, rs: &[&Row], ax: &Axis, ay: &Axis) -> anyhow::Result<String> {
+    let file = format!("heatmap_{controller}.png");
+    let path = dir.join(&file);
+    let root = BitMapBackend::new(&path, (700, 600)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(format!("{}: success probability", controller.to_uppercase()), ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(50)
+        .build_cartesian_2d(ax.range(), ay.range())?;
+    chart.configure_mesh().x_desc(ax.name.as_str()).y_desc(ay.name.as_str()).disable_mesh().draw()?;
+    let t = tally(rs, ax, Some(ay));
+    chart.draw_series(
+        (0..ax.len()).flat_map(|i| (0..ay.len()).map(move |j| (i, j))).filter(|&(i, j)| t[i][j].1 > 0).map(
+            |(i, j)| {
+                let p = t[i][j].0 as f64 / t[i][j].1 as f64;
+                // Red (never) to green (always).
+                let colour = RGBColor((220.0 * (1.0 - p)) as u8, (170.0 * p) as u8 + 40, 60);
+                Rectangle::new(
+                    [(ax.edges[i], ay.edges[j]), (ax.edges[i + 1], ay.edges[j + 1])],
+                    colour.filled(),
+                )
+            },
+        ),
+    )?;
+    root.present()?;
+    Ok(file)
+}
+
+/// The largest |e_z| after the first pick of the successful runs, per controller.
+fn error_histogram(dir: &Path, rows: &[&Row]) -> anyhow::Result<String> {
     let file = "hist_max_ez_after_pick.png".to_string();
     let ok: Vec<&Row> = rows.iter().copied().filter(|r| success(r)).collect();
     let top = ok.iter().map(|r| r.max_z_error_after_first_pick).fold(1e-3, f64::max) * 1.05;
@@ -215,6 +230,5 @@ pub fn draw(dir: &Path, columns: &[String], rows: &[&Row]) -> anyhow::Result<Vec
     }
     chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
     root.present()?;
-    files.push(file);
-    Ok(files)
+    Ok(file)
 }

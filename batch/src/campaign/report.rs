@@ -68,31 +68,7 @@ pub fn markdown(paths: &[String], rows: &[&Row], figures: &[String]) -> String {
             100.0 * hi
         );
     }
-    if let [x, y, ..] = numeric(paths, rows).as_slice()
-        && x.levels
-        && y.levels
-    {
-        let _ = writeln!(
-            md,
-            "\nSuccess by grid cell: successes / runs, {} down, {} across.",
-            x.name.replace('|', "\\|"),
-            y.name.replace('|', "\\|")
-        );
-        for (c, rs) in &by {
-            let _ = write!(md, "\n| {c} |");
-            for v in &y.centres {
-                let _ = write!(md, " {v} |");
-            }
-            let _ = writeln!(md, "\n|---|{}", "---|".repeat(y.len()));
-            for (v, cells) in x.centres.iter().zip(tally(rs, x, Some(y))) {
-                let _ = write!(md, "| {v} |");
-                for (k, n) in cells {
-                    let _ = if n == 0 { write!(md, " – |") } else { write!(md, " {k}/{n} |") };
-                }
-                md.push('\n');
-            }
-        }
-    }
+    grid_table(&mut md, paths, rows, &by);
     md.push_str("\nOver the successful runs: quantiles p5 / p50 / p95.\n\n");
     md.push_str("| controller | max \\|e_z\\| after 1st pick (m) | swoop RMS e_z (m) | max payload swing (deg) |\n|---|---|---|---|\n");
     for (c, rs) in &by {
@@ -110,8 +86,49 @@ pub fn markdown(paths: &[String], rows: &[&Row], figures: &[String]) -> String {
             q(|r| r.max_payload_swing.to_degrees())
         );
     }
+    failure_table(&mut md, &by);
+    if !figures.is_empty() {
+        md.push_str("\n## Figures\n\n");
+        for f in figures {
+            let _ = writeln!(md, "![{f}]({f})\n");
+        }
+    }
+    md
+}
+
+/// Success by grid cell, when the first two numeric parameters are grid levels.
+fn grid_table(md: &mut String, paths: &[String], rows: &[&Row], by: &BTreeMap<&str, Vec<&Row>>) {
+    let axes = numeric(paths, rows);
+    let [x, y, ..] = axes.as_slice() else { return };
+    if !(x.levels && y.levels) {
+        return;
+    }
+    let _ = writeln!(
+        md,
+        "\nSuccess by grid cell: successes / runs, {} down, {} across.",
+        x.name.replace('|', "\\|"),
+        y.name.replace('|', "\\|")
+    );
+    for (c, rs) in by {
+        let _ = write!(md, "\n| {c} |");
+        for v in &y.centres {
+            let _ = write!(md, " {v} |");
+        }
+        let _ = writeln!(md, "\n|---|{}", "---|".repeat(y.len()));
+        for (v, cells) in x.centres.iter().zip(tally(rs, x, Some(y))) {
+            let _ = write!(md, "| {v} |");
+            for (k, n) in cells {
+                let _ = if n == 0 { write!(md, " – |") } else { write!(md, " {k}/{n} |") };
+            }
+            md.push('\n');
+        }
+    }
+}
+
+/// Failures by cause, per controller.
+fn failure_table(md: &mut String, by: &BTreeMap<&str, Vec<&Row>>) {
     md.push_str("\nFailures by cause.\n\n| controller | cause | runs |\n|---|---|---|\n");
-    for (c, rs) in &by {
+    for (c, rs) in by {
         let mut causes: BTreeMap<String, usize> = BTreeMap::new();
         for r in rs.iter().filter(|r| !success(r)) {
             *causes
@@ -126,13 +143,6 @@ pub fn markdown(paths: &[String], rows: &[&Row], figures: &[String]) -> String {
             let _ = writeln!(md, "| {c} | {} | {n} |", why.replace('|', "\\|"));
         }
     }
-    if !figures.is_empty() {
-        md.push_str("\n## Figures\n\n");
-        for f in figures {
-            let _ = writeln!(md, "![{f}]({f})\n");
-        }
-    }
-    md
 }
 
 #[cfg(test)]

@@ -328,13 +328,10 @@ mod cmd {
     pub const INJECT_FAILURE: u16 = C::MAV_CMD_INJECT_FAILURE as u16;
 }
 
-/// Runs `cmd`.
+/// Runs `command`, by family: the run's mode, the mission, the messages asked for, the faults, the
+/// telemetry rates.
 async fn execute(v: &Vehicles, command: &RawCommand) -> Outcome {
-    let (link, handle, flavour) = (&v.link, &v.handle, v.telemetry.flavour);
-    let p = &command.params;
-    let state = || handle.snapshot().to_state();
-    let vehicle = link.vehicle(command.target_system).unwrap_or(0);
-    let sysid = link.sysid(vehicle);
+    let (handle, flavour, p) = (&v.handle, v.telemetry.flavour, &command.params);
     match command.id {
         cmd::ARM_DISARM if p[0] >= 0.5 => set_running(handle, true).await,
         cmd::ARM_DISARM => disarm(v).await,
@@ -348,73 +345,13 @@ async fn execute(v: &Vehicles, command: &RawCommand) -> Outcome {
         cmd::PAUSE_CONTINUE => set_running(handle, p[0] >= 0.5).await,
         cmd::LAND => change_mode(v, flavour.custom_mode(Mode::Land)).await,
         cmd::RETURN => change_mode(v, flavour.custom_mode(Mode::Return)).await,
-        cmd::TAKEOFF => {
-            // COMMAND_LONG's altitude is AMSL for PX4 and above home for ArduPilot.
-            let frame = command.frame.unwrap_or(match flavour {
-                Flavour::Px4 => 0,
-                Flavour::Ardupilot => 3,
-            });
-            match v.home.from_frame(frame, f64::NAN, f64::NAN, p[6], Scaling::Float) {
-                Ok(point) => {
-                    mission(handle, MissionRequest { altitude: point.z, ..Default::default() }).await
-                }
-                Err(e) => Outcome::refused(Ack::Denied, e.to_string()),
-            }
-        }
+        cmd::TAKEOFF => takeoff(v, command).await,
         cmd::CHANGE_SPEED => {
             let speed = given(p[1]).filter(|&s| s != -1.0);
             mission(handle, MissionRequest { cruise_speed: speed, ..Default::default() }).await
         }
-        cmd::REPOSITION => {
-            let (frame, scaling) = match command.frame {
-                Some(f) => (f, Scaling::Int),
-                None => (0, Scaling::Float),
-            };
-            match v.home.from_frame(frame, p[4], p[5], p[6], scaling) {
-                // No position at all: PX4's pause (QGroundControl's "Pause" sends it so).
-                Ok(SimPoint { x: None, z: None }) => set_running(handle, false).await,
-                Ok(point) => {
-                    let now = state().mission.object;
-                    let object = ObjectLocation { x: point.x.unwrap_or(now.x), z: point.z.unwrap_or(now.z) };
-                    let done =
-                        mission(handle, MissionRequest { object: Some(object), ..Default::default() }).await;
-                    // CHANGE_MODE (param 2 bit 0, as MAVSDK and QGroundControl send it): fly there,
-                    // which for the chain is flying its mission (MAVSDK holds first, then sends this).
-                    if done.result() == Ack::Accepted && whole::<u32>(p[1]).is_some_and(|f| f & 1 == 1) {
-                        return set_running(handle, true).await;
-                    }
-                    done
-                }
-                Err(e) => Outcome::refused(Ack::Denied, e.to_string()),
-            }
-        }
-        cmd::GET_HOME_POSITION => Outcome::replying(vec![super::vehicle::home_position(&v.home, &state())]),
-        cmd::REQUEST_CAPABILITIES => Outcome::replying(vec![autopilot_version(sysid)]),
-        cmd::REQUEST_MESSAGE => match whole::<u32>(p[0]).unwrap_or(u32::MAX) {
-            apm::AUTOPILOT_VERSION_DATA::ID => Outcome::replying(vec![autopilot_version(sysid)]),
-            #[allow(deprecated)]
-            apm::PROTOCOL_VERSION_DATA::ID => Outcome::replying(vec![protocol_version()]),
-            apm::AVAILABLE_MODES_DATA::ID => match whole::<usize>(given(p[1]).unwrap_or(0.0)) {
-                Some(0) => Outcome::replying(
-                    (1..=AVAILABLE.len()).filter_map(|k| flavour.available_mode(k)).collect(),
-                ),
-                Some(k) if k <= AVAILABLE.len() => {
-                    Outcome::replying(flavour.available_mode(k).into_iter().collect())
-                }
-                _ => Outcome::refused(
-                    Ack::Denied,
-                    format!("AVAILABLE_MODES: index 1 to {}, or 0 for all", AVAILABLE.len()),
-                ),
-            },
-            apm::CURRENT_MODE_DATA::ID => Outcome::replying(vec![flavour.current_mode(&state())]),
-            id if is_telemetry(id) => {
-                let s = state();
-                Outcome::replying(
-                    v.telemetry.messages(&v.home, id, &s, vehicle).into_iter().take(1).collect(),
-                )
-            }
-            _ => Outcome::done(Ack::Unsupported),
-        },
+        cmd::REPOSITION => reposition(v, command).await,
+        cmd::GET_HOME_POSITION | cmd::REQUEST_CAPABILITIES | cmd::REQUEST_MESSAGE => request(v, command),
         cmd::INJECT_FAILURE => match super::failure::injection(p) {
             Ok(injection) => match super::failure::apply(handle, injection).await {
                 Ok(()) => Outcome::done(Ack::Accepted),
@@ -434,6 +371,80 @@ async fn execute(v: &Vehicles, command: &RawCommand) -> Outcome {
             v.telemetry.set_interval(id, interval);
             Outcome::done(Ack::Accepted)
         }
+        _ => Outcome::done(Ack::Unsupported),
+    }
+}
+
+/// NAV_TAKEOFF: the cruise altitude. COMMAND_LONG's altitude is AMSL for PX4 and above home for
+/// ArduPilot.
+async fn takeoff(v: &Vehicles, command: &RawCommand) -> Outcome {
+    let frame = command.frame.unwrap_or(match v.telemetry.flavour {
+        Flavour::Px4 => 0,
+        Flavour::Ardupilot => 3,
+    });
+    match v.home.from_frame(frame, f64::NAN, f64::NAN, command.params[6], Scaling::Float) {
+        Ok(point) => mission(&v.handle, MissionRequest { altitude: point.z, ..Default::default() }).await,
+        Err(e) => Outcome::refused(Ack::Denied, e.to_string()),
+    }
+}
+
+/// DO_REPOSITION: the object's place; no position at all is PX4's pause (QGroundControl's
+/// "Pause" sends it so).
+async fn reposition(v: &Vehicles, command: &RawCommand) -> Outcome {
+    let (handle, p) = (&v.handle, &command.params);
+    let (frame, scaling) = match command.frame {
+        Some(f) => (f, Scaling::Int),
+        None => (0, Scaling::Float),
+    };
+    match v.home.from_frame(frame, p[4], p[5], p[6], scaling) {
+        Ok(SimPoint { x: None, z: None }) => set_running(handle, false).await,
+        Ok(point) => {
+            let now = handle.snapshot().to_state().mission.object;
+            let object = ObjectLocation { x: point.x.unwrap_or(now.x), z: point.z.unwrap_or(now.z) };
+            let done = mission(handle, MissionRequest { object: Some(object), ..Default::default() }).await;
+            // CHANGE_MODE (param 2 bit 0, as MAVSDK and QGroundControl send it): fly there,
+            // which for the chain is flying its mission (MAVSDK holds first, then sends this).
+            if done.result() == Ack::Accepted && whole::<u32>(p[1]).is_some_and(|f| f & 1 == 1) {
+                return set_running(handle, true).await;
+            }
+            done
+        }
+        Err(e) => Outcome::refused(Ack::Denied, e.to_string()),
+    }
+}
+
+/// The messages a command asks for: home, the autopilot's version, or REQUEST_MESSAGE's.
+fn request(v: &Vehicles, command: &RawCommand) -> Outcome {
+    let (flavour, p) = (v.telemetry.flavour, &command.params);
+    let state = || v.handle.snapshot().to_state();
+    let vehicle = v.link.vehicle(command.target_system).unwrap_or(0);
+    let sysid = v.link.sysid(vehicle);
+    if command.id == cmd::GET_HOME_POSITION {
+        return Outcome::replying(vec![super::vehicle::home_position(&v.home, &state())]);
+    }
+    if command.id == cmd::REQUEST_CAPABILITIES {
+        return Outcome::replying(vec![autopilot_version(sysid)]);
+    }
+    match whole::<u32>(p[0]).unwrap_or(u32::MAX) {
+        apm::AUTOPILOT_VERSION_DATA::ID => Outcome::replying(vec![autopilot_version(sysid)]),
+        #[allow(deprecated)]
+        apm::PROTOCOL_VERSION_DATA::ID => Outcome::replying(vec![protocol_version()]),
+        apm::AVAILABLE_MODES_DATA::ID => match whole::<usize>(given(p[1]).unwrap_or(0.0)) {
+            Some(0) => {
+                Outcome::replying((1..=AVAILABLE.len()).filter_map(|k| flavour.available_mode(k)).collect())
+            }
+            Some(k) if k <= AVAILABLE.len() => {
+                Outcome::replying(flavour.available_mode(k).into_iter().collect())
+            }
+            _ => Outcome::refused(
+                Ack::Denied,
+                format!("AVAILABLE_MODES: index 1 to {}, or 0 for all", AVAILABLE.len()),
+            ),
+        },
+        apm::CURRENT_MODE_DATA::ID => Outcome::replying(vec![flavour.current_mode(&state())]),
+        id if is_telemetry(id) => Outcome::replying(
+            v.telemetry.messages(&v.home, id, &state(), vehicle).into_iter().take(1).collect(),
+        ),
         _ => Outcome::done(Ack::Unsupported),
     }
 }

@@ -288,82 +288,63 @@ impl Collector for LinkCollector {
     fn encode(&self, mut e: DescriptorEncoder) -> std::fmt::Result {
         let m = &self.0;
         let get = |c: &AtomicU64| c.load(Ordering::Relaxed);
-        counter(&mut e, "mavlink_frames_sent", "MAVLink frames sent", get(&m.sent))?;
-        counter(&mut e, "mavlink_frames_received", "Valid MAVLink frames received", get(&m.received))?;
-        counter(&mut e, "mavlink_malformed", "Datagrams dropped: no valid MAVLink frame", get(&m.malformed))?;
-        counter(
-            &mut e,
-            "mavlink_tcp_discarded_bytes",
-            "TCP stream bytes in no valid MAVLink frame",
-            get(&m.tcp_discarded_bytes),
-        )?;
-        counter(&mut e, "mavlink_tcp_dropped", "Frames dropped for a slow TCP client", get(&m.tcp_dropped))?;
-        counter(
-            &mut e,
-            "mavlink_unsigned_rejected",
-            "Frames dropped with signing on: unsigned or MAVLink 1",
-            get(&m.unsigned_rejected),
-        )?;
-        counter(
-            &mut e,
-            "mavlink_bad_signature",
-            "Frames dropped with signing on: wrong signature or replayed timestamp",
-            get(&m.bad_signature),
-        )?;
-        counter(
-            &mut e,
-            "mavlink_link_fault_dropped",
-            "Frames lost to an injected link fault (down, lossy, or too many held back)",
-            get(&m.link_fault_dropped),
-        )?;
-        counter(
-            &mut e,
-            "mavlink_link_fault_delayed",
-            "Frames delayed by an injected link fault",
-            get(&m.link_fault_delayed),
-        )?;
-        counter(
-            &mut e,
-            "mavlink_udp_dropped",
-            "Frames dropped: a UDP send buffer was full",
-            get(&m.udp_dropped),
-        )?;
-        counter(
-            &mut e,
-            "mavlink_replies_dropped",
-            "Replies not sent: the asking datagram had used its reply budget",
-            get(&m.replies_dropped),
-        )?;
-        counter(
-            &mut e,
-            "mavlink_worker_dropped",
-            "Datagrams dropped: their peer's command queue was full",
-            get(&m.worker_dropped),
-        )?;
-        counter(
-            &mut e,
-            "mavlink_peers_expired",
-            "Peers forgotten after 30 s of silence",
-            get(&m.peers_expired),
-        )?;
-        counter(
-            &mut e,
-            "mavlink_tcp_refused",
-            "TCP clients refused: a full house, none idle",
-            get(&m.tcp_refused),
-        )?;
-        counter(
-            &mut e,
-            "mavlink_unsigned_changes_refused",
-            "Protected access: unsigned frames that asked for a change, refused",
-            get(&m.unsigned_changes_refused),
-        )?;
-        counter(
-            &mut e,
-            "mavlink_tlog_dropped",
-            "Telemetry-log records dropped: its queue was full",
-            self.1.load(Ordering::Relaxed),
-        )?;
+        let rows = [
+            ("mavlink_frames_sent", "MAVLink frames sent", get(&m.sent)),
+            ("mavlink_frames_received", "Valid MAVLink frames received", get(&m.received)),
+            ("mavlink_malformed", "Datagrams dropped: no valid MAVLink frame", get(&m.malformed)),
+            (
+                "mavlink_tcp_discarded_bytes",
+                "TCP stream bytes in no valid MAVLink frame",
+                get(&m.tcp_discarded_bytes),
+            ),
+            ("mavlink_tcp_dropped", "Frames dropped for a slow TCP client", get(&m.tcp_dropped)),
+            (
+                "mavlink_unsigned_rejected",
+                "Frames dropped with signing on: unsigned or MAVLink 1",
+                get(&m.unsigned_rejected),
+            ),
+            (
+                "mavlink_bad_signature",
+                "Frames dropped with signing on: wrong signature or replayed timestamp",
+                get(&m.bad_signature),
+            ),
+            (
+                "mavlink_link_fault_dropped",
+                "Frames lost to an injected link fault (down, lossy, or too many held back)",
+                get(&m.link_fault_dropped),
+            ),
+            (
+                "mavlink_link_fault_delayed",
+                "Frames delayed by an injected link fault",
+                get(&m.link_fault_delayed),
+            ),
+            ("mavlink_udp_dropped", "Frames dropped: a UDP send buffer was full", get(&m.udp_dropped)),
+            (
+                "mavlink_replies_dropped",
+                "Replies not sent: the asking datagram had used its reply budget",
+                get(&m.replies_dropped),
+            ),
+            (
+                "mavlink_worker_dropped",
+                "Datagrams dropped: their peer's command queue was full",
+                get(&m.worker_dropped),
+            ),
+            ("mavlink_peers_expired", "Peers forgotten after 30 s of silence", get(&m.peers_expired)),
+            ("mavlink_tcp_refused", "TCP clients refused: a full house, none idle", get(&m.tcp_refused)),
+            (
+                "mavlink_unsigned_changes_refused",
+                "Protected access: unsigned frames that asked for a change, refused",
+                get(&m.unsigned_changes_refused),
+            ),
+            (
+                "mavlink_tlog_dropped",
+                "Telemetry-log records dropped: its queue was full",
+                self.1.load(Ordering::Relaxed),
+            ),
+        ];
+        for (name, help, value) in rows {
+            counter(&mut e, name, help, value)?;
+        }
         Ok(())
     }
 }

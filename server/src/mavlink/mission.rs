@@ -303,7 +303,6 @@ fn request_item(seq: u16, to: (u8, u8)) -> apm::MavMessage {
 
 /// Handles a mission-protocol message from `from` to vehicle `i`; true if it was one.
 pub async fn handle(v: &Vehicles, asker: &Asker, i: usize, from: (u8, u8), msg: &apm::MavMessage) -> bool {
-    let handle = &v.handle;
     use apm::MavMessage as M;
     use apm::MavMissionResult as R;
     let mission_type = match msg {
@@ -337,50 +336,7 @@ pub async fn handle(v: &Vehicles, asker: &Asker, i: usize, from: (u8, u8), msg: 
             v.missions.plans().upload = Some(Upload { count: m.count, items: Vec::new(), vehicle: i, from });
             v.reply(asker, i, &request_item(0, from));
         }
-        M::MISSION_ITEM_INT(m) => {
-            let (next, done) = {
-                let mut plans = v.missions.plans();
-                let Some(up) = plans.upload.as_mut().filter(|u| u.vehicle == i && u.from == from) else {
-                    return true;
-                };
-                if usize::from(m.seq) == up.items.len() {
-                    up.items.push(Item {
-                        command: m.command,
-                        frame: m.frame,
-                        params: [m.param1, m.param2, m.param3, m.param4],
-                        x: m.x,
-                        y: m.y,
-                        z: m.z,
-                    });
-                }
-                let n = up.items.len() as u16;
-                if n < up.count { (Some(n), None) } else { (None, plans.upload.take()) }
-            };
-            if let Some(seq) = next {
-                v.reply(asker, i, &request_item(seq, from));
-            }
-            if let Some(up) = done {
-                let result = match request_of(&v.home, &up.items) {
-                    Err(e) => {
-                        v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_ERROR, &e.text);
-                        e.result
-                    }
-                    Ok(req) => match handle.request(|r| Command::Mission(Box::new(req), r)).await {
-                        Ok(_) => {
-                            v.missions.plans().stored = Some(up.items);
-                            R::MAV_MISSION_ACCEPTED
-                        }
-                        Err(RequestError::Refused(r)) if r.is_invalid() => {
-                            let text = format!("mission {}", r.message());
-                            v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_ERROR, &text);
-                            R::MAV_MISSION_INVALID
-                        }
-                        Err(_) => R::MAV_MISSION_DENIED,
-                    },
-                };
-                v.reply(asker, i, &ack(from, result, mt));
-            }
-        }
+        M::MISSION_ITEM_INT(m) => item_received(v, asker, i, from, m).await,
         M::MISSION_REQUEST_LIST(_) => {
             let n = current_items(v).len() as u16;
             let count = count_message(n, from, mt);
@@ -400,6 +356,59 @@ pub async fn handle(v: &Vehicles, asker: &Asker, i: usize, from: (u8, u8), msg: 
         _ => {}
     }
     true
+}
+
+/// Item `m` of an upload from `from` to vehicle `i`: the next one asked for, or, with the last,
+/// the plan taken (or refused with its rule) and acknowledged.
+async fn item_received(
+    v: &Vehicles,
+    asker: &Asker,
+    i: usize,
+    from: (u8, u8),
+    m: &apm::MISSION_ITEM_INT_DATA,
+) {
+    use apm::MavMissionResult as R;
+    let (next, done) = {
+        let mut plans = v.missions.plans();
+        let Some(up) = plans.upload.as_mut().filter(|u| u.vehicle == i && u.from == from) else {
+            return;
+        };
+        if usize::from(m.seq) == up.items.len() {
+            up.items.push(Item {
+                command: m.command,
+                frame: m.frame,
+                params: [m.param1, m.param2, m.param3, m.param4],
+                x: m.x,
+                y: m.y,
+                z: m.z,
+            });
+        }
+        let n = up.items.len() as u16;
+        if n < up.count { (Some(n), None) } else { (None, plans.upload.take()) }
+    };
+    if let Some(seq) = next {
+        v.reply(asker, i, &request_item(seq, from));
+    }
+    let Some(up) = done else { return };
+    let result = match request_of(&v.home, &up.items) {
+        Err(e) => {
+            v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_ERROR, &e.text);
+            e.result
+        }
+        Ok(req) => match v.handle.request(|r| Command::Mission(Box::new(req), r)).await {
+            Ok(_) => {
+                v.missions.plans().stored = Some(up.items);
+                R::MAV_MISSION_ACCEPTED
+            }
+            Err(RequestError::Refused(r)) if r.is_invalid() => {
+                let text = format!("mission {}", r.message());
+                v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_ERROR, &text);
+                R::MAV_MISSION_INVALID
+            }
+            Err(_) => R::MAV_MISSION_DENIED,
+        },
+    };
+    v.reply(asker, i, &ack(from, result, apm::MavMissionType::MAV_MISSION_TYPE_MISSION));
 }
 
 fn current_items(v: &Vehicles) -> Vec<Item> {
