@@ -75,3 +75,29 @@ impl BatteryReading {
         (self.remaining * 100.0).round() as i8
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn charge_is_drawn_by_thrust_over_sim_time_and_a_new_run_starts_full() {
+        let mut s = crate::mavlink::tests::paper_state();
+        let mut m = s.mavs[0];
+        m.thrust = 10.0;
+        let mut b = Battery::default();
+        s.sim_time = 0.0;
+        let full = b.update(&s, &m);
+        assert_eq!((full.remaining, full.percent()), (1.0, 100));
+        s.sim_time = 100.0;
+        let r = b.update(&s, &m);
+        assert!((r.consumed - 1500.0).abs() < 1e-9, "15 A for 100 s: {}", r.consumed);
+        assert!((r.remaining - (1.0 - 1500.0 / CAPACITY)).abs() < 1e-12);
+        assert!(r.cell_mv < full.cell_mv);
+        let apm::MavMessage::BATTERY_STATUS(msg) = battery_status(&r) else { panic!("BATTERY_STATUS") };
+        assert_eq!((msg.current_battery, msg.voltages[CELLS]), (1500, u16::MAX), "cA; unused cells");
+        s.run += 1;
+        s.sim_time = 1.0;
+        assert_eq!(b.update(&s, &m).consumed, 15.0, "a new run: full again, then drawn for 1 s");
+    }
+}

@@ -91,3 +91,20 @@ fn refuse_unsigned(v: &Vehicles, asker: &Asker, msg: &apm::MavMessage, from: (u8
         v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_WARNING, SIGNING_REQUIRED);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn plans_parameters_keys_modes_and_rates_are_changes_and_reads_are_not() {
+        use apm::MavMessage as M;
+        assert!(changes(&M::PARAM_SET(apm::PARAM_SET_DATA::default())));
+        assert!(changes(&M::MISSION_CLEAR_ALL(apm::MISSION_CLEAR_ALL_DATA::default())));
+        assert!(changes(&M::SETUP_SIGNING(apm::SETUP_SIGNING_DATA::default())));
+        assert!(!changes(&M::PARAM_REQUEST_LIST(apm::PARAM_REQUEST_LIST_DATA::default())));
+        assert!(!changes(&M::MISSION_REQUEST_LIST(apm::MISSION_REQUEST_LIST_DATA::default())));
+        assert!(!changes(&M::TIMESYNC(apm::TIMESYNC_DATA::default())));
+        assert!(SIGNING_REQUIRED.len() <= 200, "fits STATUSTEXT's chunks");
+    }
+}

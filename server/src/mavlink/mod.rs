@@ -300,3 +300,45 @@ async fn work(v: Arc<Vehicles>, mut jobs: tokio::sync::mpsc::Receiver<Job>, shut
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The state of the paper scenario's first run at t = 0, as every service reads it.
+    pub(crate) fn paper_state() -> mluas_protocol::state::State {
+        let cfg = realtime_free_config();
+        let sim =
+            mluas_sim::simulation::Simulation::new(cfg, mluas_sim::scenario::RunLength::fixed(10.0).unwrap())
+                .unwrap();
+        let mission = crate::snapshot::active_mission(&sim, 1, mluas_protocol::mission::MissionStart::NewRun);
+        let state = crate::snapshot::LoopState {
+            run: 1,
+            mode: mluas_protocol::state::RunMode::Paused,
+            clock: crate::realtime::Pace::Scaled(1.0).clock(),
+            mission,
+            stats: Default::default(),
+            paced_by_controller: false,
+        };
+        crate::snapshot::Snapshot::capture(&sim, state).to_state()
+    }
+
+    #[test]
+    fn an_askers_budget_is_spent_and_never_overdrawn() {
+        let key = peers::PeerKey::Tcp(1);
+        let a = Asker::new(key, 10);
+        assert!(a.spend(REPLY_BUDGET - 100), "a small datagram still has the floor budget");
+        assert!(!a.spend(101), "past the budget: refused");
+        assert!(a.spend(100), "and nothing was taken by the refusal");
+        let big = Asker::new(key, 1000);
+        assert!(big.spend(REPLY_FACTOR * 1000) && !big.spend(1), "a large one: its factor");
+    }
+
+    #[test]
+    fn a_signed_frame_is_thirteen_bytes_longer() {
+        let msg = vehicle::heartbeat(&paper_state(), flavour::Flavour::Px4, false);
+        let (plain, signed) = (wire_size(&msg, false), wire_size(&msg, true));
+        assert_eq!(signed - plain, 13);
+        assert!((12 + 1..=12 + 9).contains(&plain), "HEARTBEAT: 9 bytes of payload at most: {plain}");
+    }
+}

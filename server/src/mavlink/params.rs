@@ -204,3 +204,29 @@ pub async fn set(v: &Vehicles, asker: &Asker, r: &apm::PARAM_SET_DATA) {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_parameter_is_found_by_name_and_reads_a_finite_value() {
+        let (s, home) = (crate::mavlink::tests::paper_state(), Home::default());
+        for (i, p) in PARAMS.iter().enumerate() {
+            assert_eq!(find(p.name), Some(i));
+            assert!(p.name.len() <= 16, "{}: a MAVLink id is 16 characters at most", p.name);
+            assert!(value(i, &s, &home).is_finite(), "{}", p.name);
+        }
+        assert_eq!(find("NO_SUCH_PARAM"), None);
+        let k = find("MIS_SPEED").expect("the cruise speed is a parameter");
+        assert_eq!(value(k, &s, &home), s.mission.cruise_speed);
+        let apm::MavMessage::PARAM_VALUE(v) = param_value(k, &s, &home) else { panic!("PARAM_VALUE") };
+        assert_eq!((usize::from(v.param_index), usize::from(v.param_count)), (k, PARAMS.len()));
+    }
+
+    #[test]
+    fn a_wind_towards_the_heading_comes_from_behind() {
+        assert_eq!(wind_from(0.0, 0.0), 180.0, "blowing north along a northbound chain: from the south");
+        assert_eq!(wind_from(180.0, 90.0), 90.0);
+    }
+}

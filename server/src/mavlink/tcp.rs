@@ -145,3 +145,20 @@ async fn client(
     link.stats.tcp_discarded_bytes.fetch_add((total - framed).saturating_sub(discarded), Ordering::Relaxed);
     tracing::info!(%peer, "mavlink tcp: client gone");
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bytes_are_served_until_they_run_out_then_the_reader_would_block() {
+        let mut r = Received { bytes: vec![1, 2, 3, 4, 5], at: 0 };
+        let mut out = [0u8; 3];
+        assert_eq!(r.read(&mut out).unwrap(), 3);
+        assert_eq!(out, [1, 2, 3]);
+        assert_eq!(r.read(&mut out).unwrap(), 2);
+        assert_eq!(&out[..2], &[4, 5]);
+        assert_eq!(r.read(&mut out).unwrap_err().kind(), std::io::ErrorKind::WouldBlock);
+        const { assert!(QUEUE >= 64) };
+    }
+}

@@ -346,3 +346,40 @@ pub fn mission_current(s: &State) -> apm::MavMessage {
         ..Default::default()
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn boot_time_and_the_arm_state_follow_the_run() {
+        let mut s = crate::mavlink::tests::paper_state();
+        assert!(!under_way(&s), "t = 0: on the ground");
+        s.steps = 10;
+        s.mode = RunMode::Running;
+        assert!(under_way(&s));
+        assert!(!under_way_in(RunMode::Ended, 10));
+        assert_eq!(micros(1.5), 1_500_000);
+        assert_eq!((micros(f64::NAN), micros(-1.0)), (0, 0), "never garbage on the wire");
+        assert_eq!(clamp_i16(1e9), i16::MAX);
+        let arming = Arming::default();
+        assert!(arming.armed_in(RunMode::Running, 1, 10));
+        arming.disarmed(1, 10);
+        assert!(!arming.armed_in(RunMode::Paused, 1, 10), "a DISARM pauses: held disarmed where it was");
+        assert!(arming.armed_in(RunMode::Paused, 1, 11), "until the run moves again (a step)");
+        assert!(arming.armed_in(RunMode::Running, 1, 10), "or resumes");
+        assert!(arming.armed_in(RunMode::Paused, 2, 10), "or a new run starts");
+    }
+
+    #[test]
+    fn the_heartbeat_says_the_flavours_autopilot_and_the_arm_state() {
+        let s = crate::mavlink::tests::paper_state();
+        let apm::MavMessage::HEARTBEAT(h) = heartbeat(&s, Flavour::Px4, true) else { panic!("HEARTBEAT") };
+        assert_eq!(h.autopilot, apm::MavAutopilot::MAV_AUTOPILOT_PX4);
+        assert!(h.base_mode.contains(apm::MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED));
+        assert_eq!(h.system_status, apm::MavState::MAV_STATE_STANDBY, "armed but paused");
+        let apm::MavMessage::HEARTBEAT(h) = heartbeat(&s, Flavour::Ardupilot, false) else { panic!() };
+        assert_eq!(h.autopilot, apm::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA);
+        assert!(!h.base_mode.contains(apm::MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED));
+    }
+}
