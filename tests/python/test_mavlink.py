@@ -75,7 +75,7 @@ def test_connect_handshake_and_every_command_is_acked(serve):
     srv, gcs, _ = mserve(serve, "--paused")
     collect(gcs, 0.5)
     replies: list = []
-    acks = command(gcs, 3, 512, 148, replies=replies)
+    acks = command(gcs, 3, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 148, replies=replies)
     assert acks and acks[0].result == 0 and acks[0].get_srcSystem() == 3
     versions = [m for m in replies if m.get_type() == "AUTOPILOT_VERSION"]
     assert versions and versions[0].get_srcSystem() == 3
@@ -84,17 +84,17 @@ def test_connect_handshake_and_every_command_is_acked(serve):
             | mavutil.mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT)
     assert versions[0].capabilities & caps == caps
     replies.clear()
-    assert command(gcs, 1, 520, replies=replies)[0].result == 0
+    assert command(gcs, 1, mavutil.mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, replies=replies)[0].result == 0
     assert any(m.get_type() == "AUTOPILOT_VERSION" and m.get_srcSystem() == 1 for m in replies)
     replies.clear()
-    assert command(gcs, 2, 410, replies=replies)[0].result == 0
+    assert command(gcs, 2, mavutil.mavlink.MAV_CMD_GET_HOME_POSITION, replies=replies)[0].result == 0
     homes = [m for m in replies if m.get_type() == "HOME_POSITION" and m.get_srcSystem() == 2]
     assert homes and abs(homes[0].latitude / 1e7 - HOME_LAT) < 1e-6
     for unknown in (65000, 31337, 2600):
         acks = command(gcs, 2, unknown)
         assert [a.result for a in acks] == [mavutil.mavlink.MAV_RESULT_UNSUPPORTED], unknown
     # Target system 0: every vehicle answers.
-    acks = command(gcs, 0, 512, 397)  # COMPONENT_METADATA: not supported, answered at once
+    acks = command(gcs, 0, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 397)  # COMPONENT_METADATA: not supported, answered at once
     assert sorted(a.get_srcSystem() for a in acks) == [1, 2, 3, 4]
     assert all(a.result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED for a in acks)
 
@@ -103,10 +103,10 @@ def test_mission_commands_change_the_sims_mission(serve):
     srv, gcs, _ = mserve(serve, "--paused")
     collect(gcs, 0.3)
     # NAV_TAKEOFF in a COMMAND_LONG: A_z as PX4 reads it, above mean sea level (home at 488 m).
-    assert command(gcs, 1, 22, 0, 0, 0, 0, 0, 0, 488.0 + 6.5)[0].result == 0
+    assert command(gcs, 1, mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 488.0 + 6.5)[0].result == 0
     assert abs(srv.client.get("/api/v1/mission").json()["mission"]["altitude"] - 6.5) < 1e-4
     # NaN is MAVLink's "unchanged" (MAVSDK's takeoff() sends it): accepted, nothing changes.
-    assert command(gcs, 1, 22, *[float("nan")] * 7)[0].result == 0
+    assert command(gcs, 1, mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, *[float("nan")] * 7)[0].result == 0
     assert abs(srv.client.get("/api/v1/mission").json()["mission"]["altitude"] - 6.5) < 1e-4
     # DO_REPOSITION: the object, in the command's frame: GLOBAL (AMSL), GLOBAL_RELATIVE_ALT_INT,
     # LOCAL_NED (m·1e4, down), and COMMAND_LONG in degrees.
@@ -114,40 +114,40 @@ def test_mission_commands_change_the_sims_mission(serve):
     for frame, x, y, z in [(0, int(lat * 1e7), int(HOME_LON * 1e7), 488.4),
                            (6, int(lat * 1e7), int(HOME_LON * 1e7), 0.4),
                            (1, 140000, 0, -0.4)]:
-        gcs.mav.command_int_send(2, 1, frame, 192, 0, 0, -1, 0, 0, 0, x, y, z)
+        gcs.mav.command_int_send(2, 1, frame, mavutil.mavlink.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 0, 0, x, y, z)
         acks = [m for m in collect(gcs, 0.8, ["COMMAND_ACK"]) if m.command == 192]
         assert acks and acks[0].result == 0, frame
         obj = srv.client.get("/api/v1/mission").json()["mission"]["object"]
         assert abs(obj["x"] - 14.0) < 0.05 and abs(obj["z"] - 0.4) < 1e-4, (frame, obj)
         srv.client.post("/api/v1/mission", json={"object": {"x": 12.5, "z": 0.5}}).raise_for_status()
-    assert command(gcs, 2, 192, -1, 0, 0, 0, lat, HOME_LON, 488.4)[0].result == 0
+    assert command(gcs, 2, mavutil.mavlink.MAV_CMD_DO_REPOSITION, -1, 0, 0, 0, lat, HOME_LON, 488.4)[0].result == 0
     obj = srv.client.get("/api/v1/mission").json()["mission"]["object"]
     # COMMAND_LONG carries degrees as float32: 4e-6° of latitude, 0.4 m (why COMMAND_INT exists).
     assert abs(obj["x"] - 14.0) < 0.5 and abs(obj["z"] - 0.4) < 1e-4, obj
-    gcs.mav.command_int_send(2, 1, 8, 192, 0, 0, -1, 0, 0, 0, 0, 0, 0)  # BODY_NED: no place in the sim
+    gcs.mav.command_int_send(2, 1, 8, mavutil.mavlink.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 0, 0, 0, 0, 0)  # BODY_NED: no place in the sim
     got = collect(gcs, 0.8)
     assert [m.result for m in got if m.get_type() == "COMMAND_ACK" and m.command == 192] == [2]
     assert any("frame 8 is not supported" in t for t in statustexts(got))
-    assert command(gcs, 1, 178, 0, -2.0)[0].result == mavutil.mavlink.MAV_RESULT_DENIED  # cruise speed < 0
+    assert command(gcs, 1, mavutil.mavlink.MAV_CMD_DO_CHANGE_SPEED, 0, -2.0)[0].result == mavutil.mavlink.MAV_RESULT_DENIED  # cruise speed < 0
     # Arm resumes the paused run, disarm pauses it; DO_SET_MODE Hold / Mission (PX4: main 4, sub 3 / 4) the same.
-    assert command(gcs, 4, 400, 1)[0].result == 0
+    assert command(gcs, 4, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == 0
     assert srv.state()["mode"] == "running"
-    assert command(gcs, 4, 176, 1, 4, 3)[0].result == 0
+    assert command(gcs, 4, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 3)[0].result == 0
     assert srv.state()["mode"] == "paused"
-    assert command(gcs, 4, 176, 1, 4, 4)[0].result == 0
+    assert command(gcs, 4, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 4)[0].result == 0
     assert srv.state()["mode"] == "running"
 
 
 def test_set_message_interval_changes_the_rate(serve):
     srv, gcs, _ = mserve(serve)
     collect(gcs, 0.3)
-    assert command(gcs, 1, 511, 30, 20000)[0].result == 0  # ATTITUDE at 50 Hz
+    assert command(gcs, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 20000)[0].result == 0  # ATTITUDE at 50 Hz
     n = sum(1 for m in collect(gcs, 2.0, ["ATTITUDE"]) if m.get_srcSystem() == 1)
     assert 70 <= n <= 110, n
-    assert command(gcs, 1, 511, 30, -1)[0].result == 0
+    assert command(gcs, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 30, -1)[0].result == 0
     collect(gcs, 0.2)
     assert not [m for m in collect(gcs, 1.0, ["ATTITUDE"])]
-    assert command(gcs, 1, 511, 9999, 1000)[0].result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED
+    assert command(gcs, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1000)[0].result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED
 
 
 def test_garbage_datagrams_leave_the_server_serving(serve):
@@ -165,7 +165,7 @@ def test_garbage_datagrams_leave_the_server_serving(serve):
     assert malformed >= 490, malformed  # every datagram without a valid frame is counted
     hbs = {m.get_srcSystem() for m in collect(gcs, 1.5, ["HEARTBEAT"])}
     assert hbs == {1, 2, 3, 4}
-    assert command(gcs, 2, 512, 148)[0].result == 0
+    assert command(gcs, 2, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 148)[0].result == 0
 
 
 def test_parameters_are_the_sims_and_setting_one_changes_its_behaviour(serve):
@@ -203,7 +203,7 @@ def test_a_mission_uploaded_over_mavlink_is_the_sims_and_the_chain_flies_it(serv
     srv, gcs, _ = mserve(serve, "--paused")
     collect(gcs, 0.3)
     items = download(gcs, 1)
-    assert [i.command for i in items] == [22, 178, 16]
+    assert [i.command for i in items] == [mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, mavutil.mavlink.MAV_CMD_DO_CHANGE_SPEED, mavutil.mavlink.MAV_CMD_NAV_WAYPOINT]
     assert items[0].z == 7.0 and abs(items[1].param2 - 0.25) < 1e-6
     assert abs((items[2].x / 1e7 - HOME_LAT) * 3.14159265358979 / 180 * 6371000 - 12.5) < 0.02
 
@@ -239,7 +239,7 @@ def test_an_invalid_plan_is_refused_and_changes_nothing(serve):
     before = srv.client.get("/api/v1/mission").json()
     gcs.mav.mission_count_send(1, 1, 1, 0)
     wait_type(gcs, "MISSION_REQUEST_INT", seq=0)
-    gcs.mav.mission_item_int_send(1, 1, 0, 3, 178, 1, 1, 0, -3.0, 0, 0, 0, 0, 0)  # negative speed
+    gcs.mav.mission_item_int_send(1, 1, 0, 3, mavutil.mavlink.MAV_CMD_DO_CHANGE_SPEED, 1, 1, 0, -3.0, 0, 0, 0, 0, 0)  # negative speed
     got = collect(gcs, 0.8, ["MISSION_ACK", "STATUSTEXT"])
     acks = [m for m in got if m.get_type() == "MISSION_ACK"]
     assert acks and acks[0].type == mavutil.mavlink.MAV_MISSION_INVALID
@@ -312,7 +312,7 @@ def test_the_tlog_holds_every_frame_and_pymavlink_reads_it(serve, tmp_path):
                 "--mavlink-tlog", str(tlog), mavlink=True)
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255, source_component=190)
     live = collect(gcs, 1.5)
-    command(gcs, 2, 65000)
+    command(gcs, 2, 65000)  # no such command
     assert srv.stop() < 1.0
     log = mavutil.mavlink_connection(str(tlog))
     frames = []
@@ -346,7 +346,7 @@ def test_tcp_clients_each_get_every_stream_and_are_served(serve):
     raw = socket.create_connection((host, int(port)))
     raw.sendall(b"\xfd\x09garbage" * 40)  # 360 bytes in no frame
     t = tcps[0]
-    t.mav.command_long_send(3, 1, 400, 0, 0, 0, 0, 0, 0, 0, 0)  # disarm: pause
+    t.mav.command_long_send(3, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)  # disarm: pause
     acks = [m for m in collect(t, 1.0) if m.get_type() == "COMMAND_ACK" and m.command == 400]
     assert [(a.get_srcSystem(), a.result) for a in acks] == [(3, 0)]
     assert srv.state()["mode"] == "paused"
@@ -365,7 +365,7 @@ def test_signing_accepts_the_right_key_and_rejects_a_wrong_one_or_none(serve):
     assert {m.get_srcSystem() for m in got if m.get_type() == "HEARTBEAT"} == {1, 2, 3, 4}
     assert gcs.mav.signing.goodsig_count >= len(got) > 0  # everything we got was signed with the key
     # A disarm (pause) signed with the right key is ACKed and done.
-    acks = command(gcs, 2, 400, 0)
+    acks = command(gcs, 2, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
     assert [a.result for a in acks] == [0]
     assert srv.state()["mode"] == "paused"
     gcs.close()
@@ -373,7 +373,7 @@ def test_signing_accepts_the_right_key_and_rejects_a_wrong_one_or_none(serve):
     # The wrong key: the arm (resume) is dropped and counted; the sim stays paused.
     wrong = signed_gcs(gcs_port, "another passphrase")
     collect(wrong, 0.5)  # learns the server's address from its (unverifiable) frames
-    wrong.mav.command_long_send(2, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    wrong.mav.command_long_send(2, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     time.sleep(0.5)
     assert srv.state()["mode"] == "paused"
     assert metric(srv, "mluas_mavlink_bad_signature_total") >= 1
@@ -386,7 +386,7 @@ def test_signing_accepts_the_right_key_and_rejects_a_wrong_one_or_none(serve):
             m = mavutil.mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
             if version == "1":
                 m.WIRE_PROTOCOL_VERSION = "1.0"
-            msg = m.command_long_encode(2, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+            msg = m.command_long_encode(2, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
             s.sendto(msg.pack(m, force_mavlink1=version == "1"), ("127.0.0.1", srv_port))
     time.sleep(0.5)
     assert srv.state()["mode"] == "paused"
@@ -402,12 +402,12 @@ def test_setup_signing_from_a_ground_station_turns_signing_on(serve):
     gcs.mav.setup_signing_send(0, 0, key, 0)  # to all our vehicles, before signing our own side
     gcs.setup_signing(key, sign_outgoing=True)
     time.sleep(0.3)
-    acks = command(gcs, 4, 400, 0)  # signed: accepted
+    acks = command(gcs, 4, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)  # signed: accepted
     assert [a.result for a in acks] == [0]
     assert gcs.mav.signing.goodsig_count > 0
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         m = mavutil.mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
-        s.sendto(m.command_long_encode(4, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(m), ("127.0.0.1", srv_port))
+        s.sendto(m.command_long_encode(4, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(m), ("127.0.0.1", srv_port))
     time.sleep(0.5)
     assert srv.state()["mode"] == "paused"  # the unsigned arm was refused
     assert metric(srv, "mluas_mavlink_unsigned_rejected_total") >= 1
@@ -467,7 +467,7 @@ def protocol_version(srv_port: int, sysid: int) -> tuple[int, int, int] | None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         s.settimeout(0.2)
-        s.sendto(m.command_long_encode(sysid, 1, 512, 0, 300, 0, 0, 0, 0, 0, 0).pack(m), ("127.0.0.1", srv_port))
+        s.sendto(m.command_long_encode(sysid, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0, 300, 0, 0, 0, 0, 0, 0).pack(m), ("127.0.0.1", srv_port))
         acked, version, until = False, None, time.monotonic() + 1.0
         while time.monotonic() < until:
             try:

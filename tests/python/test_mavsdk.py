@@ -11,6 +11,7 @@ from contextlib import contextmanager
 import pytest
 
 import mavsdk  # noqa: E402
+from pymavlink import mavutil  # noqa: E402
 from mavsdk import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.plugins.action.action import Action, ActionError, ActionResult  # noqa: E402
 from mavsdk.plugins.info.info import Info  # noqa: E402
@@ -153,7 +154,7 @@ def test_parameters_and_missions_over_tcp(serve):
         for it in items:
             assert abs(it.latitude_deg - HOME_LAT) < 0.01 and abs(it.longitude_deg - HOME_LON) < 0.01, it
         raw = MissionRaw(s).download_mission()
-        assert [r.command for r in raw] == [22, 178, 16]
+        assert [r.command for r in raw] == [mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, mavutil.mavlink.MAV_CMD_DO_CHANGE_SPEED, mavutil.mavlink.MAV_CMD_NAV_WAYPOINT]
         assert MissionRaw(s).download_geofence() == [] and MissionRaw(s).download_rallypoints() == []
 
 

@@ -171,7 +171,7 @@ def test_a_plan_uploaded_over_mavlink_carries_the_objects_motions(serve):
     active = srv.client.get("/api/v1/mission").json()
     assert active["mission"]["object_motions"] == [{"kind": "velocity", "vx": pytest.approx(0.1), "vz": 0.0}] * 3
     assert abs(active["grasp_time"] - 50.0) < 0.1 and abs(active["objects"][1]["x"] - 12.5) < 0.02, active
-    assert [i.command for i in download(gcs, 1)] == [22, 178, 16, 31010]
+    assert [i.command for i in download(gcs, 1)] == [mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, mavutil.mavlink.MAV_CMD_DO_CHANGE_SPEED, mavutil.mavlink.MAV_CMD_NAV_WAYPOINT, mavutil.mavlink.MAV_CMD_USER_1]
     # A path for hook 3 (USER_2, 31011) and the others at rest (the paper's place): the mission says so.
     place = at(12.5)
     got = upload(gcs, place + [(31011, plain, (3, 10, 1.0, 0), 0, 0, 0.0), (31011, plain, (3, 20, 1.5, 0), 0, 0, 0.0)])

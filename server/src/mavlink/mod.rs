@@ -307,10 +307,9 @@ mod tests {
 
     /// The state of the paper scenario's first run at t = 0, as every service reads it.
     pub(crate) fn paper_state() -> mluas_protocol::state::State {
-        let cfg = realtime_free_config();
-        let sim =
-            mluas_sim::simulation::Simulation::new(cfg, mluas_sim::scenario::RunLength::fixed(10.0).unwrap())
-                .unwrap();
+        let cfg = mluas_sim::scenario::ScenarioConfig::default();
+        let length = mluas_sim::scenario::RunLength::fixed(10.0).unwrap();
+        let sim = mluas_sim::simulation::Simulation::new(cfg, length).unwrap();
         let mission = crate::snapshot::active_mission(&sim, 1, mluas_protocol::mission::MissionStart::NewRun);
         let state = crate::snapshot::LoopState {
             run: 1,
