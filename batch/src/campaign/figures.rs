@@ -7,8 +7,7 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
-use super::report::success;
-use super::rows::Row;
+use super::rows::{Row, success};
 use crate::plots::{COLOURS, register_font};
 
 const BINS: usize = 10;

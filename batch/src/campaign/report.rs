@@ -7,11 +7,7 @@ use std::fmt::Write;
 
 use super::figures::{by_controller, numeric, tally};
 use super::rows::Row;
-
-/// Whether a run succeeded: it completed and picked every object.
-pub fn success(r: &Row) -> bool {
-    r.exit == "completed" && r.misses == 0 && r.unpicked == 0
-}
+use super::rows::success;
 
 /// The 95 % Wilson score interval of `k` successes in `n` trials.
 pub fn wilson(k: usize, n: usize) -> (f64, f64) {

@@ -353,3 +353,7 @@ enum Values {
     Double(Vec<f64>),
     Text(Vec<ByteArray>),
 }
+/// Whether a run succeeded: it completed and picked every object.
+pub fn success(r: &Row) -> bool {
+    r.exit == "completed" && r.misses == 0 && r.unpicked == 0
+}

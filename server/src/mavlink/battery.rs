@@ -6,7 +6,7 @@
 use ::mavlink::dialects::ardupilotmega as apm;
 use mluas_protocol::state::{MavState, State};
 
-use super::vehicle::clamp_i16;
+use super::number::clamp_i16;
 
 /// One MAV's battery.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

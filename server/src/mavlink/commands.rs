@@ -27,8 +27,9 @@ use mluas_protocol::state::RunMode;
 use mluas_protocol::{MissionRequest, ObjectLocation};
 
 use super::flavour::{AVAILABLE, Flavour, Intent, Mode};
+use super::number::{given, whole};
 use super::telemetry::{is_telemetry, requested_interval};
-use super::world::{Scaling, SimPoint, given};
+use super::world::{Scaling, SimPoint};
 use super::{Asker, Vehicles};
 use crate::realtime::{Command, Handle, RefusalKind, RequestError};
 
@@ -62,12 +63,6 @@ pub struct RawCommand {
     pub target_system: u8,
     /// Target component.
     pub target_component: u8,
-}
-
-/// `v` as a whole number of type `T`, if it is one (a command parameter that names a message id
-/// or a mode; 3.5, NaN and 1e30 are not).
-pub fn whole<T: TryFrom<i64>>(v: f64) -> Option<T> {
-    if v.is_finite() && v.fract() == 0.0 && v.abs() < 9.0e15 { T::try_from(v as i64).ok() } else { None }
 }
 
 fn f32_at(p: &[u8], i: usize) -> f64 {

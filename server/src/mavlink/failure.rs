@@ -13,7 +13,7 @@
 use ::mavlink::dialects::ardupilotmega as apm;
 use mluas_protocol::disturbance::{Fault, FaultKind, LinkDirection};
 
-use super::commands::whole;
+use super::number::whole;
 use crate::realtime::{Command, FaultFilter, Handle, RequestError};
 
 /// What an INJECT_FAILURE asks for.

@@ -142,10 +142,10 @@ impl Flavour {
     /// The `custom_mode` a DO_SET_MODE asks for (param 2, and for PX4 param 3 the sub-mode);
     /// `None` if the parameters are not whole numbers in range.
     pub fn commanded(self, p2: f64, p3: f64) -> Option<u32> {
-        let whole = |v: f64| super::commands::whole::<u8>(v);
+        let whole = |v: f64| super::number::whole::<u8>(v);
         match self {
             Self::Px4 => Some(px4(u32::from(whole(p2)?), u32::from(whole(p3).unwrap_or(0)))),
-            Self::Ardupilot => super::commands::whole::<u32>(p2),
+            Self::Ardupilot => super::number::whole::<u32>(p2),
         }
     }
 

@@ -35,6 +35,7 @@ pub mod ftp;
 pub mod impairment;
 pub mod link;
 pub mod mission;
+pub mod number;
 pub mod params;
 pub mod peers;
 pub mod signing;

@@ -104,7 +104,7 @@ pub const PARAMS: [Param; 9] = [
     Param {
         name: "SIM_WIND_TURB",
         get: |s, _| TURBULENCE.iter().position(|&i| i == s.wind.config.turbulence).unwrap_or(0) as f64,
-        set: |s, _, v| match super::commands::whole::<usize>(v).filter(|&k| k < TURBULENCE.len()) {
+        set: |s, _, v| match super::number::whole::<usize>(v).filter(|&k| k < TURBULENCE.len()) {
             Some(k) => wind(s, |w| w.turbulence = TURBULENCE[k]),
             None => Err(format!(
                 "must be a Dryden level 0 (none), 1 (light), 2 (moderate) or 3 (severe) (got {v})"

@@ -1,6 +1,7 @@
 //! The telemetry messages of one MAV, built from the wire [`State`]: pure functions of the state
 //! (and of the world mapping, [`super::world`]).
 
+use super::number::{clamp_i16, clamp_i32};
 use ::mavlink::dialects::ardupilotmega as apm;
 use mluas_protocol::disturbance::{FaultKind, FaultPhase};
 use mluas_protocol::state::{MavState, RunMode, State};
@@ -8,15 +9,6 @@ use mluas_protocol::state::{MavState, RunMode, State};
 use super::battery::{BatteryReading, CELLS};
 use super::flavour::{Flavour, Mode};
 use super::world::Home;
-
-fn clamp_i32(v: f64) -> i32 {
-    if v.is_finite() { v.clamp(i32::MIN as f64, i32::MAX as f64) as i32 } else { 0 }
-}
-
-/// `v` as an i16, clamped (0 if not finite).
-pub(super) fn clamp_i16(v: f64) -> i16 {
-    if v.is_finite() { v.clamp(i16::MIN as f64, i16::MAX as f64) as i16 } else { 0 }
-}
 
 /// Time since boot, s: the sim time flown since the server started, over every run (monotonic
 /// across runs and resets, so a ground station's clock estimate never jumps back; the run's own

@@ -4,6 +4,8 @@
 
 pub use crate::config::Home;
 
+use super::number::given;
+
 /// Mean Earth radius used for the local flat-Earth mapping, m.
 const EARTH_RADIUS: f64 = 6_371_000.0;
 
@@ -65,11 +67,6 @@ pub struct SimPoint {
     pub x: Option<f64>,
     /// Height above home (the flat ground), m.
     pub z: Option<f64>,
-}
-
-/// `v`, unless it is NaN (MAVLink's "unchanged" or "not given").
-pub fn given(v: f64) -> Option<f64> {
-    (!v.is_nan()).then_some(v)
 }
 
 impl Home {

@@ -16,13 +16,13 @@ use mluas_protocol::streams::{BusEvent, ControlCommand};
 use mluas_sim::scenario::{ConfigError, ScenarioConfig};
 use mluas_sim::simulation::{Simulation, StepOutcome};
 
-use super::command::{Refusal, Reply};
 use super::lifecycle::Lifecycle;
 use super::liveness::Liveness;
 use super::lockstep::{ExternalController, Offer, Wait};
 use super::meter::Metering;
 use super::outbox::Outbox;
 use super::pacing::{Pace, Pacing};
+use super::refusal::{Refusal, Reply};
 use super::{LoopConfig, Shared};
 use crate::snapshot::{LoopState, Snapshot};
 

@@ -13,8 +13,8 @@ use mluas_sim::control::{Controller, built_in};
 use mluas_sim::scenario::{ConfigError, RunLength, ScenarioConfig};
 use mluas_sim::simulation::{Simulation, StepOutcome};
 
-use super::command::Refusal;
 use super::lockstep::{ExternalController, Offer, Wait};
+use super::refusal::Refusal;
 use crate::config::check_control_source;
 use crate::snapshot::active_mission;
 

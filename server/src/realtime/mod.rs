@@ -15,7 +15,7 @@
 //!   ([`Pace`], the absolute-deadline clock and the lateness histogram), [`meter`] (running wall
 //!   time, the real-time factor and the counters) and [`outbox`] (the published snapshot and the
 //!   notices).
-//! - [`command`]: the commands, their refusals, one `apply` each.
+//! - [`command`]: the commands, one `apply` each; [`refusal`]: their replies and refusals.
 //! - [`lockstep`]: the external controller (a controller in another process, answering each
 //!   control tick over the wire), its numbering, owner binding and resend.
 //! - [`priority`]: the thread's real-time scheduling while paced.
@@ -31,6 +31,7 @@ mod meter;
 mod outbox;
 mod pacing;
 mod priority;
+mod refusal;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -44,10 +45,11 @@ use mluas_sim::scenario::{ConfigError, RunLength, ScenarioConfig};
 use tokio::sync::{broadcast, oneshot};
 use tokio_util::sync::CancellationToken;
 
-pub use command::{Command, FaultFilter, MAX_STEPS_PER_COMMAND, Refusal, RefusalKind, Reply};
+pub use command::{Command, FaultFilter, MAX_STEPS_PER_COMMAND};
 pub use liveness::{HEARTBEAT_LIMIT, Reading as LoopReading};
 pub use lockstep::LockstepLink;
 pub use pacing::{Pace, RESYNC_PERIODS};
+pub use refusal::{Refusal, RefusalKind, Reply};
 
 use self::core::{Core, Next};
 use self::liveness::{FinishGuard, Liveness};

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use mluas_protocol::state::{Clock, ClockKind, Lateness};
 
-use super::command::Refusal;
+use super::refusal::Refusal;
 use crate::config::{ServeConfig, TIME_SCALE_RANGE};
 
 /// A loop this many periods behind re-anchors its clock.
