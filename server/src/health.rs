@@ -1,5 +1,5 @@
 //! What the server says of its own health (`GET /api/v1/health`, the Docker health check): the
-//! simulation loop's liveness (its thread woke within [`crate::realtime::HEARTBEAT_LIMIT`]; running, it stepped
+//! simulation loop's liveness (its thread woke within the loop's heartbeat limit; running, it stepped
 //! within its pace) and every supervised service task. `ok` is answered with 200; `degraded` (off
 //! pace, or a task down waiting for its restart) and `failed` (the loop's thread has ended, which
 //! is fatal) with 503, each with the reasons.

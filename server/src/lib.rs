@@ -22,14 +22,14 @@
 //! calls both is `mluas-cli`.
 
 pub mod config;
-pub mod dashboard;
-pub mod health;
-pub mod http;
-pub mod mavlink;
-pub mod metrics;
-pub mod problem;
-pub mod realtime;
+pub(crate) mod dashboard;
+pub(crate) mod health;
+pub(crate) mod http;
+pub(crate) mod mavlink;
+pub(crate) mod metrics;
+pub(crate) mod problem;
+pub(crate) mod realtime;
 pub mod serve;
-pub mod snapshot;
-pub mod streams;
-pub mod supervise;
+pub(crate) mod snapshot;
+pub(crate) mod streams;
+pub(crate) mod supervise;

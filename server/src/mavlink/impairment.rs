@@ -65,11 +65,6 @@ impl Impairment {
         self.inner.lock().unwrap_or_else(PoisonError::into_inner).effects = effects;
     }
 
-    /// Whether any link fault acts.
-    pub fn is_clear(&self) -> bool {
-        self.inner.lock().unwrap_or_else(PoisonError::into_inner).effects.is_clear()
-    }
-
     /// The verdict on one frame, sent (`downlink`) or received.
     pub fn judge(&self, downlink: bool) -> Fate {
         let mut inner = self.inner.lock().unwrap_or_else(PoisonError::into_inner);

@@ -113,6 +113,7 @@ pub fn frame(header: MavHeader, msg_id: u32, payload: &[u8], signed: bool) -> Ve
 }
 
 /// Serialises a message as MAVLink 2 from `header` (see [`frame`] for `signed`).
+#[cfg(test)]
 pub fn encode(header: MavHeader, msg: &apm::MavMessage, signed: bool) -> Vec<u8> {
     let mut payload = [0u8; 255];
     let n = msg.ser(MavlinkVersion::V2, &mut payload);

@@ -250,6 +250,7 @@ impl Peers {
     }
 
     /// How many peers of each kind: (UDP outputs and peers, TCP clients).
+    #[cfg(test)]
     pub fn counts(&self) -> (usize, usize) {
         let inner = self.lock();
         let tcp = inner.peers.iter().filter(|p| matches!(p.route, Route::Tcp { .. })).count();

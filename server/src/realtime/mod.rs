@@ -45,10 +45,10 @@ use mluas_sim::scenario::{ConfigError, RunLength, ScenarioConfig};
 use tokio::sync::{broadcast, oneshot};
 use tokio_util::sync::CancellationToken;
 
-pub use command::{Command, FaultFilter, MAX_STEPS_PER_COMMAND};
-pub use liveness::{HEARTBEAT_LIMIT, Reading as LoopReading};
+pub use command::{Command, FaultFilter};
+pub use liveness::Reading as LoopReading;
 pub use lockstep::LockstepLink;
-pub use pacing::{Pace, RESYNC_PERIODS};
+pub use pacing::Pace;
 pub use refusal::{Refusal, RefusalKind, Reply};
 
 use self::core::{Core, Next};
@@ -253,11 +253,6 @@ impl LoopThread {
     /// reports the loop stopped).
     pub fn request_stop(&self) {
         self.stop.store(true, Ordering::Release);
-    }
-
-    /// Whether the loop's thread has ended (stopped, or panicked).
-    pub fn is_finished(&self) -> bool {
-        self.thread.as_ref().is_none_or(JoinHandle::is_finished)
     }
 
     /// Asks the loop to stop, waits for it, and returns its last snapshot.
