@@ -1,13 +1,13 @@
 //! The telemetry messages of one MAV, built from the wire [`State`]: pure functions of the state
 //! (and of the world mapping, [`super::world`]).
 
-use super::number::{clamp_i16, clamp_i32};
 use ::mavlink::dialects::ardupilotmega as apm;
 use mluas_protocol::disturbance::{FaultKind, FaultPhase};
 use mluas_protocol::state::{MavState, RunMode, State};
 
 use super::battery::{BatteryReading, CELLS};
 use super::flavour::{Flavour, Mode};
+use super::number::{clamp_i16, clamp_i32};
 use super::world::Home;
 
 /// Time since boot, s: the sim time flown since the server started, over every run (monotonic
