@@ -5,7 +5,6 @@
 
 use serde::Serialize;
 
-use crate::control::ControllerKind;
 use crate::dynamics::Q5;
 use crate::geometry::IBETA;
 use crate::scenario::{ConfigError, RunLength, ScenarioConfig};
@@ -237,12 +236,6 @@ impl Recorder {
 /// Runs `cfg` to its end (at `duration` s), logging a sample every `log_period` seconds (and the
 /// first and last states). The built-in controllers only: an external one needs a lockstep link.
 pub fn run(cfg: ScenarioConfig, duration: f64, log_period: f64) -> Result<RunOutput, ConfigError> {
-    if cfg.controller == ControllerKind::External {
-        return Err(ConfigError::Field {
-            field: "controller".into(),
-            rule: "`external` flies only under `serve` (lockstep over Zenoh)".into(),
-        });
-    }
     let log_every = ((log_period / cfg.dt).round() as u64).max(1);
     let mut sim = Simulation::new(cfg, RunLength::fixed(duration)?)?;
     let mut samples = Vec::with_capacity((duration / log_period) as usize + 2);
@@ -267,6 +260,7 @@ pub fn run(cfg: ScenarioConfig, duration: f64, log_period: f64) -> Result<RunOut
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::control::ControllerKind;
 
     #[test]
     fn a_run_is_summarised_with_its_picks_and_refuses_an_external_controller() {

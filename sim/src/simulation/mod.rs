@@ -112,7 +112,8 @@ impl Simulation {
         let controller =
             built_in(cfg.controller, cfg.aismc, cfg.pd, cfg.plant).ok_or_else(|| ConfigError::Field {
                 field: "controller".into(),
-                rule: "`external` is flown by a controller outside the simulation: serve it (lockstep)"
+                rule: "`external` is a controller outside the simulation: it flies only under `serve` \
+                       (lockstep over Zenoh)"
                     .into(),
             })?;
         Self::with_controller(cfg, length, controller)
