@@ -77,7 +77,7 @@ pub enum Offer {
 /// What the external controller says of the request the held tick waits for.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Wait {
-    /// Its answer is in: step.
+    /// Its answer is in (or no request is out): step.
     Answered,
     /// Waiting; look again at this instant.
     Until(Instant),
@@ -169,7 +169,8 @@ impl ExternalController {
         let mut s = self.state();
         let timeout = s.link.timeout;
         let requests = s.link.requests.clone();
-        let Some(out) = s.out.as_mut() else { return Wait::Until(now) };
+        // Nothing out (never so while a tick is held): step, and the poll asks.
+        let Some(out) = s.out.as_mut() else { return Wait::Answered };
         if out.answer.is_some() {
             return Wait::Answered;
         }
