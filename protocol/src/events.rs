@@ -15,6 +15,12 @@ pub enum Phase {
     Swoop,
     /// Stabilisation at A_z.
     Stabilise,
+    /// Flying to a commanded point and holding there (goto: DO_REPOSITION, `POST /api/v1/sim/goto`).
+    Reposition,
+    /// Flying back over the start at the return altitude (Return).
+    Return,
+    /// Descending to the ground where the chain is (Land, and the end of Return).
+    Land,
 }
 
 impl Phase {
@@ -24,6 +30,9 @@ impl Phase {
             Phase::Reach => "reach",
             Phase::Swoop => "swoop",
             Phase::Stabilise => "stabilise",
+            Phase::Reposition => "reposition",
+            Phase::Return => "return",
+            Phase::Land => "land",
         }
     }
 }
@@ -63,6 +72,12 @@ pub enum ExitStatus {
         /// Which body: `mav1`..`mav4`, `link1`..`link3`, `payload1`..`payload3`.
         body: String,
     },
+    /// The chain landed, as commanded (Land, or the end of Return): every MAV back below the
+    /// take-off height, its payloads set down first.
+    Landed {
+        /// When, s.
+        t: f64,
+    },
     /// A MAV stayed at a thrust limit longer than allowed.
     ThrustSaturated {
         /// When, s.
@@ -73,19 +88,42 @@ pub enum ExitStatus {
 }
 
 impl ExitStatus {
-    /// The status name: `completed`, `diverged`, `hit_ground`, `thrust_saturated`.
+    /// The status name: `completed`, `diverged`, `hit_ground`, `landed`, `thrust_saturated`.
     pub fn name(&self) -> &'static str {
         match self {
             ExitStatus::Completed { .. } => "completed",
             ExitStatus::Diverged { .. } => "diverged",
             ExitStatus::HitGround { .. } => "hit_ground",
+            ExitStatus::Landed { .. } => "landed",
             ExitStatus::ThrustSaturated { .. } => "thrust_saturated",
         }
     }
 
-    /// Whether the run ended as planned.
+    /// When the run ended, s.
+    pub fn t(&self) -> f64 {
+        match self {
+            ExitStatus::Completed { t }
+            | ExitStatus::Diverged { t, .. }
+            | ExitStatus::HitGround { t, .. }
+            | ExitStatus::Landed { t }
+            | ExitStatus::ThrustSaturated { t, .. } => *t,
+        }
+    }
+
+    /// What ended it, in a word or a rule: the limit a divergence left, the body that touched the
+    /// ground, the saturated MAV; empty for a run that ended as planned.
+    pub fn detail(&self) -> String {
+        match self {
+            ExitStatus::Diverged { reason, .. } => reason.clone(),
+            ExitStatus::HitGround { body, .. } => body.clone(),
+            ExitStatus::ThrustSaturated { mav, .. } => format!("mav{mav}"),
+            ExitStatus::Completed { .. } | ExitStatus::Landed { .. } => String::new(),
+        }
+    }
+
+    /// Whether the run ended as planned (completed, or landed as commanded).
     pub fn is_success(&self) -> bool {
-        matches!(self, ExitStatus::Completed { .. })
+        matches!(self, ExitStatus::Completed { .. } | ExitStatus::Landed { .. })
     }
 }
 
@@ -129,6 +167,15 @@ pub enum Event {
         /// (absent if it never was).
         #[serde(default, skip_serializing_if = "Option::is_none")]
         contact_speed: Option<f64>,
+    },
+    /// Landing, a hook put its object down on the ground.
+    SetDown {
+        /// When, s.
+        t: f64,
+        /// Hook, 1–3.
+        hook: usize,
+        /// Where the object now lies, m (x, z).
+        at: [f64; 2],
     },
     /// A fault began to act.
     FaultInjected {
@@ -180,13 +227,14 @@ pub enum Event {
 }
 
 impl Event {
-    /// The event's kind as on the wire: `phase_change`, `pick`, `miss`, `fault_injected`,
+    /// The event's kind as on the wire: `phase_change`, `pick`, `miss`, `set_down`, `fault_injected`,
     /// `fault_cleared`, `wind_changed`, `intercept_replanned`, `intercept_aborted`, `exit`.
     pub fn kind(&self) -> &'static str {
         match self {
             Event::PhaseChange { .. } => "phase_change",
             Event::Pick { .. } => "pick",
             Event::Miss { .. } => "miss",
+            Event::SetDown { .. } => "set_down",
             Event::FaultInjected { .. } => "fault_injected",
             Event::FaultCleared { .. } => "fault_cleared",
             Event::WindChanged { .. } => "wind_changed",

@@ -263,6 +263,30 @@ impl Default for Mission {
     }
 }
 
+/// A commanded manoeuvre, flown instead of the swoop until the next mission
+/// (`POST /api/v1/sim/manoeuvre`; MAVLink's DO_REPOSITION, NAV_LAND, NAV_RETURN_TO_LAUNCH and the
+/// Land and Return modes). Refused in the swoop.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Manoeuvre {
+    /// Fly the chain's centre to (x, z) and hold there.
+    Goto {
+        /// x, m along the heading from the start.
+        x: f64,
+        /// z, m above the ground.
+        z: f64,
+    },
+    /// Stop and land where the chain is, setting its payloads down; the run ends `landed`.
+    Land,
+    /// Fly back over the start at `altitude`, m, then land.
+    Return {
+        /// Return altitude of the chain's centre, m (absent: the mission's cruise altitude).
+        #[serde(default)]
+        altitude: Option<f64>,
+    },
+}
+
 /// A mission submitted to the running server (`POST /api/v1/mission`). Every field is optional:
 /// a missing field keeps the value of the active mission (the configured one after a reset).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]

@@ -132,6 +132,12 @@ impl Captures {
         }
     }
 
+    /// Hook `j` put its object down at `at` (landing): it lies there, picked no more.
+    pub(crate) fn set_down(&mut self, j: usize, at: Point) {
+        self.objects[j] = at;
+        self.waiting[j] = false;
+    }
+
     /// Where each object is now.
     pub(crate) fn objects(&self) -> &[Point; 3] {
         &self.objects

@@ -31,7 +31,8 @@
 //! - [`geometry`]: eqs (1)–(3), every body as ξ + Σ a_k d(Θ_k) (+ l_p e(β)).
 //! - [`dynamics`]: the full M(q), C q̇ + G and generalized forces, and the reduced model of eq (9).
 //! - [`plant`]: state, fixed-step RK4, hooks that acquire and release objects.
-//! - [`trajectory`], [`mission`]: the avian swoop of eq (18) and the missions that plan it.
+//! - [`trajectory`], [`mission`]: the avian swoop of eq (18) and the missions that plan it;
+//!   [`route`]: the commanded manoeuvres flown instead (goto, Land, Return).
 //! - [`control`] (`aismc`, `pd`), [`allocation`], [`attitude`]: the chain controllers, thrust
 //!   allocation and the MAV attitude loop.
 //! - [`scenario`]: everything a run needs, its validation and when it ends.
@@ -59,6 +60,7 @@ pub mod mission;
 pub mod objects;
 pub mod params;
 pub mod plant;
+pub mod route;
 pub mod rule;
 pub mod run;
 pub mod scenario;

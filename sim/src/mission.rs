@@ -18,7 +18,7 @@ use crate::trajectory::{Start, Trajectory, TrajectorySpec};
 
 pub use mluas_protocol::mission::{Mission, ObjectLocation, TABLE_I_OBJECT_MASSES};
 
-/// Timing constants of the reference that are not part of a mission.
+/// Timing constants and speeds of the reference that are not part of a mission.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Timing {
@@ -26,11 +26,16 @@ pub struct Timing {
     pub climb_time: f64,
     /// Duration of the speed ramp of the `smooth` reference, s.
     pub ramp_time: f64,
+    /// Climb and descent speed of a commanded manoeuvre (goto, Return), m/s ([`crate::route`]).
+    pub vertical_speed: f64,
+    /// Descent speed of a landing, m/s (PX4's `MPC_LAND_SPEED` is 0.7; the payloads swing less
+    /// slower).
+    pub land_speed: f64,
 }
 
 impl Default for Timing {
     fn default() -> Self {
-        Self { climb_time: 20.0, ramp_time: 10.0 }
+        Self { climb_time: 20.0, ramp_time: 10.0, vertical_speed: 0.5, land_speed: 0.3 }
     }
 }
 

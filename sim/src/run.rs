@@ -65,6 +65,8 @@ pub struct Summary {
     pub picks: Vec<Event>,
     /// Every miss.
     pub misses: Vec<Event>,
+    /// Every object a landing put down, in order.
+    pub set_downs: Vec<Event>,
     /// Hooks (1–3) whose object still waits: missed, or never swooped for (an aborted intercept,
     /// a run that ended first).
     pub unpicked: Vec<usize>,
@@ -142,6 +144,7 @@ pub struct Recorder {
     max_ez_after_pick: f64,
     picks: Vec<Event>,
     misses: Vec<Event>,
+    set_downs: Vec<Event>,
     disturbances: Vec<Event>,
     dropped: u64,
     intercepts: Vec<Event>,
@@ -162,6 +165,7 @@ impl Recorder {
                     self.picks.push(e.clone());
                 }
                 Event::Miss { .. } => self.misses.push(e.clone()),
+                Event::SetDown { .. } => self.set_downs.push(e.clone()),
                 Event::FaultInjected { .. } | Event::FaultCleared { .. } | Event::WindChanged { .. } => {
                     if self.disturbances.len() < MAX_DISTURBANCE_EVENTS {
                         self.disturbances.push(e.clone());
@@ -180,7 +184,7 @@ impl Recorder {
         let s = sim.plant().state();
         let t = sim.plant().time();
         let error = sim.error();
-        let phase = sim.trajectory().phase(t);
+        let phase = sim.phase();
         if self.phases.last().is_none_or(|p| p.phase != phase) {
             self.phases.push(PhaseAcc {
                 phase,
@@ -216,6 +220,7 @@ impl Recorder {
             trajectory: format!("{:?}", c.mission.trajectory).to_lowercase(),
             picks: self.picks.clone(),
             misses: self.misses.clone(),
+            set_downs: self.set_downs.clone(),
             unpicked: (1..=3).filter(|&h| sim.waiting()[h - 1]).collect(),
             wind: c.wind.clone(),
             disturbances: self.disturbances.clone(),

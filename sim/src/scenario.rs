@@ -11,6 +11,7 @@ use crate::attitude::AttitudeGains;
 use crate::control::{AismcConfig, ControllerKind, PdConfig};
 use crate::mission::{MissionError, Timing};
 use crate::params::{ParamError, PlantParams};
+use crate::route::Route;
 use crate::tracker::TrackerConfig;
 use crate::trajectory::Trajectory;
 use crate::wind::WindConfig;
@@ -206,6 +207,9 @@ impl ConfigError {
 /// chain has settled at A_z by then (the stabilise phase of Table II).
 pub const SETTLE_HOLD: f64 = 20.0;
 
+/// How long a served run holds where a goto brought it before it completes, s.
+pub const HOLD_LIMIT: f64 = 3600.0;
+
 /// When a run completes: the end policy, owned by the simulation, which applies it to every plan
 /// (the first one and each re-plan).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -240,11 +244,21 @@ impl RunLength {
 
     /// The sim time at which a run flying `tr` completes, s.
     pub fn end_time(&self, tr: &Trajectory) -> f64 {
-        let end = tr.start().t + self.duration;
-        match self.settle_hold {
-            Some(hold) => end.max(tr.swoop_window().1 + hold),
-            None => end,
-        }
+        self.after(tr.start().t, tr.swoop_window().1 + self.settle_hold.unwrap_or(0.0))
+    }
+
+    /// The sim time at which a run flying route `r` completes, s: a route that holds holds for
+    /// [`HOLD_LIMIT`] after it arrives under `serve`, one that lands completes [`SETTLE_HOLD`] after
+    /// it should have landed (if it has not: landing ends the run at once).
+    pub fn route_end_time(&self, r: &Route) -> f64 {
+        let hold = if r.lands() { SETTLE_HOLD } else { HOLD_LIMIT };
+        self.after(r.start_time(), r.arrival() + hold)
+    }
+
+    /// `duration` after `start`, and under `serve` no earlier than `settled`.
+    fn after(&self, start: f64, settled: f64) -> f64 {
+        let end = start + self.duration;
+        if self.settle_hold.is_some() { end.max(settled) } else { end }
     }
 }
 
@@ -299,6 +313,11 @@ impl ScenarioConfig {
         }
         if !(t.ramp_time == 0.0 || (1.0..=3600.0).contains(&t.ramp_time)) {
             return Err(field_err("timing.ramp_time", "must be 0 (no ramp) or in [1, 3600] s", t.ramp_time));
+        }
+        for (name, v) in [("timing.vertical_speed", t.vertical_speed), ("timing.land_speed", t.land_speed)] {
+            crate::rule::Range::above(0.0, crate::mission::MAX_CRUISE_SPEED, "m/s")
+                .check(v)
+                .map_err(|rule| ConfigError::Field { field: name.into(), rule })?;
         }
         let l = self.limits;
         let g = self.attitude;

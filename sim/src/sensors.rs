@@ -11,7 +11,7 @@ use crate::faults::Effects;
 use crate::geometry::{IX, IZ};
 use crate::plant::Plant;
 use crate::scenario::Noise;
-use crate::trajectory::Trajectory;
+use crate::trajectory::Reference;
 
 /// The controller's sensors: noise generators and what a dropout holds.
 pub(crate) struct Sensors {
@@ -36,12 +36,12 @@ impl Sensors {
     }
 
     /// The input of a control tick of `period` now: the observation (noise sampled once, then
-    /// any position bias or dropout of `faults`) and the reference.
+    /// any position bias or dropout of `faults`) and the reference now.
     #[inline]
     pub(crate) fn input(
         &mut self,
         plant: &Plant,
-        trajectory: &Trajectory,
+        reference: Reference,
         period: f64,
         faults: &Effects,
     ) -> ControlInput {
@@ -61,8 +61,7 @@ impl Sensors {
         } else {
             self.held = Some([obs.q[IX], obs.q[IZ], obs.qd[IX], obs.qd[IZ]]);
         }
-        let t = plant.time();
-        ControlInput { t, period, obs, reference: trajectory.at(t) }
+        ControlInput { t: plant.time(), period, obs, reference }
     }
 }
 
@@ -72,7 +71,7 @@ mod tests {
     use crate::mission::{Mission, Timing, plan};
     use crate::params::PlantParams;
     use crate::plant::PlantState;
-    use crate::trajectory::Start;
+    use crate::trajectory::{Start, Trajectory};
 
     fn rig() -> (Plant, Trajectory) {
         let p = PlantParams::default();
@@ -88,7 +87,7 @@ mod tests {
     fn without_noise_the_observation_is_the_state_and_the_reference_is_the_plans() {
         let (plant, tr) = rig();
         let mut s = Sensors::new(&Noise::default());
-        let input = s.input(&plant, &tr, 0.01, &Effects::default());
+        let input = s.input(&plant, tr.at(0.0), 0.01, &Effects::default());
         assert_eq!((input.obs.q[IX], input.obs.q[IZ], input.obs.qd[IX]), (1.0, 2.0, 0.5));
         assert_eq!(input.reference, tr.at(0.0));
         assert_eq!(input.period, 0.01);
@@ -100,12 +99,12 @@ mod tests {
         let noise = Noise { position_std: 0.1, angle_std: 0.01, rate_std: 0.1, seed: 7 };
         let (mut a, mut b) = (Sensors::new(&noise), Sensors::new(&noise));
         let clear = Effects::default();
-        let first = a.input(&plant, &tr, 0.01, &clear);
-        assert_eq!(first, b.input(&plant, &tr, 0.01, &clear), "same seed, same noise");
+        let first = a.input(&plant, tr.at(0.0), 0.01, &clear);
+        assert_eq!(first, b.input(&plant, tr.at(0.0), 0.01, &clear), "same seed, same noise");
         assert_ne!(first.obs.q[IX], 1.0, "noise is added");
         let mut out = Effects { position_dropout: true, ..Effects::default() };
         out.position_bias.x = 3.0;
-        let held = a.input(&plant, &tr, 0.01, &out);
+        let held = a.input(&plant, tr.at(0.0), 0.01, &out);
         assert_eq!(held.obs.q[IX], first.obs.q[IX], "the dropout holds the last measurement");
         assert_ne!(held.obs.q[IZ + 1], first.obs.q[IZ + 1], "the angles are still measured");
     }

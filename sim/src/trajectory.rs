@@ -274,7 +274,8 @@ impl Trajectory {
         let z = match phase {
             Phase::Reach => self.climb.eval(t - self.start.t),
             Phase::Swoop => self.dip(t).0,
-            Phase::Stabilise => Jet { v: self.spec.a_z, ..Jet::default() },
+            // A trajectory's phase is one of its own three.
+            _ => Jet { v: self.spec.a_z, ..Jet::default() },
         };
         (q[1], qd[1], qdd[1]) = (z.v, z.d1, z.d2);
         if phase == Phase::Swoop {

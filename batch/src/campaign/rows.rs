@@ -86,21 +86,7 @@ impl Row {
     pub fn of(index: u64, seed: u64, values: BTreeMap<String, Value>, s: &Summary, wall_time_s: f64) -> Self {
         let phase = |name: &str| s.phases.iter().find(|p| p.name == name);
         let (exit, exit_reason, exit_time) = match &s.exit_status {
-            Some(e) => {
-                let reason = match e {
-                    mluas_sim::simulation::ExitStatus::Diverged { reason, .. } => reason.clone(),
-                    mluas_sim::simulation::ExitStatus::HitGround { body, .. } => body.clone(),
-                    mluas_sim::simulation::ExitStatus::ThrustSaturated { mav, .. } => format!("mav{mav}"),
-                    mluas_sim::simulation::ExitStatus::Completed { .. } => String::new(),
-                };
-                let t = match e {
-                    mluas_sim::simulation::ExitStatus::Completed { t }
-                    | mluas_sim::simulation::ExitStatus::Diverged { t, .. }
-                    | mluas_sim::simulation::ExitStatus::HitGround { t, .. }
-                    | mluas_sim::simulation::ExitStatus::ThrustSaturated { t, .. } => *t,
-                };
-                (e.name().to_string(), reason, t)
-            }
+            Some(e) => (e.name().to_string(), e.detail(), e.t()),
             None => ("running".into(), String::new(), s.sim_time_s),
         };
         let count =

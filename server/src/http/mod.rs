@@ -31,7 +31,7 @@ use axum::{Json, Router};
 use futures_util::{Stream, StreamExt};
 use mluas_protocol::MissionRequest;
 use mluas_protocol::api::{Health, HealthStatus, Problem, SimStatus, StepRequest, TimeScaleRequest};
-use mluas_protocol::mission::ActiveMission;
+use mluas_protocol::mission::{ActiveMission, Manoeuvre};
 use mluas_protocol::state::State as SimState;
 use sha2::Digest;
 use subtle::ConstantTimeEq;
@@ -93,6 +93,7 @@ pub fn router(handle: Handle, cfg: &HttpConfig, supervisor: Supervisor, metrics:
         .routes(routes!(resume))
         .routes(routes!(reset))
         .routes(routes!(step))
+        .routes(routes!(manoeuvre))
         .routes(routes!(time_scale))
         .routes(routes!(disturbance::put_wind))
         .routes(routes!(target::put_target))
@@ -258,6 +259,21 @@ async fn step(
     JsonBody(req): JsonBody<StepRequest, true>,
 ) -> Result<Json<SimStatus>, ApiError> {
     control(&app, |r| Command::Step(req.steps, r)).await
+}
+
+/// Flies a manoeuvre instead of the swoop, until the next mission: `{"kind": "goto", "x": 4,
+/// "z": 10}` (the chain's centre there, held), `{"kind": "land"}` (down where it is, payloads set
+/// down, the run ends `landed`), `{"kind": "return", "altitude": 8}` (back over the start, then
+/// land). 409 in the swoop or after the end; 422 for a point out of bounds.
+#[utoipa::path(post, path = "/api/v1/sim/manoeuvre", tag = "simulation", request_body = Manoeuvre,
+    security((), ("bearer" = [])),
+    responses((status = 200, body = SimStatus), (status = 409, body = Problem, content_type = PROBLEM_JSON),
+        BodyProblems, CommandProblems))]
+async fn manoeuvre(
+    State(app): State<App>,
+    JsonBody(m): JsonBody<Manoeuvre, false>,
+) -> Result<Json<SimStatus>, ApiError> {
+    control(&app, |r| Command::Manoeuvre(m, r)).await
 }
 
 /// Sets the pacing: `{"time_scale": 10}` (1 = real time) or `{"free_running": true}`.

@@ -5,26 +5,30 @@
 //! | command | effect |
 //! |---|---|
 //! | `COMPONENT_ARM_DISARM` (400) | arm: resume a paused run; disarm: pause it, reported disarmed until the run moves again (the chain freezes; it cannot drop out of the sky) |
-//! | `DO_SET_MODE` (176), and the SET_MODE message | in the flavour's numbering ([`super::flavour`]): Mission resumes, Hold pauses; Land and Return DENIED with the reason |
+//! | `DO_SET_MODE` (176), and the SET_MODE message | in the flavour's numbering ([`super::flavour`]): Mission resumes, Hold pauses, Land and Return as below |
 //! | `MISSION_START` (300), `DO_PAUSE_CONTINUE` (193) | resume; param 1 = 0 pauses, 1 resumes |
 //! | `NAV_TAKEOFF` (22) | param 7 (NaN: unchanged): the cruise altitude A_z, in the command's frame (COMMAND_LONG: AMSL for `px4`, above home for `ardupilot`, as each autopilot reads it) |
-//! | `NAV_LAND` (21), `NAV_RETURN_TO_LAUNCH` (20) | DENIED, with the reason |
+//! | `NAV_LAND` (21) | Land: the chain stops, descends where it is, sets its payloads down and lands; the run ends `landed` (and resumes if paused) |
+//! | `NAV_RETURN_TO_LAUNCH` (20) | Return: back over the start at the return altitude (`RTL_RETURN_ALT` for PX4, `RTL_ALT` for ArduPilot, above home; 0: the cruise altitude), then Land |
 //! | `DO_CHANGE_SPEED` (178) | param 2 (−1 or NaN: unchanged): the cruise speed v_h, m/s |
-//! | `DO_REPOSITION` (192) | the object location x_o (along the heading), z_o, in the command's frame ([`super::world::Home::from_frame`]; COMMAND_LONG: degrees, AMSL); a NaN coordinate keeps the current one; param 2 bit 0 (CHANGE_MODE) also resumes: the chain flies there; all NaN (PX4's pause) holds |
+//! | `DO_REPOSITION` (192) | goto: the chain's centre flies to the point (its x along the heading, its altitude), in the command's frame ([`super::world::Home::from_frame`]; COMMAND_LONG: degrees, AMSL), at the cruise speed, and holds there (mode Hold); a NaN coordinate keeps the chain's; param 2 bit 0 (CHANGE_MODE) also resumes a paused run; all NaN (PX4's pause) pauses. Refused in the swoop |
+//! | `INJECT_FAILURE` (420) | a fault ([`super::failure`]); under `px4` only once `SYS_FAILURE_EN` is 1, else DENIED (PX4's rule) |
 //! | `REQUEST_MESSAGE` (512) | sends the message once: AUTOPILOT_VERSION, PROTOCOL_VERSION, AVAILABLE_MODES (param 2: index from 1, 0 all), CURRENT_MODE, HOME_POSITION, any telemetry; others UNSUPPORTED |
 //! | `REQUEST_AUTOPILOT_CAPABILITIES` (520) | sends AUTOPILOT_VERSION |
 //! | `SET_MESSAGE_INTERVAL` (511) | param 1 message id, param 2 interval µs (−1 stop, 0 default) |
 //! | `GET_HOME_POSITION` (410) | sends HOME_POSITION |
 //! | anything else | UNSUPPORTED |
 //!
-//! A mission change is validated exactly as `POST /api/v1/mission`: an invalid value is DENIED, a
-//! change not possible now (during the swoop) TEMPORARILY_REJECTED.
+//! A mission change is validated exactly as `POST /api/v1/mission`, a manoeuvre as
+//! `POST /api/v1/sim/manoeuvre`: an invalid value is DENIED, a change not possible now (during the
+//! swoop) TEMPORARILY_REJECTED.
 
 use ::mavlink::MessageData;
 use ::mavlink::dialects::ardupilotmega as apm;
+use mluas_protocol::MissionRequest;
 use mluas_protocol::api::SimStatus;
+use mluas_protocol::mission::Manoeuvre;
 use mluas_protocol::state::RunMode;
-use mluas_protocol::{MissionRequest, ObjectLocation};
 
 use super::flavour::{AVAILABLE, Flavour, Intent, Mode};
 use super::number::{given, whole};
@@ -254,6 +258,11 @@ async fn change_mode(v: &Vehicles, custom: u32) -> Outcome {
         Intent::Resume => set_running(&v.handle, true).await,
         Intent::Pause => set_running(&v.handle, false).await,
         Intent::AlreadyThere => Outcome::done(Ack::Accepted),
+        Intent::Land => fly(v, Manoeuvre::Land, true).await,
+        Intent::Return => {
+            let altitude = super::params::return_altitude(v);
+            fly(v, Manoeuvre::Return { altitude }, true).await
+        }
         Intent::Refuse(why) => Outcome::refused(Ack::Denied, why),
     }
 }
@@ -347,6 +356,9 @@ async fn execute(v: &Vehicles, command: &RawCommand) -> Outcome {
         }
         cmd::REPOSITION => reposition(v, command).await,
         cmd::GET_HOME_POSITION | cmd::REQUEST_CAPABILITIES | cmd::REQUEST_MESSAGE => request(v, command),
+        cmd::INJECT_FAILURE if flavour == Flavour::Px4 && !v.settings.failure_injection() => {
+            Outcome::refused(Ack::Denied, "Failure injection disabled: set SYS_FAILURE_EN to 1 (PX4's rule)")
+        }
         cmd::INJECT_FAILURE => match super::failure::injection(p) {
             Ok(injection) => match super::failure::apply(handle, injection).await {
                 Ok(()) => Outcome::done(Ack::Accepted),
@@ -383,8 +395,17 @@ async fn takeoff(v: &Vehicles, command: &RawCommand) -> Outcome {
     }
 }
 
-/// DO_REPOSITION: the object's place; no position at all is PX4's pause (QGroundControl's
-/// "Pause" sends it so).
+/// Flies manoeuvre `m`; `resume`: and resumes a paused run, so that it flies now.
+async fn fly(v: &Vehicles, m: Manoeuvre, resume: bool) -> Outcome {
+    match v.handle.request(|r| Command::Manoeuvre(m, r)).await {
+        Ok(_) if resume => set_running(&v.handle, true).await,
+        Ok(_) => Outcome::done(Ack::Accepted),
+        Err(e) => refused(&e),
+    }
+}
+
+/// DO_REPOSITION: goto, the chain's centre to the point; no position at all is PX4's pause
+/// (QGroundControl's "Pause" sends it so).
 async fn reposition(v: &Vehicles, command: &RawCommand) -> Outcome {
     let (handle, p) = (&v.handle, &command.params);
     let (frame, scaling) = match command.frame {
@@ -394,15 +415,11 @@ async fn reposition(v: &Vehicles, command: &RawCommand) -> Outcome {
     match v.home.from_frame(frame, p[4], p[5], p[6], scaling) {
         Ok(SimPoint { x: None, z: None }) => set_running(handle, false).await,
         Ok(point) => {
-            let now = handle.snapshot().to_state().mission.object;
-            let object = ObjectLocation { x: point.x.unwrap_or(now.x), z: point.z.unwrap_or(now.z) };
-            let done = mission(handle, MissionRequest { object: Some(object), ..Default::default() }).await;
-            // CHANGE_MODE (param 2 bit 0, as MAVSDK and QGroundControl send it): fly there,
-            // which for the chain is flying its mission (MAVSDK holds first, then sends this).
-            if done.result() == Ack::Accepted && whole::<u32>(p[1]).is_some_and(|f| f & 1 == 1) {
-                return set_running(handle, true).await;
-            }
-            done
+            let now = handle.snapshot().to_state().chain.position;
+            let (x, z) = (point.x.unwrap_or(now.x), point.z.unwrap_or(now.z));
+            // CHANGE_MODE (param 2 bit 0, as MAVSDK and QGroundControl send it): fly there now.
+            let resume = whole::<u32>(p[1]).is_some_and(|f| f & 1 == 1);
+            fly(v, Manoeuvre::Goto { x, z }, resume).await
         }
         Err(e) => Outcome::refused(Ack::Denied, e.to_string()),
     }

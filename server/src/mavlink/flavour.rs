@@ -12,11 +12,14 @@
 //! PX4 packs its modes as `main << 16 | sub << 24` (`px4_custom_mode.h`); DO_SET_MODE carries them
 //! as param 2 (main) and 3 (sub). ArduPilot's are plain numbers, DO_SET_MODE param 2.
 //!
-//! The chain's run maps to three modes: running (or in the lockstep failsafe) is Mission, paused is
-//! Hold, ended is Land. A ground station may ask for Mission (resume) and Hold (pause); Land and
-//! Return are refused with the reason (see [`Intent`]).
+//! The chain's run maps to four modes: running (or in the lockstep failsafe) is Mission while the
+//! swoop's reference is flown, Hold while a goto flies or holds (DO_REPOSITION, as PX4's Hold),
+//! Return and Land while those manoeuvres fly; paused is Hold; ended is Land. A ground station may
+//! ask for each: Mission resumes, Hold pauses, Land and Return fly those manoeuvres
+//! ([`crate::realtime::Command::Manoeuvre`]; refused with the rule in the swoop) and resume.
 
 use ::mavlink::dialects::ardupilotmega as apm;
+use mluas_protocol::Phase;
 use mluas_protocol::state::{RunMode, State};
 
 pub use crate::config::Flavour;
@@ -28,27 +31,31 @@ pub enum Mode {
     Mission,
     /// Holding: the run paused, the chain frozen where it is.
     Hold,
-    /// The run has ended.
+    /// Landing where the chain is, or the run has ended.
     Land,
-    /// Return to launch (never entered: refused).
+    /// Flying back over the start, to land there.
     Return,
 }
 
 /// The modes offered in AVAILABLE_MODES, in index order (1-based on the wire): the standard mode
 /// each is, and whether a ground station may select it.
-pub const AVAILABLE: [(Mode, apm::MavStandardMode, bool); 3] = [
+pub const AVAILABLE: [(Mode, apm::MavStandardMode, bool); 4] = [
     (Mode::Mission, apm::MavStandardMode::MAV_STANDARD_MODE_MISSION, true),
     (Mode::Hold, apm::MavStandardMode::MAV_STANDARD_MODE_POSITION_HOLD, true),
-    (Mode::Land, apm::MavStandardMode::MAV_STANDARD_MODE_LAND, false),
+    (Mode::Land, apm::MavStandardMode::MAV_STANDARD_MODE_LAND, true),
+    (Mode::Return, apm::MavStandardMode::MAV_STANDARD_MODE_SAFE_RECOVERY, true),
 ];
 
 impl Mode {
     /// The mode of a run in state `s`.
     pub fn of(s: &State) -> Self {
-        match s.mode {
-            RunMode::Running | RunMode::Failsafe => Self::Mission,
-            RunMode::Paused => Self::Hold,
-            RunMode::Ended => Self::Land,
+        match (s.mode, s.phase) {
+            (RunMode::Running | RunMode::Failsafe, Phase::Reposition) => Self::Hold,
+            (RunMode::Running | RunMode::Failsafe, Phase::Return) => Self::Return,
+            (RunMode::Running | RunMode::Failsafe, Phase::Land) => Self::Land,
+            (RunMode::Running | RunMode::Failsafe, _) => Self::Mission,
+            (RunMode::Paused, _) => Self::Hold,
+            (RunMode::Ended, _) => Self::Land,
         }
     }
 
@@ -72,6 +79,10 @@ pub enum Intent {
     Pause,
     /// Nothing to do: the run has ended and Land was asked for.
     AlreadyThere,
+    /// Land where the chain is.
+    Land,
+    /// Return over the start and land.
+    Return,
     /// Refused, with the reason for the STATUSTEXT.
     Refuse(String),
 }
@@ -155,14 +166,11 @@ impl Flavour {
             Some(Mode::Mission) => Intent::Resume,
             Some(Mode::Hold) => Intent::Pause,
             Some(Mode::Land) if s.mode == RunMode::Ended => Intent::AlreadyThere,
-            Some(Mode::Land) => Intent::Refuse(
-                "Land refused: the chain lands only at the end of its run; Hold pauses it where it is".into(),
-            ),
-            Some(Mode::Return) => Intent::Refuse(
-                "Return refused: the chain flies its swoop forwards only; Hold pauses it, a new mission re-plans it"
-                    .into(),
-            ),
-            None => Intent::Refuse(format!("mode {custom:#x} refused: the chain's modes are Mission and Hold")),
+            Some(Mode::Land) => Intent::Land,
+            Some(Mode::Return) => Intent::Return,
+            None => Intent::Refuse(format!(
+                "mode {custom:#x} refused: the chain's modes are Mission, Hold, Land and Return"
+            )),
         }
     }
 
@@ -226,6 +234,6 @@ mod tests {
         let f = Flavour::Px4;
         assert!(f.available_mode(0).is_none() && f.available_mode(AVAILABLE.len() + 1).is_none());
         let Some(apm::MavMessage::AVAILABLE_MODES(m)) = f.available_mode(2) else { panic!() };
-        assert_eq!((m.mode_index, m.number_modes, m.custom_mode), (2, 3, f.custom_mode(Mode::Hold)));
+        assert_eq!((m.mode_index, m.number_modes, m.custom_mode), (2, 4, f.custom_mode(Mode::Hold)));
     }
 }

@@ -79,6 +79,8 @@ pub struct Vehicles {
     pub texts: statustext::Texts,
     /// Where the sim is in the world.
     pub home: Home,
+    /// The parameters that are this interface's own (Return's altitude, failure injection).
+    pub settings: params::Settings,
     /// The loop.
     pub handle: Handle,
 }
@@ -197,6 +199,7 @@ impl Mavlink {
             missions: mission::Missions::default(),
             texts: statustext::Texts::default(),
             home: cfg.home,
+            settings: params::Settings::default(),
             handle,
         });
         let stop = supervisor.shutdown();

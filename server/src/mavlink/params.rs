@@ -1,7 +1,10 @@
 //! The parameter protocol: real, settable parameters of the running simulation, the same on each of
 //! the four vehicles (one rigid system). Setting one changes the sim exactly as the HTTP API would
 //! (a mission re-plan, a new pace); a refused value is answered with the unchanged value and a
-//! STATUSTEXT giving the rule.
+//! STATUSTEXT giving the rule. An unknown name is answered as PX4 answers it: a STATUSTEXT
+//! `[pm] unknown param: NAME` (and no PARAM_VALUE).
+//!
+//! Every flavour:
 //!
 //! | name | what |
 //! |---|---|
@@ -13,29 +16,88 @@
 //! | `SIM_WIND_SPD` | mean wind speed, m/s (ArduPilot's name) |
 //! | `SIM_WIND_DIR` | where the wind comes from, deg clockwise from north (ArduPilot's sense; only its component along the chain's heading acts) |
 //! | `SIM_WIND_TURB` | Dryden turbulence level: 0 none, 1 light, 2 moderate, 3 severe (ArduPilot's is an amplitude in m/s) |
+//!
+//! `px4` adds PX4's names for the same things (MAVSDK's `action` reads and sets them) and the
+//! ones QGroundControl's PX4 plugin reads at connect:
+//!
+//! | name | what |
+//! |---|---|
+//! | `MIS_TAKEOFF_ALT` | the cruise altitude A_z, m above home (MAVSDK's `get/set_takeoff_altitude`) |
+//! | `MPC_XY_CRUISE` | the cruise speed v_h, m/s |
+//! | `RTL_RETURN_ALT` | Return's altitude, m above home (0: the cruise altitude) |
+//! | `SYS_FAILURE_EN` | INT32, 0 (PX4's default) or 1: whether `INJECT_FAILURE` is accepted (PX4's rule) |
+//! | `SYS_AUTOSTART`, `CAL_GYRO0_ID`, `CAL_ACC0_ID`, `CAL_MAG0_ID`, `COM_RC_IN_MODE`, `RC_MAP_ROLL`, `RC_MAP_PITCH`, `RC_MAP_YAW`, `RC_MAP_THROTTLE` | INT32, read-only: a generic quadrotor (4001), calibrated sensors, no RC (4) mapped to channels 1–4, so QGroundControl finds its setup complete |
+//!
+//! `ardupilot` adds ArduPilot's:
+//!
+//! | name | what |
+//! |---|---|
+//! | `WPNAV_SPEED` | the cruise speed v_h, cm/s |
+//! | `RTL_ALT` | Return's altitude, cm above home (0: the cruise altitude) |
+//! | `FRAME_CLASS`, `RCMAP_ROLL`, `RCMAP_PITCH`, `RCMAP_THROTTLE`, `RCMAP_YAW` | read-only: a quad (1), channels 1–4 |
+//!
+//! INT32 parameters are encoded as each autopilot encodes them: bytewise for PX4, a C cast for
+//! ArduPilot (what QGroundControl and MAVSDK expect of each).
+
+use std::sync::LazyLock;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use ::mavlink::dialects::ardupilotmega as apm;
 use mluas_protocol::disturbance::{Intensity, WindConfig};
 use mluas_protocol::state::State;
 use mluas_protocol::{MissionRequest, ObjectLocation};
 
+use super::flavour::Flavour;
 use super::world::Home;
 use super::{Asker, Vehicles};
-use crate::realtime::{Command, Handle, Pace, RequestError};
+use crate::realtime::{Command, Pace, RequestError};
+
+/// What the parameters read besides the sim's state: where the world is and the settings kept here.
+pub struct Context<'a> {
+    /// Where the sim is in the world.
+    pub home: &'a Home,
+    /// The settings that are the ground-station interface's own.
+    pub settings: &'a Settings,
+}
+
+/// Settings that belong to the ground-station interface, not to the sim.
+#[derive(Debug, Default)]
+pub struct Settings {
+    /// Return's altitude above home, m, as f64 bits (0: the cruise altitude).
+    return_altitude: AtomicU64,
+    /// Whether failure injection is enabled (PX4's SYS_FAILURE_EN).
+    failure_injection: AtomicBool,
+}
+
+impl Settings {
+    /// Return's altitude above home, m (`None`: the cruise altitude).
+    pub fn return_altitude(&self) -> Option<f64> {
+        Some(f64::from_bits(self.return_altitude.load(Ordering::Relaxed))).filter(|&a| a > 0.0)
+    }
+
+    /// Whether INJECT_FAILURE is accepted.
+    pub fn failure_injection(&self) -> bool {
+        self.failure_injection.load(Ordering::Relaxed)
+    }
+}
 
 /// One parameter.
 pub struct Param {
     /// Its id on the wire (at most 16 characters).
     pub name: &'static str,
-    get: fn(&State, &Home) -> f64,
-    set: fn(&State, &Home, f64) -> Result<Change, String>,
+    /// Whether it is an INT32 (else a REAL32).
+    integer: bool,
+    get: fn(&State, &Context) -> f64,
+    set: fn(&State, &Context, f64) -> Result<Change, String>,
 }
 
-/// What setting a parameter asks of the loop.
+/// What setting a parameter asks of the loop, or of the settings kept here.
 enum Change {
     Mission(Box<MissionRequest>),
     TimeScale(f64),
     Wind(WindConfig),
+    /// A setting of this interface, already made.
+    Kept,
 }
 
 fn mission(f: impl FnOnce(&mut MissionRequest)) -> Result<Change, String> {
@@ -50,6 +112,13 @@ fn wind(s: &State, f: impl FnOnce(&mut WindConfig)) -> Result<Change, String> {
     Ok(Change::Wind(w))
 }
 
+/// Sets Return's altitude to `v` m above home (0: the cruise altitude), if in [0, 120].
+fn set_return_altitude(c: &Context, v: f64) -> Result<Change, String> {
+    mluas_sim::rule::Range::closed(0.0, mluas_sim::mission::MAX_ALTITUDE, "m").check(v)?;
+    c.settings.return_altitude.store(v.to_bits(), Ordering::Relaxed);
+    Ok(Change::Kept)
+}
+
 /// ArduPilot's SIM_WIND_DIR, where the wind comes *from*, deg clockwise from north, of a wind
 /// blowing towards `towards` deg from the sim's +x, which points `heading` deg from north.
 fn wind_from(towards: f64, heading: f64) -> f64 {
@@ -60,49 +129,74 @@ fn wind_from(towards: f64, heading: f64) -> f64 {
 const TURBULENCE: [Intensity; 4] =
     [Intensity::None, Intensity::Light, Intensity::Moderate, Intensity::Severe];
 
-/// The parameters, in index order.
-pub const PARAMS: [Param; 9] = [
+/// A read-only INT32 with value `v` (`v` must be a constant: it is an `fn` pointer's body).
+macro_rules! fixed {
+    ($name:literal, $v:literal) => {
+        Param {
+            name: $name,
+            integer: true,
+            get: |_, _| $v as f64,
+            set: |_, _, _| Err(format!("read-only: this simulator's fixed value is {}", $v)),
+        }
+    };
+}
+
+/// The parameters every flavour has, in index order.
+const COMMON: [Param; 9] = [
     Param {
         name: "MIS_OBJ_X",
+        integer: false,
         get: |s, _| s.mission.object.x,
         set: |s, _, v| mission(|r| r.object = Some(ObjectLocation { x: v, z: s.mission.object.z })),
     },
     Param {
         name: "MIS_OBJ_Z",
+        integer: false,
         get: |s, _| s.mission.object.z,
         set: |s, _, v| mission(|r| r.object = Some(ObjectLocation { x: s.mission.object.x, z: v })),
     },
     Param {
         name: "MIS_SPEED",
+        integer: false,
         get: |s, _| s.mission.cruise_speed,
         set: |_, _, v| mission(|r| r.cruise_speed = Some(v)),
     },
     Param {
         name: "MIS_ALT",
+        integer: false,
         get: |s, _| s.mission.altitude,
         set: |_, _, v| mission(|r| r.altitude = Some(v)),
     },
     Param {
         name: "MIS_DIP_T",
+        integer: false,
         get: |s, _| s.mission.dip_duration,
         set: |_, _, v| mission(|r| r.dip_duration = Some(v)),
     },
-    Param { name: "SIM_TIME_SCALE", get: |s, _| s.clock.time_scale, set: |_, _, v| Ok(Change::TimeScale(v)) },
+    Param {
+        name: "SIM_TIME_SCALE",
+        integer: false,
+        get: |s, _| s.clock.time_scale,
+        set: |_, _, v| Ok(Change::TimeScale(v)),
+    },
     Param {
         name: "SIM_WIND_SPD",
+        integer: false,
         get: |s, _| s.wind.config.mean_speed,
         set: |s, _, v| wind(s, |w| w.mean_speed = v),
     },
     Param {
         name: "SIM_WIND_DIR",
-        get: |s, home| wind_from(s.wind.config.direction, home.heading),
-        set: |s, home, v| {
+        integer: false,
+        get: |s, c| wind_from(s.wind.config.direction, c.home.heading),
+        set: |s, c, v| {
             // From v (true) is towards v + 180 (true), which is v + 180 − heading from the sim's +x.
-            wind(s, |w| w.direction = (v + 180.0 - home.heading).rem_euclid(360.0))
+            wind(s, |w| w.direction = (v + 180.0 - c.home.heading).rem_euclid(360.0))
         },
     },
     Param {
         name: "SIM_WIND_TURB",
+        integer: false,
         get: |s, _| TURBULENCE.iter().position(|&i| i == s.wind.config.turbulence).unwrap_or(0) as f64,
         set: |s, _, v| match super::number::whole::<usize>(v).filter(|&k| k < TURBULENCE.len()) {
             Some(k) => wind(s, |w| w.turbulence = TURBULENCE[k]),
@@ -113,24 +207,117 @@ pub const PARAMS: [Param; 9] = [
     },
 ];
 
-/// The index of parameter `name`.
-pub fn find(name: &str) -> Option<usize> {
-    PARAMS.iter().position(|p| p.name == name)
+/// PX4's names (after [`COMMON`]).
+const PX4: [Param; 13] = [
+    Param {
+        name: "MIS_TAKEOFF_ALT",
+        integer: false,
+        get: |s, _| s.mission.altitude,
+        set: |_, _, v| mission(|r| r.altitude = Some(v)),
+    },
+    Param {
+        name: "MPC_XY_CRUISE",
+        integer: false,
+        get: |s, _| s.mission.cruise_speed,
+        set: |_, _, v| mission(|r| r.cruise_speed = Some(v)),
+    },
+    Param {
+        name: "RTL_RETURN_ALT",
+        integer: false,
+        get: |_, c| c.settings.return_altitude().unwrap_or(0.0),
+        set: |_, c, v| set_return_altitude(c, v),
+    },
+    Param {
+        name: "SYS_FAILURE_EN",
+        integer: true,
+        get: |_, c| f64::from(u8::from(c.settings.failure_injection())),
+        set: |_, c, v| match super::number::whole::<u8>(v).filter(|&k| k <= 1) {
+            Some(k) => {
+                c.settings.failure_injection.store(k == 1, Ordering::Relaxed);
+                Ok(Change::Kept)
+            }
+            None => Err(format!("must be 0 (failure injection disabled) or 1 (enabled) (got {v})")),
+        },
+    },
+    fixed!("SYS_AUTOSTART", 4001),
+    fixed!("CAL_GYRO0_ID", 1),
+    fixed!("CAL_ACC0_ID", 1),
+    fixed!("CAL_MAG0_ID", 1),
+    fixed!("COM_RC_IN_MODE", 4),
+    fixed!("RC_MAP_ROLL", 1),
+    fixed!("RC_MAP_PITCH", 2),
+    fixed!("RC_MAP_YAW", 4),
+    fixed!("RC_MAP_THROTTLE", 3),
+];
+
+/// ArduPilot's names (after [`COMMON`]).
+const ARDUPILOT: [Param; 7] = [
+    Param {
+        name: "WPNAV_SPEED",
+        integer: false,
+        get: |s, _| 100.0 * s.mission.cruise_speed,
+        set: |_, _, v| mission(|r| r.cruise_speed = Some(v / 100.0)),
+    },
+    Param {
+        name: "RTL_ALT",
+        integer: false,
+        get: |_, c| 100.0 * c.settings.return_altitude().unwrap_or(0.0),
+        set: |_, c, v| set_return_altitude(c, v / 100.0),
+    },
+    fixed!("FRAME_CLASS", 1),
+    fixed!("RCMAP_ROLL", 1),
+    fixed!("RCMAP_PITCH", 2),
+    fixed!("RCMAP_THROTTLE", 3),
+    fixed!("RCMAP_YAW", 4),
+];
+
+static TABLES: LazyLock<[Vec<&'static Param>; 2]> = LazyLock::new(|| {
+    [COMMON.iter().chain(PX4.iter()).collect(), COMMON.iter().chain(ARDUPILOT.iter()).collect()]
+});
+
+/// The parameters of `flavour`, in index order.
+pub fn table(flavour: Flavour) -> &'static [&'static Param] {
+    &TABLES[match flavour {
+        Flavour::Px4 => 0,
+        Flavour::Ardupilot => 1,
+    }]
 }
 
-/// The value of parameter `i` in state `s`, the world placed at `home`.
-pub fn value(i: usize, s: &State, home: &Home) -> f64 {
-    (PARAMS[i].get)(s, home)
+/// Return's altitude of the chain's centre, m above the ground (`None`: the cruise altitude).
+pub fn return_altitude(v: &Vehicles) -> Option<f64> {
+    v.settings.return_altitude()
 }
 
-/// Sets parameter `i` to `v`: `Err` carries the rule it broke.
-async fn set_value(handle: &Handle, home: &Home, i: usize, v: f64) -> Result<(), String> {
-    let name = PARAMS[i].name;
-    if !v.is_finite() {
+/// The index of parameter `name` in `flavour`'s table.
+pub fn find(flavour: Flavour, name: &str) -> Option<usize> {
+    table(flavour).iter().position(|p| p.name == name)
+}
+
+/// The value of parameter `k` in state `s`.
+fn value(flavour: Flavour, k: usize, s: &State, c: &Context) -> f64 {
+    (table(flavour)[k].get)(s, c)
+}
+
+/// The value a PARAM_SET carries, as the flavour encodes an INT32 (bytewise for PX4, a C cast
+/// for ArduPilot) or a REAL32.
+fn decoded(flavour: Flavour, param: &Param, r: &apm::PARAM_SET_DATA) -> f64 {
+    let int_sent = r.param_type == apm::MavParamType::MAV_PARAM_TYPE_INT32;
+    match (flavour, param.integer && int_sent) {
+        (Flavour::Px4, true) => f64::from(i32::from_le_bytes(r.param_value.to_le_bytes())),
+        _ => f64::from(r.param_value),
+    }
+}
+
+/// Sets parameter `k` to `v`: `Err` carries the rule it broke.
+async fn set_value(v: &Vehicles, k: usize, value: f64) -> Result<(), String> {
+    let (flavour, handle) = (v.telemetry.flavour, &v.handle);
+    let param = table(flavour)[k];
+    let name = param.name;
+    if !value.is_finite() {
         return Err(format!("{name}: must be finite"));
     }
     let s = handle.snapshot().to_state();
-    let change = (PARAMS[i].set)(&s, home, v).map_err(|rule| format!("{name}: {rule}"))?;
+    let change = (param.set)(&s, &v.context(), value).map_err(|rule| format!("{name}: {rule}"))?;
     let r = match change {
         Change::Mission(req) => handle.request(|r| Command::Mission(req, r)).await.map(|_| ()),
         Change::Wind(w) => handle.request(|r| Command::SetWind(w, r)).await.map(|_| ()),
@@ -138,6 +325,7 @@ async fn set_value(handle: &Handle, home: &Home, i: usize, v: f64) -> Result<(),
             let pace = Pace::scaled(x).map_err(|r| r.renamed(name).to_string())?;
             handle.request(|r| Command::SetPace(pace, r)).await.map(|_| ())
         }
+        Change::Kept => Ok(()),
     };
     r.map_err(|e| match e {
         RequestError::Refused(refusal) => format!("{name}: {refusal}"),
@@ -145,45 +333,83 @@ async fn set_value(handle: &Handle, home: &Home, i: usize, v: f64) -> Result<(),
     })
 }
 
-fn param_name(id: &::mavlink::types::CharArray<16>) -> Option<usize> {
-    find(id.to_str().ok()?.trim_end_matches('\0'))
+fn id_text(id: &::mavlink::types::CharArray<16>) -> String {
+    id.to_str().unwrap_or("").trim_end_matches('\0').to_string()
 }
 
-fn param_value(k: usize, s: &State, home: &Home) -> apm::MavMessage {
+fn param_value(flavour: Flavour, k: usize, s: &State, c: &Context) -> apm::MavMessage {
+    let params = table(flavour);
+    let (param, v) = (params[k], value(flavour, k, s, c));
+    let (param_value, param_type) = match (param.integer, flavour) {
+        (true, Flavour::Px4) => {
+            (f32::from_le_bytes((v as i32).to_le_bytes()), apm::MavParamType::MAV_PARAM_TYPE_INT32)
+        }
+        (true, Flavour::Ardupilot) => (v as f32, apm::MavParamType::MAV_PARAM_TYPE_INT32),
+        (false, _) => (v as f32, apm::MavParamType::MAV_PARAM_TYPE_REAL32),
+    };
     apm::MavMessage::PARAM_VALUE(apm::PARAM_VALUE_DATA {
-        param_value: value(k, s, home) as f32,
-        param_count: PARAMS.len() as u16,
+        param_value,
+        param_count: params.len() as u16,
         param_index: k as u16,
-        param_id: PARAMS[k].name.into(),
-        param_type: apm::MavParamType::MAV_PARAM_TYPE_REAL32,
+        param_id: param.name.into(),
+        param_type,
     })
+}
+
+impl Vehicles {
+    /// What the parameters read besides the state.
+    fn context(&self) -> Context<'_> {
+        Context { home: &self.home, settings: &self.settings }
+    }
+
+    fn param_value(&self, k: usize, s: &State) -> apm::MavMessage {
+        param_value(self.telemetry.flavour, k, s, &self.context())
+    }
+
+    /// The index of the parameter named `id`, or PX4's answer to an unknown name, from each
+    /// vehicle `targets` names.
+    fn known(&self, asker: &Asker, targets: u8, id: &::mavlink::types::CharArray<16>) -> Option<usize> {
+        let name = id_text(id);
+        let k = find(self.telemetry.flavour, &name);
+        if k.is_none() {
+            for i in self.link.targets(targets) {
+                let text = format!("[pm] unknown param: {name}");
+                self.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_INFO, &text);
+            }
+        }
+        k
+    }
 }
 
 /// PARAM_REQUEST_LIST: every parameter, from each vehicle addressed, to the asker.
 pub fn list(v: &Vehicles, asker: &Asker, r: &apm::PARAM_REQUEST_LIST_DATA) {
     let st = v.handle.snapshot().to_state();
     for i in v.link.targets(r.target_system) {
-        for k in 0..PARAMS.len() {
-            v.reply(asker, i, &param_value(k, &st, &v.home));
+        for k in 0..table(v.telemetry.flavour).len() {
+            v.reply(asker, i, &v.param_value(k, &st));
         }
     }
 }
 
 /// PARAM_REQUEST_READ: one parameter, by index or by name, to the asker.
 pub fn read(v: &Vehicles, asker: &Asker, r: &apm::PARAM_REQUEST_READ_DATA) {
-    let k = if r.param_index >= 0 { Some(r.param_index as usize) } else { param_name(&r.param_id) };
-    if let Some(k) = k.filter(|&k| k < PARAMS.len()) {
+    let k = if r.param_index >= 0 {
+        Some(r.param_index as usize)
+    } else {
+        v.known(asker, r.target_system, &r.param_id)
+    };
+    if let Some(k) = k.filter(|&k| k < table(v.telemetry.flavour).len()) {
         let st = v.handle.snapshot().to_state();
         for i in v.link.targets(r.target_system) {
-            v.reply(asker, i, &param_value(k, &st, &v.home));
+            v.reply(asker, i, &v.param_value(k, &st));
         }
     }
 }
 
 /// Answers a PARAM_SET that may not be with the parameter's value, unchanged, from vehicle `i`.
 pub fn echo(v: &Vehicles, asker: &Asker, i: usize, r: &apm::PARAM_SET_DATA) {
-    if let Some(k) = param_name(&r.param_id) {
-        v.reply(asker, i, &param_value(k, &v.handle.snapshot().to_state(), &v.home));
+    if let Some(k) = find(v.telemetry.flavour, &id_text(&r.param_id)) {
+        v.reply(asker, i, &v.param_value(k, &v.handle.snapshot().to_state()));
     }
 }
 
@@ -191,14 +417,15 @@ pub fn echo(v: &Vehicles, asker: &Asker, i: usize, r: &apm::PARAM_SET_DATA) {
 /// (the new one; or, refused, the old one, with a STATUSTEXT giving the rule to the asker).
 pub async fn set(v: &Vehicles, asker: &Asker, r: &apm::PARAM_SET_DATA) {
     let vehicles = v.link.targets(r.target_system);
-    let Some(k) = param_name(&r.param_id) else { return };
     if vehicles.is_empty() {
         return;
     }
-    let refusal = set_value(&v.handle, &v.home, k, f64::from(r.param_value)).await.err();
+    let Some(k) = v.known(asker, r.target_system, &r.param_id) else { return };
+    let value = decoded(v.telemetry.flavour, table(v.telemetry.flavour)[k], r);
+    let refusal = set_value(v, k, value).await.err();
     let st = v.handle.snapshot().to_state();
     for i in vehicles {
-        v.announce(asker, i, &param_value(k, &st, &v.home));
+        v.announce(asker, i, &v.param_value(k, &st));
         if let Some(rule) = &refusal {
             v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_ERROR, rule);
         }
@@ -211,17 +438,50 @@ mod tests {
 
     #[test]
     fn every_parameter_is_found_by_name_and_reads_a_finite_value() {
-        let (s, home) = (crate::mavlink::tests::paper_state(), Home::default());
-        for (i, p) in PARAMS.iter().enumerate() {
-            assert_eq!(find(p.name), Some(i));
-            assert!(p.name.len() <= 16, "{}: a MAVLink id is 16 characters at most", p.name);
-            assert!(value(i, &s, &home).is_finite(), "{}", p.name);
+        let (s, home, settings) =
+            (crate::mavlink::tests::paper_state(), Home::default(), Settings::default());
+        let c = Context { home: &home, settings: &settings };
+        for f in [Flavour::Px4, Flavour::Ardupilot] {
+            for (i, p) in table(f).iter().enumerate() {
+                assert_eq!(find(f, p.name), Some(i));
+                assert!(p.name.len() <= 16, "{}: a MAVLink id is 16 characters at most", p.name);
+                assert!(value(f, i, &s, &c).is_finite(), "{}", p.name);
+            }
+            assert_eq!(find(f, "NO_SUCH_PARAM"), None);
         }
-        assert_eq!(find("NO_SUCH_PARAM"), None);
-        let k = find("MIS_SPEED").expect("the cruise speed is a parameter");
-        assert_eq!(value(k, &s, &home), s.mission.cruise_speed);
-        let apm::MavMessage::PARAM_VALUE(v) = param_value(k, &s, &home) else { panic!("PARAM_VALUE") };
-        assert_eq!((usize::from(v.param_index), usize::from(v.param_count)), (k, PARAMS.len()));
+        assert_eq!(find(Flavour::Ardupilot, "MPC_XY_CRUISE"), None, "PX4's names under PX4 only");
+        let k = find(Flavour::Px4, "MPC_XY_CRUISE").expect("PX4's cruise speed");
+        assert_eq!(value(Flavour::Px4, k, &s, &c), s.mission.cruise_speed);
+        let k = find(Flavour::Ardupilot, "WPNAV_SPEED").unwrap();
+        assert_eq!(value(Flavour::Ardupilot, k, &s, &c), 100.0 * s.mission.cruise_speed, "cm/s");
+        let k = find(Flavour::Px4, "MIS_SPEED").unwrap();
+        let apm::MavMessage::PARAM_VALUE(v) = param_value(Flavour::Px4, k, &s, &c) else {
+            panic!("PARAM_VALUE")
+        };
+        assert_eq!((usize::from(v.param_index), usize::from(v.param_count)), (k, table(Flavour::Px4).len()));
+    }
+
+    #[test]
+    fn integers_are_bytewise_for_px4_and_cast_for_ardupilot() {
+        let (s, home, settings) =
+            (crate::mavlink::tests::paper_state(), Home::default(), Settings::default());
+        let c = Context { home: &home, settings: &settings };
+        let k = find(Flavour::Px4, "SYS_AUTOSTART").unwrap();
+        let apm::MavMessage::PARAM_VALUE(v) = param_value(Flavour::Px4, k, &s, &c) else { panic!() };
+        assert_eq!(v.param_type, apm::MavParamType::MAV_PARAM_TYPE_INT32);
+        assert_eq!(i32::from_le_bytes(v.param_value.to_le_bytes()), 4001);
+        let k = find(Flavour::Ardupilot, "FRAME_CLASS").unwrap();
+        let apm::MavMessage::PARAM_VALUE(v) = param_value(Flavour::Ardupilot, k, &s, &c) else { panic!() };
+        assert_eq!(v.param_value, 1.0);
+        let set = apm::PARAM_SET_DATA {
+            param_value: f32::from_le_bytes(1i32.to_le_bytes()),
+            param_type: apm::MavParamType::MAV_PARAM_TYPE_INT32,
+            ..Default::default()
+        };
+        let failure = table(Flavour::Px4)[find(Flavour::Px4, "SYS_FAILURE_EN").unwrap()];
+        assert_eq!(decoded(Flavour::Px4, failure, &set), 1.0);
+        assert!((failure.set)(&s, &c, 1.0).is_ok() && settings.failure_injection());
+        assert!((failure.set)(&s, &c, 2.0).is_err());
     }
 
     #[test]

@@ -89,6 +89,7 @@ fn event_text(e: &Event) -> String {
             };
             format!("miss hook {hook} at t={t:.2} ({closest_distance:.2} m, {why})")
         }
+        Event::SetDown { t, hook, at } => format!("set down hook {hook} at x {:.2} (t={t:.2})", at[0]),
         Event::FaultInjected { t, id, fault } => format!("fault {id} {} at t={t:.2}", fault.kind),
         Event::FaultCleared { t, id, fault } => {
             format!("fault {id} cleared ({}) at t={t:.2}", fault.kind.name())

@@ -7,7 +7,7 @@ use std::time::Instant;
 use mluas_protocol::MissionRequest;
 use mluas_protocol::api::SimStatus;
 use mluas_protocol::disturbance::{Fault, FaultRecord, WindConfig};
-use mluas_protocol::mission::{ActiveMission, MissionStart};
+use mluas_protocol::mission::{ActiveMission, Manoeuvre, MissionStart};
 use mluas_protocol::mission::{TargetAccepted, TargetEstimate, TargetOutcome};
 use mluas_protocol::state::RunMode;
 use mluas_sim::simulation::{ReplanError, TargetError};
@@ -44,6 +44,8 @@ pub enum Command {
     SetWind(WindConfig, Reply<WindConfig>),
     /// A live estimate of the target (hook 2's object).
     Target(TargetEstimate, Reply<TargetAccepted>),
+    /// Fly a manoeuvre (goto, Land, Return) instead of the swoop.
+    Manoeuvre(Manoeuvre, Reply<SimStatus>),
 }
 
 /// Which faults a clear picks.
@@ -146,6 +148,10 @@ impl Command {
                 }
                 core.answer(reply, r, now);
             }
+            Command::Manoeuvre(m, reply) => {
+                let r = manoeuvre(core, m);
+                core.answer(reply, r, now);
+            }
             Command::SetWind(wind, reply) => {
                 let r = core
                     .sim_mut()
@@ -239,13 +245,32 @@ fn mission(core: &mut Core, req: &MissionRequest, now: Instant) -> Result<Active
             });
         }
     }
-    core.sim_mut().replan(cfg.mission).map_err(|e| match e {
-        ReplanError::Mission(m) => Refusal::invalid(m.field, m.rule),
-        e @ ReplanError::Swooping => Refusal::conflict(RefusalKind::Swooping, e.to_string()),
-        e @ ReplanError::Ended => Refusal::conflict(RefusalKind::Ended, e.to_string()),
-    })?;
+    core.sim_mut().replan(cfg.mission).map_err(replan_refused)?;
     core.announce_mission(MissionStart::Replanned);
     Ok(core.mission())
+}
+
+fn replan_refused(e: ReplanError) -> Refusal {
+    match e {
+        ReplanError::Mission(m) => Refusal::invalid(m.field, m.rule),
+        e @ ReplanError::Swooping => Refusal::conflict(RefusalKind::Swooping, e.to_string()),
+        ReplanError::Ended => Refusal::conflict(RefusalKind::Ended, ENDED),
+    }
+}
+
+/// Flies `m` from now on (in a paused run, from when it resumes).
+fn manoeuvre(core: &mut Core, m: Manoeuvre) -> Result<SimStatus, Refusal> {
+    let sim = core.sim_mut();
+    match m {
+        Manoeuvre::Goto { x, z } => sim.goto(x, z),
+        Manoeuvre::Land => sim.land_here(),
+        Manoeuvre::Return { altitude } => {
+            let altitude = altitude.unwrap_or(sim.config().mission.altitude);
+            sim.return_to_start(altitude)
+        }
+    }
+    .map_err(replan_refused)?;
+    Ok(core.status())
 }
 
 #[cfg(test)]

@@ -3,11 +3,12 @@
 //!
 //! One physics step of `dt`, as [`Simulation::step`] reads (the way RotorPy's loop does):
 //! the world's news (wind, target estimates and their re-plans, faults); at each control tick
-//! (every `control_period`) the reference and the observation go to the [`Controller`], whose u
+//! (every `control_period`) the reference (the swoop's [`Trajectory`], or the [`Route`] of a
+//! commanded goto, Land or Return) and the observation go to the [`Controller`], whose u
 //! the allocation turns into f_i and θ^d, both held until the next tick (a controller that answers
 //! "not yet" holds the tick: nothing is stepped); the attitude loops and the motors; one RK4 step
 //! of the plant; then the events: captures ([`crate::capture`]), phase changes and misses, the
-//! limits ([`crate::limits`]) and the end. A run always ends with a named [`ExitStatus`], never
+//! limits ([`crate::limits`]), a landing's set-downs and touchdown, and the end. A run always ends with a named [`ExitStatus`], never
 //! with NaN, at the latest at the end time its [`RunLength`] gives the plan.
 
 use std::task::Poll;
@@ -20,11 +21,12 @@ use crate::capture::{CaptureRule, Captures};
 use crate::control::{ControlInput, Controller, built_in};
 use crate::dynamics::Q5;
 use crate::faults::{FaultError, Faults};
-use crate::geometry::{ITHETA, IX, IZ, Point};
+use crate::geometry::{FIRST_PAYLOAD, ITHETA, IX, IZ, Point};
 use crate::intercept::{Intercept, Planning};
 use crate::limits::{Checked, Watch};
-use crate::mission::{Mission, MissionError, plan};
+use crate::mission::{ALTITUDE_MARGIN, MAX_ALTITUDE, MAX_OBJECT_DISTANCE, Mission, MissionError, plan};
 use crate::plant::{Actuation, Plant, PlantState};
+use crate::route::{Route, Speeds};
 use crate::scenario::{ConfigError, RunLength, ScenarioConfig};
 use crate::sensors::Sensors;
 use crate::trajectory::{Phase, Reference, Start, Trajectory};
@@ -37,6 +39,9 @@ mod view;
 
 pub use crate::intercept::{REPLAN_INTERVAL, TargetError};
 pub use crate::limits::TAKEOFF_HEIGHT;
+
+/// Height of a hook above the ground at which a landing puts its object down, m.
+pub const SET_DOWN_HEIGHT: f64 = 0.05;
 pub use view::Sample;
 
 /// Why a mission could not be re-planned in flight.
@@ -86,6 +91,8 @@ pub struct Simulation {
     /// The input of a control tick the controller has not answered yet.
     asked: Option<ControlInput>,
     trajectory: Trajectory,
+    /// A commanded manoeuvre flown instead of `trajectory` (until a new mission).
+    route: Option<Route>,
     captures: Captures,
     intercept: Intercept,
     held: Held,
@@ -139,6 +146,7 @@ impl Simulation {
             phase: reference.phase,
             held: Held { reference, u: Q5::zeros(), alloc: Allocated::default(), attitude_rate_d: 0.0 },
             trajectory,
+            route: None,
             singular_steps: 0,
             control_every,
             length,
@@ -170,7 +178,8 @@ impl Simulation {
             if self.asked.is_none() {
                 let effects = self.faults.effects();
                 let period = self.cfg.control_period;
-                self.asked = Some(self.sensors.input(&self.plant, &self.trajectory, period, effects));
+                let reference = self.reference(t0);
+                self.asked = Some(self.sensors.input(&self.plant, reference, period, effects));
             }
             let input = self.asked.as_ref().expect("asked above");
             let Poll::Ready(u) = self.controller.poll(input) else { return StepOutcome::AwaitingControl };
@@ -193,7 +202,7 @@ impl Simulation {
         let rule = CaptureRule { radius: self.cfg.capture_radius, max_speed: self.cfg.max_capture_speed };
         let (masses, scale) = (&self.cfg.mission.object_masses, &self.faults.effects().mass_scale);
         self.captures.step(t, &mut self.plant, &at, rule, (masses, scale), on_event);
-        let phase = self.trajectory.phase(t);
+        let phase = self.phase_at(t);
         if phase != self.phase {
             on_event(Event::PhaseChange { t, from: self.phase, to: phase });
             if self.phase == Phase::Swoop {
@@ -215,6 +224,9 @@ impl Simulation {
         if let Some(status) = self.watch.check(&self.cfg.limits, checked) {
             return self.finish(status, on_event);
         }
+        if phase == Phase::Land && self.land(t, &at, on_event) {
+            return self.finish(ExitStatus::Landed { t }, on_event);
+        }
         if t >= self.end_time - 0.5 * self.cfg.dt {
             return self.finish(ExitStatus::Completed { t }, on_event);
         }
@@ -228,13 +240,15 @@ impl Simulation {
         if std::mem::take(&mut self.wind_changed) {
             on_event(Event::WindChanged { t: t0, wind: self.wind.config().clone() });
         }
-        if self.captures.waiting()[1]
+        if self.route.is_none()
+            && self.captures.waiting()[1]
             && let Some(fix) = self.intercept.fix(t0, self.captures.track(1))
         {
             // A fix the estimate's rules refuse is the tracker's loss (it is not a command).
             let _ = self.update_target(fix);
         }
-        if self.intercept.is_pending()
+        if self.route.is_none()
+            && self.intercept.is_pending()
             && let Some(tr) = self.intercept.due(t0, Planning::of(&self.cfg, &self.trajectory))
         {
             self.set_trajectory(tr, t0);
@@ -304,8 +318,116 @@ impl Simulation {
 
     fn set_trajectory(&mut self, trajectory: Trajectory, now: f64) {
         self.trajectory = trajectory;
+        self.route = None;
         self.end_time = self.length.end_time(&trajectory).max(now + self.cfg.dt);
         self.phase = trajectory.phase(now);
+    }
+
+    /// The reference at `t`: the route's if one is flown, else the swoop's.
+    #[inline]
+    fn reference(&self, t: f64) -> Reference {
+        self.route.as_ref().map_or_else(|| self.trajectory.at(t), |r| r.at(t))
+    }
+
+    /// The phase at `t`.
+    #[inline]
+    fn phase_at(&self, t: f64) -> Phase {
+        self.route.as_ref().map_or_else(|| self.trajectory.phase(t), |r| r.phase(t))
+    }
+
+    /// Landing, after the step to `t` with the bodies `at`: each loaded hook at
+    /// [`SET_DOWN_HEIGHT`] puts its object down; whether the chain has touched down (every MAV
+    /// below [`TAKEOFF_HEIGHT`], nothing left on a hook).
+    fn land(&mut self, t: f64, at: &[Point; 10], on_event: &mut dyn FnMut(Event)) -> bool {
+        for j in 0..3 {
+            let hook = at[FIRST_PAYLOAD + j];
+            if self.plant.model().loaded(j) && hook.y <= SET_DOWN_HEIGHT {
+                self.plant.release(j);
+                let ground = Point::new(hook.x, 0.0);
+                self.captures.set_down(j, ground);
+                on_event(Event::SetDown { t, hook: j + 1, at: [ground.x, ground.y] });
+            }
+        }
+        let unloaded = (0..3).all(|j| !self.plant.model().loaded(j));
+        unloaded && at[..4].iter().all(|p| p.y < TAKEOFF_HEIGHT)
+    }
+
+    /// Where the reference is at `t`, as a plan's start (no jump in position or rate).
+    fn reference_start(&self, t: f64) -> Start {
+        let r = self.reference(t);
+        Start { t, x: r.q[0], xd: r.qd[0], z: r.q[1], zd: r.qd[1] }
+    }
+
+    /// Flies `route` from now on, if a manoeuvre may begin now (not in the swoop, whose Θ^d is
+    /// not zero, nor after the end). A tick asked and not answered is withdrawn.
+    fn fly(&mut self, route: impl FnOnce(Start, Speeds) -> Route) -> Result<(), ReplanError> {
+        if self.exit.is_some() {
+            return Err(ReplanError::Ended);
+        }
+        let t = self.plant.time();
+        if self.phase_at(t) == Phase::Swoop {
+            return Err(ReplanError::Swooping);
+        }
+        let timing = &self.cfg.timing;
+        let speeds = Speeds {
+            horizontal: self.cfg.mission.cruise_speed,
+            vertical: timing.vertical_speed,
+            land: timing.land_speed,
+        };
+        let r = route(self.reference_start(t), speeds);
+        self.route = Some(r);
+        self.end_time = self.length.route_end_time(&r).max(t + self.cfg.dt);
+        self.asked = None;
+        Ok(())
+    }
+
+    /// The lowest the chain's centre may be flown to, m: its longest pendulum, and the margin.
+    fn lowest_point(&self) -> f64 {
+        self.cfg.plant.l_p.iter().copied().fold(0.0, f64::max) + ALTITUDE_MARGIN
+    }
+
+    /// Checks a commanded point of the chain's centre: `x` within reach of the origin, `z` between
+    /// [`Simulation::lowest_point`] and [`MAX_ALTITUDE`]; `names` are its fields on the wire.
+    fn check_point(&self, x: f64, z: f64, names: [&str; 2]) -> Result<(), MissionError> {
+        let lowest = self.lowest_point();
+        let fail = |field: &str, rule: String| MissionError { field: field.to_string(), rule };
+        if !(x.is_finite() && x.abs() <= MAX_OBJECT_DISTANCE) {
+            return Err(fail(
+                names[0],
+                format!("must be within ±{MAX_OBJECT_DISTANCE} m of the origin (got {x})"),
+            ));
+        }
+        if !(z.is_finite() && (lowest..=MAX_ALTITUDE).contains(&z)) {
+            return Err(fail(
+                names[1],
+                format!(
+                    "must be in [max l_p + {ALTITUDE_MARGIN}, {MAX_ALTITUDE}] = [{lowest}, {MAX_ALTITUDE}] m, so the \
+                     payloads hang clear of the ground (got {z})"
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Goto: flies the chain's centre to (x, z), m, at the cruise speed (z at
+    /// `timing.vertical_speed`) and holds it there until a new mission or manoeuvre. The objects
+    /// wait; the swoop is not flown.
+    pub fn goto(&mut self, x: f64, z: f64) -> Result<(), ReplanError> {
+        self.check_point(x, z, ["x", "z"])?;
+        self.fly(|from, speeds| Route::goto(from, x, z, speeds))
+    }
+
+    /// Land: stops where the chain is and descends at `timing.land_speed`; each loaded hook puts
+    /// its object down at [`SET_DOWN_HEIGHT`], and the run ends [`ExitStatus::Landed`] when every
+    /// MAV is below [`TAKEOFF_HEIGHT`].
+    pub fn land_here(&mut self) -> Result<(), ReplanError> {
+        self.fly(Route::land)
+    }
+
+    /// Return: flies back over the start (x = 0) at `altitude`, m, then lands there.
+    pub fn return_to_start(&mut self, altitude: f64) -> Result<(), ReplanError> {
+        self.check_point(0.0, altitude, ["x", "altitude"])?;
+        self.fly(|from, speeds| Route::return_to(from, 0.0, altitude, speeds))
     }
 
     /// Whether the next step begins with a control tick (and the run has not ended).
@@ -341,7 +463,7 @@ impl Simulation {
         })
     }
 
-    /// Flies `mission` from now on: the new reference starts from the current reference's x, ẋ,
+    /// Flies `mission` from now on (a route flown ends): the new reference starts from the current reference's x, ẋ,
     /// z, ż (no jump in position or rate), objects still waiting are moved to the new mission's
     /// places, and hooks already carrying keep their load; the end time follows the new plan (at
     /// least one step from now). A control tick asked for the old reference and not answered is
@@ -352,11 +474,10 @@ impl Simulation {
             return Err(ReplanError::Ended);
         }
         let t = self.plant.time();
-        if self.trajectory.phase(t) == Phase::Swoop {
+        if self.phase_at(t) == Phase::Swoop {
             return Err(ReplanError::Swooping);
         }
-        let r = self.trajectory.at(t);
-        let start = Start { t, x: r.q[0], xd: r.qd[0], z: r.q[1], zd: r.qd[1] };
+        let start = self.reference_start(t);
         let trajectory = plan(&mission, &self.cfg.plant, &self.cfg.timing, start)?;
         self.captures.replan(t, &trajectory, &mission, &self.cfg.plant, self.plant.model().loads);
         self.intercept.restart(t);
@@ -433,6 +554,84 @@ mod tests {
         assert!(sim.asked.is_none(), "withdrawn: the next poll samples the new reference");
         assert_eq!(sim.step(&mut |_| {}), StepOutcome::Stepped);
         assert_eq!(sim.config().mission.cruise_speed, 0.3);
+    }
+
+    /// Steps `sim` until sim time `t` or its end, with every event.
+    fn fly_until(sim: &mut Simulation, t: f64, events: &mut Vec<Event>) {
+        while sim.plant().time() < t && sim.step(&mut |e| events.push(e)) == StepOutcome::Stepped {}
+    }
+
+    fn served() -> Simulation {
+        Simulation::new(ScenarioConfig::default(), RunLength::settling(60.0).unwrap()).unwrap()
+    }
+
+    #[test]
+    fn land_in_the_climb_descends_where_the_chain_is_and_ends_the_run_landed() {
+        let mut sim = served();
+        let mut events = Vec::new();
+        fly_until(&mut sim, 10.0, &mut events);
+        let x = sim.plant().state().q[IX];
+        sim.land_here().unwrap();
+        fly_until(&mut sim, 200.0, &mut events);
+        let Some(ExitStatus::Landed { t }) = sim.exit() else { panic!("{:?}", sim.exit()) };
+        assert!(*t > 10.0 && *t < 60.0, "landed at {t}");
+        let s = sim.plant().state();
+        assert!(s.q[IZ] < TAKEOFF_HEIGHT && (s.q[IX] - x).abs() < 2.0, "down near where it was: {:?}", s.q);
+        assert!(events.iter().any(|e| matches!(e, Event::PhaseChange { to: Phase::Land, .. })));
+        assert!(sim.exit().unwrap().is_success());
+        assert_eq!(sim.land_here(), Err(ReplanError::Ended));
+    }
+
+    #[test]
+    fn return_after_the_picks_flies_home_sets_the_objects_down_and_lands() {
+        let mut sim = served();
+        let mut events = Vec::new();
+        assert_eq!(sim.return_to_start(0.2), Err(ReplanError::Mission(MissionError {
+            field: "altitude".into(),
+            rule: "must be in [max l_p + 0.5, 120] = [1, 120] m, so the payloads hang clear of the ground (got 0.2)"
+                .into()
+        })));
+        fly_until(&mut sim, 50.0, &mut events);
+        assert_eq!(sim.return_to_start(7.0), Err(ReplanError::Swooping), "not in the swoop");
+        fly_until(&mut sim, 75.0, &mut events);
+        let picked = events.iter().filter(|e| matches!(e, Event::Pick { .. })).count();
+        assert_eq!(picked, 3);
+        sim.return_to_start(5.0).unwrap();
+        fly_until(&mut sim, 400.0, &mut events);
+        assert!(matches!(sim.exit(), Some(ExitStatus::Landed { .. })), "{:?}", sim.exit());
+        let downs: Vec<_> = events.iter().filter(|e| matches!(e, Event::SetDown { .. })).collect();
+        assert_eq!(downs.len(), 3, "every object put down: {downs:?}");
+        assert!(sim.objects().iter().all(|o| o.y == 0.0 && o.x.abs() < 2.0), "{:?}", sim.objects());
+        assert!(sim.plant().state().q[IX].abs() < 0.1, "over the start");
+        let phases: Vec<_> = events
+            .iter()
+            .filter_map(|e| if let Event::PhaseChange { to, .. } = e { Some(*to) } else { None })
+            .collect();
+        assert_eq!(phases[phases.len() - 2..], [Phase::Return, Phase::Land]);
+    }
+
+    #[test]
+    fn goto_flies_the_centre_there_and_holds_until_a_mission() {
+        let mut sim = served();
+        let mut events = Vec::new();
+        fly_until(&mut sim, 5.0, &mut events);
+        assert_eq!(sim.goto(4.0, 0.5).unwrap_err().to_string().split(':').next(), Some("z"));
+        assert!(
+            matches!(sim.goto(f64::NAN, 5.0), Err(ReplanError::Mission(MissionError { field, .. })) if field == "x")
+        );
+        sim.goto(4.0, 10.0).unwrap();
+        assert!(sim.end_time() > 3000.0, "a hold does not complete soon");
+        fly_until(&mut sim, 60.0, &mut events);
+        let s = sim.plant().state();
+        assert!((s.q[IX] - 4.0).abs() < 0.05 && (s.q[IZ] - 10.0).abs() < 0.05, "{:?}", s.q);
+        assert_eq!(sim.phase(), Phase::Reposition);
+        assert!(!events.iter().any(|e| matches!(e, Event::PhaseChange { to: Phase::Swoop, .. })));
+        // A mission from the hold flies the swoop again, from where the chain is.
+        let mut m = sim.config().mission;
+        m.object.x = 30.0;
+        sim.replan(m).unwrap();
+        assert!(sim.route().is_none());
+        assert_eq!(sim.phase(), Phase::Reach);
     }
 
     #[test]

@@ -8,6 +8,7 @@ use crate::dynamics::{Q5, reduced};
 use crate::faults::Effects;
 use crate::geometry::Point;
 use crate::plant::{Actuation, Plant, PlantState};
+use crate::route::Route;
 use crate::scenario::ScenarioConfig;
 use crate::trajectory::{Phase, Reference, Trajectory};
 use crate::wind::Wind;
@@ -70,9 +71,17 @@ impl Simulation {
     pub fn controller(&self) -> &dyn Controller {
         &*self.controller
     }
-    /// The planned reference.
+    /// The planned swoop (not flown while a route is).
     pub fn trajectory(&self) -> &Trajectory {
         &self.trajectory
+    }
+    /// The commanded manoeuvre flown instead of the swoop, if any.
+    pub fn route(&self) -> Option<&Route> {
+        self.route.as_ref()
+    }
+    /// The phase now.
+    pub fn phase(&self) -> Phase {
+        self.phase_at(self.plant.time())
     }
     /// Where each hook's object is now (a picked one: where it was picked).
     pub fn objects(&self) -> &[Point; 3] {
@@ -155,7 +164,7 @@ impl Simulation {
         let t = self.plant.time();
         Sample {
             t,
-            phase: self.trajectory.phase(t),
+            phase: self.phase_at(t),
             state: s,
             reference: self.held.reference,
             error: q5 - self.held.reference.q,

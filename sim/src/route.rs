@@ -1,0 +1,283 @@
+//! Routes: the reference of a commanded manoeuvre instead of the swoop, as a multirotor flies
+//! them: **goto** (fly the chain's centre to a point of its plane and hold there), **Land**
+//! (stop where it is and descend to the ground) and **Return** (fly back over the start at the
+//! return altitude, then land).
+//!
+//! A route is one or two legs. In a leg each axis of the chain's centre, x and z, moves on its
+//! own from where the reference is (position and rate, so nothing jumps) to the leg's target, at
+//! most at its speed (x at the cruise speed v_h, z at `timing.vertical_speed`, the landing descent
+//! at `timing.land_speed`), each change of speed a quintic smoothstep (zero acceleration at both
+//! ends, at most [`ACCEL`]). The chain stays flat: Θ^d = 0 and its rates are zero throughout. The
+//! second leg begins when the first arrives (both axes at rest). Pure functions of time, like the
+//! swoop's [`crate::trajectory::Trajectory`].
+
+use crate::dynamics::Q5;
+use crate::trajectory::{Phase, Reference, Start};
+
+/// Largest acceleration a route's speed changes demand, per axis, m/s².
+pub const ACCEL: f64 = 0.5;
+/// Shortest speed change of a route, s.
+const MIN_RAMP: f64 = 1.0;
+/// Peak of the smoothstep's derivative, S'(½) = 15/8.
+const PEAK_SLOPE: f64 = 1.875;
+
+/// The speeds a route flies at, m/s.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Speeds {
+    /// Horizontal, |ẋ^d| (the mission's cruise speed v_h).
+    pub horizontal: f64,
+    /// Vertical, |ż^d|, climbing or descending to a leg's altitude.
+    pub vertical: f64,
+    /// The landing descent, |ż^d|.
+    pub land: f64,
+}
+
+/// One axis moving from (p0, v0) at t0 to p1 at rest: its speed smoothstepped from v0 to vc over
+/// `ramp`, held for `cruise`, smoothstepped to 0 over `ramp`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Axis {
+    t0: f64,
+    p0: f64,
+    v0: f64,
+    vc: f64,
+    ramp: f64,
+    cruise: f64,
+    p1: f64,
+}
+
+impl Axis {
+    fn new(t0: f64, p0: f64, v0: f64, p1: f64, vmax: f64) -> Self {
+        let ramp = MIN_RAMP.max(PEAK_SLOPE * (v0.abs() + vmax) / ACCEL);
+        // Distance = ramp v0 / 2 + vc (ramp + cruise): what is left after the first ramp's share
+        // of v0 is covered at vc.
+        let rest = (p1 - p0) - 0.5 * ramp * v0;
+        let (vc, cruise) = if vmax > 0.0 && rest.abs() >= ramp * vmax {
+            let vc = vmax.copysign(rest);
+            (vc, rest / vc - ramp)
+        } else {
+            (rest / ramp, 0.0)
+        };
+        Self { t0, p0, v0, vc, ramp, cruise, p1 }
+    }
+
+    /// Braking from (p0, v0) at t0 to rest, as soon as [`ACCEL`] allows.
+    fn stop(t0: f64, p0: f64, v0: f64) -> Self {
+        let ramp = MIN_RAMP.max(PEAK_SLOPE * v0.abs() / ACCEL);
+        Self { t0, p0, v0, vc: 0.0, ramp, cruise: 0.0, p1: p0 + 0.5 * ramp * v0 }
+    }
+
+    /// When the axis is at rest at p1, s.
+    fn arrival(&self) -> f64 {
+        if self.v0 == 0.0 && self.p0 == self.p1 { self.t0 } else { self.t0 + 2.0 * self.ramp + self.cruise }
+    }
+
+    /// (p, ṗ, p̈) at t.
+    fn at(&self, t: f64) -> (f64, f64, f64) {
+        let tau = (t - self.t0).max(0.0);
+        let (r, vc, v0) = (self.ramp, self.vc, self.v0);
+        let after_first = self.p0 + 0.5 * r * (v0 + vc);
+        if t >= self.arrival() {
+            return (self.p1, 0.0, 0.0);
+        }
+        if tau < r {
+            let (s, ds, int) = smoothstep(tau / r);
+            let dv = vc - v0;
+            return (self.p0 + v0 * tau + dv * r * int, v0 + dv * s, dv * ds / r);
+        }
+        if tau < r + self.cruise {
+            return (after_first + vc * (tau - r), vc, 0.0);
+        }
+        let u = tau - r - self.cruise;
+        let (s, ds, int) = smoothstep(u / r);
+        let cruised = after_first + vc * self.cruise;
+        (cruised + vc * u - vc * r * int, vc * (1.0 - s), -vc * ds / r)
+    }
+}
+
+/// Quintic smoothstep S(τ) = 10τ³ − 15τ⁴ + 6τ⁵, S', and ∫₀^τ S, for τ in [0, 1].
+fn smoothstep(tau: f64) -> (f64, f64, f64) {
+    let t = tau.clamp(0.0, 1.0);
+    let s = t * t * t * (10.0 + t * (-15.0 + 6.0 * t));
+    let ds = 30.0 * t * t * (1.0 - t) * (1.0 - t);
+    let integral = t.powi(4) * (2.5 + t * (-3.0 + t));
+    (s, ds, integral)
+}
+
+/// A leg: both axes to its target, in its phase.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Leg {
+    phase: Phase,
+    x: Axis,
+    z: Axis,
+}
+
+impl Leg {
+    fn new(phase: Phase, from: Start, to: (f64, f64), vx: f64, vz: f64) -> Self {
+        Self {
+            phase,
+            x: Axis::new(from.t, from.x, from.xd, to.0, vx),
+            z: Axis::new(from.t, from.z, from.zd, to.1, vz),
+        }
+    }
+
+    fn arrival(&self) -> f64 {
+        self.x.arrival().max(self.z.arrival())
+    }
+
+    /// Where the leg ends, at rest, as the start of the next.
+    fn end(&self) -> Start {
+        Start { t: self.arrival(), x: self.x.p1, xd: 0.0, z: self.z.p1, zd: 0.0 }
+    }
+}
+
+/// A commanded manoeuvre's reference.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Route {
+    legs: [Leg; 2],
+    count: usize,
+}
+
+impl Route {
+    /// Goto: to (x, z) from `from`, then hold there ([`Phase::Reposition`]).
+    pub fn goto(from: Start, x: f64, z: f64, speeds: Speeds) -> Self {
+        let leg = Leg::new(Phase::Reposition, from, (x, z), speeds.horizontal, speeds.vertical);
+        Self { legs: [leg; 2], count: 1 }
+    }
+
+    /// Land: stop (x brakes to rest) and descend to the ground at the landing speed ([`Phase::Land`]).
+    pub fn land(from: Start, speeds: Speeds) -> Self {
+        let (x, z) =
+            (Axis::stop(from.t, from.x, from.xd), Axis::new(from.t, from.z, from.zd, 0.0, speeds.land));
+        let leg = Leg { phase: Phase::Land, x, z };
+        Self { legs: [leg; 2], count: 1 }
+    }
+
+    /// Return: to x = `home_x` at `altitude` ([`Phase::Return`]), then land there.
+    pub fn return_to(from: Start, home_x: f64, altitude: f64, speeds: Speeds) -> Self {
+        let back = Leg::new(Phase::Return, from, (home_x, altitude), speeds.horizontal, speeds.vertical);
+        let end = back.end();
+        let down = Leg::new(Phase::Land, end, (home_x, 0.0), speeds.horizontal, speeds.land);
+        Self { legs: [back, down], count: 2 }
+    }
+
+    fn leg(&self, t: f64) -> &Leg {
+        let legs = &self.legs[..self.count];
+        legs.iter().find(|l| t < l.arrival()).unwrap_or(&legs[self.count - 1])
+    }
+
+    /// The reference at t: the chain flat, its centre on the route.
+    pub fn at(&self, t: f64) -> Reference {
+        let leg = self.leg(t);
+        let (x, z) = (leg.x.at(t), leg.z.at(t));
+        let mut q = Q5::zeros();
+        let mut qd = Q5::zeros();
+        let mut qdd = Q5::zeros();
+        (q[0], qd[0], qdd[0]) = x;
+        (q[1], qd[1], qdd[1]) = z;
+        Reference { q, qd, qdd, phase: leg.phase }
+    }
+
+    /// The phase at t.
+    pub fn phase(&self, t: f64) -> Phase {
+        self.leg(t).phase
+    }
+
+    /// When the route begins, s.
+    pub fn start_time(&self) -> f64 {
+        self.legs[0].x.t0
+    }
+
+    /// When the last leg arrives (holding at its target, or on the ground), s.
+    pub fn arrival(&self) -> f64 {
+        self.legs[self.count - 1].arrival()
+    }
+
+    /// Where the route ends, m (x, z).
+    pub fn target(&self) -> (f64, f64) {
+        let last = &self.legs[self.count - 1];
+        (last.x.p1, last.z.p1)
+    }
+
+    /// Whether the route ends on the ground.
+    pub fn lands(&self) -> bool {
+        self.legs[self.count - 1].phase == Phase::Land
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SPEEDS: Speeds = Speeds { horizontal: 0.25, vertical: 0.5, land: 0.3 };
+
+    /// Central differences agree with the analytic rates, and no step jumps.
+    fn check_smooth(r: &Route, t0: f64, t1: f64) {
+        let h = 1e-4;
+        let mut t = t0 + 2.0 * h;
+        while t < t1 {
+            let (a, b, now) = (r.at(t - h), r.at(t + h), r.at(t));
+            for k in 0..2 {
+                let qd = (b.q[k] - a.q[k]) / (2.0 * h);
+                let qdd = (b.qd[k] - a.qd[k]) / (2.0 * h);
+                assert!((qd - now.qd[k]).abs() < 1e-5, "q̇{k} at {t}: {qd} vs {}", now.qd[k]);
+                assert!((qdd - now.qdd[k]).abs() < 1e-4, "q̈{k} at {t}: {qdd} vs {}", now.qdd[k]);
+                assert!(now.qdd[k].abs() <= ACCEL + 1e-9, "q̈{k} = {} at {t}", now.qdd[k]);
+            }
+            assert_eq!(now.q.fixed_rows::<3>(2).amax(), 0.0, "the chain stays flat");
+            t += 0.113;
+        }
+    }
+
+    #[test]
+    fn a_goto_starts_from_the_reference_moves_at_the_speeds_and_holds_at_the_target() {
+        let from = Start { t: 10.0, x: 2.0, xd: 0.25, z: 7.0, zd: 0.0 };
+        let r = Route::goto(from, 12.0, 20.0, SPEEDS);
+        let first = r.at(10.0);
+        assert_eq!((first.q[0], first.qd[0], first.q[1], first.qd[1]), (2.0, 0.25, 7.0, 0.0));
+        check_smooth(&r, 10.0, r.arrival() + 5.0);
+        let mid = r.at(30.0);
+        assert!((mid.qd[0] - 0.25).abs() < 1e-12 && (mid.qd[1] - 0.5).abs() < 1e-12, "{mid:?}");
+        // 10 m at 0.25 m/s, already cruising: 40 s, and half the braking ramp (1.875 s) more.
+        assert!((r.arrival() - 10.0 - 40.9375).abs() < 1e-9, "{}", r.arrival());
+        let held = r.at(r.arrival() + 100.0);
+        assert_eq!((held.q[0], held.q[1], held.qd[0], held.qd[1]), (12.0, 20.0, 0.0, 0.0));
+        assert_eq!(r.phase(11.0), Phase::Reposition);
+        assert!(!r.lands());
+    }
+
+    #[test]
+    fn a_short_goto_and_one_behind_the_chain_turn_back_smoothly() {
+        let from = Start { t: 0.0, x: 0.0, xd: 0.25, z: 7.0, zd: 0.3 };
+        for x in [0.1, -3.0] {
+            let r = Route::goto(from, x, 7.0, SPEEDS);
+            check_smooth(&r, 0.0, r.arrival() + 1.0);
+            assert!((r.at(r.arrival()).q[0] - x).abs() < 1e-12);
+            assert!(r.at(r.arrival() - 0.5).qd[0].abs() <= 0.25 + 1e-12);
+        }
+    }
+
+    #[test]
+    fn land_brakes_and_descends_to_the_ground() {
+        let from = Start { t: 5.0, x: 3.0, xd: 0.25, z: 7.0, zd: 0.0 };
+        let r = Route::land(from, SPEEDS);
+        check_smooth(&r, 5.0, r.arrival() + 1.0);
+        assert!(r.lands());
+        let end = r.at(r.arrival());
+        assert_eq!((end.q[1], end.qd[0], end.qd[1]), (0.0, 0.0, 0.0));
+        assert!(end.q[0] > 3.0 && end.q[0] < 3.5, "stops ahead: {}", end.q[0]);
+        assert!(r.at(20.0).qd[1] >= -0.3 - 1e-12);
+    }
+
+    #[test]
+    fn return_flies_home_at_the_altitude_then_lands() {
+        let from = Start { t: 0.0, x: 14.0, xd: 0.25, z: 7.0, zd: 0.0 };
+        let r = Route::return_to(from, 0.0, 10.0, SPEEDS);
+        check_smooth(&r, 0.0, r.arrival() + 1.0);
+        assert_eq!(r.phase(1.0), Phase::Return);
+        assert_eq!(r.phase(r.arrival() - 0.1), Phase::Land);
+        let over_home = r.legs[0].arrival();
+        let at = r.at(over_home);
+        assert_eq!((at.q[0], at.q[1]), (0.0, 10.0));
+        assert_eq!(r.target(), (0.0, 0.0));
+    }
+}
