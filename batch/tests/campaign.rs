@@ -119,10 +119,19 @@ fn shards_merged_a_resumed_campaign_and_one_sample_alone_are_the_campaign_row_fo
     // The results: CSV with a column per varied parameter, Parquet with the same rows.
     let csv = std::fs::read_to_string(whole.join("results.csv")).unwrap();
     let header = csv.lines().next().unwrap();
+    // The varied `controller` is named apart from the controller that flew: every name once.
     assert!(
-        header.starts_with("index,seed,wind.mean_speed,mission.object_masses[1],controller,"),
+        header.starts_with(
+            "index,seed,wind.mean_speed,mission.object_masses[1],param.controller,controller,exit,"
+        ),
         "{header}"
     );
+    let names: std::collections::BTreeSet<&str> = header.split(',').collect();
+    assert_eq!(names.len(), header.split(',').count(), "column names unique: {header}");
+    let schema =
+        SerializedFileReader::new(std::fs::File::open(whole.join("results.parquet")).unwrap()).unwrap();
+    let fields = schema.metadata().file_metadata().schema().get_fields().iter().map(|f| f.name().to_string());
+    assert_eq!(fields.collect::<Vec<_>>().join(","), header, "the Parquet columns are the CSV's");
     assert_eq!(csv.lines().count(), 9);
     let reader =
         SerializedFileReader::new(std::fs::File::open(whole.join("results.parquet")).unwrap()).unwrap();

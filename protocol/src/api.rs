@@ -121,7 +121,7 @@ impl TimeScaleRequest {
 #[serde(deny_unknown_fields)]
 pub struct StepRequest {
     /// Steps, in [1, 100000] (default 1).
-    #[serde(default = "one")]
+    #[serde(default = "one", deserialize_with = "crate::whole")]
     #[cfg_attr(feature = "openapi", schema(minimum = 1, maximum = 100_000))]
     pub steps: u64,
 }

@@ -6,17 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 
-/// An integer that may be written as a whole float (`4.0`, as JSON Schema counts integers and
-/// JavaScript writes them); anything else is refused with the range of `T`.
-fn whole<'de, D: serde::Deserializer<'de>, T: TryFrom<u64>>(d: D) -> Result<T, D::Error> {
-    use serde::de::Error;
-    let v = f64::deserialize(d)?;
-    // 2⁶⁴ as f64: anything at or past it does not fit a u64.
-    if v.fract() != 0.0 || !(0.0..18_446_744_073_709_551_616.0).contains(&v) {
-        return Err(D::Error::custom(format!("must be a whole number (got {v})")));
-    }
-    T::try_from(v as u64).map_err(|_| D::Error::custom(format!("out of range (got {v})")))
-}
+use crate::whole;
 
 /// A Dryden turbulence intensity (MIL-F-8785C), by its wind speed at 20 ft.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]

@@ -260,6 +260,7 @@ pub struct ControlRequest {
 #[serde(deny_unknown_fields)]
 pub struct ControlCommand {
     /// The request answered.
+    #[serde(deserialize_with = "crate::whole")]
     pub seq: u64,
     /// u, finite.
     pub u: [f64; 5],

@@ -252,14 +252,8 @@ impl Faults {
     /// begins at the first step at or after its `at`. Its number, or the rule it broke.
     pub fn add(&mut self, fault: Fault, now: f64) -> Result<u32, FaultError> {
         validate(&fault, "")?;
-        let at = fault.at.unwrap_or(now);
-        if at < now - 1e-9 {
-            return Err(bad(
-                "",
-                "at",
-                format!("must not be before the current sim time {now:.3} s (got {at})"),
-            ));
-        }
+        // A time already past acts now, as PX4's and ArduPilot's failure injection do.
+        let at = fault.at.map_or(now, |at| at.max(now));
         if fault.until.is_some_and(|u| u <= at) {
             return Err(bad("", "until", format!("must be after the fault begins at {at:.3} s")));
         }
@@ -382,8 +376,11 @@ mod tests {
         assert_eq!(e.field, "faults[0].thrust_scale");
         let e = Faults::new(&[motor(1, 0.5, 3.0, Some(2.0))]).unwrap_err();
         assert_eq!(e.field, "faults[0].until");
+        let mut late = Faults::new(&[]).unwrap();
+        let id = late.add(motor(1, 0.5, 1.0, None), 2.0).unwrap();
+        assert_eq!(late.records()[0].fault.at, Some(2.0), "a time already past acts now (fault {id})");
+        assert_eq!(late.add(motor(1, 0.5, 1.0, Some(1.5)), 2.0).unwrap_err().field, "until");
         let mut f = Faults::new(&[]).unwrap();
-        assert_eq!(f.add(motor(1, 0.5, 1.0, None), 2.0).unwrap_err().field, "at");
         let nan = Fault {
             at: None,
             until: None,

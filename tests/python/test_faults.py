@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import json
+import struct
 import subprocess
 import time
 
@@ -86,6 +87,11 @@ def test_inject_failure_and_sim_wind_over_mavlink_change_the_run_as_the_config_d
     wind = srv.client.get("/api/v1/wind").json()["config"]
     assert (wind["mean_speed"], wind["direction"], wind["turbulence"]) == (3.0, 180.0, "light")
     step(srv, 2000)
+    # PX4's rule: injection only once SYS_FAILURE_EN is 1 (an INT32, encoded bytewise).
+    assert command(gcs, 2, INJECT_FAILURE, MOTOR, SLOW, 4)[0].result == mavutil.mavlink.MAV_RESULT_DENIED
+    one = struct.unpack("<f", struct.pack("<i", 1))[0]
+    gcs.mav.param_set_send(2, 1, b"SYS_FAILURE_EN", one, mavutil.mavlink.MAV_PARAM_TYPE_INT32)
+    collect(gcs, 0.3)
     acks = command(gcs, 2, INJECT_FAILURE, MOTOR, SLOW, 4)
     assert acks and acks[0].result == mavutil.mavlink.MAV_RESULT_ACCEPTED, acks
     assert command(gcs, 2, INJECT_FAILURE, 0, OFF, 0)[0].result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED, "no gyro"
@@ -170,10 +176,12 @@ def test_a_link_down_silences_the_vehicles_until_it_ends(serve):
 
 def test_mavsdk_failure_inject_kills_a_motor(serve):
     from mavsdk.plugins.failure.failure import Failure, FailureType, FailureUnit
+    from mavsdk.plugins.param.param import Param
     from test_mavsdk import ground_station, udp_server, until
 
     srv, url = udp_server(serve, "--paused")
     with ground_station(url) as systems:
+        Param(systems[4]).set_param_int("SYS_FAILURE_EN", 1)  # PX4's gate, as failure_injection.py sets it
         Failure(systems[4]).inject(FailureUnit.SYSTEM_MOTOR, FailureType.OFF, 4)
         until(lambda: srv.client.get("/api/v1/faults").json(), what="the fault listed")
         [record] = srv.client.get("/api/v1/faults").json()

@@ -108,22 +108,22 @@ def test_mission_commands_change_the_sims_mission(serve):
     # NaN is MAVLink's "unchanged" (MAVSDK's takeoff() sends it): accepted, nothing changes.
     assert command(gcs, 1, mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, *[float("nan")] * 7)[0].result == 0
     assert abs(srv.client.get("/api/v1/mission").json()["mission"]["altitude"] - 6.5) < 1e-4
-    # DO_REPOSITION: the object, in the command's frame: GLOBAL (AMSL), GLOBAL_RELATIVE_ALT_INT,
-    # LOCAL_NED (m·1e4, down), and COMMAND_LONG in degrees.
+    # DO_REPOSITION: goto, the chain's centre to the point in the command's frame: GLOBAL (AMSL),
+    # GLOBAL_RELATIVE_ALT_INT, LOCAL_NED (m·1e4, down), and COMMAND_LONG in degrees.
     lat = HOME_LAT + 14.0 / 6371000 * 180 / 3.14159265358979
-    for frame, x, y, z in [(0, int(lat * 1e7), int(HOME_LON * 1e7), 488.4),
-                           (6, int(lat * 1e7), int(HOME_LON * 1e7), 0.4),
-                           (1, 140000, 0, -0.4)]:
+    for frame, x, y, z in [(0, int(lat * 1e7), int(HOME_LON * 1e7), 492.0),
+                           (6, int(lat * 1e7), int(HOME_LON * 1e7), 4.0),
+                           (1, 140000, 0, -4.0)]:
         gcs.mav.command_int_send(2, 1, frame, mavutil.mavlink.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 0, 0, x, y, z)
         acks = [m for m in collect(gcs, 0.8, ["COMMAND_ACK"]) if m.command == 192]
         assert acks and acks[0].result == 0, frame
-        obj = srv.client.get("/api/v1/mission").json()["mission"]["object"]
-        assert abs(obj["x"] - 14.0) < 0.05 and abs(obj["z"] - 0.4) < 1e-4, (frame, obj)
-        srv.client.post("/api/v1/mission", json={"object": {"x": 12.5, "z": 0.5}}).raise_for_status()
-    assert command(gcs, 2, mavutil.mavlink.MAV_CMD_DO_REPOSITION, -1, 0, 0, 0, lat, HOME_LON, 488.4)[0].result == 0
-    obj = srv.client.get("/api/v1/mission").json()["mission"]["object"]
-    # COMMAND_LONG carries degrees as float32: 4e-6° of latitude, 0.4 m (why COMMAND_INT exists).
-    assert abs(obj["x"] - 14.0) < 0.5 and abs(obj["z"] - 0.4) < 1e-4, obj
+        assert srv.state()["phase"] == "reposition", frame
+    assert srv.client.get("/api/v1/mission").json()["mission"]["object"]["x"] == 12.5, "the object stays"
+    # Below the payloads' clearance: DENIED with the rule.
+    rep = []
+    assert command(gcs, 2, mavutil.mavlink.MAV_CMD_DO_REPOSITION, -1, 0, 0, 0, lat, HOME_LON, 488.4,
+                   replies=rep)[0].result == mavutil.mavlink.MAV_RESULT_DENIED
+    assert any("payloads hang clear" in t for t in statustexts(rep)), statustexts(rep)
     gcs.mav.command_int_send(2, 1, 8, mavutil.mavlink.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 0, 0, 0, 0, 0)  # BODY_NED: no place in the sim
     got = collect(gcs, 0.8)
     assert [m.result for m in got if m.get_type() == "COMMAND_ACK" and m.command == 192] == [2]
@@ -173,10 +173,11 @@ def test_parameters_are_the_sims_and_setting_one_changes_its_behaviour(serve):
     collect(gcs, 0.3)
     gcs.mav.param_request_list_send(2, 1)
     values = {m.param_id: m for m in collect(gcs, 1.0, ["PARAM_VALUE"]) if m.get_srcSystem() == 2}
-    assert set(values) == {"MIS_OBJ_X", "MIS_OBJ_Z", "MIS_SPEED", "MIS_ALT", "MIS_DIP_T", "SIM_TIME_SCALE",
-                           "SIM_WIND_SPD", "SIM_WIND_DIR", "SIM_WIND_TURB"}
-    assert all(m.param_count == 9 for m in values.values())
-    assert sorted(m.param_index for m in values.values()) == list(range(9))
+    assert {"MIS_OBJ_X", "MIS_OBJ_Z", "MIS_SPEED", "MIS_ALT", "MIS_DIP_T", "SIM_TIME_SCALE", "SIM_WIND_SPD",
+            "SIM_WIND_DIR", "SIM_WIND_TURB", "MIS_TAKEOFF_ALT", "MPC_XY_CRUISE", "RTL_RETURN_ALT",
+            "SYS_FAILURE_EN"} <= set(values), set(values)
+    assert len(values) == 22 and all(m.param_count == 22 for m in values.values())
+    assert sorted(m.param_index for m in values.values()) == list(range(22))
     assert abs(values["MIS_SPEED"].param_value - 0.25) < 1e-6 and values["MIS_ALT"].param_value == 7.0
 
     gcs.mav.param_set_send(3, 1, b"MIS_ALT", 6.5, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
@@ -278,7 +279,7 @@ def test_mavproxy_detects_the_four_vehicles(serve, tmp_path):
         proc.wait(timeout=5)
     out = "".join(lines)
     assert seen == {"1:1", "2:1", "3:1", "4:1"}, out[-2000:]
-    assert params == 9, out[-2000:]
+    assert params == 22, out[-2000:]  # 9 of every flavour, 13 of PX4's
     # What an operator would be alarmed by: SYS_STATUS reads healthy, MAVFTP fails cleanly.
     assert "fence breach" not in out and "FTP: request timed out" not in out, out[-2000:]
 
@@ -515,7 +516,7 @@ def test_qgroundcontrols_connect_sequence_gets_every_answer(serve):
             if m.mode_index >= m.number_modes:
                 break
             k += 1
-        assert {name for _, name, _ in modes.values()} == {"Mission", "Hold", "Land"}
+        assert {name for _, name, _ in modes.values()} == {"Mission", "Hold", "Land", "Return"}
         hb = [m for m in collect(gcs, 1.2, ["HEARTBEAT"]) if m.get_srcSystem() == sysid][-1]
         assert modes[hb.custom_mode][1] == "Hold", "the HEARTBEAT's mode is one of the list (paused: Hold)"
         acks, got = request(sysid, _S.MAVLINK_MSG_ID_CURRENT_MODE)
@@ -529,7 +530,8 @@ def test_qgroundcontrols_connect_sequence_gets_every_answer(serve):
         values = [m for m in collect(gcs, 1.0, ["PARAM_VALUE"]) if m.get_srcSystem() == sysid]
         assert values and all(m.get_srcComponent() == 1 for m in values)
         assert sorted({m.param_index for m in values}) == list(range(values[0].param_count))
-        assert all(m.param_type == _S.MAV_PARAM_TYPE_REAL32 for m in values), "QGC drops 64-bit types"
+        assert all(m.param_type in (_S.MAV_PARAM_TYPE_REAL32, _S.MAV_PARAM_TYPE_INT32) for m in values), \
+            "QGC drops 64-bit types"
         # The mission, then the (empty) fence and rally plans: an empty plan is an answer.
         for mission_type, expect_items in ((0, True), (1, False), (2, False)):
             gcs.mav.mission_request_list_send(sysid, 1, mission_type)
@@ -559,10 +561,10 @@ def test_modes_read_alike_in_pymavlink_and_set_by_name(serve):
     srv.wait_for(lambda s: s["mode"] == "paused", timeout=3)
     collect(gcs, 1.2)
     assert gcs.flightmode == "LOITER"
-    gcs.set_mode("RTL")
-    got = collect(gcs, 0.8)
-    assert any("Return refused" in t for t in statustexts(got))
-    assert srv.state()["mode"] == "paused"
+    gcs.set_mode("RTL")  # Return flies (and resumes the paused run)
+    srv.wait_for(lambda s: s["mode"] == "running" and s["phase"] == "return", timeout=3)
+    collect(gcs, 1.2)
+    assert gcs.flightmode == "RTL"
     # The SET_MODE message (QGroundControl's PX4 plugin) works the same.
     gcs.mav.set_mode_send(1, _S.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, (4 << 16) | (4 << 24))
     srv.wait_for(lambda s: s["mode"] == "running", timeout=3)

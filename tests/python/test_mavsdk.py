@@ -124,17 +124,20 @@ def test_actions_do_what_they_say_or_are_refused_at_once(serve):
         until(lambda: not tel.armed(), what="disarmed after an accepted DISARM")
         act.arm()
         until(lambda: tel.armed() and srv.state()["mode"] == "running", what="armed again")
-        # goto: the object location, altitude above mean sea level (COMMAND_INT, frame GLOBAL).
-        lat = HOME_LAT + 13.0 / EARTH * 180 / math.pi
-        act.goto_location(lat, HOME_LON, HOME_ALT + 0.5, 0.0)
-        obj = srv.client.get("/api/v1/mission").json()["mission"]["object"]
-        assert abs(obj["x"] - 13.0) < 0.05 and abs(obj["z"] - 0.5) < 0.01, obj
-        # takeoff: the chain climbs as part of its run; nothing to change.
+        # takeoff: the cruise altitude (MAVSDK's 2 m AMSL is below the chain: MIS_TAKEOFF_ALT kept).
         act.takeoff()
         assert srv.state()["mode"] == "running"
-        assert denied(act.return_to_launch) == ActionResult.COMMAND_DENIED
-        assert denied(act.land) == ActionResult.COMMAND_DENIED
-        assert srv.state()["mode"] == "running", "a refused action changes nothing"
+        # goto flies the chain's centre (COMMAND_INT, frame GLOBAL, AMSL) and holds: PX4's Hold.
+        lat = HOME_LAT + 2.0 / EARTH * 180 / math.pi
+        act.goto_location(lat, HOME_LON, HOME_ALT + 4.0, 0.0)
+        st = srv.state()
+        assert st["phase"] == "reposition" and st["mode"] == "running", st["phase"]
+        assert srv.client.get("/api/v1/mission").json()["mission"]["object"]["x"] == 12.5, "the object stays"
+        until(lambda: tel.flight_mode() == FlightMode.HOLD, what="HOLD while flying there")
+        # Land flies: LAND, then the run ends landed.
+        act.land()
+        assert srv.state()["phase"] == "land"
+        until(lambda: tel.flight_mode() == FlightMode.LAND, what="LAND")
 
 
 def test_parameters_and_missions_over_tcp(serve):

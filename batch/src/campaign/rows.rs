@@ -241,12 +241,29 @@ fn text(v: &Value) -> String {
     }
 }
 
+/// The fixed columns of the results, after the varied parameters.
+const FIXED: [&str; 3] = ["controller", "exit", "exit_reason"];
+
+/// The column names of the varied parameters `paths`: each path as it stands, but one named like
+/// a fixed column (`controller`, when the campaign varies the controller) is `param.` and its
+/// name, so that every column name is unique (pyarrow and pandas select columns by name).
+pub fn parameter_columns(paths: &[String]) -> Vec<String> {
+    let fixed = |p: &str| {
+        ["index", "seed"].contains(&p)
+            || FIXED.contains(&p)
+            || NUMBERS.iter().any(|(n, _)| *n == p)
+            || COUNTS[2..].iter().any(|(n, _)| *n == p)
+    };
+    paths.iter().map(|p| if fixed(p) { format!("param.{p}") } else { p.clone() }).collect()
+}
+
 /// Writes `results.csv`: one row per run, the varied parameters by path after the index and seed.
 pub fn write_csv(path: &Path, paths: &[String], rows: &[&Row]) -> anyhow::Result<()> {
     let mut w = std::io::BufWriter::new(File::create(path)?);
+    let columns = parameter_columns(paths);
     let mut header: Vec<&str> = vec!["index", "seed"];
-    header.extend(paths.iter().map(String::as_str));
-    header.extend(["controller", "exit", "exit_reason"]);
+    header.extend(columns.iter().map(String::as_str));
+    header.extend(FIXED);
     header.extend(NUMBERS.iter().map(|(n, _)| *n));
     header.extend(COUNTS[2..].iter().map(|(n, _)| *n));
     writeln!(w, "{}", header.join(","))?;
@@ -280,10 +297,10 @@ pub fn write_parquet(path: &Path, paths: &[String], rows: &[&Row]) -> anyhow::Re
         Ok(Arc::new(b.build()?))
     };
     let mut fields = vec![field("index", PhysicalType::INT64)?, field("seed", PhysicalType::INT64)?];
-    for (p, &num) in paths.iter().zip(&numeric) {
+    for (p, &num) in parameter_columns(paths).iter().zip(&numeric) {
         fields.push(field(p, if num { PhysicalType::DOUBLE } else { PhysicalType::BYTE_ARRAY })?);
     }
-    for n in ["controller", "exit", "exit_reason"] {
+    for n in FIXED {
         fields.push(field(n, PhysicalType::BYTE_ARRAY)?);
     }
     for (n, _) in &NUMBERS {

@@ -7,7 +7,7 @@
 //! | `COMPONENT_ARM_DISARM` (400) | arm: resume a paused run; disarm: pause it, reported disarmed until the run moves again (the chain freezes; it cannot drop out of the sky) |
 //! | `DO_SET_MODE` (176), and the SET_MODE message | in the flavour's numbering ([`super::flavour`]): Mission resumes, Hold pauses, Land and Return as below |
 //! | `MISSION_START` (300), `DO_PAUSE_CONTINUE` (193) | resume; param 1 = 0 pauses, 1 resumes |
-//! | `NAV_TAKEOFF` (22) | param 7 (NaN: unchanged): the cruise altitude A_z, in the command's frame (COMMAND_LONG: AMSL for `px4`, above home for `ardupilot`, as each autopilot reads it) |
+//! | `NAV_TAKEOFF` (22) | param 7 (NaN: unchanged): the cruise altitude A_z, in the command's frame (COMMAND_LONG: AMSL for `px4`, above home for `ardupilot`, as each autopilot reads it); for `px4` an altitude at or below the chain's keeps `MIS_TAKEOFF_ALT`, as PX4 does |
 //! | `NAV_LAND` (21) | Land: the chain stops, descends where it is, sets its payloads down and lands; the run ends `landed` (and resumes if paused) |
 //! | `NAV_RETURN_TO_LAUNCH` (20) | Return: back over the start at the return altitude (`RTL_RETURN_ALT` for PX4, `RTL_ALT` for ArduPilot, above home; 0: the cruise altitude), then Land |
 //! | `DO_CHANGE_SPEED` (178) | param 2 (−1 or NaN: unchanged): the cruise speed v_h, m/s |
@@ -383,14 +383,20 @@ async fn execute(v: &Vehicles, command: &RawCommand) -> Outcome {
 }
 
 /// NAV_TAKEOFF: the cruise altitude. COMMAND_LONG's altitude is AMSL for PX4 and above home for
-/// ArduPilot.
+/// ArduPilot. As PX4's navigator does, an altitude at or below the chain's keeps the takeoff
+/// altitude it has (`MIS_TAKEOFF_ALT`: MAVSDK sends its own takeoff altitude above home there).
 async fn takeoff(v: &Vehicles, command: &RawCommand) -> Outcome {
-    let frame = command.frame.unwrap_or(match v.telemetry.flavour {
+    let flavour = v.telemetry.flavour;
+    let frame = command.frame.unwrap_or(match flavour {
         Flavour::Px4 => 0,
         Flavour::Ardupilot => 3,
     });
     match v.home.from_frame(frame, f64::NAN, f64::NAN, command.params[6], Scaling::Float) {
-        Ok(point) => mission(&v.handle, MissionRequest { altitude: point.z, ..Default::default() }).await,
+        Ok(point) => {
+            let here = v.handle.snapshot().to_state().chain.position.z;
+            let altitude = point.z.filter(|&z| flavour == Flavour::Ardupilot || z > here);
+            mission(&v.handle, MissionRequest { altitude, ..Default::default() }).await
+        }
         Err(e) => Outcome::refused(Ack::Denied, e.to_string()),
     }
 }

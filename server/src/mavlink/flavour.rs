@@ -50,12 +50,10 @@ impl Mode {
     /// The mode of a run in state `s`.
     pub fn of(s: &State) -> Self {
         match (s.mode, s.phase) {
-            (RunMode::Running | RunMode::Failsafe, Phase::Reposition) => Self::Hold,
+            (RunMode::Paused, _) | (RunMode::Running | RunMode::Failsafe, Phase::Reposition) => Self::Hold,
+            (RunMode::Ended, _) | (RunMode::Running | RunMode::Failsafe, Phase::Land) => Self::Land,
             (RunMode::Running | RunMode::Failsafe, Phase::Return) => Self::Return,
-            (RunMode::Running | RunMode::Failsafe, Phase::Land) => Self::Land,
             (RunMode::Running | RunMode::Failsafe, _) => Self::Mission,
-            (RunMode::Paused, _) => Self::Hold,
-            (RunMode::Ended, _) => Self::Land,
         }
     }
 

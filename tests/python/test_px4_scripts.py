@@ -1,0 +1,120 @@
+"""What a PX4 user's first scripts do, as MAVSDK-Python's examples do them (`takeoff_and_land`,
+`goto`, `failure_injection`), through MAVSDK against the real server: each runs to its end, and
+the chain does what the script asked (checked against the HTTP state). With pymavlink: every
+command is acknowledged after the run has ended, and an unknown parameter is answered as PX4
+answers it. Over HTTP: whole floats are integers, and a fault at a past time acts now."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+from mavsdk.plugins.action.action import Action
+from mavsdk.plugins.failure.failure import Failure, FailureType, FailureUnit
+from mavsdk.plugins.param.param import Param
+from mavsdk.plugins.telemetry.telemetry import FlightMode, LandedState, Telemetry
+
+from mavlink_helpers import collect, command, mserve, mavutil, statustexts
+from test_mavsdk import EARTH, HOME_ALT, HOME_LAT, HOME_LON, ground_station, udp_server, until
+
+
+def test_takeoff_and_land_flies_and_lands_the_chain(serve):
+    srv, url = udp_server(serve, "--paused", "--time-scale", "5")
+    with ground_station(url) as systems:
+        s = systems[1]
+        act, tel, params = Action(s), Telemetry(s), Param(s)
+        # PX4's takeoff altitude, MIS_TAKEOFF_ALT: the cruise altitude. MAVSDK's takeoff() sends
+        # its own 2 m in NAV_TAKEOFF's AMSL param 7: below the chain, so PX4 keeps MIS_TAKEOFF_ALT.
+        params.set_param_float("MIS_TAKEOFF_ALT", 6.0)
+        assert abs(srv.client.get("/api/v1/mission").json()["mission"]["altitude"] - 6.0) < 1e-3
+        act.arm()
+        act.takeoff()
+        assert abs(params.get_param_float("MIS_TAKEOFF_ALT") - 6.0) < 1e-3
+        until(lambda: srv.state()["chain"]["position"]["z"] > 2.0, timeout=10, what="the climb")
+        act.land()
+        until(lambda: tel.flight_mode() == FlightMode.LAND, what="LAND")
+        assert srv.state()["phase"] == "land"
+        st = srv.wait_for(lambda s: s["mode"] == "ended", timeout=30)
+        assert st["exit_status"]["status"] == "landed", st["exit_status"]
+        assert all(m["position"]["z"] < 0.1 for m in st["mavs"]), "every MAV on the ground"
+        until(lambda: tel.landed_state() == LandedState.ON_GROUND and not tel.armed(), what="on the ground")
+        assert params.get_param_float("MPC_XY_CRUISE") == st["mission"]["cruise_speed"]
+
+
+def test_goto_moves_the_chain_there_and_return_brings_it_home_to_land(serve):
+    srv, url = udp_server(serve, "--paused", "--time-scale", "5")
+    with ground_station(url) as systems:
+        s = systems[2]
+        act, tel = Action(s), Telemetry(s)
+        act.arm()
+        act.takeoff()
+        # As goto.py: a point 3 m north of home, 9 m above it (the altitude is AMSL).
+        lat = HOME_LAT + 3.0 / EARTH * 180 / math.pi
+        act.goto_location(lat, HOME_LON, HOME_ALT + 9.0, 0.0)
+        assert srv.state()["phase"] == "reposition"
+        until(lambda: tel.flight_mode() == FlightMode.HOLD, what="HOLD while flying there")
+        st = srv.wait_for(lambda s: abs(s["chain"]["position"]["x"] - 3.0) < 0.05
+                          and abs(s["chain"]["position"]["z"] - 9.0) < 0.05, timeout=30)
+        assert st["mode"] == "running" and st["phase"] == "reposition", "holding there"
+        # The vehicle is MAV 2, at the left joint of the middle link: the goto point is the chain's centre.
+        pos, mav = tel.position(), srv.state()["mavs"][1]["position"]
+        # (MAVSDK's position is a telemetry frame older than the state: the payloads still swing a little.)
+        assert abs(pos.relative_altitude_m - mav["z"]) < 0.25 and abs(mav["z"] - 9.0) < 0.25
+        assert abs((pos.latitude_deg - HOME_LAT) * math.pi / 180 * EARTH - mav["x"]) < 0.25 and mav["x"] < 3.0
+        # RTL_RETURN_ALT (m above home) is Return's altitude.
+        Param(s).set_param_float("RTL_RETURN_ALT", 5.0)
+        act.return_to_launch()
+        until(lambda: tel.flight_mode() == FlightMode.RETURN_TO_LAUNCH, what="RETURN_TO_LAUNCH")
+        srv.wait_for(lambda s: s["phase"] == "return" and abs(s["reference"]["position"]["z"] - 5.0) < 0.01
+                     or s["phase"] == "land", timeout=30)
+        st = srv.wait_for(lambda s: s["mode"] == "ended", timeout=60)
+        assert st["exit_status"]["status"] == "landed", st["exit_status"]
+        assert abs(st["chain"]["position"]["x"]) < 0.1, "landed over the start"
+
+
+def test_failure_injection_needs_sys_failure_en_as_on_px4(serve):
+    srv, url = udp_server(serve, "--paused")
+    with ground_station(url) as systems:
+        s = systems[4]
+        params = Param(s)
+        assert params.get_param_int("SYS_FAILURE_EN") == 0, "PX4's default: disabled"
+        try:
+            Failure(s).inject(FailureUnit.SYSTEM_MOTOR, FailureType.OFF, 4)
+            raise AssertionError("injection must be refused while SYS_FAILURE_EN is 0")
+        except Exception as e:  # noqa: BLE001 (MAVSDK's FailureError)
+            assert "DENIED" in str(e).upper(), e
+        assert srv.client.get("/api/v1/faults").json() == []
+        params.set_param_int("SYS_FAILURE_EN", 1)
+        assert params.get_param_int("SYS_FAILURE_EN") == 1
+        Failure(s).inject(FailureUnit.SYSTEM_MOTOR, FailureType.OFF, 4)
+        [record] = until(lambda: srv.client.get("/api/v1/faults").json(), what="the fault listed")
+        assert record["fault"]["kind"] == "motor" and record["fault"]["mav"] == 4, record
+
+
+def test_every_command_is_acked_after_the_run_ends_and_unknown_params_are_answered(serve):
+    srv, gcs, _ = mserve(serve, "--time-scale", "20")
+    collect(gcs, 0.3)
+    one = struct.unpack("<f", struct.pack("<i", 1))[0]  # PX4 encodes an INT32 bytewise
+    gcs.mav.param_set_send(1, 1, b"SYS_FAILURE_EN", one, mavutil.mavlink.MAV_PARAM_TYPE_INT32)
+    assert command(gcs, 1, mavutil.mavlink.MAV_CMD_INJECT_FAILURE, 101, 1, 2)[0].result == 0
+    while srv.state()["mode"] != "ended":
+        gcs.recv_match(blocking=True, timeout=0.05)
+    for _ in range(4):
+        acks = command(gcs, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 148)
+        assert [a.result for a in acks] == [mavutil.mavlink.MAV_RESULT_ACCEPTED], acks
+    gcs.mav.param_request_read_send(1, 1, b"NO_SUCH_PARAM", -1)
+    texts = statustexts(collect(gcs, 0.5, ["STATUSTEXT"]))
+    assert "[pm] unknown param: NO_SUCH_PARAM" in texts, texts
+
+
+def test_whole_floats_are_integers_and_a_past_fault_acts_now(serve):
+    srv = serve("--paused")
+    r = srv.client.post("/api/v1/sim/step", json={"steps": 4000.0})
+    assert r.status_code == 200 and r.json()["steps"] == 4000, r.text
+    bad = srv.client.post("/api/v1/sim/step", json={"steps": 2.5})
+    assert bad.status_code == 422 and "steps" in bad.text, bad.text
+    r = srv.client.post("/api/v1/faults", json={"at": 0.0, "kind": "motor", "mav": 2, "thrust_scale": 0.5})
+    assert r.status_code in (200, 201), r.text
+    assert r.json()["fault"]["at"] == 4.0, "acts now, at the current sim time"
+    srv.client.post("/api/v1/sim/step", json={"steps": 1}).raise_for_status()
+    assert srv.client.get("/api/v1/faults").json()[0]["phase"] == "active"
