@@ -12,7 +12,7 @@
 //! swoop's [`crate::trajectory::Trajectory`].
 
 use crate::dynamics::Q5;
-use crate::trajectory::{Phase, Reference, Start};
+use crate::trajectory::{Phase, Reference, Start, smoothstep};
 
 /// Largest acceleration a route's speed changes demand, per axis, m/s².
 pub const ACCEL: f64 = 0.5;
@@ -92,15 +92,6 @@ impl Axis {
         let cruised = after_first + vc * self.cruise;
         (cruised + vc * u - vc * r * int, vc * (1.0 - s), -vc * ds / r)
     }
-}
-
-/// Quintic smoothstep S(τ) = 10τ³ − 15τ⁴ + 6τ⁵, S', and ∫₀^τ S, for τ in [0, 1].
-fn smoothstep(tau: f64) -> (f64, f64, f64) {
-    let t = tau.clamp(0.0, 1.0);
-    let s = t * t * t * (10.0 + t * (-15.0 + 6.0 * t));
-    let ds = 30.0 * t * t * (1.0 - t) * (1.0 - t);
-    let integral = t.powi(4) * (2.5 + t * (-3.0 + t));
-    (s, ds, integral)
 }
 
 /// A leg: both axes to its target, in its phase.

@@ -127,8 +127,8 @@ impl Quintic {
     }
 }
 
-/// Quintic smoothstep S(τ) = 10τ³ − 15τ⁴ + 6τ⁵ and its integral ∫₀^τ S.
-fn smoothstep(tau: f64) -> (f64, f64, f64) {
+/// Quintic smoothstep S(τ) = 10τ³ − 15τ⁴ + 6τ⁵, S' and its integral ∫₀^τ S, for τ clamped to [0, 1].
+pub(crate) fn smoothstep(tau: f64) -> (f64, f64, f64) {
     let t = tau.clamp(0.0, 1.0);
     let s = t * t * t * (10.0 + t * (-15.0 + 6.0 * t));
     let ds = 30.0 * t * t * (1.0 - t) * (1.0 - t);
