@@ -19,6 +19,8 @@ pub enum Phase {
     Reposition,
     /// Flying back over the start at the return altitude (Return).
     Return,
+    /// Flying a ground station's plan of waypoints (a plan without a pick).
+    Path,
     /// Descending to the ground where the chain is (Land, and the end of Return).
     Land,
 }
@@ -32,6 +34,7 @@ impl Phase {
             Phase::Stabilise => "stabilise",
             Phase::Reposition => "reposition",
             Phase::Return => "return",
+            Phase::Path => "path",
             Phase::Land => "land",
         }
     }

@@ -34,10 +34,20 @@
       }
     };
     source.addEventListener("state", (e) => onState(JSON.parse(e.data)));
-    for (const name of ["phase_change", "pick", "miss", "fault_injected", "fault_cleared", "wind_changed",
-      "intercept_replanned", "intercept_aborted", "exit", "mission", "failsafe", "lagged"]) {
-      source.addEventListener(name, (e) => onEvent(name, JSON.parse(e.data)));
-    }
+    for (const name of EVENTS) source.addEventListener(name, (e) => onEvent(name, JSON.parse(e.data)));
+  }
+  const EVENTS = ["phase_change", "pick", "miss", "set_down", "fault_injected", "fault_cleared", "wind_changed",
+    "intercept_replanned", "intercept_aborted", "exit", "mission", "failsafe", "lagged"];
+
+  // What happened before the page opened: the run's last 30 s of states and its events so far
+  // (`GET /api/v1/history`), drawn and logged as if they had been streamed.
+  async function recall() {
+    try {
+      const past = await call("GET", "/api/v1/history");
+      for (const s of past.states) onState(s);
+      if (past.events_dropped) log(`(${past.events_dropped} earlier events not kept)`);
+      for (const e of past.events) if (EVENTS.includes(e.event)) onEvent(e.event, e.data);
+    } catch { /* not up yet: the stream fills the page */ }
   }
 
   function onState(s) {
@@ -75,6 +85,7 @@
     switch (name) {
       case "phase_change": log(`t=${d.t.toFixed(2)} s phase ${d.from} → ${d.to}`); break;
       case "pick": log(`t=${d.t.toFixed(2)} s pick hook ${d.hook} (miss ${(d.miss_distance * 100).toFixed(1)} cm)`); break;
+      case "set_down": log(`t=${d.t.toFixed(2)} s set down hook ${d.hook} at x=${d.at[0].toFixed(2)} m`); break;
       case "miss": log(`t=${d.t.toFixed(2)} s miss hook ${d.hook} (closest ${d.closest_distance.toFixed(3)} m, ${d.reason.replace("_", " ")})`); break;
       case "exit": log(`exit: ${d.status.status}${d.status.reason ? " (" + d.status.reason + ")" : ""}`); summarize(); break;
       case "mission":
@@ -261,22 +272,32 @@
     ];
     const colours = ["#1f6feb", "#ef6c00", "#2e7d32", "#8e24aa", "#c62828"];
     let charts = null;
-    // The y range: the data's, padded, and never narrower than a millionth of its magnitude (uPlot's
-    // tick search fails on a range of 1e-18, such as errors that are zero but for rounding).
+    // The y range: the data's, padded by a tenth. A flat series (a constant altitude, errors that
+    // are zero but for rounding) gets a tenth of its magnitude either side (at least 0.001), so
+    // its ticks are distinct numbers, not "25 25 25" on a range of 1e-5.
     function span(u, min, max) {
       if (min == null || max == null || !Number.isFinite(min) || !Number.isFinite(max)) return [0, 1];
-      const pad = Math.max((max - min) * 0.1, 1e-6 * Math.max(1, Math.abs(min), Math.abs(max)));
+      const size = Math.max(Math.abs(min), Math.abs(max));
+      const flat = max - min <= 1e-6 * Math.max(1, size);
+      const pad = flat ? Math.max(0.1 * size, 1e-3) : (max - min) * 0.1;
       return [min - pad, max + pad];
     }
+    const HEIGHT = 200;
+    // The chart's width: its card's, inside the card's padding.
+    const inner = (div) => Math.max(120, div.clientWidth - 8);
     function make() {
-      const width = Math.max(300, Math.min(560, $("plots").clientWidth / 2 - 24));
       charts = specs.map((spec) => {
         const div = document.createElement("div");
         $("plots").append(div);
         const series = [{ label: "t, s" }, ...spec.series.map((label, k) => ({ label, stroke: colours[k % colours.length], width: 1.5 }))];
-        return new uPlot({ title: spec.title, width, height: 200, series, scales: { x: { time: false }, y: { range: span } },
-          legend: { live: false } },
+        const chart = new uPlot({ title: spec.title, width: inner(div), height: HEIGHT, series,
+          scales: { x: { time: false }, y: { range: span } }, legend: { live: false } },
           [[], ...spec.series.map(() => [])], div);
+        // The card follows the window; the chart follows its card.
+        new ResizeObserver(() => {
+          if (Math.abs(chart.width - inner(div)) > 1) chart.setSize({ width: inner(div), height: HEIGHT });
+        }).observe(div);
+        return chart;
       });
     }
     let pending = false;
@@ -366,7 +387,7 @@
     }
   });
 
-  connect();
+  recall().then(connect);
   fillMission();
   requestAnimationFrame(draw);
 })();

@@ -24,6 +24,7 @@
 pub mod config;
 pub(crate) mod dashboard;
 pub(crate) mod health;
+pub(crate) mod history;
 pub(crate) mod http;
 pub(crate) mod mavlink;
 pub(crate) mod metrics;

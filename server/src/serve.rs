@@ -259,6 +259,12 @@ impl prometheus_client::collector::Collector for HttpCollector {
         )?;
         crate::metrics::counter(
             &mut e,
+            "http_connections_evicted",
+            "HTTP connections closed before their first request to make room for a new one",
+            s.evicted.load(Relaxed),
+        )?;
+        crate::metrics::counter(
+            &mut e,
             "http_header_timeouts",
             "HTTP connections closed by the header-read or idle timeout",
             s.timed_out.load(Relaxed),

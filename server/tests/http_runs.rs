@@ -59,7 +59,8 @@ async fn wind_and_faults_set_over_http_change_the_run_as_the_same_from_the_confi
     for (body, field) in [
         (json!({"kind": "motor", "mav": 9, "thrust_scale": 0.5}), "mav"),
         (json!({"kind": "motor", "mav": 1, "thrust_scale": 1.5}), "thrust_scale"),
-        (json!({"kind": "motor", "mav": 1, "thrust_scale": 0.5, "at": 1.0}), "at"),
+        // (A past `at` acts now, as PX4's injection does; a past `until` cannot.)
+        (json!({"kind": "motor", "mav": 1, "thrust_scale": 0.5, "at": 1.0, "until": 2.0}), "until"),
         (json!({"kind": "link_loss", "rate": 0.5, "until": 1.0}), "until"),
     ] {
         let p = problem(api.post("/api/v1/faults", Some(body.clone())).await, 422).await;
@@ -225,4 +226,42 @@ async fn a_mission_of_moving_objects_is_planned_to_their_intercept_and_picked() 
     let done = api.wait_for(Duration::from_secs(20), |s| s.mode == RunMode::Ended).await;
     assert_eq!(done.exit_status.as_ref().map(mluas_protocol::ExitStatus::name), Some("completed"));
     assert_eq!(done.payloads.iter().filter(|p| p.attached).count(), 3, "all three picked");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn manoeuvres_fly_over_http_and_a_bad_one_names_its_field() {
+    let api = Api::start(|c| {
+        c.serve.paused = true;
+        c.serve.time_scale = 10.0;
+    })
+    .await;
+    api.post("/api/v1/sim/step", Some(json!({"steps": 5000}))).await.error_for_status().unwrap();
+    let p = problem(
+        api.post("/api/v1/sim/manoeuvre", Some(json!({"kind": "goto", "x": 3.0, "z": 0.2}))).await,
+        422,
+    )
+    .await;
+    assert_eq!(p.field.as_deref(), Some("z"), "{p:?}");
+    assert!(p.rule.unwrap().contains("payloads hang clear"));
+    problem(api.post("/api/v1/sim/manoeuvre", Some(json!({"kind": "hover"}))).await, 422).await;
+    let st: SimStatus = api
+        .post("/api/v1/sim/manoeuvre", Some(json!({"kind": "goto", "x": 2.0, "z": 5.0})))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(st.mode, RunMode::Paused, "a manoeuvre does not resume by itself");
+    api.post("/api/v1/sim/step", Some(json!({"steps": 1}))).await.error_for_status().unwrap();
+    assert_eq!(api.state().await.phase, mluas_protocol::Phase::Reposition);
+    api.post("/api/v1/sim/manoeuvre", Some(json!({"kind": "land"}))).await.error_for_status().unwrap();
+    api.post("/api/v1/sim/resume", None).await.error_for_status().unwrap();
+    let end = api.wait_for(Duration::from_secs(20), |s| s.mode == RunMode::Ended).await;
+    assert!(
+        matches!(end.exit_status, Some(mluas_protocol::ExitStatus::Landed { .. })),
+        "{:?}",
+        end.exit_status
+    );
+    let p = problem(api.post("/api/v1/sim/manoeuvre", Some(json!({"kind": "land"}))).await, 409).await;
+    assert!(p.rule.unwrap().contains("ended"));
+    api.server.shutdown().await;
 }

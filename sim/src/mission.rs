@@ -261,10 +261,10 @@ fn check_reference(tr: &Trajectory, m: &Mission) -> Result<(), MissionError> {
         return Err(err(
             "altitude",
             format!(
-                "the climb to {} m in {} s (timing.climb_time) would demand {climb:.3} m/s² vertically, more \
-                 than {MAX_REFERENCE_ACCEL}: lower the altitude or lengthen the climb",
+                "the climb to {} m in {:.3} s (timing.climb_time, for the height left to climb) would demand \
+                 {climb:.3} m/s² vertically, more than {MAX_REFERENCE_ACCEL}: lower the altitude or lengthen the climb",
                 m.altitude,
-                tr.spec().climb_time
+                tr.climb_duration()
             ),
         ));
     }

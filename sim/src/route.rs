@@ -3,7 +3,8 @@
 //! (stop where it is and descend to the ground) and **Return** (fly back over the start at the
 //! return altitude, then land).
 //!
-//! A route is one or two legs. In a leg each axis of the chain's centre, x and z, moves on its
+//! A route is up to [`MAX_LEGS`] legs: goto is one, Return two, a ground station's plan of
+//! waypoints ([`Route::path`]) one per waypoint and its end (hold, Land, or Return). In a leg each axis of the chain's centre, x and z, moves on its
 //! own from where the reference is (position and rate, so nothing jumps) to the leg's target, at
 //! most at its speed (x at the cruise speed v_h, z at `timing.vertical_speed`, the landing descent
 //! at `timing.land_speed`), each change of speed a quintic smoothstep (zero acceleration at both
@@ -121,10 +122,31 @@ impl Leg {
     }
 }
 
+/// Most legs of a route: [`MAX_WAYPOINTS`] waypoints and a Return's two.
+pub const MAX_LEGS: usize = MAX_WAYPOINTS + 2;
+/// Most waypoints of a path.
+pub const MAX_WAYPOINTS: usize = 32;
+
+/// How a path ends, after its last waypoint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PathEnd {
+    /// Hold at the last waypoint.
+    Hold,
+    /// Land there.
+    Land,
+    /// Return over `home_x` at `altitude`, m, and land.
+    Return {
+        /// x of the start, m.
+        home_x: f64,
+        /// Return altitude, m.
+        altitude: f64,
+    },
+}
+
 /// A commanded manoeuvre's reference.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Route {
-    legs: [Leg; 2],
+    legs: [Leg; MAX_LEGS],
     count: usize,
 }
 
@@ -132,15 +154,47 @@ impl Route {
     /// Goto: to (x, z) from `from`, then hold there ([`Phase::Reposition`]).
     pub fn goto(from: Start, x: f64, z: f64, speeds: Speeds) -> Self {
         let leg = Leg::new(Phase::Reposition, from, (x, z), speeds.horizontal, speeds.vertical);
-        Self { legs: [leg; 2], count: 1 }
+        Self::of(&[leg])
+    }
+
+    fn of(legs: &[Leg]) -> Self {
+        let mut all = [legs[0]; MAX_LEGS];
+        all[..legs.len()].copy_from_slice(legs);
+        Self { legs: all, count: legs.len() }
+    }
+
+    /// A ground station's plan: through each of `points` (x, z), m, in turn ([`Phase::Path`]),
+    /// at rest at each, then as `end` says. At most [`MAX_WAYPOINTS`] points (more are not flown).
+    pub fn path(from: Start, points: &[(f64, f64)], end: PathEnd, speeds: Speeds) -> Self {
+        let first = Leg::new(Phase::Path, from, (from.x, from.z), speeds.horizontal, speeds.vertical);
+        let mut route = Self { legs: [first; MAX_LEGS], count: 0 };
+        let mut at = from;
+        for &p in points.iter().take(MAX_WAYPOINTS) {
+            route.push(Leg::new(Phase::Path, at, p, speeds.horizontal, speeds.vertical));
+            at = route.legs[route.count - 1].end();
+        }
+        let tail = match end {
+            PathEnd::Hold if route.count > 0 => return route,
+            PathEnd::Hold => Self::goto(at, at.x, at.z, speeds),
+            PathEnd::Land => Self::land(at, speeds),
+            PathEnd::Return { home_x, altitude } => Self::return_to(at, home_x, altitude, speeds),
+        };
+        for leg in &tail.legs[..tail.count] {
+            route.push(*leg);
+        }
+        route
+    }
+
+    fn push(&mut self, leg: Leg) {
+        self.legs[self.count] = leg;
+        self.count += 1;
     }
 
     /// Land: stop (x brakes to rest) and descend to the ground at the landing speed ([`Phase::Land`]).
     pub fn land(from: Start, speeds: Speeds) -> Self {
         let (x, z) =
             (Axis::stop(from.t, from.x, from.xd), Axis::new(from.t, from.z, from.zd, 0.0, speeds.land));
-        let leg = Leg { phase: Phase::Land, x, z };
-        Self { legs: [leg; 2], count: 1 }
+        Self::of(&[Leg { phase: Phase::Land, x, z }])
     }
 
     /// Return: to x = `home_x` at `altitude` ([`Phase::Return`]), then land there.
@@ -148,7 +202,7 @@ impl Route {
         let back = Leg::new(Phase::Return, from, (home_x, altitude), speeds.horizontal, speeds.vertical);
         let end = back.end();
         let down = Leg::new(Phase::Land, end, (home_x, 0.0), speeds.horizontal, speeds.land);
-        Self { legs: [back, down], count: 2 }
+        Self::of(&[back, down])
     }
 
     fn leg(&self, t: f64) -> &Leg {
@@ -257,6 +311,25 @@ mod tests {
         assert_eq!((end.q[1], end.qd[0], end.qd[1]), (0.0, 0.0, 0.0));
         assert!(end.q[0] > 3.0 && end.q[0] < 3.5, "stops ahead: {}", end.q[0]);
         assert!(r.at(20.0).qd[1] >= -0.3 - 1e-12);
+    }
+
+    #[test]
+    fn a_path_passes_each_waypoint_at_rest_then_ends_as_asked() {
+        let from = Start { t: 0.0, x: 0.0, xd: 0.0, z: 0.0, zd: 0.0 };
+        let points = [(0.0, 5.0), (4.0, 6.0), (8.0, 5.0)];
+        let r = Route::path(from, &points, PathEnd::Return { home_x: 0.0, altitude: 5.0 }, SPEEDS);
+        check_smooth(&r, 0.0, r.arrival() + 1.0);
+        assert_eq!(r.count, 5, "three waypoints, Return's two legs");
+        for (k, p) in points.iter().enumerate() {
+            let at = r.at(r.legs[k].arrival());
+            assert_eq!((at.q[0], at.q[1], at.qd[0], at.qd[1]), (p.0, p.1, 0.0, 0.0), "waypoint {k}");
+            assert_eq!(r.phase(r.legs[k].arrival() - 0.01), Phase::Path);
+        }
+        assert!(r.lands() && r.target() == (0.0, 0.0));
+        let held = Route::path(from, &points, PathEnd::Hold, SPEEDS);
+        assert_eq!((held.count, held.target()), (3, (8.0, 5.0)));
+        let many = [(1.0, 5.0); MAX_WAYPOINTS + 5];
+        assert_eq!(Route::path(from, &many, PathEnd::Land, SPEEDS).count, MAX_WAYPOINTS + 1, "bounded");
     }
 
     #[test]

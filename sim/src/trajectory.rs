@@ -4,7 +4,10 @@
 //! Phases (Table II): **reach** A_z and v_h; **swoop** (the dip and the picking); **stabilise** at A_z.
 //!
 //! - `paper`: x^d = x_s + v_h (t − t_s) (speed reached instantly); z^d climbs from z_s to A_z with a
-//!   quintic over `climb_time` (the paper gives no phase-1 profile; ERRATA §10 uses 20 s); in the swoop
+//!   quintic over `climb_time` (the paper gives no phase-1 profile; ERRATA §10 uses 20 s) from the
+//!   ground, and over the same share of it as of A_z is left to climb from z_s (at least
+//!   [`MIN_CLIMB`]) when a re-plan starts in the air, so a new speed or object does not make the
+//!   chain climb anew; in the swoop
 //!   window z^d = A_z + A cos(π (t − t_0)/t_g) with A = A_z − (l_p + z_o) and t_0 = t_grasp − t_g, so the
 //!   dip lasts t_g and its bottom (hook 2 at z_o) is reached where x^d = x_o (reading iv).
 //!   Θ_2^d = atan(A (π/t_g) sin(π (t − t_0)/t_g)) = atan(−ż^d), Θ_1,3^d = Θ_2^d ± (π − 2 atan(2A/l_l)) as
@@ -72,12 +75,16 @@ pub struct TrajectorySpec {
     pub l_l: f64,
 }
 
+/// Shortest climb of a re-plan, s.
+pub const MIN_CLIMB: f64 = 1.0;
+
 /// A planned reference: pure function of time.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Trajectory {
     spec: TrajectorySpec,
     start: Start,
     climb: Quintic,
+    climb_duration: f64,
     ramp: f64,
     t_grasp: f64,
 }
@@ -149,8 +156,10 @@ impl Trajectory {
             TrajectoryKind::Paper => 0.0,
             TrajectoryKind::Smooth => spec.ramp_time,
         };
-        let climb = Quintic::new(start.z, start.zd, spec.a_z, spec.climb_time);
-        let mut tr = Self { spec, start, climb, ramp, t_grasp: 0.0 };
+        let share = ((spec.a_z - start.z).abs() / spec.a_z).min(1.0);
+        let climb_duration = (spec.climb_time * share).max(MIN_CLIMB.min(spec.climb_time));
+        let climb = Quintic::new(start.z, start.zd, spec.a_z, climb_duration);
+        let mut tr = Self { spec, start, climb, climb_duration, ramp, t_grasp: 0.0 };
         // x at the end of the ramp, then cruise at v_h: solve x^d(t_grasp) = x_o.
         let (t_cruise, x_cruise) = tr.cruise_start();
         tr.t_grasp = t_cruise + (spec.x_o - x_cruise) / spec.v_h;
@@ -182,7 +191,13 @@ impl Trajectory {
     }
     /// Earliest time the swoop may begin: after the climb and the speed ramp.
     pub fn earliest_swoop(&self) -> f64 {
-        self.start.t + self.spec.climb_time.max(self.ramp)
+        self.start.t + self.climb_duration.max(self.ramp)
+    }
+
+    /// How long the climb to A_z lasts, s: `climb_time` from the ground, its share of what is
+    /// left to climb from the start's z in the air.
+    pub fn climb_duration(&self) -> f64 {
+        self.climb_duration
     }
     /// A = A_z − (l_p + z_o): depth of the dip, m.
     pub fn dip_depth(&self) -> f64 {

@@ -219,3 +219,62 @@ def test_the_page_reconnects_to_a_restarted_server(serve, browser):
     until(lambda: "paused" in browser.find_element(By.ID, "clock").text, what="the new server's run shown")
     assert srv2.state()["mode"] == "paused"
     assert Path(ROOT / "server" / "dashboard" / "vendor" / "uPlot.LICENSE").read_text().startswith("The MIT License")
+
+
+def layout(d) -> dict:
+    """Each plot's canvas box against its card's, and the page's scroll width against the window's."""
+    return d.execute_script("""
+        const cards = [...document.querySelectorAll('#plots > div')];
+        return {
+          page: document.documentElement.scrollWidth, window: document.documentElement.clientWidth,
+          plots: cards.map((card) => {
+            const c = card.getBoundingClientRect(), k = card.querySelector('canvas').getBoundingClientRect();
+            return { card: [c.left, c.right], canvas: [k.left, k.right] };
+          }),
+        };""")
+
+
+@pytest.mark.parametrize("width", [1400, 900, 420])
+def test_every_plot_fits_its_card_at_any_window_width(serve, browser, width):
+    srv = serve("--time-scale", "5")
+    browser.set_window_size(width, 1000)
+    browser.get(srv.url + "/")
+    until(lambda: len(layout(browser)["plots"]) == 6, what="six plots")
+    srv.wait_for(lambda s: s["sim_time"] > 8.0, timeout=20)
+    time.sleep(0.5)  # a resize settles
+    got = layout(browser)
+    assert got["page"] <= got["window"], f"the page scrolls sideways at {width}: {got['page']} > {got['window']}"
+    for p in got["plots"]:
+        (cl, cr), (kl, kr) = p["card"], p["canvas"]
+        assert cl - 0.5 <= kl and kr <= cr + 0.5, f"a plot's canvas leaves its card at {width}: {p}"
+    shot = Path(f"/tmp/mluas-dashboard-{width}.png")
+    browser.save_screenshot(str(shot))
+    assert shot.stat().st_size > 10_000
+    # A flat series (the altitude reference before the climb is flat nowhere, the η of PD is null):
+    # every y axis's tick labels are distinct.
+    labels = browser.execute_script("""
+        return [...document.querySelectorAll('#plots > div')].map((card) => [...card.querySelectorAll('.u-axis')]
+          .slice(1, 2).flatMap((axis) => [...axis.querySelectorAll('.u-value, div')].map((e) => e.textContent)));""")
+    for ticks in labels:
+        ticks = [t for t in ticks if t]
+        assert len(ticks) == len(set(ticks)), f"repeated tick labels: {ticks}"
+    assert errors(browser) == []
+
+
+def test_a_page_opened_late_shows_the_runs_last_seconds_and_its_events(serve, browser):
+    srv = serve("--time-scale", "20")
+    srv.wait_for(lambda s: s["mode"] == "ended", timeout=60)
+    past = srv.client.get("/api/v1/history").json()
+    assert past["states"] and past["states"][-1]["mode"] == "ended", "the end is kept"
+    times = [s["sim_time"] for s in past["states"]]
+    assert times[-1] - times[0] <= past["window_s"] + 1e-6 and times == sorted(times)
+    assert [e["event"] for e in past["events"]].count("pick") == 3, [e["event"] for e in past["events"]]
+    browser.get(srv.url + "/")
+    log = browser.find_element(By.ID, "log")
+    until(lambda: log.text.count("pick hook") == 3 and "exit: completed" in log.text, what="the run's events")
+    history = browser.execute_script("return window.mluasDashboard.live.history.length")
+    assert history >= len(past["states"]) - 1, history
+    # The plots hold the last 30 s, not only the final state.
+    n = browser.execute_script("""return [...document.querySelectorAll('#plots > div')].length""")
+    assert n == 6
+    assert errors(browser) == []

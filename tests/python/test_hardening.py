@@ -212,30 +212,49 @@ def test_event_streams_and_connections_are_capped_and_slow_headers_time_out(serv
     assert r.status_code == 503 and r.json()["type"].endswith("too-many-streams"), r.text
     assert r.headers["content-type"].startswith("application/problem+json")
     assert len(streams) == 3
-    # Connections: the three streams and five idle ones fill the house of eight; a ninth is
-    # answered 503; stalled ones (silent, or headers never finished) time out after 1 s.
+    # Connections: the three streams and five idle ones fill the house of eight. A slowloris client's
+    # idle connections (no request sent) cannot lock others out: a ninth closes the oldest of them.
     port = int(srv.url.rsplit(":", 1)[1])
-    # First the refused stream's connection must be gone (else an idle one is refused in its place
-    # and the house is one short once it closes): three streams open, and this probe.
+    # First the refused stream's connection must be gone: three streams open, and this probe.
     deadline = time.monotonic() + 3
     while metric(srv, "mluas_http_connections") != 4 and time.monotonic() < deadline:
         time.sleep(0.05)
     idle = [socket.create_connection(("127.0.0.1", port)) for _ in range(5)]
     time.sleep(0.2)
     r = httpx.get(f"{srv.url}/api/v1/health", timeout=5)
+    assert r.status_code == 200, r.text
+    idle[0].settimeout(2)
+    assert idle[0].recv(100) == b"", "the oldest idle connection gave way"
+    # Reopened as fast as they are closed, as many as the client likes: health is still answered.
+    for _ in range(20):
+        idle.append(socket.create_connection(("127.0.0.1", port)))
+        assert httpx.get(f"{srv.url}/api/v1/health", timeout=5).status_code == 200
+    assert metric(srv, "mluas_http_connections_evicted_total") >= 20
+    for s in idle:
+        s.close()
+    # Connections that have each sent a request are not evicted: the house full of them, a ninth
+    # is answered 503 (before their 1 s idle timeout).
+    kept = []
+    for _ in range(5):
+        c = socket.create_connection(("127.0.0.1", port))
+        c.sendall(b"GET /api/v1/health HTTP/1.1\r\nHost: x\r\n\r\n")
+        assert c.recv(4096).startswith(b"HTTP/1.1 200")
+        kept.append(c)
+    r = httpx.get(f"{srv.url}/api/v1/health", timeout=5)
     assert r.status_code == 503 and r.json()["type"].endswith("too-many-connections"), r.text
-    slow = idle[0]
+    # Stalled ones (idle after a request, or headers never finished) time out after 1 s.
+    time.sleep(1.5)
+    slow = socket.create_connection(("127.0.0.1", port))
     slow.sendall(b"GET /api/v1/health HTTP/1.1\r\nHost: x\r\n")  # never finished
     slow.settimeout(4)
     t0 = time.monotonic()
     closing = slow.recv(100)
     assert closing == b"" or closing.startswith(b"HTTP/1.1 408"), closing
     assert time.monotonic() - t0 < 2.5, "closed by the header-read timeout"
-    time.sleep(0.5)
     assert httpx.get(f"{srv.url}/api/v1/health", timeout=5).status_code == 200, "the stalled ones gave way"
     assert metric(srv, "mluas_http_header_timeouts_total") >= 1
     assert metric(srv, "mluas_http_connections_refused_total") >= 1
-    for s in idle:
+    for s in kept + [slow]:
         s.close()
 
 
@@ -325,3 +344,49 @@ def test_random_and_mutated_frames_kill_nothing(serve):
     assert {m.get_srcSystem() for m in got} == {1, 2, 3, 4}
     assert command(gcs, 3, _M.MAV_CMD_COMPONENT_ARM_DISARM, 0)[0].result == _M.MAV_RESULT_ACCEPTED
     assert sent == 6000
+
+
+def test_a_flood_from_one_peer_leaves_no_gap_in_another_peers_sequence_numbers(serve):
+    srv, watcher, port = mserve(serve)
+    watcher.wait_heartbeat(timeout=5)
+    # The watcher's own socket, read raw on a thread with a large buffer: its loss is not ours.
+    sock = watcher.port
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
+    seqs: dict[int, list[int]] = {1: [], 2: [], 3: [], 4: []}
+    stop = threading.Event()
+
+    def read():
+        sock.settimeout(0.2)
+        while not stop.is_set():
+            try:
+                data = sock.recv(65536)
+            except (socket.timeout, BlockingIOError):
+                continue
+            at = 0
+            while at + 10 <= len(data) and data[at] == 0xFD:  # MAVLink 2 frames, one after another
+                n, flags, seq, sysid = data[at + 1], data[at + 2], data[at + 4], data[at + 5]
+                if sysid in seqs:
+                    seqs[sysid].append(seq)
+                at += 12 + n + (13 if flags & 1 else 0)
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    # The hostile peer: requests that draw replies, as fast as it can, so that the server's socket
+    # buffer fills.
+    flood = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    asker = mavutil.mavlink.MAVLink(None, srcSystem=250, srcComponent=190)
+    frame = asker.param_request_list_encode(0, 0).pack(asker) * 8
+    t_end = time.monotonic() + 4.0
+    sent = 0
+    while time.monotonic() < t_end:
+        flood.sendto(frame, ("127.0.0.1", port))
+        sent += 1
+    time.sleep(1.0)
+    stop.set()
+    reader.join()
+    assert sent > 1000, sent
+    for sysid, got in seqs.items():
+        assert len(got) > 50, (sysid, len(got))
+        gaps = sum((b - a - 1) % 256 for a, b in zip(got, got[1:]))
+        assert gaps == 0, f"vehicle {sysid}: {gaps} sequence numbers missing in {len(got)} frames"
+    tasks_healthy(srv)

@@ -565,9 +565,10 @@ def test_modes_read_alike_in_pymavlink_and_set_by_name(serve):
     srv.wait_for(lambda s: s["mode"] == "running" and s["phase"] == "return", timeout=3)
     collect(gcs, 1.2)
     assert gcs.flightmode == "RTL"
-    # The SET_MODE message (QGroundControl's PX4 plugin) works the same.
+    # The SET_MODE message (QGroundControl's PX4 plugin) works the same: Mission after Return flies
+    # the mission again, from where the chain is.
     gcs.mav.set_mode_send(1, _S.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, (4 << 16) | (4 << 24))
-    srv.wait_for(lambda s: s["mode"] == "running", timeout=3)
+    srv.wait_for(lambda s: s["mode"] == "running" and s["phase"] == "reach", timeout=3)
 
 
 def test_time_since_boot_is_monotonic_across_runs(serve):

@@ -65,6 +65,7 @@ pub struct App {
     metrics: Arc<Metrics>,
     supervisor: Supervisor,
     states: Arc<StateCache>,
+    history: crate::history::History,
     streams_open: Arc<AtomicUsize>,
     max_event_streams: usize,
 }
@@ -84,9 +85,16 @@ pub fn router(handle: Handle, cfg: &HttpConfig, supervisor: Supervisor, metrics:
         shutdown,
         openapi: Arc::new(OnceLock::new()),
         states: Arc::default(),
+        history: crate::history::History::default(),
         streams_open: Arc::default(),
         max_event_streams: cfg.max_event_streams,
     };
+    let (h, history, states, stop) =
+        (app.handle.clone(), app.history.clone(), app.states.clone(), app.shutdown.clone());
+    app.supervisor.spawn("http.history", move || {
+        let states = states.clone();
+        crate::history::record(h.clone(), history.clone(), move |h| states.json(h), stop.clone())
+    });
     let writes = OpenApiRouter::new()
         .routes(routes!(post_mission))
         .routes(routes!(pause))
@@ -108,6 +116,7 @@ pub fn router(handle: Handle, cfg: &HttpConfig, supervisor: Supervisor, metrics:
         .routes(routes!(target::get_target))
         .routes(routes!(disturbance::list_faults))
         .routes(routes!(events))
+        .routes(routes!(get_history))
         .routes(routes!(openapi))
         .routes(routes!(metrics_text))
         .merge(writes)
@@ -346,6 +355,17 @@ async fn events(State(app): State<App>, RawQuery(query): RawQuery) -> Result<Res
         })
         .take_until(app.shutdown.clone().cancelled_owned());
     Ok(Sse::new(stream).keep_alive(KeepAlive::default()).into_response())
+}
+
+/// The recent past, for a client that joins late: the run's states over the last 30 s of sim time
+/// (one every 0.2 s, as `GET /api/v1/state` gives them), and its events so far as the event stream
+/// names them (`{"event": "pick", "data": {…}}`, at most 512, the oldest dropped and counted in
+/// `events_dropped`). The dashboard draws its plots and log from it when it opens.
+#[utoipa::path(get, path = "/api/v1/history", tag = "simulation",
+    responses((status = 200, description = "`{\"run\", \"window_s\", \"states\": [State], \"events\": [{\"event\", \"data\"}], \"events_dropped\"}`",
+        content_type = "application/json", body = Object)))]
+async fn get_history(State(app): State<App>) -> Response {
+    ([(axum::http::header::CONTENT_TYPE, "application/json")], app.history.json()).into_response()
 }
 
 /// Lowest non-zero state rate of an event stream, Hz.

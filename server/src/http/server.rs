@@ -1,13 +1,16 @@
-//! The HTTP listener: accepts connections, at most `http.max_connections` at once (one more is
-//! answered 503 with a problem and closed, so a flood of connections is refused at the door rather
-//! than starving the loop's neighbours), serves each with hyper as HTTP/1.1 with a header-read
-//! timeout that is also the idle timeout of a kept-alive connection, and drains them at shutdown.
+//! The HTTP listener: accepts connections, at most `http.max_connections` at once, serves each with
+//! hyper as HTTP/1.1 with a header-read timeout that is also the idle timeout of a kept-alive
+//! connection, and drains them at shutdown. When every slot is taken, the oldest connection that
+//! has not sent a request yet is closed to make room ([`Idle`]): idle connections (a slowloris
+//! client holding hundreds open) cannot lock others out. Only when every open connection has sent a
+//! request is one more answered 503 with a problem and closed, refused at the door rather than
+//! starving the loop's neighbours.
 //! A handler that panics answers 500 with a problem ([`catch_panic`]); its connection and every
 //! other one carry on.
 
 use std::convert::Infallible;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use axum::Router;
@@ -44,6 +47,8 @@ pub struct HttpStats {
     pub refused: AtomicU64,
     /// Connections closed for taking longer than the header-read timeout.
     pub timed_out: AtomicU64,
+    /// Connections closed before their first request to make room for a new one.
+    pub evicted: AtomicU64,
     /// Handlers that panicked (answered 500).
     pub panics: Arc<AtomicU64>,
 }
@@ -72,6 +77,41 @@ pub fn catch_panic(
     })
 }
 
+/// The open connections that have not sent a request yet, oldest first: the ones closed to make
+/// room when every slot is taken. At most `http.max_connections` entries (one per open connection).
+#[derive(Default)]
+struct Idle(std::sync::Mutex<std::collections::VecDeque<(u64, Arc<AtomicBool>, CancellationToken)>>);
+
+impl Idle {
+    fn lock(
+        &self,
+    ) -> std::sync::MutexGuard<'_, std::collections::VecDeque<(u64, Arc<AtomicBool>, CancellationToken)>>
+    {
+        self.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// Closes the oldest connection that has not sent a request; whether there was one.
+    fn evict_one(&self) -> bool {
+        let mut open = self.lock();
+        let Some(k) = open
+            .iter()
+            .position(|(_, requested, kill)| !requested.load(Ordering::Relaxed) && !kill.is_cancelled())
+        else {
+            return false;
+        };
+        let (_, _, kill) = open.remove(k).expect("found above");
+        kill.cancel();
+        true
+    }
+
+    fn forget(&self, id: u64) {
+        self.lock().retain(|(k, _, _)| *k != id);
+    }
+}
+
+/// How long a new connection waits for the slot an eviction frees.
+const EVICTION_WAIT: Duration = Duration::from_millis(500);
+
 /// Accepts and serves connections until `shutdown`, then drains them for at most `drain`.
 pub async fn serve(
     listener: Arc<TcpListener>,
@@ -82,10 +122,11 @@ pub async fn serve(
     drain: Duration,
 ) {
     let slots = Arc::new(Semaphore::new(limits.max_connections));
+    let idle = Arc::new(Idle::default());
     let graceful = GracefulShutdown::new();
     let mut builder = hyper::server::conn::http1::Builder::new();
     builder.timer(TokioTimer::new()).header_read_timeout(limits.header_read_timeout).keep_alive(true);
-    loop {
+    for id in 0u64.. {
         let (stream, _peer) = tokio::select! {
             r = listener.accept() => match r {
                 Ok(x) => x,
@@ -99,23 +140,40 @@ pub async fn serve(
             () = shutdown.cancelled() => break,
         };
         let io = TokioIo::new(stream);
-        let Ok(slot) = slots.clone().try_acquire_owned() else {
+        let slot = match slots.clone().try_acquire_owned() {
+            Ok(slot) => Some(slot),
+            Err(_) if idle.evict_one() => {
+                stats.evicted.fetch_add(1, Ordering::Relaxed);
+                tokio::time::timeout(EVICTION_WAIT, slots.clone().acquire_owned())
+                    .await
+                    .ok()
+                    .and_then(Result::ok)
+            }
+            Err(_) => None,
+        };
+        let Some(slot) = slot else {
             stats.refused.fetch_add(1, Ordering::Relaxed);
             tokio::spawn(refuse(io, limits.max_connections));
             continue;
         };
-        let service = TowerToHyperService::new(
-            router.clone().map_request(|req: Request<Incoming>| req.map(axum::body::Body::new)),
-        );
+        let (requested, kill) = (Arc::new(AtomicBool::new(false)), CancellationToken::new());
+        idle.lock().push_back((id, requested.clone(), kill.clone()));
+        let service = TowerToHyperService::new(router.clone().map_request(move |req: Request<Incoming>| {
+            requested.store(true, Ordering::Relaxed);
+            req.map(axum::body::Body::new)
+        }));
         let conn = graceful.watch(builder.serve_connection(io, service));
-        let stats = stats.clone();
+        let (stats, idle) = (stats.clone(), idle.clone());
         stats.open.fetch_add(1, Ordering::Relaxed);
         tokio::spawn(async move {
-            if let Err(e) = conn.await
-                && e.is_timeout()
-            {
-                stats.timed_out.fetch_add(1, Ordering::Relaxed);
+            tokio::select! {
+                r = conn => if let Err(e) = r && e.is_timeout() {
+                    stats.timed_out.fetch_add(1, Ordering::Relaxed);
+                },
+                // Evicted: dropping the connection closes it.
+                () = kill.cancelled() => {}
             }
+            idle.forget(id);
             stats.open.fetch_sub(1, Ordering::Relaxed);
             drop(slot);
         });

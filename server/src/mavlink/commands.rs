@@ -5,7 +5,7 @@
 //! | command | effect |
 //! |---|---|
 //! | `COMPONENT_ARM_DISARM` (400) | arm: resume a paused run; disarm: pause it, reported disarmed until the run moves again (the chain freezes; it cannot drop out of the sky) |
-//! | `DO_SET_MODE` (176), and the SET_MODE message | in the flavour's numbering ([`super::flavour`]): Mission resumes, Hold pauses, Land and Return as below |
+//! | `DO_SET_MODE` (176), and the SET_MODE message | in the flavour's numbering ([`super::flavour`]): Mission resumes (after a goto, Land or Return it re-plans the mission from where the chain is, as `POST /api/v1/mission` with no field), Hold pauses, Land and Return as below |
 //! | `MISSION_START` (300), `DO_PAUSE_CONTINUE` (193) | resume; param 1 = 0 pauses, 1 resumes |
 //! | `NAV_TAKEOFF` (22) | param 7 (NaN: unchanged): the cruise altitude A_z, in the command's frame (COMMAND_LONG: AMSL for `px4`, above home for `ardupilot`, as each autopilot reads it); for `px4` an altitude at or below the chain's keeps `MIS_TAKEOFF_ALT`, as PX4 does |
 //! | `NAV_LAND` (21) | Land: the chain stops, descends where it is, sets its payloads down and lands; the run ends `landed` (and resumes if paused) |
@@ -25,10 +25,10 @@
 
 use ::mavlink::MessageData;
 use ::mavlink::dialects::ardupilotmega as apm;
-use mluas_protocol::MissionRequest;
 use mluas_protocol::api::SimStatus;
 use mluas_protocol::mission::Manoeuvre;
 use mluas_protocol::state::RunMode;
+use mluas_protocol::{MissionRequest, Phase};
 
 use super::flavour::{AVAILABLE, Flavour, Intent, Mode};
 use super::number::{given, whole};
@@ -255,6 +255,16 @@ async fn disarm(v: &Vehicles) -> Outcome {
 async fn change_mode(v: &Vehicles, custom: u32) -> Outcome {
     let s = v.handle.snapshot().to_state();
     match v.telemetry.flavour.intent(custom, &s) {
+        // After a goto, Land or Return, Mission flies the mission again, from where the chain is.
+        Intent::Resume
+            if s.mode != RunMode::Ended
+                && matches!(s.phase, Phase::Reposition | Phase::Return | Phase::Land) =>
+        {
+            match v.handle.request(|r| Command::Mission(Box::default(), r)).await {
+                Ok(_) => set_running(&v.handle, true).await,
+                Err(e) => refused(&e),
+            }
+        }
         Intent::Resume => set_running(&v.handle, true).await,
         Intent::Pause => set_running(&v.handle, false).await,
         Intent::AlreadyThere => Outcome::done(Ack::Accepted),

@@ -199,7 +199,8 @@ impl Link {
             i,
             to,
             |seq, delivery| match (verdict, delivery) {
-                (Fate::Drop, _) => {}
+                // Lost on the (injected) lossy link: its number with it, as a radio loses frames.
+                (Fate::Drop, _) => true,
                 (Fate::Delay(d), delivery) => {
                     let to = match delivery {
                         Delivery::Udp(addr) => Target::Udp(addr),
@@ -208,19 +209,23 @@ impl Link {
                     if !self.impairment.hold(d, build(seq).into(), to) {
                         self.stats.link_fault_dropped.fetch_add(1, Ordering::Relaxed);
                     }
+                    true
                 }
                 // Best effort, as UDP: a ground station that is not there yet loses nothing of ours.
-                (Fate::Pass, Delivery::Udp(addr)) => {
-                    if let Err(e) = self.socket.try_send_to(&build(seq), addr)
-                        && e.kind() == std::io::ErrorKind::WouldBlock
-                    {
+                (Fate::Pass, Delivery::Udp(addr)) => match self.socket.try_send_to(&build(seq), addr) {
+                    Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
                         self.stats.udp_dropped.fetch_add(1, Ordering::Relaxed);
+                        false
                     }
-                }
+                    // Sent, or refused by the network (no one listening there yet): numbered.
+                    _ => true,
+                },
                 (Fate::Pass, Delivery::Tcp(outbox)) => {
-                    if outbox.try_send(build(seq).into()).is_err() {
+                    let queued = outbox.try_send(build(seq).into()).is_ok();
+                    if !queued {
                         self.stats.tcp_dropped.fetch_add(1, Ordering::Relaxed);
                     }
+                    queued
                 }
             },
             self.tlog.is_some().then_some(&mut log as &mut dyn FnMut(u8)),

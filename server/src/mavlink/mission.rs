@@ -1,30 +1,44 @@
-//! The mission protocol (upload, download, clear) mapped onto the sim's mission, so that a ground
-//! station's plan is the same mission as `POST /api/v1/mission`:
+//! The mission protocol (upload, download, clear) mapped onto the sim. A plan is one of two
+//! things, as the ground station drew it:
 //!
-//! | item | mission field |
+//! - **A pick**: a `DO_GRIPPER` (211) grab (param 2 = 1) after a `NAV_WAYPOINT` makes that waypoint
+//!   the object's place, and the plan the same mission as `POST /api/v1/mission` (the swoop);
+//!   other waypoints are kept but not flown.
+//! - **A path** (no grab): the chain's centre flies through every `NAV_WAYPOINT` in turn (each
+//!   projected on its plane: x its distance along the heading, z its altitude above home), at rest
+//!   at each, then holds at the last, or lands there (`NAV_LAND`), or returns and lands
+//!   (`NAV_RETURN_TO_LAUNCH`), as [`mluas_sim::route::Route::path`]; no swoop. QGroundControl's
+//!   own `example-mission.plan` is one.
+//!
+//! | item | what |
 //! |---|---|
 //! | `NAV_TAKEOFF` (22), z | cruise altitude A_z above home, m |
-//! | `DO_CHANGE_SPEED` (178), param 2 | cruise speed v_h, m/s |
-//! | `NAV_WAYPOINT` (16), lat/lon/alt | the object: x_o = the point's distance along the heading, z_o = its altitude above home (the last waypoint wins) |
+//! | `DO_CHANGE_SPEED` (178), param 2 | cruise speed v_h, m/s (also the path's speed); above the chain's 5 m/s it is clamped, and a STATUSTEXT says so, as PX4 clamps a mission speed |
+//! | `NAV_WAYPOINT` (16), lat/lon/alt | a waypoint (x along the heading, altitude above home) |
+//! | `DO_GRIPPER` (211), param 2 = 1 | pick the object at the waypoint before it |
+//! | `NAV_LAND` (21), `NAV_RETURN_TO_LAUNCH` (20) | how a path ends |
 //! | `USER_1` (31010), params 1–3 | object velocity: hook 1–3 (0: all three), v_x along the heading and v_z up, m/s |
 //! | `USER_2` (31011), params 1–4 | object path waypoint: hook 1–3 (0: all three), t after the mission's start (s), d_x along the heading and d_z up (m); in order, 1 to 16 per hook |
 //!
 //! MAVLink has no command for an object's motion, so the two reserved user commands carry it
 //! (frame `MISSION`): a plan is the whole of the motions, and an object no item moves is at rest.
-//! Other items are kept (and downloaded back) but do not change the mission. An uploaded plan is
-//! validated as a whole: MISSION_ACK `ACCEPTED`, `INVALID` (a value breaks a rule; `INVALID_PARAM1`
-//! a motion's hook), `UNSUPPORTED_FRAME` or `DENIED` (not now: during the swoop). A download without
-//! an upload describes the active mission in those items. Only `mission_type` MISSION is handled; fence and rally download as empty plans, and their
-//! uploads get `UNSUPPORTED`. A plan holds
-//! at most [`MAX_ITEMS`] items. Every answer goes to the asker alone.
+//! Other items are kept (and downloaded back) but do nothing. An uploaded plan is validated as a
+//! whole: MISSION_ACK `ACCEPTED`, `INVALID` (a value breaks a rule; `INVALID_PARAM1` a motion's
+//! hook), `UNSUPPORTED_FRAME` or `DENIED` (not now: during the swoop). A download without an
+//! upload describes the active mission as a pick. Rally points upload, download and clear (kept,
+//! not used: Return lands over the start); fences download as an empty plan and their uploads get
+//! `UNSUPPORTED`. A plan holds at most [`MAX_ITEMS`] items. Every answer goes to the asker alone.
 
 use ::mavlink::dialects::ardupilotmega as apm;
 use mluas_protocol::mission::{MAX_WAYPOINTS, Waypoint, Waypoints};
 use mluas_protocol::state::State;
 use mluas_protocol::{MissionRequest, ObjectLocation, ObjectMotion};
+use mluas_sim::mission::MAX_CRUISE_SPEED;
 
 use super::world::{Home, Scaling, SimPoint};
 use super::{Asker, Vehicles};
+use mluas_sim::route::PathEnd;
+
 use crate::realtime::{Command, RequestError};
 
 /// Most items an uploaded plan may have (the mission needs three); a longer one is refused with
@@ -58,6 +72,7 @@ impl Item {
 /// An upload in progress.
 #[derive(Debug, Clone)]
 pub struct Upload {
+    mission_type: apm::MavMissionType,
     count: u16,
     items: Vec<Item>,
     vehicle: usize,
@@ -70,6 +85,8 @@ pub struct Plans {
     upload: Option<Upload>,
     /// The last plan accepted (`Some(empty)` after a clear); `None`: describe the active mission.
     stored: Option<Vec<Item>>,
+    /// The rally points uploaded (kept, not used).
+    rally: Vec<Item>,
 }
 
 /// The plans, as the handlers share them.
@@ -101,7 +118,7 @@ pub fn as_int(msg: apm::MavMessage) -> apm::MavMessage {
     }
 }
 
-/// The items that describe the active mission: take-off, speed and the object's waypoint, then
+/// The items that describe the active mission: take-off, speed, the object's waypoint and the grab, then
 /// the objects' motions (none while all are at rest; one set for all three when they move alike).
 pub fn describe(home: &Home, s: &State) -> Vec<Item> {
     let m = &s.mission;
@@ -127,7 +144,7 @@ pub fn describe(home: &Home, s: &State) -> Vec<Item> {
     items
 }
 
-/// Take-off, speed and the object's waypoint.
+/// Take-off, speed, the object's waypoint and the grab there.
 fn place(home: &Home, s: &State) -> Vec<Item> {
     let m = &s.mission;
     let (lat, lon) = home.lat_lon(m.object.x);
@@ -158,6 +175,8 @@ fn place(home: &Home, s: &State) -> Vec<Item> {
             y: (lon * 1e7) as i32,
             z: m.object.z as f32,
         },
+        // The pick: grab (param 2) with gripper 1 (param 1) at the waypoint before.
+        Item::user(apm::MavCmd::MAV_CMD_DO_GRIPPER, [1.0, GRAB as f32, 0.0, 0.0]),
     ]
 }
 
@@ -171,13 +190,54 @@ pub struct PlanError {
     pub result: apm::MavMissionResult,
 }
 
-/// The mission request an uploaded plan asks for; its positions are read in their frames
-/// ([`Home::from_frame`]). An item in a frame the sim cannot place, a waypoint without a full
-/// position, or a motion item that names no hook or mixes a velocity with a path is refused (the
-/// error says which item). The values themselves are the mission's to check, with their field.
-pub fn request_of(home: &Home, items: &[Item]) -> Result<MissionRequest, PlanError> {
+/// What an uploaded plan asks for.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Plan {
+    /// A pick: the mission, the object at the waypoint the grab follows.
+    Pick(MissionRequest),
+    /// No pick: the mission's speed and altitude, then the chain's path.
+    Path {
+        /// The speed and altitude.
+        request: MissionRequest,
+        /// The waypoints, (x, z) m.
+        points: Vec<(f64, f64)>,
+        /// After the last.
+        end: End,
+    },
+}
+
+/// How a path ends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum End {
+    /// Hold at the last waypoint.
+    Hold,
+    /// `NAV_LAND`: land there.
+    Land,
+    /// `NAV_RETURN_TO_LAUNCH`: return over the start and land.
+    Return,
+}
+
+/// A plan, and what was changed to fly it (a speed clamped), for STATUSTEXT.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Planned {
+    /// The plan.
+    pub plan: Plan,
+    /// What was changed, by item.
+    pub notices: Vec<String>,
+}
+
+/// MAVLink's GRIPPER_ACTION_GRAB.
+const GRAB: f64 = 1.0;
+
+/// The plan an upload asks for; its positions are read in their frames ([`Home::from_frame`]).
+/// An item in a frame the sim cannot place, a waypoint without a full position, a grab with no
+/// waypoint before it, or a motion item that names no hook or mixes a velocity with a path is
+/// refused (the error says which item). The values themselves are the mission's (or the path's)
+/// to check, with their field.
+pub fn request_of(home: &Home, items: &[Item]) -> Result<Planned, PlanError> {
     let mut r = MissionRequest::default();
     let mut motions = [ObjectMotion::Rest; 3];
+    let (mut points, mut pick, mut end, mut notices) = (Vec::new(), None, End::Hold, Vec::new());
     for (seq, it) in items.iter().enumerate() {
         let refuse =
             |text: String, result| Err(PlanError { text: format!("mission item {seq}: {text}"), result });
@@ -191,9 +251,15 @@ pub fn request_of(home: &Home, items: &[Item]) -> Result<MissionRequest, PlanErr
         let [p1, p2, p3, p4] = it.params.map(f64::from);
         match it.command {
             apm::MavCmd::MAV_CMD_NAV_TAKEOFF => r.altitude = point()?.z.or(r.altitude),
+            apm::MavCmd::MAV_CMD_DO_CHANGE_SPEED if p2 > MAX_CRUISE_SPEED => {
+                notices.push(format!(
+                    "mission item {seq}: speed {p2} m/s clamped to {MAX_CRUISE_SPEED} m/s, the chain's limit"
+                ));
+                r.cruise_speed = Some(MAX_CRUISE_SPEED);
+            }
             apm::MavCmd::MAV_CMD_DO_CHANGE_SPEED => r.cruise_speed = Some(p2),
             apm::MavCmd::MAV_CMD_NAV_WAYPOINT => match point()? {
-                SimPoint { x: Some(x), z: Some(z) } => r.object = Some(ObjectLocation { x, z }),
+                SimPoint { x: Some(x), z: Some(z) } => points.push((x, z)),
                 _ => {
                     return refuse(
                         "a waypoint needs a latitude, a longitude and an altitude".into(),
@@ -201,6 +267,18 @@ pub fn request_of(home: &Home, items: &[Item]) -> Result<MissionRequest, PlanErr
                     );
                 }
             },
+            apm::MavCmd::MAV_CMD_DO_GRIPPER if p2 == GRAB => match points.last() {
+                Some(&(x, z)) => pick = Some(ObjectLocation { x, z }),
+                None => {
+                    return refuse(
+                        "a grab (DO_GRIPPER) picks the object at the waypoint before it: there is none"
+                            .into(),
+                        apm::MavMissionResult::MAV_MISSION_INVALID,
+                    );
+                }
+            },
+            apm::MavCmd::MAV_CMD_NAV_LAND => end = End::Land,
+            apm::MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => end = End::Return,
             apm::MavCmd::MAV_CMD_USER_1 | apm::MavCmd::MAV_CMD_USER_2 => {
                 if !(p1.fract() == 0.0 && (0.0..=3.0).contains(&p1)) {
                     return refuse(
@@ -242,11 +320,18 @@ pub fn request_of(home: &Home, items: &[Item]) -> Result<MissionRequest, PlanErr
             _ => {}
         }
     }
-    r.object_motions = Some(motions);
-    Ok(r)
+    let plan = match pick {
+        Some(object) => {
+            r.object = Some(object);
+            r.object_motions = Some(motions);
+            Plan::Pick(r)
+        }
+        None => Plan::Path { request: r, points, end },
+    };
+    Ok(Planned { plan, notices })
 }
 
-fn item_message(it: &Item, seq: u16, to: (u8, u8)) -> apm::MavMessage {
+fn item_message(it: &Item, seq: u16, to: (u8, u8), mission_type: apm::MavMissionType) -> apm::MavMessage {
     apm::MavMessage::MISSION_ITEM_INT(apm::MISSION_ITEM_INT_DATA {
         param1: it.params[0],
         param2: it.params[1],
@@ -262,7 +347,7 @@ fn item_message(it: &Item, seq: u16, to: (u8, u8)) -> apm::MavMessage {
         frame: it.frame,
         current: u8::from(seq == 0),
         autocontinue: 1,
-        mission_type: apm::MavMissionType::MAV_MISSION_TYPE_MISSION,
+        mission_type,
     })
 }
 
@@ -292,12 +377,12 @@ fn count_message(count: u16, to: (u8, u8), mission_type: apm::MavMissionType) ->
     })
 }
 
-fn request_item(seq: u16, to: (u8, u8)) -> apm::MavMessage {
+fn request_item(seq: u16, to: (u8, u8), mission_type: apm::MavMissionType) -> apm::MavMessage {
     apm::MavMessage::MISSION_REQUEST_INT(apm::MISSION_REQUEST_INT_DATA {
         seq,
         target_system: to.0,
         target_component: to.1,
-        mission_type: apm::MavMissionType::MAV_MISSION_TYPE_MISSION,
+        mission_type,
     })
 }
 
@@ -313,44 +398,45 @@ pub async fn handle(v: &Vehicles, asker: &Asker, i: usize, from: (u8, u8), msg: 
         M::MISSION_ITEM_INT(m) => m.mission_type,
         _ => return false,
     };
-    if mission_type != apm::MavMissionType::MAV_MISSION_TYPE_MISSION {
-        // Fence and rally: there are none, and an empty plan is an answer (QGroundControl asks for
-        // both on connect); uploads of them are UNSUPPORTED.
+    let (mt, rally) = (mission_type, mission_type == apm::MavMissionType::MAV_MISSION_TYPE_RALLY);
+    if mt != apm::MavMissionType::MAV_MISSION_TYPE_MISSION && !rally {
+        // Fences: none, and an empty plan is an answer (QGroundControl asks on connect); their
+        // uploads are UNSUPPORTED.
         let reply = match msg {
-            M::MISSION_REQUEST_LIST(_) => count_message(0, from, mission_type),
-            _ => ack(from, R::MAV_MISSION_UNSUPPORTED, mission_type),
+            M::MISSION_REQUEST_LIST(_) => count_message(0, from, mt),
+            _ => ack(from, R::MAV_MISSION_UNSUPPORTED, mt),
         };
         v.reply(asker, i, &reply);
         return true;
     }
-    let mt = apm::MavMissionType::MAV_MISSION_TYPE_MISSION;
+    let clear = |v: &Vehicles| {
+        let mut plans = v.missions.plans();
+        if rally { plans.rally.clear() } else { plans.stored = Some(Vec::new()) }
+    };
     match msg {
         M::MISSION_COUNT(m) if m.count == 0 => {
-            v.missions.plans().stored = Some(Vec::new());
+            clear(v);
             v.reply(asker, i, &ack(from, R::MAV_MISSION_ACCEPTED, mt));
         }
         M::MISSION_COUNT(m) if usize::from(m.count) > MAX_ITEMS => {
             v.reply(asker, i, &ack(from, R::MAV_MISSION_NO_SPACE, mt));
         }
         M::MISSION_COUNT(m) => {
-            v.missions.plans().upload = Some(Upload { count: m.count, items: Vec::new(), vehicle: i, from });
-            v.reply(asker, i, &request_item(0, from));
+            let up = Upload { mission_type: mt, count: m.count, items: Vec::new(), vehicle: i, from };
+            v.missions.plans().upload = Some(up);
+            v.reply(asker, i, &request_item(0, from, mt));
         }
         M::MISSION_ITEM_INT(m) => item_received(v, asker, i, from, m).await,
         M::MISSION_REQUEST_LIST(_) => {
-            let n = current_items(v).len() as u16;
-            let count = count_message(n, from, mt);
-            v.reply(asker, i, &count);
+            let n = current_items(v, rally).len() as u16;
+            v.reply(asker, i, &count_message(n, from, mt));
         }
-        M::MISSION_REQUEST_INT(m) => {
-            let items = current_items(v);
-            match items.get(usize::from(m.seq)) {
-                Some(it) => v.reply(asker, i, &item_message(it, m.seq, from)),
-                None => v.reply(asker, i, &ack(from, R::MAV_MISSION_INVALID_SEQUENCE, mt)),
-            }
-        }
+        M::MISSION_REQUEST_INT(m) => match current_items(v, rally).get(usize::from(m.seq)) {
+            Some(it) => v.reply(asker, i, &item_message(it, m.seq, from, mt)),
+            None => v.reply(asker, i, &ack(from, R::MAV_MISSION_INVALID_SEQUENCE, mt)),
+        },
         M::MISSION_CLEAR_ALL(_) => {
-            v.missions.plans().stored = Some(Vec::new());
+            clear(v);
             v.reply(asker, i, &ack(from, R::MAV_MISSION_ACCEPTED, mt));
         }
         _ => {}
@@ -368,11 +454,16 @@ async fn item_received(
     m: &apm::MISSION_ITEM_INT_DATA,
 ) {
     use apm::MavMissionResult as R;
-    let (next, done) = {
+    let (next, done, up_type) = {
         let mut plans = v.missions.plans();
-        let Some(up) = plans.upload.as_mut().filter(|u| u.vehicle == i && u.from == from) else {
+        let Some(up) = plans
+            .upload
+            .as_mut()
+            .filter(|u| u.vehicle == i && u.from == from && u.mission_type == m.mission_type)
+        else {
             return;
         };
+        let up_type = up.mission_type;
         if usize::from(m.seq) == up.items.len() {
             up.items.push(Item {
                 command: m.command,
@@ -384,34 +475,69 @@ async fn item_received(
             });
         }
         let n = up.items.len() as u16;
-        if n < up.count { (Some(n), None) } else { (None, plans.upload.take()) }
+        if n < up.count { (Some(n), None, up_type) } else { (None, plans.upload.take(), up_type) }
     };
     if let Some(seq) = next {
-        v.reply(asker, i, &request_item(seq, from));
+        v.reply(asker, i, &request_item(seq, from, up_type));
     }
     let Some(up) = done else { return };
+    if up.mission_type == apm::MavMissionType::MAV_MISSION_TYPE_RALLY {
+        v.missions.plans().rally = up.items;
+        v.reply(asker, i, &ack(from, R::MAV_MISSION_ACCEPTED, up.mission_type));
+        return;
+    }
     let result = match request_of(&v.home, &up.items) {
         Err(e) => {
             v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_ERROR, &e.text);
             e.result
         }
-        Ok(req) => match v.handle.request(|r| Command::Mission(Box::new(req), r)).await {
-            Ok(_) => {
-                v.missions.plans().stored = Some(up.items);
-                R::MAV_MISSION_ACCEPTED
+        Ok(planned) => {
+            for text in &planned.notices {
+                v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_WARNING, text);
             }
-            Err(RequestError::Refused(r)) if r.is_invalid() => {
-                let text = format!("mission {}", r.message());
-                v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_ERROR, &text);
-                R::MAV_MISSION_INVALID
+            match fly(v, planned.plan).await {
+                Ok(()) => {
+                    v.missions.plans().stored = Some(up.items);
+                    R::MAV_MISSION_ACCEPTED
+                }
+                Err(RequestError::Refused(r)) if r.is_invalid() => {
+                    let text = format!("mission {}", r.message());
+                    v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_ERROR, &text);
+                    R::MAV_MISSION_INVALID
+                }
+                Err(_) => R::MAV_MISSION_DENIED,
             }
-            Err(_) => R::MAV_MISSION_DENIED,
-        },
+        }
     };
     v.reply(asker, i, &ack(from, result, apm::MavMissionType::MAV_MISSION_TYPE_MISSION));
 }
 
-fn current_items(v: &Vehicles) -> Vec<Item> {
+/// Flies `plan`: a pick's mission; or a path's speed and altitude, then its waypoints and end.
+async fn fly(v: &Vehicles, plan: Plan) -> Result<(), RequestError> {
+    match plan {
+        Plan::Pick(req) => v.handle.request(|r| Command::Mission(Box::new(req), r)).await.map(|_| ()),
+        Plan::Path { request, points, end } => {
+            if request != MissionRequest::default() {
+                v.handle.request(|r| Command::Mission(Box::new(request), r)).await?;
+            }
+            let end = match end {
+                End::Hold => PathEnd::Hold,
+                End::Land => PathEnd::Land,
+                End::Return => {
+                    let altitude = super::params::return_altitude(v)
+                        .unwrap_or_else(|| v.handle.snapshot().mission.mission.altitude);
+                    PathEnd::Return { home_x: 0.0, altitude }
+                }
+            };
+            v.handle.request(|r| Command::Path(Box::new((points, end)), r)).await.map(|_| ())
+        }
+    }
+}
+
+fn current_items(v: &Vehicles, rally: bool) -> Vec<Item> {
+    if rally {
+        return v.missions.plans().rally.clone();
+    }
     if let Some(items) = v.missions.plans().stored.clone() {
         return items;
     }
@@ -427,7 +553,7 @@ mod tests {
         let home = Home { heading: 30.0, ..Home::default() };
         let mut s = initial_state();
         s.mission.object = ObjectLocation { x: 14.0, z: 0.4 };
-        let r = request_of(&home, &describe(&home, &s)).unwrap();
+        let Plan::Pick(r) = request_of(&home, &describe(&home, &s)).unwrap().plan else { panic!("a pick") };
         assert_eq!(r.altitude, Some(s.mission.altitude));
         assert!((r.cruise_speed.unwrap() - s.mission.cruise_speed).abs() < 1e-6);
         let o = r.object.unwrap();
@@ -447,15 +573,19 @@ mod tests {
         let velocity = ObjectMotion::Velocity { vx: -0.25, vz: 0.0 };
         s.mission.object_motions = [velocity, path, ObjectMotion::Rest];
         let items = describe(&home, &s);
-        assert_eq!(items.len(), 3 + 1 + 2, "{items:?}");
-        assert_eq!(request_of(&home, &items).unwrap().object_motions, Some(s.mission.object_motions));
+        let pick = |items: &[Item]| match request_of(&home, items).unwrap().plan {
+            Plan::Pick(r) => r,
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(items.len(), 4 + 1 + 2, "{items:?}");
+        assert_eq!(pick(&items).object_motions, Some(s.mission.object_motions));
         // Alike: one item for all three.
         s.mission.object_motions = [velocity; 3];
         let items = describe(&home, &s);
-        assert_eq!((items.len(), items[3].params[0]), (4, 0.0));
-        assert_eq!(request_of(&home, &items).unwrap().object_motions, Some([velocity; 3]));
+        assert_eq!((items.len(), items[4].params[0]), (5, 0.0));
+        assert_eq!(pick(&items).object_motions, Some([velocity; 3]));
         // A plan with no motion items: every object at rest.
-        let still = request_of(&home, &items[..3]).unwrap();
+        let still = pick(&items[..4]);
         assert_eq!(still.object_motions, Some([ObjectMotion::Rest; 3]));
         // A hook that is not one; a velocity and a path for the same object; a 17th waypoint.
         let user = Item::user;
@@ -476,6 +606,26 @@ mod tests {
             "{:?}",
             bad(&many)
         );
+    }
+
+    #[test]
+    fn a_plan_without_a_grab_is_a_path_its_speed_clamped_and_said() {
+        let home = Home::default();
+        let s = initial_state();
+        let mut items = describe(&home, &s);
+        items.pop(); // no grab
+        items[1].params[1] = 10.0;
+        items.push(Item {
+            command: apm::MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH,
+            ..Item::user(apm::MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH, [0.0; 4])
+        });
+        let planned = request_of(&home, &items).unwrap();
+        let Plan::Path { request, points, end } = planned.plan else { panic!("a path") };
+        assert_eq!((request.cruise_speed, end, points.len()), (Some(MAX_CRUISE_SPEED), End::Return, 1));
+        assert!((points[0].0 - s.mission.object.x).abs() < 0.02, "{points:?}");
+        assert_eq!(planned.notices, ["mission item 1: speed 10 m/s clamped to 5 m/s, the chain's limit"]);
+        let grab_first = [Item::user(apm::MavCmd::MAV_CMD_DO_GRIPPER, [1.0, 1.0, 0.0, 0.0])];
+        assert!(request_of(&home, &grab_first).unwrap_err().text.contains("no"), "a grab needs a waypoint");
     }
 
     fn initial_state() -> State {

@@ -225,21 +225,25 @@ impl Peers {
 
     /// Numbers a frame of vehicle `i` for every peer (`to`: `None`), or for peer `to` alone, and
     /// hands `deliver` each peer's sequence number and route; then numbers the telemetry log's copy
-    /// and hands it `log` (when `log` is given).
+    /// and hands it `log` (when `log` is given). A number is used only when `deliver` says the frame
+    /// left (or was lost on the way, as a lossy link loses it): one this server never sent (its
+    /// socket's buffer full) is given to the next frame, so each peer's numbers stay contiguous.
     pub fn each(
         &self,
         i: usize,
         to: Option<PeerKey>,
-        mut deliver: impl FnMut(u8, Delivery<'_>),
+        mut deliver: impl FnMut(u8, Delivery<'_>) -> bool,
         log: Option<&mut dyn FnMut(u8)>,
     ) {
         let mut inner = self.lock();
         for p in inner.peers.iter_mut().filter(|p| to.is_none_or(|k| k == p.key)) {
             let seq = p.seq[i];
-            p.seq[i] = seq.wrapping_add(1);
-            match &p.route {
+            let sent = match &p.route {
                 Route::Udp(a) => deliver(seq, Delivery::Udp(*a)),
                 Route::Tcp { outbox, .. } => deliver(seq, Delivery::Tcp(outbox)),
+            };
+            if sent {
+                p.seq[i] = seq.wrapping_add(1);
             }
         }
         if let Some(log) = log {
@@ -287,6 +291,7 @@ mod tests {
                 if let Delivery::Udp(a) = d {
                     seen.push(a.port());
                 }
+                true
             },
             None,
         );
@@ -298,10 +303,36 @@ mod tests {
     fn each_peer_numbers_its_own_frames_so_a_reply_leaves_no_gap_elsewhere() {
         let peers = Peers::with_outputs(&[addr(1), addr(2)]);
         let mut seqs = Vec::new();
-        peers.each(0, None, |s, _| seqs.push(s), None);
-        peers.each(0, Some(PeerKey::Udp(addr(2))), |s, _| seqs.push(s), None);
-        peers.each(0, None, |s, _| seqs.push(s), None);
+        let mut sent = |s| {
+            seqs.push(s);
+            true
+        };
+        peers.each(0, None, |s, _| sent(s), None);
+        peers.each(0, Some(PeerKey::Udp(addr(2))), |s, _| sent(s), None);
+        peers.each(0, None, |s, _| sent(s), None);
         assert_eq!(seqs, [0, 0, 1, 1, 2], "peer 1 sees 0, 1; peer 2 sees 0, 1, 2");
+        // A frame that could not be sent to peer 1 (its socket buffer full) leaves its number free.
+        let mut got = Vec::new();
+        peers.each(
+            0,
+            None,
+            |s, d| {
+                let to_peer_1 = matches!(d, Delivery::Udp(a) if a == addr(1));
+                got.push((to_peer_1, s));
+                !to_peer_1
+            },
+            None,
+        );
+        peers.each(
+            0,
+            None,
+            |s, d| {
+                got.push((matches!(d, Delivery::Udp(a) if a == addr(1)), s));
+                true
+            },
+            None,
+        );
+        assert_eq!(got, [(true, 2), (false, 3), (true, 2), (false, 4)], "peer 1's next frame is 2, no gap");
     }
 
     #[test]

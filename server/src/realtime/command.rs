@@ -10,6 +10,7 @@ use mluas_protocol::disturbance::{Fault, FaultRecord, WindConfig};
 use mluas_protocol::mission::{ActiveMission, Manoeuvre, MissionStart};
 use mluas_protocol::mission::{TargetAccepted, TargetEstimate, TargetOutcome};
 use mluas_protocol::state::RunMode;
+use mluas_sim::route::PathEnd;
 use mluas_sim::simulation::{ReplanError, TargetError};
 
 use super::core::Core;
@@ -46,6 +47,8 @@ pub enum Command {
     Target(TargetEstimate, Reply<TargetAccepted>),
     /// Fly a manoeuvre (goto, Land, Return) instead of the swoop.
     Manoeuvre(Manoeuvre, Reply<SimStatus>),
+    /// Fly a ground station's plan without a pick: its waypoints (x, z), m, then its end.
+    Path(Box<(Vec<(f64, f64)>, PathEnd)>, Reply<SimStatus>),
 }
 
 /// Which faults a clear picks.
@@ -150,6 +153,11 @@ impl Command {
             }
             Command::Manoeuvre(m, reply) => {
                 let r = manoeuvre(core, m);
+                core.answer(reply, r, now);
+            }
+            Command::Path(path, reply) => {
+                let (points, end) = *path;
+                let r = core.sim_mut().fly_path(&points, end).map_err(replan_refused).map(|()| core.status());
                 core.answer(reply, r, now);
             }
             Command::SetWind(wind, reply) => {

@@ -115,11 +115,14 @@ pub enum Listener {
     Zenoh,
     /// The log.
     Logger,
+    /// The history a late client reads (`GET /api/v1/history`).
+    History,
 }
 
 impl Listener {
     /// Every listener, in counter order.
-    pub const ALL: [Listener; 4] = [Listener::Sse, Listener::Mavlink, Listener::Zenoh, Listener::Logger];
+    pub const ALL: [Listener; 5] =
+        [Listener::Sse, Listener::Mavlink, Listener::Zenoh, Listener::Logger, Listener::History];
 
     /// Its name in `/metrics`.
     pub fn name(self) -> &'static str {
@@ -128,6 +131,7 @@ impl Listener {
             Listener::Mavlink => "mavlink",
             Listener::Zenoh => "zenoh",
             Listener::Logger => "logger",
+            Listener::History => "history",
         }
     }
 }

@@ -26,7 +26,7 @@ use crate::intercept::{Intercept, Planning};
 use crate::limits::{Checked, Watch};
 use crate::mission::{ALTITUDE_MARGIN, MAX_ALTITUDE, MAX_OBJECT_DISTANCE, Mission, MissionError, plan};
 use crate::plant::{Actuation, Plant, PlantState};
-use crate::route::{Route, Speeds};
+use crate::route::{MAX_WAYPOINTS, PathEnd, Route, Speeds};
 use crate::scenario::{ConfigError, RunLength, ScenarioConfig};
 use crate::sensors::Sensors;
 use crate::trajectory::{Phase, Reference, Start, Trajectory};
@@ -424,6 +424,25 @@ impl Simulation {
         self.fly(Route::land)
     }
 
+    /// A ground station's plan without a pick: through each of `points` (x, z), m, in turn, at
+    /// rest at each, then as `end` says (hold at the last, land there, or return and land). Each
+    /// point is checked as a goto's (`waypoints[k].x`, `.z`); at most [`MAX_WAYPOINTS`].
+    pub fn fly_path(&mut self, points: &[(f64, f64)], end: PathEnd) -> Result<(), ReplanError> {
+        if points.len() > MAX_WAYPOINTS {
+            return Err(ReplanError::Mission(MissionError {
+                field: "waypoints".into(),
+                rule: format!("at most {MAX_WAYPOINTS} waypoints (got {})", points.len()),
+            }));
+        }
+        for (k, &(x, z)) in points.iter().enumerate() {
+            self.check_point(x, z, [&format!("waypoints[{k}].x"), &format!("waypoints[{k}].z")])?;
+        }
+        if let PathEnd::Return { altitude, .. } = end {
+            self.check_point(0.0, altitude, ["x", "altitude"])?;
+        }
+        self.fly(|from, speeds| Route::path(from, points, end, speeds))
+    }
+
     /// Return: flies back over the start (x = 0) at `altitude`, m, then lands there.
     pub fn return_to_start(&mut self, altitude: f64) -> Result<(), ReplanError> {
         self.check_point(0.0, altitude, ["x", "altitude"])?;
@@ -608,6 +627,26 @@ mod tests {
             .filter_map(|e| if let Event::PhaseChange { to, .. } = e { Some(*to) } else { None })
             .collect();
         assert_eq!(phases[phases.len() - 2..], [Phase::Return, Phase::Land]);
+    }
+
+    #[test]
+    fn a_new_speed_late_in_the_climb_climbs_only_what_is_left() {
+        let mut sim = served();
+        fly_until(&mut sim, 14.0, &mut Vec::new());
+        let mut m = sim.config().mission;
+        m.cruise_speed = 0.27; // MAVSDK's set_current_speed (DO_CHANGE_SPEED) before the swoop
+        sim.replan(m).unwrap();
+        let tr = sim.trajectory();
+        let left = (7.0 - tr.start().z) / 7.0;
+        assert!(
+            (tr.climb_duration() - 20.0 * left).abs() < 1e-9 && tr.climb_duration() < 20.0,
+            "{}",
+            tr.climb_duration()
+        );
+        let mut events = Vec::new();
+        fly_until(&mut sim, 200.0, &mut events);
+        assert!(sim.exit().is_some_and(ExitStatus::is_success), "{:?}", sim.exit());
+        assert_eq!(events.iter().filter(|e| matches!(e, Event::Pick { .. })).count(), 3);
     }
 
     #[test]
