@@ -204,23 +204,25 @@ def test_a_mission_uploaded_over_mavlink_is_the_sims_and_the_chain_flies_it(serv
     srv, gcs, _ = mserve(serve, "--paused")
     collect(gcs, 0.3)
     items = download(gcs, 1)
-    assert [i.command for i in items] == [mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, mavutil.mavlink.MAV_CMD_DO_CHANGE_SPEED, mavutil.mavlink.MAV_CMD_NAV_WAYPOINT]
+    assert [i.command for i in items] == [mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, mavutil.mavlink.MAV_CMD_DO_CHANGE_SPEED,
+                                          mavutil.mavlink.MAV_CMD_NAV_WAYPOINT, mavutil.mavlink.MAV_CMD_DO_GRIPPER]
+    assert items[3].param2 == 1, "the pick: grab at the waypoint before"
     assert items[0].z == 7.0 and abs(items[1].param2 - 0.25) < 1e-6
     assert abs((items[2].x / 1e7 - HOME_LAT) * 3.14159265358979 / 180 * 6371000 - 12.5) < 0.02
 
     lat = HOME_LAT + 14.0 / 6371000 * 180 / 3.14159265358979
-    plan = [(22, 0, 0, 0, 6.5), (178, 0, 0.25, 0, 0), (16, int(lat * 1e7), 0, 0, 0.4)]
+    plan = [(22, 0, 0, 0, 6.5), (178, 0, 0.25, 0, 0), (16, int(lat * 1e7), 0, 0, 0.4), (211, 0, 1, 0, 0)]
     gcs.mav.mission_count_send(2, 1, len(plan), 0)
     for k, (cmd, x, p2, _, z) in enumerate(plan):
         req = wait_type(gcs, "MISSION_REQUEST_INT", seq=k)
         assert req.get_srcSystem() == 2
         gcs.mav.mission_item_int_send(2, 1, k, mavutil.mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, cmd, int(k == 0), 1,
-                                      0, p2, 0, 0, x, int(HOME_LON * 1e7) if cmd == 16 else 0, z)
+                                      1 if cmd == 211 else 0, p2, 0, 0, x, int(HOME_LON * 1e7) if cmd == 16 else 0, z)
     ack = wait_type(gcs, "MISSION_ACK")
     assert ack.type == mavutil.mavlink.MAV_MISSION_ACCEPTED
     m = srv.client.get("/api/v1/mission").json()["mission"]
     assert m["altitude"] == 6.5 and abs(m["object"]["x"] - 14.0) < 0.05 and abs(m["object"]["z"] - 0.4) < 1e-6
-    assert [i.z for i in download(gcs, 3)] == [6.5, 0.0, pytest.approx(0.4)]
+    assert [i.z for i in download(gcs, 3)] == [6.5, 0.0, pytest.approx(0.4), 0.0]
 
     srv.client.put("/api/v1/sim/time-scale", json={"time_scale": 100})
     srv.client.post("/api/v1/sim/resume")

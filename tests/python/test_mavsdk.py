@@ -157,7 +157,8 @@ def test_parameters_and_missions_over_tcp(serve):
         for it in items:
             assert abs(it.latitude_deg - HOME_LAT) < 0.01 and abs(it.longitude_deg - HOME_LON) < 0.01, it
         raw = MissionRaw(s).download_mission()
-        assert [r.command for r in raw] == [mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, mavutil.mavlink.MAV_CMD_DO_CHANGE_SPEED, mavutil.mavlink.MAV_CMD_NAV_WAYPOINT]
+        assert [r.command for r in raw] == [mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, mavutil.mavlink.MAV_CMD_DO_CHANGE_SPEED,
+                                            mavutil.mavlink.MAV_CMD_NAV_WAYPOINT, mavutil.mavlink.MAV_CMD_DO_GRIPPER]
         assert MissionRaw(s).download_geofence() == [] and MissionRaw(s).download_rallypoints() == []
 
 

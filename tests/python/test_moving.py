@@ -162,7 +162,8 @@ def test_a_plan_uploaded_over_mavlink_carries_the_objects_motions(serve):
         lat = HOME_LAT + math.degrees(x / EARTH_RADIUS)
         return [(22, rel, (0, 0, 0, 0), int(HOME_LAT * 1e7), int(HOME_LON * 1e7), 7.0),
                 (178, plain, (1, 0.25, -1, 0), 0, 0, 0.0),
-                (16, rel, (0, 0, 0, 0), int(round(lat * 1e7)), int(round(HOME_LON * 1e7)), 0.5)]
+                (16, rel, (0, 0, 0, 0), int(round(lat * 1e7)), int(round(HOME_LON * 1e7)), 0.5),
+                (211, plain, (1, 1, 0, 0), 0, 0, 0.0)]  # DO_GRIPPER grab: the pick is at that waypoint
     place = at(7.5)
     # USER_1 (31010): every object (hook 0) moving away at 0.1 m/s: met at 50 s, 12.5 m, as over HTTP.
     got = upload(gcs, place + [(31010, plain, (0, 0.1, 0, 0), 0, 0, 0.0)])
@@ -171,7 +172,7 @@ def test_a_plan_uploaded_over_mavlink_carries_the_objects_motions(serve):
     active = srv.client.get("/api/v1/mission").json()
     assert active["mission"]["object_motions"] == [{"kind": "velocity", "vx": pytest.approx(0.1), "vz": 0.0}] * 3
     assert abs(active["grasp_time"] - 50.0) < 0.1 and abs(active["objects"][1]["x"] - 12.5) < 0.02, active
-    assert [i.command for i in download(gcs, 1)] == [mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, mavutil.mavlink.MAV_CMD_DO_CHANGE_SPEED, mavutil.mavlink.MAV_CMD_NAV_WAYPOINT, mavutil.mavlink.MAV_CMD_USER_1]
+    assert [i.command for i in download(gcs, 1)] == [mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, mavutil.mavlink.MAV_CMD_DO_CHANGE_SPEED, mavutil.mavlink.MAV_CMD_NAV_WAYPOINT, mavutil.mavlink.MAV_CMD_DO_GRIPPER, mavutil.mavlink.MAV_CMD_USER_1]
     # A path for hook 3 (USER_2, 31011) and the others at rest (the paper's place): the mission says so.
     place = at(12.5)
     got = upload(gcs, place + [(31011, plain, (3, 10, 1.0, 0), 0, 0, 0.0), (31011, plain, (3, 20, 1.5, 0), 0, 0, 0.0)])

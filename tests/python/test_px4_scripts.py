@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import math
 import struct
+import time
 
+import pytest
 from mavsdk.plugins.action.action import Action
 from mavsdk.plugins.failure.failure import Failure, FailureType, FailureUnit
 from mavsdk.plugins.param.param import Param
@@ -118,3 +120,68 @@ def test_whole_floats_are_integers_and_a_past_fault_acts_now(serve):
     assert r.json()["fault"]["at"] == 4.0, "acts now, at the current sim time"
     srv.client.post("/api/v1/sim/step", json={"steps": 1}).raise_for_status()
     assert srv.client.get("/api/v1/faults").json()[0]["phase"] == "active"
+
+
+def test_mission_import_flies_qgroundcontrols_plan_to_its_end(serve):
+    """As mission_import.py: a QGroundControl `.plan` (take-off, waypoints, a 10 m/s speed, RTL, two
+    rally points) imported by MAVSDK, uploaded, started: the chain flies its waypoints at the
+    clamped speed, returns and lands; the rally points are kept; the plan downloads back as uploaded."""
+    from pathlib import Path
+
+    from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
+
+    srv, url = udp_server(serve, "--paused", "--time-scale", "20")
+    plan = Path(__file__).parent / "data" / "example-mission.plan"
+    with ground_station(url) as systems:
+        s = systems[1]
+        raw, act = MissionRaw(s), Action(s)
+        imported = raw.import_qgroundcontrol_mission(str(plan))
+        assert len(imported.mission_items) == 6 and len(imported.rally_items) == 2
+        raw.upload_mission(imported.mission_items)
+        raw.upload_rally_points(imported.rally_items)
+        st = srv.state()
+        assert st["phase"] == "path" and st["mission"]["object"]["x"] == 12.5, "a path: the mission stays"
+        back = raw.download_mission()
+        assert [(m.command, m.x, m.y) for m in back] == [(m.command, m.x, m.y) for m in imported.mission_items]
+        act.arm()
+        raw.start_mission()
+        # The waypoints, 10, 20 and 15 m north of home at 10, 12 and 10 m, then home and down.
+        seen, fastest, deadline = [], 0.0, time.monotonic() + 90
+        while (st := srv.state())["mode"] != "ended":
+            ref = st["reference"]
+            seen.append((st["phase"], ref["position"]["x"], ref["position"]["z"]))
+            fastest = max(fastest, abs(ref["rate"]["x"]))
+            assert time.monotonic() < deadline, st["phase"]
+            time.sleep(0.02)
+        furthest = max(x for _, x, _ in seen)
+        assert abs(furthest - 20.0) < 0.05, furthest
+        assert max(z for p, _, z in seen if p == "path") == pytest.approx(12.0, abs=0.01)
+        assert [p for p in dict.fromkeys(p for p, _, _ in seen)] == ["path", "return", "land"], set(seen)
+        assert fastest <= 5.0 + 1e-9, fastest
+        assert st["exit_status"]["status"] == "landed", st["exit_status"]
+        assert abs(st["chain"]["position"]["x"]) < 0.1, "home"
+
+
+def test_rally_points_upload_and_download_back(serve):
+    srv, gcs, _ = mserve(serve, "--paused")
+    collect(gcs, 0.3)
+    rally = mavutil.mavlink.MAV_MISSION_TYPE_RALLY
+    points = [(473977919, 85456438, 8.0), (473976919, 85454938, 8.0)]
+    gcs.mav.mission_count_send(1, 1, len(points), rally)
+    for k, (x, y, z) in enumerate(points):
+        req = gcs.recv_match(type="MISSION_REQUEST_INT", blocking=True, timeout=2)
+        assert req is not None and req.seq == k and req.mission_type == rally, req
+        gcs.mav.mission_item_int_send(1, 1, k, mavutil.mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                      mavutil.mavlink.MAV_CMD_NAV_RALLY_POINT, 0, 1, 0, 0, 0, 0, x, y, z, rally)
+    ack = gcs.recv_match(type="MISSION_ACK", blocking=True, timeout=2)
+    assert ack.type == mavutil.mavlink.MAV_MISSION_ACCEPTED and ack.mission_type == rally, ack
+    gcs.mav.mission_request_list_send(1, 1, rally)
+    count = gcs.recv_match(type="MISSION_COUNT", blocking=True, timeout=2)
+    assert count.count == 2 and count.mission_type == rally
+    back = []
+    for k in range(2):
+        gcs.mav.mission_request_int_send(1, 1, k, rally)
+        it = gcs.recv_match(type="MISSION_ITEM_INT", blocking=True, timeout=2)
+        back.append((it.x, it.y, it.z))
+    assert back == points
+    assert srv.client.get("/api/v1/mission").json()["mission"]["object"]["x"] == 12.5, "the mission unchanged"

@@ -7,8 +7,9 @@
 //! - **A path** (no grab): the chain's centre flies through every `NAV_WAYPOINT` in turn (each
 //!   projected on its plane: x its distance along the heading, z its altitude above home), at rest
 //!   at each, then holds at the last, or lands there (`NAV_LAND`), or returns and lands
-//!   (`NAV_RETURN_TO_LAUNCH`), as [`mluas_sim::route::Route::path`]; no swoop. QGroundControl's
-//!   own `example-mission.plan` is one.
+//!   (`NAV_RETURN_TO_LAUNCH`, at `RTL_RETURN_ALT` or else the take-off altitude), as
+//!   [`mluas_sim::route::Route::path`], at the plan's speed; no swoop, and the mission stays as it
+//!   was. QGroundControl's own `example-mission.plan` is one.
 //!
 //! | item | what |
 //! |---|---|
@@ -39,7 +40,7 @@ use super::world::{Home, Scaling, SimPoint};
 use super::{Asker, Vehicles};
 use mluas_sim::route::PathEnd;
 
-use crate::realtime::{Command, RequestError};
+use crate::realtime::{Command, PathPlan, RequestError};
 
 /// Most items an uploaded plan may have (the mission needs three); a longer one is refused with
 /// MISSION_ACK `NO_SPACE`.
@@ -195,9 +196,10 @@ pub struct PlanError {
 pub enum Plan {
     /// A pick: the mission, the object at the waypoint the grab follows.
     Pick(MissionRequest),
-    /// No pick: the mission's speed and altitude, then the chain's path.
+    /// No pick: the chain's path, at its speed; its take-off altitude is Return's (unless
+    /// `RTL_RETURN_ALT` says otherwise).
     Path {
-        /// The speed and altitude.
+        /// The speed and the take-off altitude.
         request: MissionRequest,
         /// The waypoints, (x, z) m.
         points: Vec<(f64, f64)>,
@@ -516,20 +518,20 @@ async fn item_received(
 async fn fly(v: &Vehicles, plan: Plan) -> Result<(), RequestError> {
     match plan {
         Plan::Pick(req) => v.handle.request(|r| Command::Mission(Box::new(req), r)).await.map(|_| ()),
+        // The path's own speed and altitude: the mission (and its swoop) stays as it is.
         Plan::Path { request, points, end } => {
-            if request != MissionRequest::default() {
-                v.handle.request(|r| Command::Mission(Box::new(request), r)).await?;
-            }
             let end = match end {
                 End::Hold => PathEnd::Hold,
                 End::Land => PathEnd::Land,
                 End::Return => {
                     let altitude = super::params::return_altitude(v)
+                        .or(request.altitude)
                         .unwrap_or_else(|| v.handle.snapshot().mission.mission.altitude);
                     PathEnd::Return { home_x: 0.0, altitude }
                 }
             };
-            v.handle.request(|r| Command::Path(Box::new((points, end)), r)).await.map(|_| ())
+            let path = Box::new(PathPlan { points, end, speed: request.cruise_speed });
+            v.handle.request(|r| Command::Path(path, r)).await.map(|_| ())
         }
     }
 }

@@ -47,8 +47,20 @@ pub enum Command {
     Target(TargetEstimate, Reply<TargetAccepted>),
     /// Fly a manoeuvre (goto, Land, Return) instead of the swoop.
     Manoeuvre(Manoeuvre, Reply<SimStatus>),
-    /// Fly a ground station's plan without a pick: its waypoints (x, z), m, then its end.
-    Path(Box<(Vec<(f64, f64)>, PathEnd)>, Reply<SimStatus>),
+    /// Fly a ground station's plan without a pick.
+    Path(Box<PathPlan>, Reply<SimStatus>),
+}
+
+/// A ground station's plan without a pick: its waypoints (x, z), m, then its end, at its speed
+/// (`None`: the cruise speed).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PathPlan {
+    /// The waypoints, (x, z) m.
+    pub points: Vec<(f64, f64)>,
+    /// After the last.
+    pub end: PathEnd,
+    /// Horizontal speed, m/s.
+    pub speed: Option<f64>,
 }
 
 /// Which faults a clear picks.
@@ -156,8 +168,12 @@ impl Command {
                 core.answer(reply, r, now);
             }
             Command::Path(path, reply) => {
-                let (points, end) = *path;
-                let r = core.sim_mut().fly_path(&points, end).map_err(replan_refused).map(|()| core.status());
+                let PathPlan { points, end, speed } = *path;
+                let r = core
+                    .sim_mut()
+                    .fly_path(&points, end, speed)
+                    .map_err(replan_refused)
+                    .map(|()| core.status());
                 core.answer(reply, r, now);
             }
             Command::SetWind(wind, reply) => {

@@ -45,7 +45,7 @@ use mluas_sim::scenario::{ConfigError, RunLength, ScenarioConfig};
 use tokio::sync::{broadcast, oneshot};
 use tokio_util::sync::CancellationToken;
 
-pub use command::{Command, FaultFilter};
+pub use command::{Command, FaultFilter, PathPlan};
 pub use liveness::Reading as LoopReading;
 pub use lockstep::LockstepLink;
 pub use pacing::Pace;

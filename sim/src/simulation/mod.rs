@@ -361,6 +361,21 @@ impl Simulation {
     /// Flies `route` from now on, if a manoeuvre may begin now (not in the swoop, whose Θ^d is
     /// not zero, nor after the end). A tick asked and not answered is withdrawn.
     fn fly(&mut self, route: impl FnOnce(Start, Speeds) -> Route) -> Result<(), ReplanError> {
+        let speeds = self.speeds(self.cfg.mission.cruise_speed);
+        self.fly_at(speeds, route)
+    }
+
+    /// A route's speeds: `horizontal`, and the timing's vertical ones.
+    fn speeds(&self, horizontal: f64) -> Speeds {
+        let timing = &self.cfg.timing;
+        Speeds { horizontal, vertical: timing.vertical_speed, land: timing.land_speed }
+    }
+
+    fn fly_at(
+        &mut self,
+        speeds: Speeds,
+        route: impl FnOnce(Start, Speeds) -> Route,
+    ) -> Result<(), ReplanError> {
         if self.exit.is_some() {
             return Err(ReplanError::Ended);
         }
@@ -368,12 +383,6 @@ impl Simulation {
         if self.phase_at(t) == Phase::Swoop {
             return Err(ReplanError::Swooping);
         }
-        let timing = &self.cfg.timing;
-        let speeds = Speeds {
-            horizontal: self.cfg.mission.cruise_speed,
-            vertical: timing.vertical_speed,
-            land: timing.land_speed,
-        };
         let r = route(self.reference_start(t), speeds);
         self.route = Some(r);
         self.end_time = self.length.route_end_time(&r).max(t + self.cfg.dt);
@@ -425,9 +434,19 @@ impl Simulation {
     }
 
     /// A ground station's plan without a pick: through each of `points` (x, z), m, in turn, at
-    /// rest at each, then as `end` says (hold at the last, land there, or return and land). Each
-    /// point is checked as a goto's (`waypoints[k].x`, `.z`); at most [`MAX_WAYPOINTS`].
-    pub fn fly_path(&mut self, points: &[(f64, f64)], end: PathEnd) -> Result<(), ReplanError> {
+    /// rest at each, at `speed` m/s (`None`: the cruise speed), then as `end` says (hold at the
+    /// last, land there, or return and land). Each point is checked as a goto's (`waypoints[k].x`,
+    /// `.z`); at most [`MAX_WAYPOINTS`]. The mission is not changed: a later one flies the swoop.
+    pub fn fly_path(
+        &mut self,
+        points: &[(f64, f64)],
+        end: PathEnd,
+        speed: Option<f64>,
+    ) -> Result<(), ReplanError> {
+        let speed = speed.unwrap_or(self.cfg.mission.cruise_speed);
+        crate::rule::Range::above(0.0, crate::mission::MAX_CRUISE_SPEED, "m/s")
+            .check(speed)
+            .map_err(|rule| MissionError { field: "cruise_speed".into(), rule })?;
         if points.len() > MAX_WAYPOINTS {
             return Err(ReplanError::Mission(MissionError {
                 field: "waypoints".into(),
@@ -440,7 +459,7 @@ impl Simulation {
         if let PathEnd::Return { altitude, .. } = end {
             self.check_point(0.0, altitude, ["x", "altitude"])?;
         }
-        self.fly(|from, speeds| Route::path(from, points, end, speeds))
+        self.fly_at(self.speeds(speed), |from, speeds| Route::path(from, points, end, speeds))
     }
 
     /// Return: flies back over the start (x = 0) at `altitude`, m, then lands there.
