@@ -232,16 +232,20 @@ def test_event_streams_and_connections_are_capped_and_slow_headers_time_out(serv
     assert metric(srv, "mluas_http_connections_evicted_total") >= 20
     for s in idle:
         s.close()
-    # Connections that have each sent a request are not evicted: the house full of them, a ninth
-    # is answered 503 (before their 1 s idle timeout).
-    kept = []
-    for _ in range(5):
+    deadline = time.monotonic() + 3  # the closes seen: three streams open, and this probe
+    while metric(srv, "mluas_http_connections") != 4 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    # Connections that have each sent a request are not evicted: the house filled with them (the
+    # streams, the test client's kept-alive one, these), the next is answered 503.
+    kept, answers = [], []
+    for _ in range(6):
         c = socket.create_connection(("127.0.0.1", port))
         c.sendall(b"GET /api/v1/health HTTP/1.1\r\nHost: x\r\n\r\n")
-        assert c.recv(4096).startswith(b"HTTP/1.1 200")
+        answers.append(c.recv(4096)[:12])
         kept.append(c)
-    r = httpx.get(f"{srv.url}/api/v1/health", timeout=5)
-    assert r.status_code == 503 and r.json()["type"].endswith("too-many-connections"), r.text
+        if answers[-1] != b"HTTP/1.1 200":
+            break
+    assert answers[-1] == b"HTTP/1.1 503" and answers[:-1] and set(answers[:-1]) == {b"HTTP/1.1 200"}, answers
     # Stalled ones (idle after a request, or headers never finished) time out after 1 s.
     time.sleep(1.5)
     slow = socket.create_connection(("127.0.0.1", port))

@@ -151,12 +151,12 @@ def test_parameters_and_missions_over_tcp(serve):
         params.set_param_float("MIS_ALT", 6.5)
         assert abs(srv.client.get("/api/v1/mission").json()["mission"]["altitude"] - 6.5) < 1e-4
         assert abs(params.get_param_float("MIS_ALT") - 6.5) < 1e-4
-        plan = Mission(s).download_mission()
-        items = plan.mission_items
-        assert items, "the active mission, described"
-        for it in items:
-            assert abs(it.latitude_deg - HOME_LAT) < 0.01 and abs(it.longitude_deg - HOME_LON) < 0.01, it
+        # The active mission, described: take-off, speed, the object's waypoint and its grab
+        # (DO_GRIPPER, which MAVSDK's Mission plugin cannot represent: MissionRaw reads it).
         raw = MissionRaw(s).download_mission()
+        for it in raw:
+            if it.command == mavutil.mavlink.MAV_CMD_NAV_WAYPOINT:
+                assert abs(it.x / 1e7 - HOME_LAT) < 0.01 and abs(it.y / 1e7 - HOME_LON) < 0.01, it
         assert [r.command for r in raw] == [mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, mavutil.mavlink.MAV_CMD_DO_CHANGE_SPEED,
                                             mavutil.mavlink.MAV_CMD_NAV_WAYPOINT, mavutil.mavlink.MAV_CMD_DO_GRIPPER]
         assert MissionRaw(s).download_geofence() == [] and MissionRaw(s).download_rallypoints() == []

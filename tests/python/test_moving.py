@@ -183,7 +183,7 @@ def test_a_plan_uploaded_over_mavlink_carries_the_objects_motions(serve):
     before = srv.client.get("/api/v1/mission").json()
     got = upload(gcs, place + [(31010, plain, (5, 0.1, 0, 0), 0, 0, 0.0)])
     assert [m.type for m in got if m.get_type() == "MISSION_ACK"] == [mavutil.mavlink.MAV_MISSION_INVALID_PARAM1]
-    assert any("mission item 3: param 1 is the hook" in t for t in statustexts(got)), statustexts(got)
+    assert any("mission item 4: param 1 is the hook" in t for t in statustexts(got)), statustexts(got)
     got = upload(gcs, place + [(31010, plain, (2, 9.0, 0, 0), 0, 0, 0.0)])
     assert [m.type for m in got if m.get_type() == "MISSION_ACK"] == [mavutil.mavlink.MAV_MISSION_INVALID]
     assert any("object_motions[1]" in t and "5 m/s" in t for t in statustexts(got)), statustexts(got)
