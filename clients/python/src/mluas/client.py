@@ -16,6 +16,10 @@ State = dict[str, Any]
 PHASES = ("reach", "swoop", "stabilise")
 """The mission's phases, in order."""
 
+MANOEUVRE_PHASES = ("reposition", "return", "land", "path")
+"""The phases of a commanded manoeuvre flown instead of the mission (goto, Return, Land, a ground
+station's path): in none of them is the mission "past" a phase."""
+
 
 class ProblemError(Exception):
     """The server refused a request: an `application/problem+json` body (RFC 9457).
@@ -153,8 +157,10 @@ class Client:
         """Waits until the mission is in `phase` (`reach`, `swoop`, `stabilise`) or past it."""
         if phase not in PHASES:
             raise ValueError(f"phase must be one of {PHASES}")
-        return self.wait_until(lambda s: PHASES.index(s["phase"]) >= PHASES.index(phase), timeout,
-                               f"phase {phase}")
+        def reached(s: State) -> bool:
+            return s["phase"] in PHASES and PHASES.index(s["phase"]) >= PHASES.index(phase)
+
+        return self.wait_until(reached, timeout, f"phase {phase}")
 
     def wait_for_picks(self, count: int = 1, timeout: float = 60.0) -> State:
         """Waits until `count` hooks carry their objects."""
@@ -162,8 +168,8 @@ class Client:
                                f"{count} pick(s)")
 
     def wait_for_end(self, timeout: float = 120.0) -> str:
-        """Waits until the run ends; returns its exit status (`completed`, `diverged`, `hit_ground`,
-        `thrust_saturated`)."""
+        """Waits until the run ends; returns its exit status (`completed`, `landed`, `diverged`,
+        `hit_ground`, `thrust_saturated`)."""
         end = self.wait_until(lambda s: s["mode"] == "ended", timeout, "the end of the run")
         return end["exit_status"]["status"]
 
