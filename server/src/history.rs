@@ -1,5 +1,5 @@
 //! The recent past, for a client that joins late (the dashboard opened mid-run or after the end):
-//! the run's states over the last [`WINDOW`] s of sim time, one every [`SPACING`] s, and its events
+//! the run's states over the last [`WINDOW`] s of sim time, one every [`SPACING`] s and the latest, and its events
 //! so far (at most [`MAX_EVENTS`], the oldest dropped and counted), served as
 //! `GET /api/v1/history`. A supervised task keeps it from the loop's snapshots and notices; a new
 //! run starts it afresh.
@@ -36,8 +36,10 @@ struct Kept {
 #[derive(Default)]
 struct Record {
     run: u64,
-    /// (sim time, the state's JSON), oldest first.
+    /// (sim time, the state's JSON), oldest first, [`SPACING`] apart.
     states: VecDeque<(f64, Arc<str>)>,
+    /// The latest state seen, when newer than the last of `states` (the run's end, say).
+    latest: Option<(f64, Arc<str>)>,
     events: VecDeque<Kept>,
     dropped: u64,
 }
@@ -60,13 +62,16 @@ impl History {
         self.0.lock().unwrap_or_else(PoisonError::into_inner)
     }
 
-    /// Keeps the state `json` of `run` at sim time `t`, if [`SPACING`] has passed since the last.
+    /// Keeps the state `json` of `run` at sim time `t`: among the spaced ones if [`SPACING`] has
+    /// passed since the last, else as the latest.
     fn state(&self, run: u64, t: f64, json: impl FnOnce() -> Arc<str>) {
         let mut r = self.lock();
         r.follow(run);
         if r.states.back().is_some_and(|(last, _)| t - last < SPACING - 1e-9 && t >= *last) {
+            r.latest = Some((t, json()));
             return;
         }
+        r.latest = None;
         r.states.push_back((t, json()));
         while r.states.front().is_some_and(|(first, _)| t - first > WINDOW) || r.states.len() > MAX_STATES {
             r.states.pop_front();
@@ -88,7 +93,7 @@ impl History {
     /// `{"run", "window_s", "states": [State…], "events": [{"event", "data"}…], "events_dropped"}`.
     pub fn json(&self) -> String {
         let r = self.lock();
-        let states: Vec<&str> = r.states.iter().map(|(_, s)| s.as_ref()).collect();
+        let states: Vec<&str> = r.states.iter().chain(&r.latest).map(|(_, s)| s.as_ref()).collect();
         let events: Vec<String> =
             r.events.iter().map(|e| format!("{{\"event\":\"{}\",\"data\":{}}}", e.name, e.data)).collect();
         format!(
@@ -152,7 +157,11 @@ mod tests {
         let ts: Vec<f64> = v["states"].as_array().unwrap().iter().map(|s| s["t"].as_f64().unwrap()).collect();
         assert!(ts.len() <= MAX_STATES && ts.len() >= 140, "{}", ts.len());
         assert!(ts.last().unwrap() - ts[0] <= WINDOW + 1e-9);
-        assert!(ts.windows(2).all(|w| w[1] - w[0] >= SPACING - 1e-9));
+        assert!(
+            ts[..ts.len() - 1].windows(2).all(|w| w[1] - w[0] >= SPACING - 1e-9),
+            "spaced, then the latest"
+        );
+        assert_eq!(*ts.last().unwrap(), 49.95, "the latest state is the last");
         for k in 0..MAX_EVENTS + 3 {
             h.event(1, "pick", format!("{{\"k\":{k}}}"));
         }
@@ -162,6 +171,10 @@ mod tests {
             (MAX_EVENTS, Some(3))
         );
         assert_eq!(v["events"][0]["data"]["k"], 3, "the oldest dropped");
+        // The latest state is the last, even within the spacing (the run's end).
+        h.state(1, 49.96, || "{\"t\":49.96,\"end\":true}".into());
+        let v: serde_json::Value = serde_json::from_str(&h.json()).unwrap();
+        assert_eq!(v["states"].as_array().unwrap().last().unwrap()["end"], true);
         h.state(2, 0.0, || "{\"t\":0}".into());
         let v: serde_json::Value = serde_json::from_str(&h.json()).unwrap();
         assert_eq!((v["run"].as_u64(), v["states"].as_array().unwrap().len()), (Some(2), 1));
