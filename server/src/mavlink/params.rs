@@ -207,20 +207,15 @@ const COMMON: [Param; 9] = [
     },
 ];
 
-/// PX4's names (after [`COMMON`]).
+/// Parameter `of` under another autopilot's `name`: the same value, read and set alike.
+const fn alias(name: &'static str, of: &Param) -> Param {
+    Param { name, integer: of.integer, get: of.get, set: of.set }
+}
+
+/// PX4's names (after [`COMMON`]): `MIS_TAKEOFF_ALT` is `MIS_ALT`, `MPC_XY_CRUISE` is `MIS_SPEED`.
 const PX4: [Param; 13] = [
-    Param {
-        name: "MIS_TAKEOFF_ALT",
-        integer: false,
-        get: |s, _| s.mission.altitude,
-        set: |_, _, v| mission(|r| r.altitude = Some(v)),
-    },
-    Param {
-        name: "MPC_XY_CRUISE",
-        integer: false,
-        get: |s, _| s.mission.cruise_speed,
-        set: |_, _, v| mission(|r| r.cruise_speed = Some(v)),
-    },
+    alias("MIS_TAKEOFF_ALT", &COMMON[3]),
+    alias("MPC_XY_CRUISE", &COMMON[2]),
     Param {
         name: "RTL_RETURN_ALT",
         integer: false,
@@ -452,6 +447,8 @@ mod tests {
         assert_eq!(find(Flavour::Ardupilot, "MPC_XY_CRUISE"), None, "PX4's names under PX4 only");
         let k = find(Flavour::Px4, "MPC_XY_CRUISE").expect("PX4's cruise speed");
         assert_eq!(value(Flavour::Px4, k, &s, &c), s.mission.cruise_speed);
+        let k = find(Flavour::Px4, "MIS_TAKEOFF_ALT").expect("PX4's takeoff altitude");
+        assert_eq!(value(Flavour::Px4, k, &s, &c), s.mission.altitude, "the cruise altitude, MIS_ALT");
         let k = find(Flavour::Ardupilot, "WPNAV_SPEED").unwrap();
         assert_eq!(value(Flavour::Ardupilot, k, &s, &c), 100.0 * s.mission.cruise_speed, "cm/s");
         let k = find(Flavour::Px4, "MIS_SPEED").unwrap();
