@@ -21,6 +21,9 @@ pub enum Phase {
     Return,
     /// Flying a ground station's plan of waypoints (a plan without a pick).
     Path,
+    /// Following a companion computer's position or velocity setpoints (PX4's Offboard,
+    /// ArduPilot's Guided).
+    Offboard,
     /// Descending to the ground where the chain is (Land, and the end of Return).
     Land,
 }
@@ -35,9 +38,26 @@ impl Phase {
             Phase::Reposition => "reposition",
             Phase::Return => "return",
             Phase::Path => "path",
+            Phase::Offboard => "offboard",
             Phase::Land => "land",
         }
     }
+}
+
+/// What a geofence breach does (PX4's `GF_ACTION`, ArduPilot's `FENCE_ACTION`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum FenceAction {
+    /// Report it (the event), and fly on.
+    Report,
+    /// Brake and hold where the chain is.
+    #[default]
+    Hold,
+    /// Return over the start and land.
+    Return,
+    /// Land where the chain is.
+    Land,
 }
 
 /// Why a hook missed its object.
@@ -180,6 +200,18 @@ pub enum Event {
         /// Where the object now lies, m (x, z).
         at: [f64; 2],
     },
+    /// A MAV left the geofence (outside every inclusion area, or inside an exclusion area):
+    /// reported once until the whole chain is back inside.
+    FenceBreach {
+        /// When, s.
+        t: f64,
+        /// The first MAV outside, 1–4.
+        mav: usize,
+        /// Its position along the chain's plane, m.
+        x: f64,
+        /// What the breach does.
+        action: FenceAction,
+    },
     /// A fault began to act.
     FaultInjected {
         /// When, s.
@@ -230,7 +262,7 @@ pub enum Event {
 }
 
 impl Event {
-    /// The event's kind as on the wire: `phase_change`, `pick`, `miss`, `set_down`, `fault_injected`,
+    /// The event's kind as on the wire: `phase_change`, `pick`, `miss`, `set_down`, `fence_breach`, `fault_injected`,
     /// `fault_cleared`, `wind_changed`, `intercept_replanned`, `intercept_aborted`, `exit`.
     pub fn kind(&self) -> &'static str {
         match self {
@@ -238,6 +270,7 @@ impl Event {
             Event::Pick { .. } => "pick",
             Event::Miss { .. } => "miss",
             Event::SetDown { .. } => "set_down",
+            Event::FenceBreach { .. } => "fence_breach",
             Event::FaultInjected { .. } => "fault_injected",
             Event::FaultCleared { .. } => "fault_cleared",
             Event::WindChanged { .. } => "wind_changed",

@@ -23,7 +23,7 @@ pub mod state;
 pub mod streams;
 
 pub use disturbance::{Fault, FaultKind, FaultPhase, FaultRecord, WindConfig, WindState};
-pub use events::{Event, ExitStatus, MissReason, Phase};
+pub use events::{Event, ExitStatus, FenceAction, MissReason, Phase};
 pub use mission::{
     AllocationKind, ControllerKind, Mission, MissionRequest, ObjectLocation, ObjectMotion, TargetAccepted,
     TargetEstimate, TargetOutcome, TrajectoryKind, Waypoint,

@@ -53,6 +53,7 @@ mod capture;
 pub mod control;
 pub mod dynamics;
 pub mod faults;
+pub mod fence;
 pub mod geometry;
 mod intercept;
 mod limits;

@@ -4,7 +4,8 @@
 //! return altitude, then land).
 //!
 //! A route is up to [`MAX_LEGS`] legs: goto is one, Return two, a ground station's plan of
-//! waypoints ([`Route::path`]) one per waypoint and its end (hold, Land, or Return). In a leg each axis of the chain's centre, x and z, moves on its
+//! waypoints ([`Route::path`]) one per waypoint and its end (hold, Land, or Return), an offboard
+//! setpoint ([`Route::offboard`]) one. In a leg each axis of the chain's centre, x and z, moves on its
 //! own from where the reference is (position and rate, so nothing jumps) to the leg's target, at
 //! most at its speed (x at the cruise speed v_h, z at `timing.vertical_speed`, the landing descent
 //! at `timing.land_speed`), each change of speed a quintic smoothstep (zero acceleration at both
@@ -143,11 +144,43 @@ pub enum PathEnd {
     },
 }
 
+/// An offboard setpoint of the chain's centre, in its plane (PX4's SET_POSITION_TARGET_*).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Setpoint {
+    /// Fly to (x, z), m, and hold there.
+    Position {
+        /// Along the heading, m.
+        x: f64,
+        /// Altitude, m.
+        z: f64,
+    },
+    /// Fly at (ẋ, ż), m/s, until the next setpoint (or the edge of the [`Bounds`]).
+    Velocity {
+        /// Along the heading, m/s.
+        vx: f64,
+        /// Up, m/s.
+        vz: f64,
+    },
+}
+
+/// Where a route may take the chain's centre, m: |x| ≤ `reach`, `floor` ≤ z ≤ `ceiling`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bounds {
+    /// Farthest from the origin along the heading.
+    pub reach: f64,
+    /// Lowest altitude.
+    pub floor: f64,
+    /// Highest altitude.
+    pub ceiling: f64,
+}
+
 /// A commanded manoeuvre's reference.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Route {
     legs: [Leg; MAX_LEGS],
     count: usize,
+    /// The offboard setpoint it follows, if it is one.
+    setpoint: Option<Setpoint>,
 }
 
 impl Route {
@@ -160,14 +193,54 @@ impl Route {
     fn of(legs: &[Leg]) -> Self {
         let mut all = [legs[0]; MAX_LEGS];
         all[..legs.len()].copy_from_slice(legs);
-        Self { legs: all, count: legs.len() }
+        Self { legs: all, count: legs.len(), setpoint: None }
+    }
+
+    /// Hold: both axes brake to rest as soon as [`ACCEL`] allows, and stay there
+    /// ([`Phase::Reposition`]).
+    pub fn hold(from: Start) -> Self {
+        let (x, z) = (Axis::stop(from.t, from.x, from.xd), Axis::stop(from.t, from.z, from.zd));
+        Self::of(&[Leg { phase: Phase::Reposition, x, z }])
+    }
+
+    /// Offboard ([`Phase::Offboard`]): a position setpoint is a goto within `bounds` (a point
+    /// beyond them is flown to their edge); a velocity setpoint flies each axis at its rate (at
+    /// most `speeds`' horizontal and vertical) towards the edge of `bounds` it points at, where it
+    /// stops; a zero rate brakes the axis.
+    pub fn offboard(from: Start, setpoint: Setpoint, speeds: Speeds, bounds: Bounds) -> Self {
+        let (lo, hi) = ((-bounds.reach, bounds.floor), (bounds.reach, bounds.ceiling));
+        let axis = |p0: f64, v0: f64, v: f64, k: usize, vmax: f64| {
+            if v == 0.0 {
+                Axis::stop(from.t, p0, v0)
+            } else {
+                let edge = if v > 0.0 { [hi.0, hi.1][k] } else { [lo.0, lo.1][k] };
+                Axis::new(from.t, p0, v0, edge, v.abs().min(vmax))
+            }
+        };
+        let leg = match setpoint {
+            Setpoint::Position { x, z } => {
+                let to = (x.clamp(lo.0, hi.0), z.clamp(lo.1, hi.1));
+                Leg::new(Phase::Offboard, from, to, speeds.horizontal, speeds.vertical)
+            }
+            Setpoint::Velocity { vx, vz } => Leg {
+                phase: Phase::Offboard,
+                x: axis(from.x, from.xd, vx, 0, speeds.horizontal),
+                z: axis(from.z, from.zd, vz, 1, speeds.vertical),
+            },
+        };
+        Self { setpoint: Some(setpoint), ..Self::of(&[leg]) }
+    }
+
+    /// The offboard setpoint the route follows, if it is one.
+    pub fn setpoint(&self) -> Option<Setpoint> {
+        self.setpoint
     }
 
     /// A ground station's plan: through each of `points` (x, z), m, in turn ([`Phase::Path`]),
     /// at rest at each, then as `end` says. At most [`MAX_WAYPOINTS`] points (more are not flown).
     pub fn path(from: Start, points: &[(f64, f64)], end: PathEnd, speeds: Speeds) -> Self {
         let first = Leg::new(Phase::Path, from, (from.x, from.z), speeds.horizontal, speeds.vertical);
-        let mut route = Self { legs: [first; MAX_LEGS], count: 0 };
+        let mut route = Self { legs: [first; MAX_LEGS], count: 0, setpoint: None };
         let mut at = from;
         for &p in points.iter().take(MAX_WAYPOINTS) {
             route.push(Leg::new(Phase::Path, at, p, speeds.horizontal, speeds.vertical));
@@ -330,6 +403,29 @@ mod tests {
         assert_eq!((held.count, held.target()), (3, (8.0, 5.0)));
         let many = [(1.0, 5.0); MAX_WAYPOINTS + 5];
         assert_eq!(Route::path(from, &many, PathEnd::Land, SPEEDS).count, MAX_WAYPOINTS + 1, "bounded");
+    }
+
+    #[test]
+    fn offboard_setpoints_fly_within_the_bounds_and_hold_brakes() {
+        let from = Start { t: 0.0, x: 1.0, xd: 0.2, z: 5.0, zd: 0.0 };
+        let bounds = Bounds { reach: 50.0, floor: 2.0, ceiling: 100.0 };
+        let low = Route::offboard(from, Setpoint::Position { x: 3.0, z: -4.0 }, SPEEDS, bounds);
+        check_smooth(&low, 0.0, low.arrival() + 1.0);
+        assert_eq!((low.target(), low.phase(1.0)), ((3.0, 2.0), Phase::Offboard), "to the floor, not below");
+        let sp = Setpoint::Velocity { vx: -1.0, vz: -0.2 };
+        let v = Route::offboard(from, sp, SPEEDS, bounds);
+        check_smooth(&v, 0.0, v.arrival() + 1.0);
+        assert_eq!(v.setpoint(), Some(sp));
+        let cruising = v.at(10.0);
+        assert!((cruising.qd[0] + 0.25).abs() < 1e-12, "at most the horizontal speed: {cruising:?}");
+        assert!((cruising.qd[1] + 0.2).abs() < 1e-12, "{cruising:?}");
+        assert_eq!(v.at(30.0).qd[1], 0.0, "at the floor by then");
+        assert_eq!(v.target(), (-50.0, 2.0), "it stops at the edges");
+        let h = Route::hold(from);
+        check_smooth(&h, 0.0, h.arrival() + 1.0);
+        let held = h.at(h.arrival());
+        assert_eq!((held.qd[0], held.qd[1], held.q[1]), (0.0, 0.0, 5.0));
+        assert!(held.q[0] > 1.0 && held.q[0] < 1.5 && h.setpoint().is_none(), "{held:?}");
     }
 
     #[test]

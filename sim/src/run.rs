@@ -166,7 +166,10 @@ impl Recorder {
                 }
                 Event::Miss { .. } => self.misses.push(e.clone()),
                 Event::SetDown { .. } => self.set_downs.push(e.clone()),
-                Event::FaultInjected { .. } | Event::FaultCleared { .. } | Event::WindChanged { .. } => {
+                Event::FaultInjected { .. }
+                | Event::FaultCleared { .. }
+                | Event::WindChanged { .. }
+                | Event::FenceBreach { .. } => {
                     if self.disturbances.len() < MAX_DISTURBANCE_EVENTS {
                         self.disturbances.push(e.clone());
                     } else {

@@ -101,6 +101,8 @@ pub struct ScenarioConfig {
     /// A simulated tracker of the target feeding the plan live estimates (`[tracker]`; none by
     /// default).
     pub tracker: TrackerConfig,
+    /// The geofence and its breach action (`[fence]`; none by default).
+    pub fence: crate::fence::FenceConfig,
 }
 
 impl Default for ScenarioConfig {
@@ -123,6 +125,7 @@ impl Default for ScenarioConfig {
             wind: WindConfig::default(),
             faults: Vec::new(),
             tracker: TrackerConfig::default(),
+            fence: crate::fence::FenceConfig::default(),
         }
     }
 }
@@ -319,6 +322,7 @@ impl ScenarioConfig {
                 .check(v)
                 .map_err(|rule| ConfigError::Field { field: name.into(), rule })?;
         }
+        self.fence.validate().map_err(|(field, rule)| ConfigError::Field { field, rule })?;
         let l = self.limits;
         let g = self.attitude;
         for (name, v) in [

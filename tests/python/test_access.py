@@ -319,7 +319,11 @@ def test_lockstep_is_bound_to_its_controller_and_viewers_cannot_answer(serve, tm
     assert st["mode"] == "running" and st["exit_status"] is None, st["exit_status"]
     e = st["tracking_error"]
     assert abs(e["x"]) < 0.05 and abs(e["z"]) < 0.05, e  # flown by the pilot, not the rogue
-    assert metric(p.srv, "mluas_lockstep_foreign_controls_total") == st["loop_stats"]["foreign_controls"]
+    # The rogue's last answers may still be in flight when the state is read: the metric, read after
+    # it, counts at least as many, and no more than a state read after the metric.
+    counted = metric(p.srv, "mluas_lockstep_foreign_controls_total")
+    later = p.srv.state()["loop_stats"]["foreign_controls"]
+    assert st["loop_stats"]["foreign_controls"] <= counted <= later, (st["loop_stats"], counted, later)
 
 
 def test_the_docker_topology_a_protected_router_in_front_of_the_server(serve, tmp_path):

@@ -65,13 +65,17 @@ def test_rate_requests_are_capped(serve):
     assert command(gcs, 1, _M.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 1)[0].result == 0  # 1 µs: as fast as allowed
     collect(gcs, 0.5)  # what was sent before the new rates, read and dropped
     got = collect(gcs, 2.0)
-    per_s = len(got) / 2.0
-    attitude = sum(1 for m in got if m.get_type() == "ATTITUDE") / 4 / 2.0
-    # At most 10 Hz for each of 12 streams (six values each for NAMED_VALUE_FLOAT, from MAV 1) and
-    # 50 Hz for ATTITUDE, from four vehicles, with their 1 Hz heartbeats:
-    # 4 × (11 × 10 + 50 + 1) + 6 × 10 = 704 frames/s.
-    assert per_s < 760, per_s
-    assert 40 <= attitude <= 52, attitude
+    rates: dict = {}
+    for m in got:
+        key = (m.get_srcSystem(), m.get_type())
+        rates[key] = rates.get(key, 0) + 0.5
+    # At most 10 Hz for each stream of each vehicle (six values each for NAMED_VALUE_FLOAT, from
+    # MAV 1) and 50 Hz for ATTITUDE; one frame more or less at the window's edges.
+    for (sysid, kind), hz in rates.items():
+        cap = {"ATTITUDE": 50, "NAMED_VALUE_FLOAT": 60}.get(kind, 10)
+        assert hz <= cap + 1, (sysid, kind, hz)
+    assert all(40 <= rates.get((v, "ATTITUDE"), 0) <= 51 for v in (1, 2, 3, 4)), rates
+    assert len(got) / 2.0 < 1000, len(got)  # not the 5,400 of old
 
 
 def test_an_absurd_event_rate_is_refused_with_the_field(serve):

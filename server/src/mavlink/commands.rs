@@ -5,7 +5,7 @@
 //! | command | effect |
 //! |---|---|
 //! | `COMPONENT_ARM_DISARM` (400) | arm: resume a paused run; disarm: pause it, reported disarmed until the run moves again (the chain freezes; it cannot drop out of the sky) |
-//! | `DO_SET_MODE` (176), and the SET_MODE message | in the flavour's numbering ([`super::flavour`]): Mission resumes (after a goto, Land or Return it re-plans the mission from where the chain is, as `POST /api/v1/mission` with no field), Hold pauses, Land and Return as below |
+//! | `DO_SET_MODE` (176), and the SET_MODE message | in the flavour's numbering ([`super::flavour`]): Mission resumes (after a goto, Land, Return or Offboard it re-plans the mission from where the chain is, as `POST /api/v1/mission` with no field), Hold pauses, Land and Return as below, Offboard follows the setpoints ([`super::offboard`]; PX4 refuses it with no setpoint in the last second) |
 //! | `MISSION_START` (300), `DO_PAUSE_CONTINUE` (193) | resume; param 1 = 0 pauses, 1 resumes |
 //! | `NAV_TAKEOFF` (22) | param 7 (NaN: unchanged): the cruise altitude A_z, in the command's frame (COMMAND_LONG: AMSL for `px4`, above home for `ardupilot`, as each autopilot reads it); for `px4` an altitude at or below the chain's keeps `MIS_TAKEOFF_ALT`, as PX4 does |
 //! | `NAV_LAND` (21) | Land: the chain stops, descends where it is, sets its payloads down and lands; the run ends `landed` (and resumes if paused) |
@@ -258,7 +258,7 @@ async fn change_mode(v: &Vehicles, custom: u32) -> Outcome {
         // After a goto, Land or Return, Mission flies the mission again, from where the chain is.
         Intent::Resume
             if s.mode != RunMode::Ended
-                && matches!(s.phase, Phase::Reposition | Phase::Return | Phase::Land) =>
+                && matches!(s.phase, Phase::Reposition | Phase::Return | Phase::Land | Phase::Offboard) =>
         {
             match v.handle.request(|r| Command::Mission(Box::default(), r)).await {
                 Ok(_) => set_running(&v.handle, true).await,
@@ -273,6 +273,13 @@ async fn change_mode(v: &Vehicles, custom: u32) -> Outcome {
             let altitude = super::params::return_altitude(v);
             fly(v, Manoeuvre::Return { altitude }, true).await
         }
+        Intent::Offboard => match super::offboard::entry(v) {
+            Ok(sp) => match v.handle.request(|r| Command::Offboard(Some(sp), r)).await {
+                Ok(_) => set_running(&v.handle, true).await,
+                Err(e) => refused(&e),
+            },
+            Err(why) => Outcome::refused(Ack::Denied, why),
+        },
         Intent::Refuse(why) => Outcome::refused(Ack::Denied, why),
     }
 }

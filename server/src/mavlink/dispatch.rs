@@ -10,7 +10,7 @@ use ::mavlink::{MAVLinkMessageRaw, Message, MessageData};
 use std::sync::atomic::Ordering;
 
 use super::link::Admission;
-use super::{Asker, Vehicles, commands, follow, ftp, mission, params, signing, telemetry, timesync};
+use super::{Asker, Vehicles, commands, follow, ftp, mission, offboard, params, signing, telemetry, timesync};
 
 /// What a refused unsigned change is told (with the ACK or echo its protocol has).
 pub const SIGNING_REQUIRED: &str = "signing required: this server takes changes only in frames signed with its key (MAVProxy: signing key <passphrase>)";
@@ -51,7 +51,11 @@ pub async fn handle_frame(v: &Vehicles, asker: &Asker, raw: &MAVLinkMessageRaw, 
         apm::MavMessage::PARAM_REQUEST_READ(r) => params::read(v, asker, r),
         apm::MavMessage::PARAM_SET(r) => params::set(v, asker, r).await,
         apm::MavMessage::FOLLOW_TARGET(m) => follow::handle(v, asker, m).await,
-        _ => {}
+        m => {
+            if let Some((target, Some(sp))) = offboard::setpoint_of(&v.home, m) {
+                offboard::handle(v, asker, target, sp).await;
+            }
+        }
     }
 }
 
@@ -72,6 +76,8 @@ fn changes(msg: &apm::MavMessage) -> bool {
             | M::SET_MODE(_)
             | M::REQUEST_DATA_STREAM(_)
             | M::FOLLOW_TARGET(_)
+            | M::SET_POSITION_TARGET_LOCAL_NED(_)
+            | M::SET_POSITION_TARGET_GLOBAL_INT(_)
     )
 }
 

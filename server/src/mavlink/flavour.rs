@@ -4,17 +4,18 @@
 //! of DO_SET_MODE and SET_MODE, and the AVAILABLE_MODES / CURRENT_MODE answers (MAVLink standard
 //! modes, which QGroundControl asks for on connect):
 //!
-//! | flavour | autopilot | Mission | Hold | Land | Return | read by |
-//! |---|---|---|---|---|---|---|
-//! | `px4` (default) | PX4 (12) | AUTO.MISSION (main 4, sub 4) | AUTO.LOITER (4, 3) | AUTO.LAND (4, 6) | AUTO.RTL (4, 5) | MAVSDK, QGroundControl's PX4 plugin, pymavlink and MAVProxy (`mode_string_v10`) |
-//! | `ardupilot` | ARDUPILOTMEGA (3) | AUTO (3) | BRAKE (17); LOITER (5) and POSHOLD (16) are taken as Hold | LAND (9) | RTL (6), SMART_RTL (21) | the same clients with their ArduCopter tables |
+//! | flavour | autopilot | Mission | Hold | Land | Return | Offboard | read by |
+//! |---|---|---|---|---|---|---|---|
+//! | `px4` (default) | PX4 (12) | AUTO.MISSION (main 4, sub 4) | AUTO.LOITER (4, 3) | AUTO.LAND (4, 6) | AUTO.RTL (4, 5) | OFFBOARD (main 6) | MAVSDK, QGroundControl's PX4 plugin, pymavlink and MAVProxy (`mode_string_v10`) |
+//! | `ardupilot` | ARDUPILOTMEGA (3) | AUTO (3) | BRAKE (17); LOITER (5) and POSHOLD (16) are taken as Hold | LAND (9) | RTL (6), SMART_RTL (21) | GUIDED (4) | the same clients with their ArduCopter tables |
 //!
 //! PX4 packs its modes as `main << 16 | sub << 24` (`px4_custom_mode.h`); DO_SET_MODE carries them
 //! as param 2 (main) and 3 (sub). ArduPilot's are plain numbers, DO_SET_MODE param 2.
 //!
-//! The chain's run maps to four modes: running (or in the lockstep failsafe) is Mission while the
+//! The chain's run maps to five modes: running (or in the lockstep failsafe) is Mission while the
 //! swoop's reference is flown, Hold while a goto flies or holds (DO_REPOSITION, as PX4's Hold),
-//! Return and Land while those manoeuvres fly; paused is Hold; ended is Land. A ground station may
+//! Return and Land while those manoeuvres fly, Offboard while setpoints are followed
+//! ([`super::offboard`]); paused is Hold; ended is Land. A ground station may
 //! ask for each: Mission resumes, Hold pauses, Land and Return fly those manoeuvres
 //! ([`crate::realtime::Command::Manoeuvre`]; refused with the rule in the swoop) and resume.
 
@@ -35,15 +36,19 @@ pub enum Mode {
     Land,
     /// Flying back over the start, to land there.
     Return,
+    /// Following a companion computer's setpoints (PX4's Offboard, ArduPilot's Guided).
+    Offboard,
 }
 
 /// The modes offered in AVAILABLE_MODES, in index order (1-based on the wire): the standard mode
 /// each is, and whether a ground station may select it.
-pub const AVAILABLE: [(Mode, apm::MavStandardMode, bool); 4] = [
+pub const AVAILABLE: [(Mode, apm::MavStandardMode, bool); 5] = [
     (Mode::Mission, apm::MavStandardMode::MAV_STANDARD_MODE_MISSION, true),
     (Mode::Hold, apm::MavStandardMode::MAV_STANDARD_MODE_POSITION_HOLD, true),
     (Mode::Land, apm::MavStandardMode::MAV_STANDARD_MODE_LAND, true),
     (Mode::Return, apm::MavStandardMode::MAV_STANDARD_MODE_SAFE_RECOVERY, true),
+    // No standard mode is offboard control (PX4 lists its Offboard so too).
+    (Mode::Offboard, apm::MavStandardMode::MAV_STANDARD_MODE_NON_STANDARD, true),
 ];
 
 impl Mode {
@@ -53,6 +58,7 @@ impl Mode {
             (RunMode::Paused, _) | (RunMode::Running | RunMode::Failsafe, Phase::Reposition) => Self::Hold,
             (RunMode::Ended, _) | (RunMode::Running | RunMode::Failsafe, Phase::Land) => Self::Land,
             (RunMode::Running | RunMode::Failsafe, Phase::Return) => Self::Return,
+            (RunMode::Running | RunMode::Failsafe, Phase::Offboard) => Self::Offboard,
             (RunMode::Running | RunMode::Failsafe, _) => Self::Mission,
         }
     }
@@ -64,6 +70,7 @@ impl Mode {
             Self::Hold => "Hold",
             Self::Land => "Land",
             Self::Return => "Return",
+            Self::Offboard => "Offboard",
         }
     }
 }
@@ -81,11 +88,14 @@ pub enum Intent {
     Land,
     /// Return over the start and land.
     Return,
+    /// Follow the offboard setpoints.
+    Offboard,
     /// Refused, with the reason for the STATUSTEXT.
     Refuse(String),
 }
 
 const PX4_AUTO: u32 = 4;
+const PX4_OFFBOARD: u32 = 6;
 const PX4_SUB_LOITER: u32 = 3;
 const PX4_SUB_MISSION: u32 = 4;
 const PX4_SUB_RTL: u32 = 5;
@@ -93,6 +103,7 @@ const PX4_SUB_LAND: u32 = 6;
 
 mod copter {
     pub const AUTO: u32 = 3;
+    pub const GUIDED: u32 = 4;
     pub const LOITER: u32 = 5;
     pub const RTL: u32 = 6;
     pub const LAND: u32 = 9;
@@ -121,10 +132,12 @@ impl Flavour {
             (Self::Px4, Mode::Hold) => px4(PX4_AUTO, PX4_SUB_LOITER),
             (Self::Px4, Mode::Land) => px4(PX4_AUTO, PX4_SUB_LAND),
             (Self::Px4, Mode::Return) => px4(PX4_AUTO, PX4_SUB_RTL),
+            (Self::Px4, Mode::Offboard) => px4(PX4_OFFBOARD, 0),
             (Self::Ardupilot, Mode::Mission) => copter::AUTO,
             (Self::Ardupilot, Mode::Hold) => copter::BRAKE,
             (Self::Ardupilot, Mode::Land) => copter::LAND,
             (Self::Ardupilot, Mode::Return) => copter::RTL,
+            (Self::Ardupilot, Mode::Offboard) => copter::GUIDED,
         }
     }
 
@@ -136,6 +149,7 @@ impl Flavour {
                 (PX4_AUTO, PX4_SUB_LOITER) => Some(Mode::Hold),
                 (PX4_AUTO, PX4_SUB_LAND) => Some(Mode::Land),
                 (PX4_AUTO, PX4_SUB_RTL) => Some(Mode::Return),
+                (PX4_OFFBOARD, _) => Some(Mode::Offboard),
                 _ => None,
             },
             Self::Ardupilot => match custom {
@@ -143,6 +157,7 @@ impl Flavour {
                 copter::BRAKE | copter::LOITER | copter::POSHOLD => Some(Mode::Hold),
                 copter::LAND => Some(Mode::Land),
                 copter::RTL | copter::SMART_RTL => Some(Mode::Return),
+                copter::GUIDED => Some(Mode::Offboard),
                 _ => None,
             },
         }
@@ -166,8 +181,9 @@ impl Flavour {
             Some(Mode::Land) if s.mode == RunMode::Ended => Intent::AlreadyThere,
             Some(Mode::Land) => Intent::Land,
             Some(Mode::Return) => Intent::Return,
+            Some(Mode::Offboard) => Intent::Offboard,
             None => Intent::Refuse(format!(
-                "mode {custom:#x} refused: the chain's modes are Mission, Hold, Land and Return"
+                "mode {custom:#x} refused: the chain's modes are Mission, Hold, Land, Return and Offboard"
             )),
         }
     }
@@ -210,7 +226,7 @@ mod tests {
     #[test]
     fn each_flavour_decodes_what_it_encodes() {
         for f in [Flavour::Px4, Flavour::Ardupilot] {
-            for m in [Mode::Mission, Mode::Hold, Mode::Land, Mode::Return] {
+            for m in [Mode::Mission, Mode::Hold, Mode::Land, Mode::Return, Mode::Offboard] {
                 assert_eq!(f.decode(f.custom_mode(m)), Some(m), "{f:?} {m:?}");
             }
         }
@@ -232,6 +248,6 @@ mod tests {
         let f = Flavour::Px4;
         assert!(f.available_mode(0).is_none() && f.available_mode(AVAILABLE.len() + 1).is_none());
         let Some(apm::MavMessage::AVAILABLE_MODES(m)) = f.available_mode(2) else { panic!() };
-        assert_eq!((m.mode_index, m.number_modes, m.custom_mode), (2, 4, f.custom_mode(Mode::Hold)));
+        assert_eq!((m.mode_index, m.number_modes, m.custom_mode), (2, 5, f.custom_mode(Mode::Hold)));
     }
 }

@@ -27,8 +27,9 @@
 //! whole: MISSION_ACK `ACCEPTED`, `INVALID` (a value breaks a rule; `INVALID_PARAM1` a motion's
 //! hook), `UNSUPPORTED_FRAME` or `DENIED` (not now: during the swoop). A download without an
 //! upload describes the active mission as a pick. Rally points upload, download and clear (kept,
-//! not used: Return lands over the start); fences download as an empty plan and their uploads get
-//! `UNSUPPORTED`. A plan holds at most [`MAX_ITEMS`] items. Every answer goes to the asker alone.
+//! not used: Return lands over the start). Fences upload, download and clear as the sim's
+//! geofence ([`super::fence`]). A plan holds at most [`MAX_ITEMS`] items. Every answer goes to the
+//! asker alone.
 
 use ::mavlink::dialects::ardupilotmega as apm;
 use mluas_protocol::mission::{MAX_WAYPOINTS, Waypoint, Waypoints};
@@ -88,6 +89,8 @@ pub struct Plans {
     stored: Option<Vec<Item>>,
     /// The rally points uploaded (kept, not used).
     rally: Vec<Item>,
+    /// The fence uploaded, and its areas.
+    fence: (Vec<Item>, Vec<mluas_sim::fence::Zone>),
 }
 
 /// The plans, as the handlers share them.
@@ -388,6 +391,58 @@ fn request_item(seq: u16, to: (u8, u8), mission_type: apm::MavMissionType) -> ap
     })
 }
 
+/// The plans a vehicle keeps, by mission type.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Mission,
+    Fence,
+    Rally,
+}
+
+impl Kind {
+    fn of(t: apm::MavMissionType) -> Self {
+        match t {
+            apm::MavMissionType::MAV_MISSION_TYPE_FENCE => Self::Fence,
+            apm::MavMissionType::MAV_MISSION_TYPE_RALLY => Self::Rally,
+            // MISSION, and ALL (a clear of every plan, as the mission's).
+            _ => Self::Mission,
+        }
+    }
+}
+
+/// Clears the plan of `kind` (a cleared fence is no fence from the next step on).
+async fn clear(v: &Vehicles, kind: Kind) -> apm::MavMissionResult {
+    {
+        let mut plans = v.missions.plans();
+        match kind {
+            Kind::Mission => plans.stored = Some(Vec::new()),
+            Kind::Rally => plans.rally.clear(),
+            Kind::Fence => plans.fence = Default::default(),
+        }
+    }
+    if kind == Kind::Fence { fence_result(apply_fence(v).await) } else { apm::MavMissionResult::MAV_MISSION_ACCEPTED }
+}
+
+/// Sends the sim the fence uploaded, with the breach action and Return's altitude the
+/// parameters say.
+pub async fn apply_fence(v: &Vehicles) -> Result<(), RequestError> {
+    let zones = v.missions.plans().fence.1.clone();
+    let fence = mluas_sim::fence::FenceConfig {
+        action: v.settings.fence_action(v.telemetry.flavour),
+        return_altitude: v.settings.return_altitude(),
+        zones,
+    };
+    v.handle.request(|r| Command::Fence(Box::new(fence), r)).await.map(|_| ())
+}
+
+fn fence_result(r: Result<(), RequestError>) -> apm::MavMissionResult {
+    match r {
+        Ok(()) => apm::MavMissionResult::MAV_MISSION_ACCEPTED,
+        Err(RequestError::Refused(r)) if r.is_invalid() => apm::MavMissionResult::MAV_MISSION_INVALID,
+        Err(_) => apm::MavMissionResult::MAV_MISSION_DENIED,
+    }
+}
+
 /// Handles a mission-protocol message from `from` to vehicle `i`; true if it was one.
 pub async fn handle(v: &Vehicles, asker: &Asker, i: usize, from: (u8, u8), msg: &apm::MavMessage) -> bool {
     use apm::MavMessage as M;
@@ -400,25 +455,12 @@ pub async fn handle(v: &Vehicles, asker: &Asker, i: usize, from: (u8, u8), msg: 
         M::MISSION_ITEM_INT(m) => m.mission_type,
         _ => return false,
     };
-    let (mt, rally) = (mission_type, mission_type == apm::MavMissionType::MAV_MISSION_TYPE_RALLY);
-    if mt != apm::MavMissionType::MAV_MISSION_TYPE_MISSION && !rally {
-        // Fences: none, and an empty plan is an answer (QGroundControl asks on connect); their
-        // uploads are UNSUPPORTED.
-        let reply = match msg {
-            M::MISSION_REQUEST_LIST(_) => count_message(0, from, mt),
-            _ => ack(from, R::MAV_MISSION_UNSUPPORTED, mt),
-        };
-        v.reply(asker, i, &reply);
-        return true;
-    }
-    let clear = |v: &Vehicles| {
-        let mut plans = v.missions.plans();
-        if rally { plans.rally.clear() } else { plans.stored = Some(Vec::new()) }
-    };
+    let kind = Kind::of(mission_type);
+    let mt = mission_type;
     match msg {
         M::MISSION_COUNT(m) if m.count == 0 => {
-            clear(v);
-            v.reply(asker, i, &ack(from, R::MAV_MISSION_ACCEPTED, mt));
+            let result = clear(v, kind).await;
+            v.reply(asker, i, &ack(from, result, mt));
         }
         M::MISSION_COUNT(m) if usize::from(m.count) > MAX_ITEMS => {
             v.reply(asker, i, &ack(from, R::MAV_MISSION_NO_SPACE, mt));
@@ -430,16 +472,16 @@ pub async fn handle(v: &Vehicles, asker: &Asker, i: usize, from: (u8, u8), msg: 
         }
         M::MISSION_ITEM_INT(m) => item_received(v, asker, i, from, m).await,
         M::MISSION_REQUEST_LIST(_) => {
-            let n = current_items(v, rally).len() as u16;
+            let n = current_items(v, kind).len() as u16;
             v.reply(asker, i, &count_message(n, from, mt));
         }
-        M::MISSION_REQUEST_INT(m) => match current_items(v, rally).get(usize::from(m.seq)) {
+        M::MISSION_REQUEST_INT(m) => match current_items(v, kind).get(usize::from(m.seq)) {
             Some(it) => v.reply(asker, i, &item_message(it, m.seq, from, mt)),
             None => v.reply(asker, i, &ack(from, R::MAV_MISSION_INVALID_SEQUENCE, mt)),
         },
         M::MISSION_CLEAR_ALL(_) => {
-            clear(v);
-            v.reply(asker, i, &ack(from, R::MAV_MISSION_ACCEPTED, mt));
+            let result = clear(v, kind).await;
+            v.reply(asker, i, &ack(from, result, mt));
         }
         _ => {}
     }
@@ -483,10 +525,31 @@ async fn item_received(
         v.reply(asker, i, &request_item(seq, from, up_type));
     }
     let Some(up) = done else { return };
-    if up.mission_type == apm::MavMissionType::MAV_MISSION_TYPE_RALLY {
-        v.missions.plans().rally = up.items;
-        v.reply(asker, i, &ack(from, R::MAV_MISSION_ACCEPTED, up.mission_type));
-        return;
+    match Kind::of(up.mission_type) {
+        Kind::Rally => {
+            v.missions.plans().rally = up.items;
+            v.reply(asker, i, &ack(from, R::MAV_MISSION_ACCEPTED, up.mission_type));
+            return;
+        }
+        Kind::Fence => {
+            let result = match super::fence::zones_of(&v.home, &up.items) {
+                Err(e) => {
+                    v.reply_text(asker, i, apm::MavSeverity::MAV_SEVERITY_ERROR, &e.text);
+                    e.result
+                }
+                Ok(zones) => {
+                    let before = std::mem::replace(&mut v.missions.plans().fence, (up.items, zones));
+                    let result = fence_result(apply_fence(v).await);
+                    if result != R::MAV_MISSION_ACCEPTED {
+                        v.missions.plans().fence = before;
+                    }
+                    result
+                }
+            };
+            v.reply(asker, i, &ack(from, result, up.mission_type));
+            return;
+        }
+        Kind::Mission => {}
     }
     let result = match request_of(&v.home, &up.items) {
         Err(e) => {
@@ -536,9 +599,11 @@ async fn fly(v: &Vehicles, plan: Plan) -> Result<(), RequestError> {
     }
 }
 
-fn current_items(v: &Vehicles, rally: bool) -> Vec<Item> {
-    if rally {
-        return v.missions.plans().rally.clone();
+fn current_items(v: &Vehicles, kind: Kind) -> Vec<Item> {
+    match kind {
+        Kind::Rally => return v.missions.plans().rally.clone(),
+        Kind::Fence => return v.missions.plans().fence.0.clone(),
+        Kind::Mission => {}
     }
     if let Some(items) = v.missions.plans().stored.clone() {
         return items;

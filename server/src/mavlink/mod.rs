@@ -18,7 +18,8 @@
 //! - [`dispatch`]: each received frame to its handler: [`commands`] (every COMMAND_LONG /
 //!   COMMAND_INT acked by the addressed vehicle, UNSUPPORTED for anything not handled, ids unknown
 //!   to the dialect included), [`params`], [`mission`] (upload, download, clear), [`ftp`] (refused),
-//!   [`timesync`], SETUP_SIGNING, and MAV_CMD_INJECT_FAILURE ([`failure`]). A datagram with no
+//!   [`timesync`], SETUP_SIGNING, MAV_CMD_INJECT_FAILURE ([`failure`]), geofences ([`fence`]) and
+//!   offboard setpoints ([`offboard`]). A datagram with no
 //!   valid MAVLink 1 or 2 frame is dropped and counted.
 //! - [`impairment`]: what injected link faults (loss, latency, link down) do to frames, both ways.
 //!
@@ -29,6 +30,7 @@ pub mod battery;
 pub mod commands;
 pub mod dispatch;
 pub mod failure;
+pub mod fence;
 pub mod flavour;
 pub mod follow;
 pub mod ftp;
@@ -36,6 +38,7 @@ pub mod impairment;
 pub mod link;
 pub mod mission;
 pub mod number;
+pub mod offboard;
 pub mod params;
 pub mod peers;
 pub mod signing;
@@ -81,6 +84,8 @@ pub struct Vehicles {
     pub home: Home,
     /// The parameters that are this interface's own (Return's altitude, failure injection).
     pub settings: params::Settings,
+    /// The offboard setpoints heard.
+    pub offboard: offboard::Offboard,
     /// The loop.
     pub handle: Handle,
 }
@@ -200,6 +205,7 @@ impl Mavlink {
             texts: statustext::Texts::default(),
             home: cfg.home,
             settings: params::Settings::default(),
+            offboard: offboard::Offboard::default(),
             handle,
         });
         let stop = supervisor.shutdown();
@@ -211,6 +217,8 @@ impl Mavlink {
         supervisor.spawn("mavlink.delayed", move || impairment::release(v.clone(), s.clone()));
         let (v, s) = (vehicles.clone(), stop.clone());
         supervisor.spawn("mavlink.statustext", move || statustext::stream(v.clone(), s.clone()));
+        let (v, s) = (vehicles.clone(), stop.clone());
+        supervisor.spawn("mavlink.offboard", move || offboard::watch(v.clone(), s.clone()));
         for (k, l) in tcp_listeners.into_iter().enumerate() {
             let (l, v, sup) = (Arc::new(l), vehicles.clone(), supervisor.clone());
             supervisor

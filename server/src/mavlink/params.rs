@@ -26,6 +26,7 @@
 //! | `MPC_XY_CRUISE` | the cruise speed v_h, m/s |
 //! | `RTL_RETURN_ALT` | Return's altitude, m above home (0: the cruise altitude) |
 //! | `SYS_FAILURE_EN` | INT32, 0 (PX4's default) or 1: whether `INJECT_FAILURE` is accepted (PX4's rule) |
+//! | `GF_ACTION` | INT32, what a geofence breach does: 0 none and 1 warning (the breach event only), 2 Hold (PX4's default), 3 Return, 5 Land; 4 (flight termination) is refused |
 //! | `SYS_AUTOSTART`, `CAL_GYRO0_ID`, `CAL_ACC0_ID`, `CAL_MAG0_ID`, `COM_RC_IN_MODE`, `RC_MAP_ROLL`, `RC_MAP_PITCH`, `RC_MAP_YAW`, `RC_MAP_THROTTLE` | INT32, read-only: a generic quadrotor (4001), calibrated sensors, no RC (4) mapped to channels 1–4, so QGroundControl finds its setup complete |
 //!
 //! `ardupilot` adds ArduPilot's:
@@ -34,13 +35,16 @@
 //! |---|---|
 //! | `WPNAV_SPEED` | the cruise speed v_h, cm/s |
 //! | `RTL_ALT` | Return's altitude, cm above home (0: the cruise altitude) |
+//! | `FENCE_ACTION` | INT32, what a geofence breach does: 0 report only, 1 RTL (ArduPilot's default), 2 land, 3 and 5 (SmartRTL) RTL, 4 brake (Hold) |
 //! | `FRAME_CLASS`, `RCMAP_ROLL`, `RCMAP_PITCH`, `RCMAP_THROTTLE`, `RCMAP_YAW` | read-only: a quad (1), channels 1–4 |
 //!
 //! INT32 parameters are encoded as each autopilot encodes them: bytewise for PX4, a C cast for
 //! ArduPilot (what QGroundControl and MAVSDK expect of each).
 
 use std::sync::LazyLock;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering};
+
+use mluas_protocol::FenceAction;
 
 use ::mavlink::dialects::ardupilotmega as apm;
 use mluas_protocol::disturbance::{Intensity, WindConfig};
@@ -61,12 +65,54 @@ pub struct Context<'a> {
 }
 
 /// Settings that belong to the ground-station interface, not to the sim.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct Settings {
     /// Return's altitude above home, m, as f64 bits (0: the cruise altitude).
     return_altitude: AtomicU64,
     /// Whether failure injection is enabled (PX4's SYS_FAILURE_EN).
     failure_injection: AtomicBool,
+    /// The fence action parameter's value, in the flavour's numbering ([`UNSET`]: its default).
+    fence_action: AtomicU8,
+}
+
+/// A setting never set.
+const UNSET: u8 = u8::MAX;
+
+impl Default for Settings {
+    fn default() -> Self {
+        Self {
+            return_altitude: AtomicU64::new(0),
+            failure_injection: AtomicBool::new(false),
+            fence_action: AtomicU8::new(UNSET),
+        }
+    }
+}
+
+/// What each value of PX4's `GF_ACTION` does (4, flight termination, is not simulated).
+const GF_ACTION: [Option<FenceAction>; 6] = [
+    Some(FenceAction::Report), // 0: none (the breach is still an event)
+    Some(FenceAction::Report), // 1: warning
+    Some(FenceAction::Hold),   // 2: Hold mode (PX4's default)
+    Some(FenceAction::Return), // 3: Return mode
+    None,                      // 4: terminate
+    Some(FenceAction::Land),   // 5: Land mode
+];
+/// What each value of ArduPilot's `FENCE_ACTION` does (the SmartRTL choices are RTL here).
+const FENCE_ACTION: [Option<FenceAction>; 6] = [
+    Some(FenceAction::Report), // 0: report only
+    Some(FenceAction::Return), // 1: RTL or land (ArduPilot's default)
+    Some(FenceAction::Land),   // 2: always land
+    Some(FenceAction::Return), // 3: SmartRTL or RTL or land
+    Some(FenceAction::Hold),   // 4: brake or land
+    Some(FenceAction::Return), // 5: SmartRTL or land
+];
+
+/// The fence action parameter of `flavour`: its table and its default.
+fn fence_table(flavour: Flavour) -> (&'static [Option<FenceAction>; 6], u8) {
+    match flavour {
+        Flavour::Px4 => (&GF_ACTION, 2),
+        Flavour::Ardupilot => (&FENCE_ACTION, 1),
+    }
 }
 
 impl Settings {
@@ -78,6 +124,35 @@ impl Settings {
     /// Whether INJECT_FAILURE is accepted.
     pub fn failure_injection(&self) -> bool {
         self.failure_injection.load(Ordering::Relaxed)
+    }
+
+    /// The fence action parameter's value under `flavour`.
+    fn fence_action_value(&self, flavour: Flavour) -> u8 {
+        match self.fence_action.load(Ordering::Relaxed) {
+            UNSET => fence_table(flavour).1,
+            v => v,
+        }
+    }
+
+    /// What a fence breach does under `flavour`.
+    pub fn fence_action(&self, flavour: Flavour) -> FenceAction {
+        let (table, default) = fence_table(flavour);
+        table[usize::from(self.fence_action_value(flavour))]
+            .or(table[usize::from(default)])
+            .unwrap_or_default()
+    }
+}
+
+/// Sets the fence action parameter of `flavour` to `v`, if it is one of its values.
+fn set_fence_action(c: &Context, flavour: Flavour, v: f64) -> Result<Change, String> {
+    let (table, _) = fence_table(flavour);
+    match super::number::whole::<usize>(v).filter(|&k| k < table.len()) {
+        Some(k) if table[k].is_some() => {
+            c.settings.fence_action.store(k as u8, Ordering::Relaxed);
+            Ok(Change::Fence)
+        }
+        Some(_) => Err("4 (flight termination) is not simulated: 5 lands the chain".into()),
+        None => Err(format!("must be a whole number in [0, 5] (got {v})")),
     }
 }
 
@@ -96,6 +171,8 @@ enum Change {
     Mission(Box<MissionRequest>),
     TimeScale(f64),
     Wind(WindConfig),
+    /// A setting of this interface the sim's fence carries, already made: the fence sent again.
+    Fence,
     /// A setting of this interface, already made.
     Kept,
 }
@@ -116,7 +193,7 @@ fn wind(s: &State, f: impl FnOnce(&mut WindConfig)) -> Result<Change, String> {
 fn set_return_altitude(c: &Context, v: f64) -> Result<Change, String> {
     mluas_sim::rule::Range::closed(0.0, mluas_sim::mission::MAX_ALTITUDE, "m").check(v)?;
     c.settings.return_altitude.store(v.to_bits(), Ordering::Relaxed);
-    Ok(Change::Kept)
+    Ok(Change::Fence)
 }
 
 /// ArduPilot's SIM_WIND_DIR, where the wind comes *from*, deg clockwise from north, of a wind
@@ -213,7 +290,7 @@ const fn alias(name: &'static str, of: &Param) -> Param {
 }
 
 /// PX4's names (after [`COMMON`]): `MIS_TAKEOFF_ALT` is `MIS_ALT`, `MPC_XY_CRUISE` is `MIS_SPEED`.
-const PX4: [Param; 13] = [
+const PX4: [Param; 14] = [
     alias("MIS_TAKEOFF_ALT", &COMMON[3]),
     alias("MPC_XY_CRUISE", &COMMON[2]),
     Param {
@@ -234,6 +311,12 @@ const PX4: [Param; 13] = [
             None => Err(format!("must be 0 (failure injection disabled) or 1 (enabled) (got {v})")),
         },
     },
+    Param {
+        name: "GF_ACTION",
+        integer: true,
+        get: |_, c| f64::from(c.settings.fence_action_value(Flavour::Px4)),
+        set: |_, c, v| set_fence_action(c, Flavour::Px4, v),
+    },
     fixed!("SYS_AUTOSTART", 4001),
     fixed!("CAL_GYRO0_ID", 1),
     fixed!("CAL_ACC0_ID", 1),
@@ -246,7 +329,7 @@ const PX4: [Param; 13] = [
 ];
 
 /// ArduPilot's names (after [`COMMON`]).
-const ARDUPILOT: [Param; 7] = [
+const ARDUPILOT: [Param; 8] = [
     Param {
         name: "WPNAV_SPEED",
         integer: false,
@@ -258,6 +341,12 @@ const ARDUPILOT: [Param; 7] = [
         integer: false,
         get: |_, c| 100.0 * c.settings.return_altitude().unwrap_or(0.0),
         set: |_, c, v| set_return_altitude(c, v / 100.0),
+    },
+    Param {
+        name: "FENCE_ACTION",
+        integer: true,
+        get: |_, c| f64::from(c.settings.fence_action_value(Flavour::Ardupilot)),
+        set: |_, c, v| set_fence_action(c, Flavour::Ardupilot, v),
     },
     fixed!("FRAME_CLASS", 1),
     fixed!("RCMAP_ROLL", 1),
@@ -320,6 +409,7 @@ async fn set_value(v: &Vehicles, k: usize, value: f64) -> Result<(), String> {
             let pace = Pace::scaled(x).map_err(|r| r.renamed(name).to_string())?;
             handle.request(|r| Command::SetPace(pace, r)).await.map(|_| ())
         }
+        Change::Fence => super::mission::apply_fence(v).await,
         Change::Kept => Ok(()),
     };
     r.map_err(|e| match e {

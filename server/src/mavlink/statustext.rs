@@ -90,6 +90,9 @@ fn event_text(e: &Event) -> String {
             format!("miss hook {hook} at t={t:.2} ({closest_distance:.2} m, {why})")
         }
         Event::SetDown { t, hook, at } => format!("set down hook {hook} at x {:.2} (t={t:.2})", at[0]),
+        Event::FenceBreach { t, mav, x, action } => {
+            format!("geofence breached by MAV {mav} at x {x:.2}: {action:?} (t={t:.2})").to_lowercase()
+        }
         Event::FaultInjected { t, id, fault } => format!("fault {id} {} at t={t:.2}", fault.kind),
         Event::FaultCleared { t, id, fault } => {
             format!("fault {id} cleared ({}) at t={t:.2}", fault.kind.name())
@@ -114,7 +117,9 @@ fn notice_text(notice: &BusEvent) -> (apm::MavSeverity, String) {
         BusEvent::Run { event, .. } => {
             let sev = match event {
                 Event::Exit { status } if !status.is_success() => S::MAV_SEVERITY_CRITICAL,
-                Event::Miss { .. } | Event::InterceptAborted { .. } => S::MAV_SEVERITY_WARNING,
+                Event::Miss { .. } | Event::InterceptAborted { .. } | Event::FenceBreach { .. } => {
+                    S::MAV_SEVERITY_WARNING
+                }
                 _ => S::MAV_SEVERITY_INFO,
             };
             (sev, event_text(event))

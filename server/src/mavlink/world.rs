@@ -21,10 +21,16 @@ impl Home {
 
     /// The sim's x of a world (lat, lon), projected on the heading, m.
     pub fn x_of(&self, lat: f64, lon: f64) -> f64 {
+        self.plane_of(lat, lon).0
+    }
+
+    /// A world (lat, lon) in the chain's frame on the ground, m: along the heading from the origin
+    /// (the sim's x), and across it (positive to the right of the heading).
+    pub fn plane_of(&self, lat: f64, lon: f64) -> (f64, f64) {
         let north = (lat - self.lat).to_radians() * EARTH_RADIUS;
         let east = (lon - self.lon).to_radians() * EARTH_RADIUS * self.lat.to_radians().cos();
         let (s, c) = self.heading.to_radians().sin_cos();
-        north * c + east * s
+        (north * c + east * s, -north * s + east * c)
     }
 
     /// North, east, down of a sim velocity (ẋ, ż), m/s.

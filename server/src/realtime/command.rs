@@ -10,8 +10,9 @@ use mluas_protocol::disturbance::{Fault, FaultRecord, WindConfig};
 use mluas_protocol::mission::{ActiveMission, Manoeuvre, MissionStart};
 use mluas_protocol::mission::{TargetAccepted, TargetEstimate, TargetOutcome};
 use mluas_protocol::state::RunMode;
-use mluas_sim::route::PathEnd;
-use mluas_sim::simulation::{ReplanError, TargetError};
+use mluas_sim::fence::FenceConfig;
+use mluas_sim::route::{PathEnd, Setpoint};
+use mluas_sim::simulation::{Followed, ReplanError, TargetError};
 
 use super::core::Core;
 use super::pacing::Pace;
@@ -49,6 +50,11 @@ pub enum Command {
     Manoeuvre(Manoeuvre, Reply<SimStatus>),
     /// Fly a ground station's plan without a pick.
     Path(Box<PathPlan>, Reply<SimStatus>),
+    /// Follow an offboard setpoint (`None`: stop following, and hold); answers what is flown
+    /// when the setpoint was brought within the chain's limits.
+    Offboard(Option<Setpoint>, Reply<Followed>),
+    /// Set the geofence (from the next step on, and for later runs).
+    Fence(Box<FenceConfig>, Reply<SimStatus>),
 }
 
 /// A ground station's plan without a pick: its waypoints (x, z), m, then its end, at its speed
@@ -173,6 +179,25 @@ impl Command {
                     .sim_mut()
                     .fly_path(&points, end, speed)
                     .map_err(replan_refused)
+                    .map(|()| core.status());
+                core.answer(reply, r, now);
+            }
+            Command::Offboard(setpoint, reply) => {
+                let sim = core.sim_mut();
+                let r = match setpoint {
+                    Some(sp) => sim.offboard(sp),
+                    None => sim.hold().map(|()| Followed::AsSent),
+                };
+                core.answer(reply, r.map_err(replan_refused), now);
+            }
+            Command::Fence(fence, reply) => {
+                let r = core
+                    .sim_mut()
+                    .set_fence(*fence)
+                    .map_err(|e| match e {
+                        mluas_sim::scenario::ConfigError::Field { field, rule } => Refusal::invalid(field, rule),
+                        other => Refusal::invalid("fence", other.to_string()),
+                    })
                     .map(|()| core.status());
                 core.answer(reply, r, now);
             }

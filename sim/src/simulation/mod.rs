@@ -24,9 +24,9 @@ use crate::faults::{FaultError, Faults};
 use crate::geometry::{FIRST_PAYLOAD, ITHETA, IX, IZ, Point};
 use crate::intercept::{Intercept, Planning};
 use crate::limits::{Checked, Watch};
-use crate::mission::{ALTITUDE_MARGIN, MAX_ALTITUDE, MAX_OBJECT_DISTANCE, Mission, MissionError, plan};
+use crate::mission::{Mission, MissionError, plan};
 use crate::plant::{Actuation, Plant, PlantState};
-use crate::route::{MAX_WAYPOINTS, PathEnd, Route, Speeds};
+use crate::route::Route;
 use crate::scenario::{ConfigError, RunLength, ScenarioConfig};
 use crate::sensors::Sensors;
 use crate::trajectory::{Phase, Reference, Start, Trajectory};
@@ -35,7 +35,10 @@ use mluas_protocol::disturbance::{Fault, FaultRecord};
 use mluas_protocol::mission::{TargetAccepted, TargetEstimate};
 use mluas_protocol::state::Vec2;
 
+mod manoeuvre;
 mod view;
+
+pub use manoeuvre::Followed;
 
 pub use crate::intercept::{REPLAN_INTERVAL, TargetError};
 pub use crate::limits::TAKEOFF_HEIGHT;
@@ -109,6 +112,10 @@ pub struct Simulation {
     air: Point,
     faults: Faults,
     thrust: [f64; 4],
+    /// A MAV is outside the geofence (its breach reported).
+    fence_breached: bool,
+    /// A breach's action, waiting for the swoop's end.
+    fence_pending: Option<crate::fence::FenceAction>,
 }
 
 impl Simulation {
@@ -159,6 +166,8 @@ impl Simulation {
             air: Point::zeros(),
             faults,
             thrust: [0.0; 4],
+            fence_breached: false,
+            fence_pending: None,
             cfg,
         })
     }
@@ -224,7 +233,8 @@ impl Simulation {
         if let Some(status) = self.watch.check(&self.cfg.limits, checked) {
             return self.finish(status, on_event);
         }
-        if phase == Phase::Land && self.land(t, &at, on_event) {
+        self.watch_fence(t, &at, on_event);
+        if self.phase_at(t) == Phase::Land && self.land(t, &at, on_event) {
             return self.finish(ExitStatus::Landed { t }, on_event);
         }
         if t >= self.end_time - 0.5 * self.cfg.dt {
@@ -358,116 +368,6 @@ impl Simulation {
         Start { t, x: r.q[0], xd: r.qd[0], z: r.q[1], zd: r.qd[1] }
     }
 
-    /// Flies `route` from now on, if a manoeuvre may begin now (not in the swoop, whose Θ^d is
-    /// not zero, nor after the end). A tick asked and not answered is withdrawn.
-    fn fly(&mut self, route: impl FnOnce(Start, Speeds) -> Route) -> Result<(), ReplanError> {
-        let speeds = self.speeds(self.cfg.mission.cruise_speed);
-        self.fly_at(speeds, route)
-    }
-
-    /// A route's speeds: `horizontal`, and the timing's vertical ones.
-    fn speeds(&self, horizontal: f64) -> Speeds {
-        let timing = &self.cfg.timing;
-        Speeds { horizontal, vertical: timing.vertical_speed, land: timing.land_speed }
-    }
-
-    fn fly_at(
-        &mut self,
-        speeds: Speeds,
-        route: impl FnOnce(Start, Speeds) -> Route,
-    ) -> Result<(), ReplanError> {
-        if self.exit.is_some() {
-            return Err(ReplanError::Ended);
-        }
-        let t = self.plant.time();
-        if self.phase_at(t) == Phase::Swoop {
-            return Err(ReplanError::Swooping);
-        }
-        let r = route(self.reference_start(t), speeds);
-        self.route = Some(r);
-        self.end_time = self.length.route_end_time(&r).max(t + self.cfg.dt);
-        self.asked = None;
-        Ok(())
-    }
-
-    /// The lowest the chain's centre may be flown to, m: its longest pendulum, and the margin.
-    fn lowest_point(&self) -> f64 {
-        self.cfg.plant.l_p.iter().copied().fold(0.0, f64::max) + ALTITUDE_MARGIN
-    }
-
-    /// Checks a commanded point of the chain's centre: `x` within reach of the origin, `z` between
-    /// [`Simulation::lowest_point`] and [`MAX_ALTITUDE`]; `names` are its fields on the wire.
-    fn check_point(&self, x: f64, z: f64, names: [&str; 2]) -> Result<(), MissionError> {
-        let lowest = self.lowest_point();
-        let fail = |field: &str, rule: String| MissionError { field: field.to_string(), rule };
-        if !(x.is_finite() && x.abs() <= MAX_OBJECT_DISTANCE) {
-            return Err(fail(
-                names[0],
-                format!("must be within ±{MAX_OBJECT_DISTANCE} m of the origin (got {x})"),
-            ));
-        }
-        if !(z.is_finite() && (lowest..=MAX_ALTITUDE).contains(&z)) {
-            return Err(fail(
-                names[1],
-                format!(
-                    "must be in [max l_p + {ALTITUDE_MARGIN}, {MAX_ALTITUDE}] = [{lowest}, {MAX_ALTITUDE}] m, so the \
-                     payloads hang clear of the ground (got {z})"
-                ),
-            ));
-        }
-        Ok(())
-    }
-
-    /// Goto: flies the chain's centre to (x, z), m, at the cruise speed (z at
-    /// `timing.vertical_speed`) and holds it there until a new mission or manoeuvre. The objects
-    /// wait; the swoop is not flown.
-    pub fn goto(&mut self, x: f64, z: f64) -> Result<(), ReplanError> {
-        self.check_point(x, z, ["x", "z"])?;
-        self.fly(|from, speeds| Route::goto(from, x, z, speeds))
-    }
-
-    /// Land: stops where the chain is and descends at `timing.land_speed`; each loaded hook puts
-    /// its object down at [`SET_DOWN_HEIGHT`], and the run ends [`ExitStatus::Landed`] when every
-    /// MAV is below [`TAKEOFF_HEIGHT`].
-    pub fn land_here(&mut self) -> Result<(), ReplanError> {
-        self.fly(Route::land)
-    }
-
-    /// A ground station's plan without a pick: through each of `points` (x, z), m, in turn, at
-    /// rest at each, at `speed` m/s (`None`: the cruise speed), then as `end` says (hold at the
-    /// last, land there, or return and land). Each point is checked as a goto's (`waypoints[k].x`,
-    /// `.z`); at most [`MAX_WAYPOINTS`]. The mission is not changed: a later one flies the swoop.
-    pub fn fly_path(
-        &mut self,
-        points: &[(f64, f64)],
-        end: PathEnd,
-        speed: Option<f64>,
-    ) -> Result<(), ReplanError> {
-        let speed = speed.unwrap_or(self.cfg.mission.cruise_speed);
-        crate::rule::Range::above(0.0, crate::mission::MAX_CRUISE_SPEED, "m/s")
-            .check(speed)
-            .map_err(|rule| MissionError { field: "cruise_speed".into(), rule })?;
-        if points.len() > MAX_WAYPOINTS {
-            return Err(ReplanError::Mission(MissionError {
-                field: "waypoints".into(),
-                rule: format!("at most {MAX_WAYPOINTS} waypoints (got {})", points.len()),
-            }));
-        }
-        for (k, &(x, z)) in points.iter().enumerate() {
-            self.check_point(x, z, [&format!("waypoints[{k}].x"), &format!("waypoints[{k}].z")])?;
-        }
-        if let PathEnd::Return { altitude, .. } = end {
-            self.check_point(0.0, altitude, ["x", "altitude"])?;
-        }
-        self.fly_at(self.speeds(speed), |from, speeds| Route::path(from, points, end, speeds))
-    }
-
-    /// Return: flies back over the start (x = 0) at `altitude`, m, then lands there.
-    pub fn return_to_start(&mut self, altitude: f64) -> Result<(), ReplanError> {
-        self.check_point(0.0, altitude, ["x", "altitude"])?;
-        self.fly(|from, speeds| Route::return_to(from, 0.0, altitude, speeds))
-    }
-
     /// Whether the next step begins with a control tick (and the run has not ended).
     pub fn is_control_tick(&self) -> bool {
         self.exit.is_none() && self.plant.steps().is_multiple_of(self.control_every)
@@ -595,11 +495,11 @@ mod tests {
     }
 
     /// Steps `sim` until sim time `t` or its end, with every event.
-    fn fly_until(sim: &mut Simulation, t: f64, events: &mut Vec<Event>) {
+    pub(super) fn fly_until(sim: &mut Simulation, t: f64, events: &mut Vec<Event>) {
         while sim.plant().time() < t && sim.step(&mut |e| events.push(e)) == StepOutcome::Stepped {}
     }
 
-    fn served() -> Simulation {
+    pub(super) fn served() -> Simulation {
         Simulation::new(ScenarioConfig::default(), RunLength::settling(60.0).unwrap()).unwrap()
     }
 

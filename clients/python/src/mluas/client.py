@@ -16,7 +16,7 @@ State = dict[str, Any]
 PHASES = ("reach", "swoop", "stabilise")
 """The mission's phases, in order."""
 
-MANOEUVRE_PHASES = ("reposition", "return", "land", "path")
+MANOEUVRE_PHASES = ("reposition", "return", "land", "path", "offboard")
 """The phases of a commanded manoeuvre flown instead of the mission (goto, Return, Land, a ground
 station's path): in none of them is the mission "past" a phase."""
 
