@@ -185,3 +185,114 @@ def test_rally_points_upload_and_download_back(serve):
         back.append((it.x, it.y, it.z))
     assert back == points
     assert srv.client.get("/api/v1/mission").json()["mission"]["object"]["x"] == 12.5, "the mission unchanged"
+
+
+def test_offboard_position_ned_steers_the_chain_as_the_example_does(serve):
+    """As offboard_position_ned.py: an initial setpoint, offboard.start(), then four setpoints in
+    the local NED frame; the chain's centre follows them in its plane (east is across the heading
+    and not flown), down to the lowest the payloads allow, and offboard.stop() holds."""
+    from mavsdk.plugins.offboard.offboard import Offboard, PositionNedYaw
+
+    srv, url = udp_server(serve, "--paused", "--time-scale", "5")
+    with ground_station(url) as systems:
+        s = systems[1]
+        act, tel, off = Action(s), Telemetry(s), Offboard(s)
+        act.arm()
+        off.set_position_ned(PositionNedYaw(0.0, 0.0, 0.0, 0.0))
+        off.start()
+        until(lambda: tel.flight_mode() == FlightMode.OFFBOARD, what="OFFBOARD")
+        assert srv.state()["phase"] == "offboard"
+        for north, east, down in [(0.0, 0.0, -5.0), (5.0, 0.0, -5.0), (5.0, 10.0, -10.0)]:
+            off.set_position_ned(PositionNedYaw(north, east, down, 90.0))
+            st = srv.wait_for(lambda st: abs(st["chain"]["position"]["x"] - north) < 0.1
+                              and abs(st["chain"]["position"]["z"] + down) < 0.1, timeout=60)
+            assert st["phase"] == "offboard" and st["mode"] == "running", st["phase"]
+        # Down to the ground: as low as the payloads hang clear of it, and said so.
+        off.set_position_ned(PositionNedYaw(0.0, 10.0, 0.0, 180.0))
+        floor = 0.5 + 0.5  # the paper's pendulums, l_p = 0.5 m, and the 0.5 m margin
+        st = srv.wait_for(lambda st: abs(st["reference"]["position"]["z"] - floor) < 1e-9
+                          and abs(st["chain"]["position"]["z"] - floor) < 0.1, timeout=90)
+        assert abs(st["chain"]["position"]["x"]) < 0.1 and st["phase"] == "offboard"
+        time.sleep(1.0)
+        assert srv.state()["reference"]["position"]["z"] == pytest.approx(floor), "it stays at the floor"
+        off.stop()
+        until(lambda: tel.flight_mode() == FlightMode.HOLD, what="HOLD after offboard")
+        assert srv.state()["exit_status"] is None
+
+
+def test_offboard_needs_setpoints_first_and_holds_when_they_stop(serve):
+    """PX4's rules, with pymavlink: the switch to Offboard (DO_SET_MODE main mode 6) is DENIED
+    without a recent setpoint; with a stream it is accepted and followed; when the stream stops
+    for a second the chain brakes and holds, and every ground station is told."""
+    srv, gcs, _ = mserve(serve, "--time-scale", "2")
+    gcs.wait_heartbeat(timeout=5)
+    replies: list = []
+    acks = command(gcs, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0, replies=replies)
+    assert [a.result for a in acks] == [mavutil.mavlink.MAV_RESULT_DENIED], acks
+    assert any("no setpoint" in t for t in statustexts(replies)), statustexts(replies)
+    position_only = 0b0000_1111_1111_1000
+
+    def stream(seconds: float, x: float, z: float) -> list:
+        got, until_t = [], time.monotonic() + seconds
+        while time.monotonic() < until_t:
+            gcs.mav.set_position_target_local_ned_send(0, 1, 1, mavutil.mavlink.MAV_FRAME_LOCAL_NED, position_only,
+                                                       x, 0.0, -z, 0, 0, 0, 0, 0, 0, 0, 0)
+            got.extend(collect(gcs, 0.05))
+        return got
+
+    stream(0.3, 1.0, 4.0)
+    assert srv.state()["phase"] == "reach", "not followed before the switch"
+    acks = command(gcs, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0)
+    assert [a.result for a in acks] == [mavutil.mavlink.MAV_RESULT_ACCEPTED], acks
+    stream(1.5, 1.0, 4.0)
+    st = srv.state()
+    assert st["phase"] == "offboard" and st["reference"]["position"]["x"] != 0.0, st["phase"]
+    stopped = time.time()  # pymavlink stamps what it receives with time.time()
+    got = collect(gcs, 2.5)
+    st = srv.state()
+    assert st["phase"] == "reposition", st["phase"]
+    texts = statustexts(got)
+    assert any("offboard setpoints lost" in t for t in texts), texts
+    hold_at = next(m._timestamp for m in got if m.get_type() == "STATUSTEXT" and "lost" in m.text)
+    assert 0.9 < hold_at - stopped < 1.5, "PX4's COM_OF_LOSS_T: one second"
+    hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=3)
+    assert mavutil.mode_string_v10(hb) == "LOITER", "Hold (PX4's AUTO.LOITER)"
+    assert st["mode"] == "running" and st["exit_status"] is None
+
+
+def test_geofence_uploads_downloads_and_a_breach_returns_as_gf_action_says(serve):
+    """As geofence.py: an inclusion polygon around home uploaded with MAVSDK, downloaded back; with
+    GF_ACTION 3 (Return) the chain flying its mission breaches it, the breach is an event, and the
+    chain returns and lands at home. A cleared fence downloads empty."""
+    from mavsdk.plugins.geofence.geofence import FenceType, Geofence, GeofenceData, Point, Polygon
+
+    srv, url = udp_server(serve, "--paused", "--time-scale", "10")
+
+    def at(north: float, east: float) -> Point:
+        return Point(HOME_LAT + north / EARTH * 180 / math.pi,
+                     HOME_LON + east / (EARTH * math.cos(math.radians(HOME_LAT))) * 180 / math.pi)
+
+    with ground_station(url) as systems:
+        s = systems[1]
+        fence, params, act = Geofence(s), Param(s), Action(s)
+        corners = [at(-5, -10), at(5, -10), at(5, 10), at(-5, 10)]
+        fence.upload_geofence(GeofenceData(polygons=[Polygon(corners, FenceType.INCLUSION)], circles=[]))
+        back = fence.download_geofence()
+        assert len(back.polygons) == 1 and back.polygons[0].fence_type == FenceType.INCLUSION
+        assert [(round(p.latitude_deg, 6), round(p.longitude_deg, 6)) for p in back.polygons[0].points] == \
+            [(round(p.latitude_deg, 6), round(p.longitude_deg, 6)) for p in corners]
+        assert params.get_param_int("GF_ACTION") == 2, "PX4's default: Hold"
+        params.set_param_int("GF_ACTION", 3)
+        act.arm()
+        st = srv.wait_for(lambda st: st["phase"] in ("return", "land"), timeout=60)
+        history = srv.client.get("/api/v1/history").json()["events"]
+        breaches = [e["data"] for e in history if e["event"] == "fence_breach"]
+        assert len(breaches) == 1 and breaches[0]["mav"] == 4 and breaches[0]["action"] == "return", breaches
+        assert 5.0 <= breaches[0]["x"] < 5.2, breaches
+        st = srv.wait_for(lambda st: st["mode"] == "ended", timeout=120)
+        assert st["exit_status"]["status"] == "landed" and abs(st["chain"]["position"]["x"]) < 0.1, st["exit_status"]
+        fence.clear_geofence()
+        assert fence.download_geofence().polygons == []
+        with pytest.raises(Exception):  # MAVSDK's ParamError: flight termination is not simulated
+            params.set_param_int("GF_ACTION", 4)
+        assert params.get_param_int("GF_ACTION") == 3, "a refused value leaves it unchanged"

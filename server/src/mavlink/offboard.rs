@@ -122,7 +122,12 @@ pub async fn handle(v: &Vehicles, asker: &Asker, target: u8, setpoint: Setpoint)
         Ok(Followed::Limited(flown)) => {
             let first = v.offboard.inner().limited.replace(setpoint) != Some(setpoint);
             if first {
-                let text = format!("offboard setpoint limited to the chain's: flying {flown:?}");
+                let text = match flown {
+                    Setpoint::Position { x, z } => format!("offboard: flying to x {x:.2} m, z {z:.2} m, the chain's limit"),
+                    Setpoint::Velocity { vx, vz } => {
+                        format!("offboard: flying at vx {vx:.2} m/s, vz {vz:.2} m/s, the chain's limit")
+                    }
+                };
                 v.reply_text(asker, 1, apm::MavSeverity::MAV_SEVERITY_WARNING, &text);
             }
         }
