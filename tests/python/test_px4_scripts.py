@@ -296,3 +296,50 @@ def test_geofence_uploads_downloads_and_a_breach_returns_as_gf_action_says(serve
         with pytest.raises(Exception):  # MAVSDK's ParamError: flight termination is not simulated
             params.set_param_int("GF_ACTION", 4)
         assert params.get_param_int("GF_ACTION") == 3, "a refused value leaves it unchanged"
+
+
+def test_the_ardupilot_flavour_steers_in_guided_and_fences_with_fence_action(serve):
+    """ArduCopter's ways, with pymavlink: GUIDED is entered without a setpoint (the chain brakes and
+    waits) and follows SET_POSITION_TARGET_LOCAL_NED; FENCE_ACTION (default 1, RTL) is its fence
+    parameter, with its values; an exclusion circle on the chain's way breaches and lands it."""
+    srv, gcs, _ = mserve(serve, "--time-scale", "4", "--mavlink-flavour", "ardupilot")
+    gcs.wait_heartbeat(timeout=5)
+    acks = command(gcs, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 1, 4)  # GUIDED
+    assert [a.result for a in acks] == [mavutil.mavlink.MAV_RESULT_ACCEPTED], acks
+    assert srv.state()["phase"] == "offboard"
+    hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=3)
+    assert mavutil.mode_string_v10(hb) == "GUIDED", mavutil.mode_string_v10(hb)
+    for _ in range(5):
+        gcs.mav.set_position_target_local_ned_send(0, 1, 1, mavutil.mavlink.MAV_FRAME_LOCAL_NED,
+                                                   0b0000_1111_1111_1000, 2.0, 0.0, -4.0, 0, 0, 0, 0, 0, 0, 0, 0)
+        collect(gcs, 0.1)
+    st = srv.wait_for(lambda s: abs(s["chain"]["position"]["x"] - 2.0) < 0.1
+                      and abs(s["chain"]["position"]["z"] - 4.0) < 0.1, timeout=30)
+    assert st["phase"] == "offboard", "no timeout for a position in Guided"
+    # (The telemetry queued while the state was polled is read through before each answer: 10 s.)
+    gcs.mav.param_request_read_send(1, 1, b"FENCE_ACTION", -1)
+    value = gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=10)
+    assert value.param_id == "FENCE_ACTION" and value.param_value == 1.0, value
+    gcs.mav.param_set_send(1, 1, b"FENCE_ACTION", 2.0, mavutil.mavlink.MAV_PARAM_TYPE_INT32)
+    value = gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=10)
+    assert value.param_value == 2.0, value
+    # An exclusion circle of 1 m radius, 6 m along the heading (north of home).
+    fence = mavutil.mavlink.MAV_MISSION_TYPE_FENCE
+    lat = int(round((47.397742 + 6.0 / 6371000.0 * 180 / math.pi) * 1e7))
+    gcs.mav.mission_count_send(1, 1, 1, fence)
+    req = gcs.recv_match(type="MISSION_REQUEST_INT", blocking=True, timeout=10)
+    assert req is not None and req.mission_type == fence, req
+    gcs.mav.mission_item_int_send(1, 1, 0, mavutil.mavlink.MAV_FRAME_GLOBAL,
+                                  mavutil.mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, 0, 1, 1.0, 0, 0, 0,
+                                  lat, 85455940, 0, fence)
+    ack = gcs.recv_match(type="MISSION_ACK", blocking=True, timeout=10)
+    assert ack.type == mavutil.mavlink.MAV_MISSION_ACCEPTED, ack
+    for _ in range(3):
+        gcs.mav.set_position_target_local_ned_send(0, 1, 1, mavutil.mavlink.MAV_FRAME_LOCAL_NED,
+                                                   0b0000_1111_1111_1000, 9.0, 0.0, -4.0, 0, 0, 0, 0, 0, 0, 0, 0)
+        collect(gcs, 0.1)
+    st = srv.wait_for(lambda s: s["mode"] == "ended", timeout=60)
+    assert st["exit_status"]["status"] == "landed", st["exit_status"]
+    history = srv.client.get("/api/v1/history").json()["events"]
+    [breach] = [e["data"] for e in history if e["event"] == "fence_breach"]
+    assert breach["action"] == "land" and 4.9 < breach["x"] < 5.1 and breach["mav"] == 4, breach
