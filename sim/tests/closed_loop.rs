@@ -168,3 +168,17 @@ fn the_same_wind_seed_gives_the_same_run_and_another_seed_another() {
     assert_eq!(xs(&a), xs(&b));
     assert_ne!(xs(&a), xs(&c));
 }
+
+#[test]
+fn a_fence_in_the_config_breaches_and_lands_the_chain_before_its_object() {
+    let cfg = with_toml(
+        "[fence]\naction = \"land\"\n[[fence.zones]]\nkind = \"inclusion\"\nspans = [[-5.0, 8.0]]\n",
+    );
+    let out = paper(cfg);
+    let s = &out.summary;
+    assert!(matches!(s.exit_status, Some(ExitStatus::Landed { .. })), "{:?}", s.exit_status);
+    assert!(s.picks.is_empty(), "landed before the swoop reached the object at 12.5 m");
+    let breaches: Vec<_> = s.disturbances.iter().filter(|e| matches!(e, Event::FenceBreach { .. })).collect();
+    assert!(matches!(breaches[..], [Event::FenceBreach { mav: 4, x, .. }] if (8.0..8.1).contains(x)), "{breaches:?}");
+    assert!(out.samples.iter().all(|x| x.state.q[0] < 8.0), "the chain's centre stays inside: its MAV 4 is 1.5 m ahead");
+}
