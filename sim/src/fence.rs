@@ -83,7 +83,10 @@ impl FenceConfig {
     /// Checks the counts and spans; the field and the rule broken.
     pub fn validate(&self) -> Result<(), (String, String)> {
         if self.zones.len() > MAX_ZONES {
-            return Err(("fence.zones".into(), format!("at most {MAX_ZONES} areas (got {})", self.zones.len())));
+            return Err((
+                "fence.zones".into(),
+                format!("at most {MAX_ZONES} areas (got {})", self.zones.len()),
+            ));
         }
         for (k, z) in self.zones.iter().enumerate() {
             let field = format!("fence.zones[{k}].spans");
@@ -135,7 +138,8 @@ mod tests {
 
     #[test]
     fn a_bad_fence_names_its_field() {
-        let mut f = FenceConfig { zones: vec![zone(ZoneKind::Exclusion, &[[3.0, 1.0]])], ..Default::default() };
+        let mut f =
+            FenceConfig { zones: vec![zone(ZoneKind::Exclusion, &[[3.0, 1.0]])], ..Default::default() };
         assert_eq!(f.validate().unwrap_err().0, "fence.zones[0].spans");
         f.zones[0].spans[0] = [f64::NAN, 1.0];
         assert!(f.validate().unwrap_err().1.contains("got NaN"));

@@ -179,6 +179,12 @@ fn a_fence_in_the_config_breaches_and_lands_the_chain_before_its_object() {
     assert!(matches!(s.exit_status, Some(ExitStatus::Landed { .. })), "{:?}", s.exit_status);
     assert!(s.picks.is_empty(), "landed before the swoop reached the object at 12.5 m");
     let breaches: Vec<_> = s.disturbances.iter().filter(|e| matches!(e, Event::FenceBreach { .. })).collect();
-    assert!(matches!(breaches[..], [Event::FenceBreach { mav: 4, x, .. }] if (8.0..8.1).contains(x)), "{breaches:?}");
-    assert!(out.samples.iter().all(|x| x.state.q[0] < 8.0), "the chain's centre stays inside: its MAV 4 is 1.5 m ahead");
+    assert!(
+        matches!(breaches[..], [Event::FenceBreach { mav: 4, x, .. }] if (8.0..8.1).contains(x)),
+        "{breaches:?}"
+    );
+    assert!(
+        out.samples.iter().all(|x| x.state.q[0] < 8.0),
+        "the chain's centre stays inside: its MAV 4 is 1.5 m ahead"
+    );
 }

@@ -10,7 +10,9 @@ use ::mavlink::{MAVLinkMessageRaw, Message, MessageData};
 use std::sync::atomic::Ordering;
 
 use super::link::Admission;
-use super::{Asker, Vehicles, commands, follow, ftp, mission, offboard, params, signing, telemetry, timesync};
+use super::{
+    Asker, Vehicles, commands, follow, ftp, mission, offboard, params, signing, telemetry, timesync,
+};
 
 /// What a refused unsigned change is told (with the ACK or echo its protocol has).
 pub const SIGNING_REQUIRED: &str = "signing required: this server takes changes only in frames signed with its key (MAVProxy: signing key <passphrase>)";

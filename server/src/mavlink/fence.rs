@@ -52,7 +52,10 @@ pub fn zones_of(home: &Home, items: &[Item]) -> Result<Vec<Zone>, PlanError> {
             C::MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION | C::MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION => {
                 let r = f64::from(it.params[0]);
                 if !(r.is_finite() && r > 0.0) {
-                    return Err(refuse(k, format!("param 1 is the circle's radius, a positive number of m (got {r})")));
+                    return Err(refuse(
+                        k,
+                        format!("param 1 is the circle's radius, a positive number of m (got {r})"),
+                    ));
                 }
                 k += 1;
                 circle(at(it), r)
@@ -61,13 +64,21 @@ pub fn zones_of(home: &Home, items: &[Item]) -> Result<Vec<Zone>, PlanError> {
                 let n = f64::from(it.params[0]);
                 let count = super::number::whole::<usize>(n).filter(|&n| n >= 3);
                 let Some(n) = count else {
-                    return Err(refuse(k, format!("param 1 is the polygon's vertex count, at least 3 (got {n})")));
+                    return Err(refuse(
+                        k,
+                        format!("param 1 is the polygon's vertex count, at least 3 (got {n})"),
+                    ));
                 };
                 let Some(vertices) = items.get(k..k + n) else {
                     return Err(refuse(k, format!("the polygon has {n} vertices; the plan ends first")));
                 };
-                if let Some(j) = vertices.iter().position(|v| v.command != it.command || v.params[0] != it.params[0]) {
-                    return Err(refuse(k + j, format!("vertex {j} of a {n}-vertex polygon begun at item {k} is not one")));
+                if let Some(j) =
+                    vertices.iter().position(|v| v.command != it.command || v.params[0] != it.params[0])
+                {
+                    return Err(refuse(
+                        k + j,
+                        format!("vertex {j} of a {n}-vertex polygon begun at item {k} is not one"),
+                    ));
                 }
                 let points: Vec<(f64, f64)> = vertices.iter().map(at).collect();
                 k += n;
@@ -75,7 +86,10 @@ pub fn zones_of(home: &Home, items: &[Item]) -> Result<Vec<Zone>, PlanError> {
             }
         };
         if spans.len() > MAX_SPANS {
-            return Err(refuse(k - 1, format!("the area crosses the chain's line more than {MAX_SPANS} times")));
+            return Err(refuse(
+                k - 1,
+                format!("the area crosses the chain's line more than {MAX_SPANS} times"),
+            ));
         }
         zones.push(Zone { kind, spans });
         if zones.len() > MAX_ZONES {
@@ -140,11 +154,19 @@ mod tests {
         assert_eq!(spans.len(), 1);
         assert!((spans[0][0] + 10.0).abs() < 0.02 && (spans[0][1] - 30.0).abs() < 0.02, "{spans:?}");
         let exc = apm::MavCmd::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION;
-        let u: Vec<Item> =
-            [(0.0, -5.0), (10.0, -5.0), (10.0, 5.0), (8.0, 5.0), (8.0, -2.0), (2.0, -2.0), (2.0, 5.0), (0.0, 5.0)]
-                .iter()
-                .map(|&(a, c)| vertex(&home, a, c, 8, exc))
-                .collect();
+        let u: Vec<Item> = [
+            (0.0, -5.0),
+            (10.0, -5.0),
+            (10.0, 5.0),
+            (8.0, 5.0),
+            (8.0, -2.0),
+            (2.0, -2.0),
+            (2.0, 5.0),
+            (0.0, 5.0),
+        ]
+        .iter()
+        .map(|&(a, c)| vertex(&home, a, c, 8, exc))
+        .collect();
         let zones = zones_of(&home, &u).unwrap();
         assert_eq!(zones[0].spans.len(), 2, "{zones:?}");
         let mut circle = vertex(&home, 50.0, 3.0, 0, apm::MavCmd::MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION);
@@ -161,7 +183,12 @@ mod tests {
         let home = Home::default();
         let inc = apm::MavCmd::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION;
         let two: Vec<Item> = (0..2).map(|k| vertex(&home, k as f64, 1.0, 2, inc)).collect();
-        assert!(zones_of(&home, &two).unwrap_err().text.starts_with("fence item 0: param 1 is the polygon's vertex count"));
+        assert!(
+            zones_of(&home, &two)
+                .unwrap_err()
+                .text
+                .starts_with("fence item 0: param 1 is the polygon's vertex count")
+        );
         let short: Vec<Item> = (0..3).map(|k| vertex(&home, k as f64, 1.0, 4, inc)).collect();
         assert!(zones_of(&home, &short).unwrap_err().text.contains("the plan ends first"));
         let wp = Item { command: apm::MavCmd::MAV_CMD_NAV_WAYPOINT, ..short[0] };

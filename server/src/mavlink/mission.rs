@@ -420,7 +420,11 @@ async fn clear(v: &Vehicles, kind: Kind) -> apm::MavMissionResult {
             Kind::Fence => plans.fence = Default::default(),
         }
     }
-    if kind == Kind::Fence { fence_result(apply_fence(v).await) } else { apm::MavMissionResult::MAV_MISSION_ACCEPTED }
+    if kind == Kind::Fence {
+        fence_result(apply_fence(v).await)
+    } else {
+        apm::MavMissionResult::MAV_MISSION_ACCEPTED
+    }
 }
 
 /// Sends the sim the fence uploaded, with the breach action and Return's altitude the

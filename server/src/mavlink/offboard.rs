@@ -70,7 +70,14 @@ impl Offboard {
 }
 
 /// A setpoint from its type mask, frame and values (position, velocity as sent).
-fn read(home: &Home, mask: u16, frame: u8, position: [f64; 3], velocity: [f32; 3], scaling: Scaling) -> Option<Setpoint> {
+fn read(
+    home: &Home,
+    mask: u16,
+    frame: u8,
+    position: [f64; 3],
+    velocity: [f32; 3],
+    scaling: Scaling,
+) -> Option<Setpoint> {
     if mask & IGNORE_POSITION == 0 {
         let [x, y, z] = position;
         return match home.from_frame(frame, x, y, z, scaling) {
@@ -93,7 +100,14 @@ pub fn setpoint_of(home: &Home, msg: &apm::MavMessage) -> Option<(u8, Option<Set
     match msg {
         apm::MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) => {
             let p = [m.x, m.y, m.z].map(f64::from);
-            let sp = read(home, m.type_mask.bits(), m.coordinate_frame as u8, p, [m.vx, m.vy, m.vz], Scaling::Float);
+            let sp = read(
+                home,
+                m.type_mask.bits(),
+                m.coordinate_frame as u8,
+                p,
+                [m.vx, m.vy, m.vz],
+                Scaling::Float,
+            );
             Some((m.target_system, sp))
         }
         apm::MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m) => {
@@ -101,7 +115,11 @@ pub fn setpoint_of(home: &Home, msg: &apm::MavMessage) -> Option<(u8, Option<Set
             let frame = m.coordinate_frame as u8;
             // Degrees·1e7 and m, in a global frame only.
             let local = frame == apm::MavFrame::MAV_FRAME_LOCAL_NED as u8;
-            let sp = if local { None } else { read(home, m.type_mask.bits(), frame, p, [m.vx, m.vy, m.vz], Scaling::Int) };
+            let sp = if local {
+                None
+            } else {
+                read(home, m.type_mask.bits(), frame, p, [m.vx, m.vy, m.vz], Scaling::Int)
+            };
             Some((m.target_system, sp))
         }
         _ => None,
@@ -123,7 +141,9 @@ pub async fn handle(v: &Vehicles, asker: &Asker, target: u8, setpoint: Setpoint)
             let first = v.offboard.inner().limited.replace(setpoint) != Some(setpoint);
             if first {
                 let text = match flown {
-                    Setpoint::Position { x, z } => format!("offboard: flying to x {x:.2} m, z {z:.2} m, the chain's limit"),
+                    Setpoint::Position { x, z } => {
+                        format!("offboard: flying to x {x:.2} m, z {z:.2} m, the chain's limit")
+                    }
                     Setpoint::Velocity { vx, vz } => {
                         format!("offboard: flying at vx {vx:.2} m/s, vz {vz:.2} m/s, the chain's limit")
                     }
@@ -214,21 +234,23 @@ mod tests {
         });
         let Some((_, Some(Setpoint::Velocity { vx, vz }))) = setpoint_of(&home, &vel) else { panic!() };
         assert!((vx - 1.5).abs() < 1e-9 && vz == -0.5);
-        let neither = apm::MavMessage::SET_POSITION_TARGET_LOCAL_NED(apm::SET_POSITION_TARGET_LOCAL_NED_DATA {
-            type_mask: apm::PositionTargetTypemask::from_bits_truncate(0b0000_1111_1111_1111),
-            ..Default::default()
-        });
+        let neither =
+            apm::MavMessage::SET_POSITION_TARGET_LOCAL_NED(apm::SET_POSITION_TARGET_LOCAL_NED_DATA {
+                type_mask: apm::PositionTargetTypemask::from_bits_truncate(0b0000_1111_1111_1111),
+                ..Default::default()
+            });
         assert_eq!(setpoint_of(&home, &neither), Some((0, None)));
         let (lat, lon) = home.lat_lon(12.0);
-        let global = apm::MavMessage::SET_POSITION_TARGET_GLOBAL_INT(apm::SET_POSITION_TARGET_GLOBAL_INT_DATA {
-            lat_int: (lat * 1e7).round() as i32,
-            lon_int: (lon * 1e7).round() as i32,
-            alt: 6.0,
-            coordinate_frame: apm::MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT,
-            type_mask: apm::PositionTargetTypemask::from_bits_truncate(0b0000_1111_1111_1000),
-            target_system: 2,
-            ..Default::default()
-        });
+        let global =
+            apm::MavMessage::SET_POSITION_TARGET_GLOBAL_INT(apm::SET_POSITION_TARGET_GLOBAL_INT_DATA {
+                lat_int: (lat * 1e7).round() as i32,
+                lon_int: (lon * 1e7).round() as i32,
+                alt: 6.0,
+                coordinate_frame: apm::MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                type_mask: apm::PositionTargetTypemask::from_bits_truncate(0b0000_1111_1111_1000),
+                target_system: 2,
+                ..Default::default()
+            });
         let Some((2, Some(Setpoint::Position { x, z }))) = setpoint_of(&home, &global) else { panic!() };
         assert!((x - 12.0).abs() < 0.02 && (z - 6.0).abs() < 1e-6, "{x} {z}");
     }

@@ -195,7 +195,9 @@ impl Command {
                     .sim_mut()
                     .set_fence(*fence)
                     .map_err(|e| match e {
-                        mluas_sim::scenario::ConfigError::Field { field, rule } => Refusal::invalid(field, rule),
+                        mluas_sim::scenario::ConfigError::Field { field, rule } => {
+                            Refusal::invalid(field, rule)
+                        }
                         other => Refusal::invalid("fence", other.to_string()),
                     })
                     .map(|()| core.status());

@@ -280,17 +280,27 @@ mod tests {
             let mut events = Vec::new();
             fly_until(&mut sim, 40.0, &mut events);
             let breaches: Vec<_> = events.iter().filter(|e| matches!(e, Event::FenceBreach { .. })).collect();
-            let [Event::FenceBreach { mav, x, action: said, t }] = breaches[..] else { panic!("{breaches:?}") };
+            let [Event::FenceBreach { mav, x, action: said, t }] = breaches[..] else {
+                panic!("{breaches:?}")
+            };
             // The chain flies towards +x, its leading MAV (4) first.
             assert_eq!((*mav, *said), (4, action), "{breaches:?}");
             assert!((5.0..5.1).contains(x) && *t > 5.0, "{x} at {t}");
             let entered = events.iter().any(|e| matches!(e, Event::PhaseChange { to, .. } if *to == phase));
             assert!(entered || phase == Phase::Reach, "{action:?}: {events:?}");
-            assert!(action != FenceAction::Report || sim.route().is_none(), "reported only: the swoop flies on");
+            assert!(
+                action != FenceAction::Report || sim.route().is_none(),
+                "reported only: the swoop flies on"
+            );
         }
         let mut sim = served();
-        let bad = FenceConfig { zones: vec![Zone { kind: ZoneKind::Inclusion, spans: vec![[1.0, 0.0]] }], ..FenceConfig::default() };
-        assert!(matches!(sim.set_fence(bad), Err(ConfigError::Field { field, .. }) if field == "fence.zones[0].spans"));
+        let bad = FenceConfig {
+            zones: vec![Zone { kind: ZoneKind::Inclusion, spans: vec![[1.0, 0.0]] }],
+            ..FenceConfig::default()
+        };
+        assert!(
+            matches!(sim.set_fence(bad), Err(ConfigError::Field { field, .. }) if field == "fence.zones[0].spans")
+        );
         assert!(sim.exit().is_none_or(ExitStatus::is_success));
     }
 }
