@@ -14,7 +14,7 @@
 use ::mavlink::dialects::ardupilotmega as apm;
 use mluas_sim::fence::{MAX_SPANS, MAX_ZONES, Zone, ZoneKind};
 
-use super::mission::{Item, PlanError};
+use super::plan::{Item, PlanError};
 use super::world::Home;
 
 /// The areas of a fence plan, or why it is not one (naming the item).

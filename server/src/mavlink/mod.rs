@@ -17,7 +17,8 @@
 //! - [`statustext`]: the run's events as STATUSTEXT (MAVLink 2 chunks past 50 characters).
 //! - [`dispatch`]: each received frame to its handler: [`commands`] (every COMMAND_LONG /
 //!   COMMAND_INT acked by the addressed vehicle, UNSUPPORTED for anything not handled, ids unknown
-//!   to the dialect included), [`params`], [`mission`] (upload, download, clear), [`ftp`] (refused),
+//!   to the dialect included), [`params`], [`mission`] (upload, download, clear; [`plan`] what a
+//!   mission's items mean), [`ftp`] (refused),
 //!   [`timesync`], SETUP_SIGNING, MAV_CMD_INJECT_FAILURE ([`failure`]), geofences ([`fence`]) and
 //!   offboard setpoints ([`offboard`]). A datagram with no
 //!   valid MAVLink 1 or 2 frame is dropped and counted.
@@ -41,6 +42,7 @@ pub mod number;
 pub mod offboard;
 pub mod params;
 pub mod peers;
+pub mod plan;
 pub mod signing;
 pub mod statustext;
 pub mod tcp;
