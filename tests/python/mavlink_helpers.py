@@ -36,6 +36,13 @@ def collect(gcs, seconds: float, types=None) -> list:
     return out
 
 
+def drain(gcs) -> None:
+    """Reads and drops what is waiting (telemetry queued while the test looked elsewhere), so that
+    the next answer is not behind it, nor lost to a full socket buffer."""
+    while gcs.recv_match(blocking=False) is not None:
+        pass
+
+
 def statustexts(got: list) -> list[str]:
     """The text of every STATUSTEXT in `got`, chunked ones (MAVLink 2 `id`, `chunk_seq`) put back
     together as MAVProxy does: a chunk shorter than 50 characters is the last."""

@@ -176,8 +176,8 @@ def test_parameters_are_the_sims_and_setting_one_changes_its_behaviour(serve):
     assert {"MIS_OBJ_X", "MIS_OBJ_Z", "MIS_SPEED", "MIS_ALT", "MIS_DIP_T", "SIM_TIME_SCALE", "SIM_WIND_SPD",
             "SIM_WIND_DIR", "SIM_WIND_TURB", "MIS_TAKEOFF_ALT", "MPC_XY_CRUISE", "RTL_RETURN_ALT",
             "SYS_FAILURE_EN"} <= set(values), set(values)
-    assert len(values) == 22 and all(m.param_count == 22 for m in values.values())
-    assert sorted(m.param_index for m in values.values()) == list(range(22))
+    assert len(values) == 23 and all(m.param_count == 23 for m in values.values())  # 9 + PX4's 14
+    assert sorted(m.param_index for m in values.values()) == list(range(23))
     assert abs(values["MIS_SPEED"].param_value - 0.25) < 1e-6 and values["MIS_ALT"].param_value == 7.0
 
     gcs.mav.param_set_send(3, 1, b"MIS_ALT", 6.5, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
@@ -281,7 +281,7 @@ def test_mavproxy_detects_the_four_vehicles(serve, tmp_path):
         proc.wait(timeout=5)
     out = "".join(lines)
     assert seen == {"1:1", "2:1", "3:1", "4:1"}, out[-2000:]
-    assert params == 22, out[-2000:]  # 9 of every flavour, 13 of PX4's
+    assert params == 23, out[-2000:]  # 9 of every flavour, 14 of PX4's
     # What an operator would be alarmed by: SYS_STATUS reads healthy, MAVFTP fails cleanly.
     assert "fence breach" not in out and "FTP: request timed out" not in out, out[-2000:]
 
@@ -518,7 +518,7 @@ def test_qgroundcontrols_connect_sequence_gets_every_answer(serve):
             if m.mode_index >= m.number_modes:
                 break
             k += 1
-        assert {name for _, name, _ in modes.values()} == {"Mission", "Hold", "Land", "Return"}
+        assert {name for _, name, _ in modes.values()} == {"Mission", "Hold", "Land", "Return", "Offboard"}
         hb = [m for m in collect(gcs, 1.2, ["HEARTBEAT"]) if m.get_srcSystem() == sysid][-1]
         assert modes[hb.custom_mode][1] == "Hold", "the HEARTBEAT's mode is one of the list (paused: Hold)"
         acks, got = request(sysid, _S.MAVLINK_MSG_ID_CURRENT_MODE)

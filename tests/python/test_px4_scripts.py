@@ -16,7 +16,7 @@ from mavsdk.plugins.failure.failure import Failure, FailureType, FailureUnit
 from mavsdk.plugins.param.param import Param
 from mavsdk.plugins.telemetry.telemetry import FlightMode, LandedState, Telemetry
 
-from mavlink_helpers import collect, command, mserve, mavutil, statustexts
+from mavlink_helpers import collect, command, drain, mserve, mavutil, statustexts
 from test_mavsdk import EARTH, HOME_ALT, HOME_LAT, HOME_LON, ground_station, udp_server, until
 
 
@@ -232,11 +232,14 @@ def test_offboard_needs_setpoints_first_and_holds_when_they_stop(serve):
     assert any("no setpoint" in t for t in statustexts(replies)), statustexts(replies)
     position_only = 0b0000_1111_1111_1000
 
+    sent = [0.0]
+
     def stream(seconds: float, x: float, z: float) -> list:
         got, until_t = [], time.monotonic() + seconds
         while time.monotonic() < until_t:
             gcs.mav.set_position_target_local_ned_send(0, 1, 1, mavutil.mavlink.MAV_FRAME_LOCAL_NED, position_only,
                                                        x, 0.0, -z, 0, 0, 0, 0, 0, 0, 0, 0)
+            sent[0] = time.time()  # pymavlink stamps what it receives with time.time()
             got.extend(collect(gcs, 0.05))
         return got
 
@@ -247,14 +250,14 @@ def test_offboard_needs_setpoints_first_and_holds_when_they_stop(serve):
     stream(1.5, 1.0, 4.0)
     st = srv.state()
     assert st["phase"] == "offboard" and st["reference"]["position"]["x"] != 0.0, st["phase"]
-    stopped = time.time()  # pymavlink stamps what it receives with time.time()
     got = collect(gcs, 2.5)
     st = srv.state()
     assert st["phase"] == "reposition", st["phase"]
     texts = statustexts(got)
     assert any("offboard setpoints lost" in t for t in texts), texts
     hold_at = next(m._timestamp for m in got if m.get_type() == "STATUSTEXT" and "lost" in m.text)
-    assert 0.9 < hold_at - stopped < 1.5, "PX4's COM_OF_LOSS_T: one second"
+    # PX4's COM_OF_LOSS_T: one second after the last setpoint (looked for every 0.1 s).
+    assert 0.95 < hold_at - sent[0] < 1.5, hold_at - sent[0]
     hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=3)
     assert mavutil.mode_string_v10(hb) == "LOITER", "Hold (PX4's AUTO.LOITER)"
     assert st["mode"] == "running" and st["exit_status"] is None
@@ -316,7 +319,7 @@ def test_the_ardupilot_flavour_steers_in_guided_and_fences_with_fence_action(ser
     st = srv.wait_for(lambda s: abs(s["chain"]["position"]["x"] - 2.0) < 0.1
                       and abs(s["chain"]["position"]["z"] - 4.0) < 0.1, timeout=30)
     assert st["phase"] == "offboard", "no timeout for a position in Guided"
-    # (The telemetry queued while the state was polled is read through before each answer: 10 s.)
+    drain(gcs)
     gcs.mav.param_request_read_send(1, 1, b"FENCE_ACTION", -1)
     value = gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=10)
     assert value.param_id == "FENCE_ACTION" and value.param_value == 1.0, value
@@ -326,6 +329,7 @@ def test_the_ardupilot_flavour_steers_in_guided_and_fences_with_fence_action(ser
     # An exclusion circle of 1 m radius, 6 m along the heading (north of home).
     fence = mavutil.mavlink.MAV_MISSION_TYPE_FENCE
     lat = int(round((47.397742 + 6.0 / 6371000.0 * 180 / math.pi) * 1e7))
+    drain(gcs)
     gcs.mav.mission_count_send(1, 1, 1, fence)
     req = gcs.recv_match(type="MISSION_REQUEST_INT", blocking=True, timeout=10)
     assert req is not None and req.mission_type == fence, req

@@ -69,7 +69,6 @@ pub fn as_int(msg: apm::MavMessage) -> apm::MavMessage {
     }
 }
 
-
 fn item_message(it: &Item, seq: u16, to: (u8, u8), mission_type: apm::MavMissionType) -> apm::MavMessage {
     apm::MavMessage::MISSION_ITEM_INT(apm::MISSION_ITEM_INT_DATA {
         param1: it.params[0],
