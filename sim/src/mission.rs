@@ -117,7 +117,9 @@ pub fn plan(
             return Err(err(field, format!("must be a finite number (got {v})")));
         }
     }
-    Range::above(0.0, MAX_CRUISE_SPEED, "m/s").check(m.cruise_speed).map_err(|r| err("cruise_speed", r))?;
+    Range::above(0.0, MAX_CRUISE_SPEED, "m/s")
+        .check(m.cruise_speed)
+        .map_err(|r| err("cruise_speed", format!("the cruise speed v_h {r}")))?;
     if m.object.x.abs() > MAX_OBJECT_DISTANCE {
         return Err(err(
             "object.x",
@@ -132,7 +134,7 @@ pub fn plan(
         return Err(err(
             "altitude",
             format!(
-                "must be in [z_o + l_p + {ALTITUDE_MARGIN}, {MAX_ALTITUDE}] = [{lowest}, {MAX_ALTITUDE}] m (got {})",
+                "the cruise altitude A_z must be in [z_o + l_p + {ALTITUDE_MARGIN}, {MAX_ALTITUDE}] = [{lowest}, {MAX_ALTITUDE}] m (got {})",
                 m.altitude
             ),
         ));

@@ -193,7 +193,7 @@ def test_parameters_are_the_sims_and_setting_one_changes_its_behaviour(serve):
     echo = [m for m in got if m.get_type() == "PARAM_VALUE" and m.param_id == "MIS_SPEED"]
     assert echo and abs(echo[0].param_value - 0.25) < 1e-6, "a refused set echoes the value in force"
     # The rule, whole (longer than one STATUSTEXT), as HTTP words it.
-    assert "MIS_SPEED: cruise_speed: must be in (0, 5] m/s (got -1)" in statustexts(got), statustexts(got)
+    assert "MIS_SPEED: cruise_speed: the cruise speed v_h must be in (0, 5] m/s (got -1)" in statustexts(got), statustexts(got)
 
     gcs.mav.param_request_read_send(1, 1, b"SIM_TIME_SCALE", -1)
     m = gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=2)
@@ -445,11 +445,11 @@ def test_mavftp_is_refused_at_once(serve):
     assert srv.state()["mode"] == "running"
 
 
-def test_the_default_rates_are_the_readmes(serve):
-    """Each message of the README's telemetry table arrives at its documented rate."""
+def test_the_default_rates_are_the_documented_ones(serve):
+    """Each message of the MAVLink reference's telemetry table arrives at its documented rate."""
     from conftest import ROOT
 
-    readme = (ROOT / "README.md").read_text()
+    readme = (ROOT / "docs" / "reference" / "mavlink.md").read_text()
     table = readme[readme.index("**Telemetry per MAV**"):readme.index("Events (phase change")]
     rates = {name: float(hz) for name, hz in re.findall(r"^\| ([A-Z_]+) \| ([\d.]+) Hz \|", table, re.M)}
     assert len(rates) == 15, rates
@@ -460,7 +460,7 @@ def test_the_default_rates_are_the_readmes(serve):
         n = sum(1 for m in got if m.get_type() == name)
         if name == "NAMED_VALUE_FLOAT":
             n /= 6  # THETA1..3, BETA1..3 in each
-        assert abs(n - hz * seconds) <= max(1.5, 0.2 * hz * seconds), f"{name}: {n} in {seconds} s, README says {hz} Hz"
+        assert abs(n - hz * seconds) <= max(1.5, 0.2 * hz * seconds), f"{name}: {n} in {seconds} s, the reference says {hz} Hz"
 
 
 def protocol_version(srv_port: int, sysid: int) -> tuple[int, int, int] | None:
@@ -489,7 +489,7 @@ def protocol_version(srv_port: int, sysid: int) -> tuple[int, int, int] | None:
 
 
 def test_qgroundcontrols_connect_sequence_gets_every_answer(serve):
-    """QGroundControl's initial-connect state machine (read from its source, ../shared/notes/QGC.md),
+    """QGroundControl's initial-connect state machine (read from its source; docs/reference/mavlink.md, "QGroundControl's connect sequence"),
     played with pymavlink for each of the four vehicles: every request gets its answer."""
     srv, gcs, srv_port = mserve(serve, "--paused")
     gcs.mav.heartbeat_send(_S.MAV_TYPE_GCS, _S.MAV_AUTOPILOT_INVALID, 0, 0, 0)

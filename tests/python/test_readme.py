@@ -1,5 +1,6 @@
-"""The README, followed as a newcomer follows it: on a clean clone of the repository, every command
-of its `sh` blocks and every `python` block is run, in the README's order, and checked.
+"""The README and the book, followed as a newcomer follows them: on a clean clone of the repository,
+every command of their `sh` blocks and every `python` block is run, in the README's order and then
+the book's (docs/SUMMARY.md), and checked.
 
 The clone builds in this checkout's cargo target directory (a `target` symlink), so only the
 workspace's own crates are compiled again. `tests/run` is the command `.ci/run` calls, so CI runs
@@ -34,10 +35,20 @@ def fenced_blocks(text: str) -> list[tuple[str, str]]:
     return [(m.group(1), m.group(2)) for m in re.finditer(r"^```(\w*)\n(.*?)^```", text, re.S | re.M)]
 
 
+def doc_pages() -> list[Path]:
+    """The README, then every page of the book in its SUMMARY's order."""
+    summary = (ROOT / "docs" / "SUMMARY.md").read_text()
+    return [ROOT / "README.md"] + [ROOT / "docs" / p for p in re.findall(r"\]\(([^)#]+\.md)\)", summary)]
+
+
+def docs_text() -> str:
+    return "\n".join(p.read_text() for p in doc_pages())
+
+
 def readme_steps() -> list[tuple[str, str]]:
-    """("sh", one command) and ("python", a whole block), in README order."""
+    """("sh", one command) and ("python", a whole block), in the order of the README and the book."""
     steps = []
-    for lang, body in fenced_blocks((ROOT / "README.md").read_text()):
+    for lang, body in fenced_blocks(docs_text()):
         if lang == "sh":
             for line in body.replace("\\\n", " ").splitlines():
                 line = re.sub(r"\s+# .*$", "", line).strip()
@@ -148,7 +159,7 @@ def mode_becomes(mode: str, timeout: float = 10.0) -> bool:
 def test_the_readme_on_a_clean_clone(runner: Runner):
     r = runner
     steps = readme_steps()
-    readme = (ROOT / "README.md").read_text()
+    readme = docs_text()
     done: list[int] = []
 
     def take(kind: str, pattern: str) -> list[str]:
@@ -278,6 +289,15 @@ def test_the_readme_on_a_clean_clone(runner: Runner):
                      '[[parameters]]\npath = "controller"\ngrid = ["aismc", "pd"]\n')
     out = r.run(ray.replace("inputs/campaigns/mass_wind.toml", "small.toml") + " --shards 2", timeout=600)
     assert "8 runs merged" in out.stdout, out.stdout
+
+    # The results pages' own commands: the robustness table made again is the page's, to the digit;
+    # each results campaign, one shard of it, writes its report where the page says.
+    (robustness,) = take("sh", r"experiments/robustness\.py$")
+    r.run(robustness, timeout=900)
+    assert (r.clone / "docs" / "robustness.md").read_text() == (ROOT / "docs" / "robustness.md").read_text()
+    for cmd in take("sh", r"-- campaign --config inputs/campaigns/\S+ --out docs/"):
+        r.run(f"{cmd} --shard 1/100", timeout=600)
+        assert (r.clone / cmd.split("--out ")[1].split()[0] / "report.md").stat().st_size > 200, cmd
 
     # Docker: no engine here (test_docker.py checks the files and the container's command line).
     take("sh", r"^docker ")

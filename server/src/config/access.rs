@@ -104,8 +104,9 @@ pub fn check(cfg: &Config) -> anyhow::Result<Vec<String>> {
         if let Some((field, addr)) = exposed.first().filter(|_| !cfg.access.expose_open) {
             anyhow::bail!(
                 "{field}: {addr} is not loopback and access is open, so anyone who can reach it could change \
-                 the simulation: set `[access] mode = \"protected\"` (`--protected`; README, Access) or, to serve \
-                 openly on purpose, `[access] expose_open = true`"
+                 the simulation: serve protected (`--protected` with `--api-token-file` and the other secrets, see \
+                 docs/guide/access.md) or, to serve openly on purpose, pass `--expose-open` \
+                 (`[access] expose_open = true`)"
             );
         }
         return Ok(exposed
@@ -117,7 +118,8 @@ pub fn check(cfg: &Config) -> anyhow::Result<Vec<String>> {
     }
     anyhow::ensure!(
         cfg.http.api_token.as_deref().is_some_and(|t| !t.trim().is_empty()),
-        "http.api_token: protected access needs a token (`--api-token`, MLUAS_API_TOKEN, or http.api_token_file)"
+        "http.api_token: protected access needs a token: `--api-token-file FILE` (docker/make-secrets.sh \
+         writes one), `--api-token`, MLUAS_API_TOKEN or http.api_token_file"
     );
     if cfg.mavlink.enabled {
         anyhow::ensure!(

@@ -1,0 +1,80 @@
+"""The README and the book read as documents: the README is a guide of at most 200 lines; every
+relative link in the README, the book's pages and the top-level guides leads to a file of the
+repository, and every `#anchor` to a heading of its page (GitHub's and mdBook's ids alike); every
+page of docs/SUMMARY.md exists and every Markdown page of the book is in it; no link leaves the
+repository by a relative path. (`mdbook build docs` itself runs in .ci/run.)"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from conftest import ROOT
+
+DOCS = ROOT / "docs"
+TOP = [ROOT / n for n in ("README.md", "ARCHITECTURE.md", "CONTRIBUTING.md", "CHANGELOG.md")]
+
+
+def summary_pages() -> list[Path]:
+    return [DOCS / p for p in re.findall(r"\]\(([^)#]+\.md)\)", (DOCS / "SUMMARY.md").read_text())]
+
+
+def prose(text: str) -> str:
+    """The text outside fenced code blocks and inline code."""
+    text = re.sub(r"^```.*?^```", "", text, flags=re.S | re.M)
+    return re.sub(r"`[^`\n]*`", "", text)
+
+
+def slug(heading: str) -> str:
+    """The id GitHub and mdBook give a heading."""
+    s = re.sub(r"`|\*|\[|\]\([^)]*\)", "", heading).strip().lower()
+    s = re.sub(r"[^\w\- ]", "", s)
+    return s.replace(" ", "-")
+
+
+def anchors(page: Path) -> set[str]:
+    heads = re.findall(r"^#{1,6} (.+)$", re.sub(r"^```.*?^```", "", page.read_text(), flags=re.S | re.M), re.M)
+    return {slug(h) for h in heads}
+
+
+def links(page: Path) -> list[str]:
+    return re.findall(r"\]\(([^)\s]+)\)", prose(page.read_text()))
+
+
+def test_the_readme_is_a_short_guide():
+    lines = (ROOT / "README.md").read_text().splitlines()
+    assert len(lines) <= 200, len(lines)
+    for part in ("## Quick start", "## Tests", "## Documentation", "## Licence and citation", "## Requirements"):
+        assert part in lines, part
+
+
+def test_every_page_is_in_the_summary_and_every_summary_entry_exists():
+    listed = summary_pages()
+    assert all(p.exists() for p in listed), [p for p in listed if not p.exists()]
+    book = {p for p in DOCS.rglob("*.md") if p.name != "SUMMARY.md"}
+    # Reports a campaign writes beside its data are results' data, not pages.
+    data = {p for p in book if p.name == "report.md"}
+    assert book - data <= set(listed), sorted(str(p.relative_to(DOCS)) for p in book - data - set(listed))
+
+
+def test_every_relative_link_and_anchor_resolves_inside_the_repository():
+    broken = []
+    for page in TOP + summary_pages():
+        for target in links(page):
+            if re.match(r"^[a-z][a-z0-9+.-]*:", target) or target.startswith("<"):
+                continue  # an absolute URL
+            path, _, anchor = target.partition("#")
+            dest = (page.parent / path).resolve() if path else page
+            if ROOT.resolve() not in dest.parents and dest != ROOT.resolve():
+                broken.append((page.name, target, "outside the repository"))
+            elif not dest.exists():
+                broken.append((page.name, target, "no such file"))
+            elif anchor and dest.suffix == ".md" and anchor not in anchors(dest):
+                broken.append((page.name, target, "no such heading"))
+    assert not broken, broken
+
+
+def test_the_quick_start_is_one_text_in_the_readme_and_the_book():
+    readme = (ROOT / "README.md").read_text()
+    assert readme.count("<!-- ANCHOR: quickstart -->") == 1 and readme.count("<!-- ANCHOR_END: quickstart -->") == 1
+    assert "{{#include ../../README.md:quickstart}}" in (DOCS / "guide" / "getting-started.md").read_text()
