@@ -29,7 +29,7 @@ services:
     build:
       context: ..
       dockerfile: docker/Dockerfile
-    image: mluas-server:0.1.0
+    image: mluas-server:0.3.0
     command: ["serve", "--config", "/etc/mluas/mluas.toml", "--zenoh-connect", "tcp/zenohd:7447"]
     environment:
       MLUAS_LOG: info

@@ -5,6 +5,7 @@ every answer checked against the HTTP state."""
 from __future__ import annotations
 
 import math
+import re
 import time
 from contextlib import contextmanager
 
@@ -20,6 +21,7 @@ from mavsdk.plugins.mission_raw.mission_raw import MissionRaw  # noqa: E402
 from mavsdk.plugins.param.param import Param  # noqa: E402
 from mavsdk.plugins.telemetry.telemetry import FlightMode, LandedState, Telemetry  # noqa: E402
 
+from conftest import ROOT  # noqa: E402
 from mavlink_helpers import free_udp_port  # noqa: E402
 
 HOME_LAT, HOME_LON, HOME_ALT = 47.397742, 8.545594, 488.0
@@ -82,7 +84,8 @@ def test_discovery_info_telemetry_and_health_agree_with_the_http_state(serve):
             product = info.get_product()
             assert (product.vendor_id, product.product_id) == (0x1209, 0x0001)
             v = info.get_version()
-            assert (v.flight_sw_major, v.flight_sw_minor) == (0, 1)
+            version = re.search(r'^version = "(\d+)\.(\d+)', (ROOT / "Cargo.toml").read_text(), re.M).groups()
+            assert (v.flight_sw_major, v.flight_sw_minor) == tuple(map(int, version)), "the workspace's version"
             tel = Telemetry(s)
             pos = until(lambda: tel.position() if math.isfinite(tel.position().latitude_deg) else None,  # noqa: B023
                         what="a position")

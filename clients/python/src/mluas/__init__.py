@@ -6,4 +6,4 @@
 from .client import Client, Event, ProblemError, WaitTimeout
 
 __all__ = ["Client", "Event", "ProblemError", "WaitTimeout"]
-__version__ = "0.1.0"
+__version__ = "0.3.0"
