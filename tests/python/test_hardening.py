@@ -16,7 +16,7 @@ import httpx
 import pytest
 
 from conftest import BINARY, EventStream, free_port, metric
-from mavlink_helpers import collect, command, mserve
+from mavlink_helpers import collect, command, drain, mserve
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
@@ -193,12 +193,14 @@ def test_a_slow_command_holds_up_only_its_own_ground_station(serve):
     for t in steppers:
         t.start()
     time.sleep(0.15)  # the commands have reached the loop
+    drain(slow)  # so that its ACK is not behind (or dropped after) telemetry it has not read
     slow.mav.command_long_send(1, 1, _M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     t0 = time.monotonic()
     other.mav.timesync_send(0, 12345)
     reply = other.recv_match(type="TIMESYNC", condition="TIMESYNC.ts1 == 12345", blocking=True, timeout=3)
     answered_other = time.monotonic() - t0
-    ack = slow.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
+    # (After 400,000 steps: about half a second alone, several seconds on a loaded machine.)
+    ack = slow.recv_match(type="COMMAND_ACK", blocking=True, timeout=20)
     answered_slow = time.monotonic() - t0
     for t in steppers:
         t.join()
