@@ -78,3 +78,32 @@ def test_the_quick_start_is_one_text_in_the_readme_and_the_book():
     readme = (ROOT / "README.md").read_text()
     assert readme.count("<!-- ANCHOR: quickstart -->") == 1 and readme.count("<!-- ANCHOR_END: quickstart -->") == 1
     assert "{{#include ../../README.md:quickstart}}" in (DOCS / "guide" / "getting-started.md").read_text()
+
+
+STATUS = {"BAD_REQUEST": 400, "UNAUTHORIZED": 401, "NOT_FOUND": 404, "METHOD_NOT_ALLOWED": 405, "CONFLICT": 409,
+          "PAYLOAD_TOO_LARGE": 413, "UNSUPPORTED_MEDIA_TYPE": 415, "UNPROCESSABLE_ENTITY": 422,
+          "INTERNAL_SERVER_ERROR": 500, "SERVICE_UNAVAILABLE": 503}
+
+
+def test_the_problem_types_table_is_the_servers():
+    code = "\n".join(p.read_text() for p in (ROOT / "server" / "src").rglob("*.rs"))
+    made = {(slug, STATUS[status], title) for status, slug, title in
+            re.findall(r'(?:ApiError|Self)::new\(\s*StatusCode::(\w+),\s*"([a-z-]+)",\s*"([^"]+)"', code)}
+    page = (DOCS / "reference" / "http.md").read_text()
+    table = page[page.index("<!-- problem types: begin -->"):page.index("<!-- problem types: end -->")]
+    rows = {(slug, int(status), title) for slug, status, title in
+            re.findall(r"^\| `([a-z-]+)` \| (\d+) \| ([^|]+?) \|", table, re.M)}
+    assert rows == made, (sorted(made - rows), sorted(rows - made))
+
+
+def test_the_command_line_reference_is_the_binarys_help():
+    import subprocess
+
+    from conftest import BINARY
+
+    page = (DOCS / "reference" / "cli.md").read_text()
+    blocks = re.findall(r"<!-- help: ([a-z ]*) -->\n```text\n(.*?)\n```", page, re.S)
+    assert len(blocks) >= 8, "the binary and each subcommand"
+    for args, text in blocks:
+        out = subprocess.run([str(BINARY), *args.split(), "--help"], capture_output=True, text=True, check=True)
+        assert out.stdout.rstrip("\n") == text, f"`mluas-server {args} --help` differs from docs/reference/cli.md"
