@@ -60,7 +60,7 @@ pub fn campaign(c: CampaignArgs) -> anyhow::Result<()> {
             println!("{n} runs merged into {}", out.display());
         }
         Some(CampaignCommand::Report { dir }) => {
-            cmp::write_results(&dir, &cmp::parameter_paths(&cmp::recorded_spec(&dir)?))?;
+            cmp::write_results(&dir, &cmp::recorded_spec(&dir)?)?;
             println!("{}", std::fs::read_to_string(dir.join("report.md"))?);
         }
         None => {

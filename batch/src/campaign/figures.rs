@@ -1,6 +1,8 @@
 //! A campaign's figures: the success probability against each numeric varied parameter (per
-//! controller, in ten bins), a heat map of it over the first two, and the histogram of max |e_z|
-//! after the first pick over the successful runs.
+//! controller, in ten bins), a heat map of it over the first two (each cell's successes and runs
+//! written in it, a colour bar with its scale), and the histogram of max |e_z| after the first pick
+//! over the successful runs. Every axis names its parameter with its unit, and every caption the
+//! number of runs it counts.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -22,6 +24,8 @@ fn number(r: &Row, column: &str) -> Option<f64> {
 pub(super) struct Axis {
     /// The parameter's column.
     pub name: String,
+    /// The column with its unit, for an axis: `wind.mean_speed [m/s]`.
+    pub label: String,
     /// The cells' edges, increasing (one more than the cells).
     pub edges: Vec<f64>,
     /// The value each cell stands for (a grid's value, a bin's centre).
@@ -51,7 +55,7 @@ impl Axis {
             let edges = (0..=BINS).map(|b| lo + w * b as f64).collect();
             (edges, (0..BINS).map(|b| lo + w * (b as f64 + 0.5)).collect())
         };
-        Self { name: name.to_string(), edges, centres, levels: one_each }
+        Self { name: name.to_string(), label: name.to_string(), edges, centres, levels: one_each }
     }
 
     /// The number of cells.
@@ -114,10 +118,20 @@ fn slug(c: &str) -> String {
     c.chars().map(|ch| if ch.is_ascii_alphanumeric() { ch } else { '_' }).collect()
 }
 
-/// Draws every figure into `dir`; the files written.
-pub fn draw(dir: &Path, columns: &[String], rows: &[&Row]) -> anyhow::Result<Vec<String>> {
+/// Draws every figure into `dir`, each column's axis with its unit from `units`; the files written.
+pub fn draw(
+    dir: &Path,
+    columns: &[String],
+    units: &BTreeMap<String, &str>,
+    rows: &[&Row],
+) -> anyhow::Result<Vec<String>> {
     register_font();
-    let params = numeric(columns, rows);
+    let mut params = numeric(columns, rows);
+    for a in &mut params {
+        if let Some(unit) = units.get(&a.name) {
+            a.label = format!("{} [{unit}]", a.name);
+        }
+    }
     let by = by_controller(rows);
     let mut files = Vec::new();
     for axis in &params {
@@ -139,13 +153,14 @@ fn success_curve(dir: &Path, axis: &Axis, by: &BTreeMap<&str, Vec<&Row>>) -> any
     let path = dir.join(&file);
     let root = BitMapBackend::new(&path, (900, 500)).into_drawing_area();
     root.fill(&WHITE)?;
+    let runs = by.values().map(Vec::len).map(|n| n.to_string()).collect::<Vec<_>>().join(" + ");
     let mut chart = ChartBuilder::on(&root)
-        .caption(format!("success probability against {c}"), ("sans-serif", 20))
+        .caption(format!("success probability against {c} ({runs} runs)"), ("sans-serif", 20))
         .margin(12)
-        .x_label_area_size(36)
-        .y_label_area_size(50)
+        .x_label_area_size(40)
+        .y_label_area_size(56)
         .build_cartesian_2d(axis.range(), 0.0..1.05)?;
-    chart.configure_mesh().x_desc(c.as_str()).y_desc("P(success)").draw()?;
+    chart.configure_mesh().x_desc(axis.label.as_str()).y_desc("P(success)").draw()?;
     for (k, (controller, rs)) in by.iter().enumerate() {
         let points: Vec<(f64, f64)> = tally(rs, axis, None)
             .iter()
@@ -165,33 +180,54 @@ fn success_curve(dir: &Path, axis: &Axis, by: &BTreeMap<&str, Vec<&Row>>) -> any
     Ok(file)
 }
 
-/// Controller `controller`'s success probability over parameters `ax` × `ay`, cell by cell.
+/// The heat map's colour of success probability `p`: red (never) to green (always).
+fn success_colour(p: f64) -> RGBColor {
+    RGBColor((220.0 * (1.0 - p)) as u8, (170.0 * p) as u8 + 40, 60)
+}
+
+/// Controller `controller`'s success probability over parameters `ax` × `ay`, cell by cell, each
+/// cell's successes/runs written in it, with a colour bar.
 fn heat_map(dir: &Path, controller: &str, rs: &[&Row], ax: &Axis, ay: &Axis) -> anyhow::Result<String> {
     let file = format!("heatmap_{controller}.png");
     let path = dir.join(&file);
-    let root = BitMapBackend::new(&path, (700, 600)).into_drawing_area();
+    let root = BitMapBackend::new(&path, (820, 620)).into_drawing_area();
     root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(format!("{}: success probability", controller.to_uppercase()), ("sans-serif", 20))
+    let (plot, bar) = root.split_horizontally(700);
+    let caption = format!("{}: success probability ({} runs)", controller.to_uppercase(), rs.len());
+    let mut chart = ChartBuilder::on(&plot)
+        .caption(caption, ("sans-serif", 20))
         .margin(12)
-        .x_label_area_size(36)
-        .y_label_area_size(50)
+        .x_label_area_size(40)
+        .y_label_area_size(56)
         .build_cartesian_2d(ax.range(), ay.range())?;
-    chart.configure_mesh().x_desc(ax.name.as_str()).y_desc(ay.name.as_str()).disable_mesh().draw()?;
+    chart.configure_mesh().x_desc(ax.label.as_str()).y_desc(ay.label.as_str()).disable_mesh().draw()?;
     let t = tally(rs, ax, Some(ay));
-    chart.draw_series(
-        (0..ax.len()).flat_map(|i| (0..ay.len()).map(move |j| (i, j))).filter(|&(i, j)| t[i][j].1 > 0).map(
-            |(i, j)| {
-                let p = t[i][j].0 as f64 / t[i][j].1 as f64;
-                // Red (never) to green (always).
-                let colour = RGBColor((220.0 * (1.0 - p)) as u8, (170.0 * p) as u8 + 40, 60);
-                Rectangle::new(
-                    [(ax.edges[i], ay.edges[j]), (ax.edges[i + 1], ay.edges[j + 1])],
-                    colour.filled(),
-                )
-            },
-        ),
-    )?;
+    let cells: Vec<(usize, usize)> =
+        (0..ax.len()).flat_map(|i| (0..ay.len()).map(move |j| (i, j))).filter(|&(i, j)| t[i][j].1 > 0).collect();
+    chart.draw_series(cells.iter().map(|&(i, j)| {
+        let p = t[i][j].0 as f64 / t[i][j].1 as f64;
+        Rectangle::new([(ax.edges[i], ay.edges[j]), (ax.edges[i + 1], ay.edges[j + 1])], success_colour(p).filled())
+    }))?;
+    chart.draw_series(cells.iter().map(|&(i, j)| {
+        let centre = (0.5 * (ax.edges[i] + ax.edges[i + 1]), 0.5 * (ay.edges[j] + ay.edges[j + 1]));
+        let style = ("sans-serif", 13).into_font().color(&WHITE).pos(text_anchor::Pos::new(
+            text_anchor::HPos::Center,
+            text_anchor::VPos::Center,
+        ));
+        Text::new(format!("{}/{}", t[i][j].0, t[i][j].1), centre, style)
+    }))?;
+    // The colour bar: P(success) from 0 to 1.
+    let mut scale = ChartBuilder::on(&bar)
+        .margin_top(44)
+        .margin_bottom(52)
+        .margin_right(44)
+        .y_label_area_size(40)
+        .build_cartesian_2d(0.0..1.0, 0.0..1.0)?;
+    scale.configure_mesh().disable_x_axis().disable_mesh().y_desc("P(success)").y_labels(6).draw()?;
+    scale.draw_series((0..100).map(|k| {
+        let (lo, hi) = (k as f64 / 100.0, (k + 1) as f64 / 100.0);
+        Rectangle::new([(0.0, lo), (1.0, hi)], success_colour(0.5 * (lo + hi)).filled())
+    }))?;
     root.present()?;
     Ok(file)
 }
@@ -211,7 +247,7 @@ fn error_histogram(dir: &Path, rows: &[&Row]) -> anyhow::Result<String> {
     }
     let peak = counts.values().flat_map(|c| c.iter()).copied().max().unwrap_or(1).max(1);
     let mut chart = ChartBuilder::on(&root)
-        .caption("max |e_z| after the first pick, successful runs", ("sans-serif", 20))
+        .caption(format!("max |e_z| after the first pick, the {} successful runs", ok.len()), ("sans-serif", 20))
         .margin(12)
         .x_label_area_size(36)
         .y_label_area_size(50)

@@ -162,7 +162,7 @@ pub fn execute(o: &Options) -> anyhow::Result<(usize, bool)> {
         Ok(())
     })?;
     progress.finish();
-    write_results(&o.out, &parameter_paths(&serde_json::to_value(campaign.spec())?))?;
+    write_results(&o.out, &serde_json::to_value(campaign.spec())?)?;
     Ok((finished, o.stop.load(Ordering::SeqCst)))
 }
 
@@ -189,13 +189,15 @@ pub fn run_sample(campaign: &Campaign, i: u64) -> Row {
     }
 }
 
-/// Writes `results.csv`, `results.parquet`, the figures and `report.md` from the record in `dir`.
-pub fn write_results(dir: &Path, paths: &[String]) -> anyhow::Result<()> {
+/// Writes `results.csv`, `results.parquet`, the figures and `report.md` from the record in `dir`
+/// of the campaign `spec` (as recorded).
+pub fn write_results(dir: &Path, spec: &Value) -> anyhow::Result<()> {
+    let paths = &parameter_paths(spec);
     let rows = rows::read(dir)?;
     let rows: Vec<&Row> = rows.values().collect();
     rows::write_csv(&dir.join("results.csv"), paths, &rows)?;
     rows::write_parquet(&dir.join("results.parquet"), paths, &rows)?;
-    let figures = figures::draw(dir, paths, &rows)?;
+    let figures = figures::draw(dir, paths, &parameter_units(spec), &rows)?;
     std::fs::write(dir.join("report.md"), report::markdown(paths, &rows, &figures))?;
     Ok(())
 }
@@ -226,7 +228,7 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> anyhow::Result<usize> {
     for row in all.values().filter(|r| !existing.contains_key(&r.index)) {
         recorder.append(row)?;
     }
-    write_results(out, &parameter_paths(&spec))?;
+    write_results(out, &spec)?;
     Ok(all.len())
 }
 
@@ -241,6 +243,13 @@ pub fn recorded_spec(dir: &Path) -> anyhow::Result<Value> {
 pub fn parameter_paths(spec: &Value) -> Vec<String> {
     serde_json::from_value::<CampaignSpec>(spec.clone())
         .map(|s| s.parameters.iter().map(mluas_sim::campaign::Parameter::column).collect())
+        .unwrap_or_default()
+}
+
+/// Each column of a recorded campaign `spec` with its unit, where its field has one.
+pub fn parameter_units(spec: &Value) -> BTreeMap<String, &'static str> {
+    serde_json::from_value::<CampaignSpec>(spec.clone())
+        .map(|s| s.parameters.iter().filter_map(|p| Some((p.column(), p.unit()?))).collect())
         .unwrap_or_default()
 }
 

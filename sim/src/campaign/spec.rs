@@ -126,11 +126,42 @@ impl Parameter {
     pub fn column(&self) -> String {
         self.name.clone().unwrap_or_else(|| self.path.all().join("+"))
     }
+
+    /// The unit of its field (the first path's), for figures' axes: `None` for a name or a
+    /// number without one.
+    pub fn unit(&self) -> Option<&'static str> {
+        unit_of(self.path.all().first()?)
+    }
+}
+
+/// The unit of the scenario field at `path`, where the scenario documents one.
+pub fn unit_of(path: &str) -> Option<&'static str> {
+    let field = path.rsplit('.').next()?;
+    let field = field.split('[').next()?;
+    Some(match (path.split('.').next()?, field) {
+        (_, "mean_speed" | "vertical" | "cruise_speed" | "vx" | "vz" | "max_capture_speed") => "m/s",
+        (_, "direction") => "deg",
+        (_, "object_masses" | "m_r" | "m_l" | "m_p") => "kg",
+        (_, "altitude" | "capture_radius" | "l_l" | "l_p") | ("mission", "x" | "z") => "m",
+        (_, "dip_duration" | "delay" | "period" | "climb_time" | "ramp_time") => "s",
+        _ => return None,
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_parameter_knows_its_fields_unit() {
+        let p = |path: &str| toml::from_str::<Parameter>(&format!("path = \"{path}\"\nuniform = [0.1, 0.2]\n")).unwrap();
+        assert_eq!(p("wind.mean_speed").unit(), Some("m/s"));
+        assert_eq!(p("mission.object_masses[1]").unit(), Some("kg"));
+        assert_eq!(p("tracker.delay").unit(), Some("s"));
+        assert_eq!(p("mission.object_motions[0].vx").unit(), Some("m/s"));
+        assert_eq!(p("mission.object.x").unit(), Some("m"));
+        assert_eq!(p("noise.seed").unit(), None);
+    }
 
     #[test]
     fn a_parameter_is_named_by_its_paths_unless_it_names_itself() {
