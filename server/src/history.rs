@@ -62,6 +62,14 @@ impl History {
         self.0.lock().unwrap_or_else(PoisonError::into_inner)
     }
 
+    /// Keeps the loop's current state (`json` renders it): the poll's, and the route's before it
+    /// answers, so that the last state answered is the current one (a run that has just ended
+    /// ends the history, whatever the poll's phase).
+    pub fn observe(&self, handle: &Handle, json: impl Fn(&Handle) -> Arc<str>) {
+        let snap = handle.snapshot();
+        self.state(snap.run, snap.sample.t, || json(handle));
+    }
+
     /// Keeps the state `json` of `run` at sim time `t`: among the spaced ones if [`SPACING`] has
     /// passed since the last, else as the latest.
     fn state(&self, run: u64, t: f64, json: impl FnOnce() -> Arc<str>) {
@@ -134,10 +142,7 @@ pub async fn record(
                 Some(Heard::Lagged(_)) => {}
                 None => return,
             },
-            _ = tick.tick() => {
-                let snap = handle.snapshot();
-                history.state(snap.run, snap.sample.t, || state(&handle));
-            }
+            _ = tick.tick() => history.observe(&handle, &state),
         }
     }
 }

@@ -202,17 +202,22 @@ fn heat_map(dir: &Path, controller: &str, rs: &[&Row], ax: &Axis, ay: &Axis) -> 
         .build_cartesian_2d(ax.range(), ay.range())?;
     chart.configure_mesh().x_desc(ax.label.as_str()).y_desc(ay.label.as_str()).disable_mesh().draw()?;
     let t = tally(rs, ax, Some(ay));
-    let cells: Vec<(usize, usize)> =
-        (0..ax.len()).flat_map(|i| (0..ay.len()).map(move |j| (i, j))).filter(|&(i, j)| t[i][j].1 > 0).collect();
+    let cells: Vec<(usize, usize)> = (0..ax.len())
+        .flat_map(|i| (0..ay.len()).map(move |j| (i, j)))
+        .filter(|&(i, j)| t[i][j].1 > 0)
+        .collect();
     chart.draw_series(cells.iter().map(|&(i, j)| {
         let p = t[i][j].0 as f64 / t[i][j].1 as f64;
-        Rectangle::new([(ax.edges[i], ay.edges[j]), (ax.edges[i + 1], ay.edges[j + 1])], success_colour(p).filled())
+        Rectangle::new(
+            [(ax.edges[i], ay.edges[j]), (ax.edges[i + 1], ay.edges[j + 1])],
+            success_colour(p).filled(),
+        )
     }))?;
     chart.draw_series(cells.iter().map(|&(i, j)| {
         let centre = (0.5 * (ax.edges[i] + ax.edges[i + 1]), 0.5 * (ay.edges[j] + ay.edges[j + 1]));
-        let style = ("sans-serif", 13).into_font().color(&WHITE).pos(text_anchor::Pos::new(
-            text_anchor::HPos::Center,
-            text_anchor::VPos::Center,
+        let style = ("sans-serif", 13).into_font().color(&WHITE).pos(plotters::style::text_anchor::Pos::new(
+            plotters::style::text_anchor::HPos::Center,
+            plotters::style::text_anchor::VPos::Center,
         ));
         Text::new(format!("{}/{}", t[i][j].0, t[i][j].1), centre, style)
     }))?;
@@ -220,10 +225,18 @@ fn heat_map(dir: &Path, controller: &str, rs: &[&Row], ax: &Axis, ay: &Axis) -> 
     let mut scale = ChartBuilder::on(&bar)
         .margin_top(44)
         .margin_bottom(52)
-        .margin_right(44)
-        .y_label_area_size(40)
+        .margin_right(30)
+        .y_label_area_size(56)
         .build_cartesian_2d(0.0..1.0, 0.0..1.0)?;
-    scale.configure_mesh().disable_x_axis().disable_mesh().y_desc("P(success)").y_labels(6).draw()?;
+    scale
+        .configure_mesh()
+        .disable_x_axis()
+        .disable_mesh()
+        .y_desc("P(success)")
+        .y_labels(6)
+        .y_label_style(("sans-serif", 14))
+        .axis_desc_style(("sans-serif", 15))
+        .draw()?;
     scale.draw_series((0..100).map(|k| {
         let (lo, hi) = (k as f64 / 100.0, (k + 1) as f64 / 100.0);
         Rectangle::new([(0.0, lo), (1.0, hi)], success_colour(0.5 * (lo + hi)).filled())
@@ -247,7 +260,10 @@ fn error_histogram(dir: &Path, rows: &[&Row]) -> anyhow::Result<String> {
     }
     let peak = counts.values().flat_map(|c| c.iter()).copied().max().unwrap_or(1).max(1);
     let mut chart = ChartBuilder::on(&root)
-        .caption(format!("max |e_z| after the first pick, the {} successful runs", ok.len()), ("sans-serif", 20))
+        .caption(
+            format!("max |e_z| after the first pick, the {} successful runs", ok.len()),
+            ("sans-serif", 20),
+        )
         .margin(12)
         .x_label_area_size(36)
         .y_label_area_size(50)

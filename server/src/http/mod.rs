@@ -365,6 +365,7 @@ async fn events(State(app): State<App>, RawQuery(query): RawQuery) -> Result<Res
     responses((status = 200, description = "`{\"run\", \"window_s\", \"states\": [State], \"events\": [{\"event\", \"data\"}], \"events_dropped\"}`",
         content_type = "application/json", body = Object)))]
 async fn get_history(State(app): State<App>) -> Response {
+    app.history.observe(&app.handle, |h| app.states.json(h));
     ([(axum::http::header::CONTENT_TYPE, "application/json")], app.history.json()).into_response()
 }
 

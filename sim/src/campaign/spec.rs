@@ -154,7 +154,9 @@ mod tests {
 
     #[test]
     fn a_parameter_knows_its_fields_unit() {
-        let p = |path: &str| toml::from_str::<Parameter>(&format!("path = \"{path}\"\nuniform = [0.1, 0.2]\n")).unwrap();
+        let p = |path: &str| {
+            toml::from_str::<Parameter>(&format!("path = \"{path}\"\nuniform = [0.1, 0.2]\n")).unwrap()
+        };
         assert_eq!(p("wind.mean_speed").unit(), Some("m/s"));
         assert_eq!(p("mission.object_masses[1]").unit(), Some("kg"));
         assert_eq!(p("tracker.delay").unit(), Some("s"));
