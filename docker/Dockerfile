@@ -1,15 +1,19 @@
-# mluas-server in a container: built with cargo in a full Rust image, run as a non-root user on a
-# slim Debian. From the repository root:
+# mluas-server in a container: built with cargo in a Rust image, run as a non-root user on a slim
+# Debian. From the repository root:
 #
-#   docker build -f docker/Dockerfile -t mluas-server .
+#   docker build -f docker/Dockerfile -t mluas-server:0.3.0 .
 #   docker compose -f docker/compose.yaml up
 #
-# Not built on the development machine (it has no Docker engine); see README, "Docker".
+# The base images are build arguments with the public ones as defaults; a machine that reaches no
+# registry makes its own with docker/local-images.sh and passes them (the tests do). Written for
+# the classic builder and BuildKit alike (no cache mounts), so any Docker builds it.
+
+ARG RUST_IMAGE=rust:1.95-slim-bookworm
+ARG RUN_IMAGE=debian:bookworm-slim
 
 # --- build ---------------------------------------------------------------------------------------
-FROM rust:1.95-slim-bookworm AS build
+FROM ${RUST_IMAGE} AS build
 WORKDIR /src
-# The workspace manifests first, so the dependency layer is cached while only sources change.
 COPY Cargo.toml Cargo.lock ./
 COPY protocol protocol
 COPY sim sim
@@ -17,13 +21,12 @@ COPY server server
 COPY batch batch
 COPY cli cli
 COPY clients/rust clients/rust
-RUN --mount=type=cache,target=/usr/local/cargo/registry \
-    --mount=type=cache,target=/src/target \
-    cargo build --release --locked --bin mluas-server \
-    && install -D target/release/mluas-server /out/mluas-server
+RUN cargo build --release --locked --bin mluas-server \
+    && install -D target/release/mluas-server /out/mluas-server \
+    && rm -rf target /usr/local/cargo/registry
 
 # --- run -----------------------------------------------------------------------------------------
-FROM debian:bookworm-slim AS run
+FROM ${RUN_IMAGE} AS run
 RUN apt-get update \
     && apt-get install -y --no-install-recommends ca-certificates curl \
     && rm -rf /var/lib/apt/lists/* \

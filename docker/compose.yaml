@@ -3,6 +3,9 @@
 #   sh docker/make-secrets.sh                  # once: ./secrets/{api_token,signing_passphrase,zenoh_*}
 #   docker compose -f docker/compose.yaml up --build
 #
+# The images are public ones by default; a machine that reaches no registry sets ZENOH_IMAGE,
+# RUST_IMAGE and RUN_IMAGE to images of its own (docker/local-images.sh, docker/zenohd.Dockerfile).
+#
 # Then: HTTP on localhost:8080 (changes with `Authorization: Bearer $(cat secrets/api_token)`),
 # MAVLink on udp 14560 and tcp 5760 (changes signed with the passphrase in
 # secrets/signing_passphrase, e.g. MAVProxy's `signing key <passphrase>`), Zenoh through the
@@ -11,7 +14,7 @@ name: mluas
 
 services:
   zenohd:
-    image: eclipse/zenoh:1.10.2
+    image: ${ZENOH_IMAGE:-eclipse/zenoh:1.10.2}
     command:
       - "--config=/etc/zenoh/protected.json5"
       - "--cfg=transport/auth/usrpwd/dictionary_file:\"/run/secrets/zenoh_users\""
@@ -29,6 +32,9 @@ services:
     build:
       context: ..
       dockerfile: docker/Dockerfile
+      args:
+        RUST_IMAGE: ${RUST_IMAGE:-rust:1.95-slim-bookworm}
+        RUN_IMAGE: ${RUN_IMAGE:-debian:bookworm-slim}
     image: mluas-server:0.3.0
     command: ["serve", "--config", "/etc/mluas/mluas.toml", "--zenoh-connect", "tcp/zenohd:7447"]
     environment:

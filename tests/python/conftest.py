@@ -9,6 +9,7 @@ import socket
 import subprocess
 import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
@@ -64,6 +65,58 @@ def metric(srv: "Server", name: str, labels: str = "") -> float:
         if line.startswith(f"{name}{{{labels}}} " if labels else f"{name} "):
             return float(line.split()[-1])
     raise AssertionError(f"{name}{{{labels}}} not in /metrics")
+
+
+#: The ports `serve` takes with no flags: HTTP, MAVLink UDP, MAVLink TCP, Zenoh.
+DEFAULT_PORTS = {"tcp": (8080, 5760, 7447), "udp": (14560,)}
+
+
+def port_taken(kind: str, port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM if kind == "tcp" else socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+            return False
+        except OSError:
+            return True
+
+
+@contextmanager
+def own_network() -> Iterator[int | None]:
+    """The calling thread, and every process it starts, in a network namespace of its own with only
+    loopback, so a test may use the default ports (8080, 14550, 14560, 5760, 7447) while a server
+    the user runs holds them outside. Yields a descriptor of the outer namespace (for a child that
+    must reach the network: `outside(fd)` as its preexec_fn), or None where no namespace can be made
+    (not root): then the test runs on the machine's loopback, and fails at once, saying why, if a
+    default port is taken there."""
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    clone_newnet = 0x40000000
+    outer = os.open("/proc/thread-self/ns/net", os.O_RDONLY)
+    if libc.unshare(clone_newnet) != 0:
+        os.close(outer)
+        taken = [p for kind, ports in DEFAULT_PORTS.items() for p in ports if port_taken(kind, p)]
+        assert not taken, f"default ports {taken} are taken and no network namespace can be made (run as root)"
+        yield None
+        return
+    try:
+        subprocess.run(["ip", "link", "set", "lo", "up"], check=True)
+        yield outer
+    finally:
+        if libc.setns(outer, clone_newnet) != 0:
+            raise OSError(ctypes.get_errno(), "setns back to the outer network")
+        os.close(outer)
+
+
+def outside(fd: int | None):
+    """A preexec_fn that puts a child back in the outer network namespace `fd` (None: no-op)."""
+    import ctypes
+
+    def enter() -> None:
+        if fd is not None and ctypes.CDLL(None, use_errno=True).setns(fd, 0x40000000) != 0:
+            raise OSError(ctypes.get_errno(), "setns")
+
+    return enter
 
 
 def free_port() -> int:

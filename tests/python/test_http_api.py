@@ -8,7 +8,7 @@ import time
 import httpx
 import pytest
 
-from conftest import BINARY, EventStream
+from conftest import BINARY, EventStream, own_network
 
 PAPER_MISSION = {"object": {"x": 12.5, "z": 0.5}, "cruise_speed": 0.25, "altitude": 7.0}
 
@@ -191,14 +191,16 @@ def test_print_config_shows_flags_over_environment_over_file(tmp_path):
 
 
 def test_serve_with_no_flags_serves_the_paper_scenario_on_8080():
-    proc = subprocess.Popen([str(BINARY), "serve"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                            env={"PATH": "/usr/bin:/bin"})
-    try:
-        line = proc.stdout.readline()
-        assert '"http":"http://127.0.0.1:8080"' in line, line
-        s = httpx.get("http://127.0.0.1:8080/api/v1/state").json()
-        assert s["mission"]["object"] == {"x": 12.5, "z": 0.5} and s["controller"] == "aismc"
-        assert s["mode"] == "running" and s["clock"]["kind"] == "real_time"
-    finally:
-        proc.send_signal(2)
-        proc.wait(timeout=5)
+    """On the default ports, in a network namespace of the test's own (a user's `serve` may hold them)."""
+    with own_network():
+        proc = subprocess.Popen([str(BINARY), "serve"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                text=True, env={"PATH": "/usr/bin:/bin"})
+        try:
+            line = proc.stdout.readline()
+            assert '"http":"http://127.0.0.1:8080"' in line, line
+            s = httpx.get("http://127.0.0.1:8080/api/v1/state").json()
+            assert s["mission"]["object"] == {"x": 12.5, "z": 0.5} and s["controller"] == "aismc"
+            assert s["mode"] == "running" and s["clock"]["kind"] == "real_time"
+        finally:
+            proc.send_signal(2)
+            proc.wait(timeout=5)

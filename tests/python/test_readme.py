@@ -5,7 +5,8 @@ the book's (docs/SUMMARY.md), and checked.
 The clone builds in this checkout's cargo target directory (a `target` symlink), so only the
 workspace's own crates are compiled again. `tests/run` is the command `.ci/run` calls, so CI runs
 it; the Docker commands need an engine (none here) and are checked by test_docker.py instead;
-benchmarks run with their durations cut to seconds. Every README command must be claimed by exactly
+benchmarks run with their durations cut to seconds. It runs in a network namespace of its own
+(`own_network`), on the default ports, so a `serve` the user left running does not break it. Every README command must be claimed by exactly
 one step below, so a command added to the README without a test fails here.
 """
 
@@ -24,7 +25,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from conftest import BINARY, ROOT
+from conftest import BINARY, ROOT, outside, own_network
 
 TARGET = BINARY.parent.parent
 VENV_BIN = Path(sys.executable).parent
@@ -41,8 +42,14 @@ def doc_pages() -> list[Path]:
     return [ROOT / "README.md"] + [ROOT / "docs" / p for p in re.findall(r"\]\(([^)#]+\.md)\)", summary)]
 
 
+def page_text(page: Path) -> str:
+    """A page as the book renders it: each `{{#include FILE}}` of a whole file replaced by the file
+    (the README's part the getting-started page includes is the README's, read first)."""
+    return re.sub(r"\{\{#include ([^}:]+)\}\}", lambda m: (page.parent / m.group(1)).read_text(), page.read_text())
+
+
 def docs_text() -> str:
-    return "\n".join(p.read_text() for p in doc_pages())
+    return "\n".join(page_text(p) for p in doc_pages())
 
 
 def readme_steps() -> list[tuple[str, str]]:
@@ -68,10 +75,12 @@ class Runner:
         self.env["PATH"] = f"{VENV_BIN}{os.pathsep}{self.env['PATH']}"
         self.env["CARGO_TARGET_DIR"] = str(TARGET)
         self.background: list[subprocess.Popen] = []
+        #: The machine's network namespace, for a command that must reach the network (pip).
+        self.outer: int | None = None
 
-    def run(self, command: str, timeout: float = 120, ok=(0,)) -> subprocess.CompletedProcess:
+    def run(self, command: str, timeout: float = 120, ok=(0,), network=False) -> subprocess.CompletedProcess:
         out = subprocess.run(["bash", "-c", command], cwd=self.clone, env=self.env, capture_output=True, text=True,
-                             timeout=timeout)
+                             timeout=timeout, preexec_fn=outside(self.outer) if network else None)
         assert out.returncode in ok, f"{command}\n{out.stdout[-2000:]}\n{out.stderr[-3000:]}"
         return out
 
@@ -157,7 +166,14 @@ def mode_becomes(mode: str, timeout: float = 10.0) -> bool:
 
 
 def test_the_readme_on_a_clean_clone(runner: Runner):
-    r = runner
+    """Followed literally, on the default ports: in a network namespace of the test's own, so a
+    server the user runs on them does not break the suite (pip reaches PyPI from outside it)."""
+    with own_network() as outer:
+        runner.outer = outer
+        follow_the_docs(runner)
+
+
+def follow_the_docs(r: Runner) -> None:
     steps = readme_steps()
     readme = docs_text()
     done: list[int] = []
@@ -193,7 +209,7 @@ def test_the_readme_on_a_clean_clone(runner: Runner):
 
     # Connect: the pinned tools, MAVProxy, pymavlink, Zenoh.
     for cmd in take("sh", r"^pip install"):
-        r.run(cmd, timeout=600)
+        r.run(cmd, timeout=600, network=True)
     for cmd in take("sh", r"^mavproxy\.py "):
         mavproxy_detects_four(r, cmd)
     (pymavlink,) = take("python", r"from pymavlink import mavutil")
@@ -323,6 +339,13 @@ def test_the_readme_on_a_clean_clone(runner: Runner):
         assert "/s" in out.stdout
         if "mavlink" in cmd:  # every configuration paired frames for a latency
             assert len(re.findall(r"latency p50 \d+ us", out.stdout)) == 2, out.stdout
+
+    # The architecture's promises: no OpenAPI in the core, no batch tooling in the server, and the
+    # lint CI runs.
+    for cmd in take("sh", r"^cargo tree "):
+        assert r.run(cmd, timeout=300, ok=(0, 1)).stdout.strip() == "0", cmd
+    for cmd in take("sh", r"^cargo clippy "):
+        assert cmd in (ROOT / ".ci" / "run").read_text()
 
     # The Rust snippet of the architecture section is the crate's doctest (so `cargo test` runs it).
     lib = (ROOT / "sim" / "src" / "lib.rs").read_text()

@@ -4,39 +4,10 @@
 //! STATUSTEXT giving the rule. An unknown name is answered as PX4 answers it: a STATUSTEXT
 //! `[pm] unknown param: NAME` (and no PARAM_VALUE).
 //!
-//! Every flavour:
-//!
-//! | name | what |
-//! |---|---|
-//! | `MIS_OBJ_X`, `MIS_OBJ_Z` | object location x_o, z_o, m |
-//! | `MIS_SPEED` | cruise speed v_h, m/s |
-//! | `MIS_ALT` | cruise altitude A_z, m |
-//! | `MIS_DIP_T` | dip duration t_g, s |
-//! | `SIM_TIME_SCALE` | sim seconds per wall second (0: free-running, read-only as such) |
-//! | `SIM_WIND_SPD` | mean wind speed, m/s (ArduPilot's name) |
-//! | `SIM_WIND_DIR` | where the wind comes from, deg clockwise from north (ArduPilot's sense; only its component along the chain's heading acts) |
-//! | `SIM_WIND_TURB` | Dryden turbulence level: 0 none, 1 light, 2 moderate, 3 severe (ArduPilot's is an amplitude in m/s) |
-//!
-//! `px4` adds PX4's names for the same things (MAVSDK's `action` reads and sets them) and the
-//! ones QGroundControl's PX4 plugin reads at connect:
-//!
-//! | name | what |
-//! |---|---|
-//! | `MIS_TAKEOFF_ALT` | the cruise altitude A_z, m above home (MAVSDK's `get/set_takeoff_altitude`) |
-//! | `MPC_XY_CRUISE` | the cruise speed v_h, m/s |
-//! | `RTL_RETURN_ALT` | Return's altitude, m above home (0: the cruise altitude) |
-//! | `SYS_FAILURE_EN` | INT32, 0 (PX4's default) or 1: whether `INJECT_FAILURE` is accepted (PX4's rule) |
-//! | `GF_ACTION` | INT32, what a geofence breach does: 0 none and 1 warning (the breach event only), 2 Hold (PX4's default), 3 Return, 5 Land; 4 (flight termination) is refused |
-//! | `SYS_AUTOSTART`, `CAL_GYRO0_ID`, `CAL_ACC0_ID`, `CAL_MAG0_ID`, `COM_RC_IN_MODE`, `RC_MAP_ROLL`, `RC_MAP_PITCH`, `RC_MAP_YAW`, `RC_MAP_THROTTLE` | INT32, read-only: a generic quadrotor (4001), calibrated sensors, no RC (4) mapped to channels 1–4, so QGroundControl finds its setup complete |
-//!
-//! `ardupilot` adds ArduPilot's:
-//!
-//! | name | what |
-//! |---|---|
-//! | `WPNAV_SPEED` | the cruise speed v_h, cm/s |
-//! | `RTL_ALT` | Return's altitude, cm above home (0: the cruise altitude) |
-//! | `FENCE_ACTION` | INT32, what a geofence breach does: 0 report only, 1 RTL (ArduPilot's default), 2 land, 3 and 5 (SmartRTL) RTL, 4 brake (Hold) |
-//! | `FRAME_CLASS`, `RCMAP_ROLL`, `RCMAP_PITCH`, `RCMAP_THROTTLE`, `RCMAP_YAW` | read-only: a quad (1), channels 1–4 |
+//! Every flavour has [`COMMON`]; `px4` adds [`PX4`]'s names (MAVSDK's `action` reads and sets
+//! them, QGroundControl's PX4 plugin reads them at connect), `ardupilot` adds [`ARDUPILOT`]'s. Each
+//! parameter carries its own description: the book's MAVLink reference
+//! (`docs/reference/mavlink.md`) is generated from these tables, and a test fails when it drifts.
 //!
 //! INT32 parameters are encoded as each autopilot encodes them: bytewise for PX4, a C cast for
 //! ArduPilot (what QGroundControl and MAVSDK expect of each).
@@ -162,6 +133,8 @@ pub struct Param {
     pub name: &'static str,
     /// Whether it is an INT32 (else a REAL32).
     integer: bool,
+    /// What it is, with its unit (the reference's row).
+    doc: &'static str,
     get: fn(&State, &Context) -> f64,
     set: fn(&State, &Context, f64) -> Result<Change, String>,
 }
@@ -208,10 +181,11 @@ const TURBULENCE: [Intensity; 4] =
 
 /// A read-only INT32 with value `v` (`v` must be a constant: it is an `fn` pointer's body).
 macro_rules! fixed {
-    ($name:literal, $v:literal) => {
+    ($name:literal, $v:literal, $doc:literal) => {
         Param {
             name: $name,
             integer: true,
+            doc: $doc,
             get: |_, _| $v as f64,
             set: |_, _, _| Err(format!("read-only: this simulator's fixed value is {}", $v)),
         }
@@ -223,48 +197,56 @@ const COMMON: [Param; 9] = [
     Param {
         name: "MIS_OBJ_X",
         integer: false,
+        doc: "object location x_o, m along the heading",
         get: |s, _| s.mission.object.x,
         set: |s, _, v| mission(|r| r.object = Some(ObjectLocation { x: v, z: s.mission.object.z })),
     },
     Param {
         name: "MIS_OBJ_Z",
         integer: false,
+        doc: "object location z_o, m above home",
         get: |s, _| s.mission.object.z,
         set: |s, _, v| mission(|r| r.object = Some(ObjectLocation { x: s.mission.object.x, z: v })),
     },
     Param {
         name: "MIS_SPEED",
         integer: false,
+        doc: "cruise speed v_h, m/s",
         get: |s, _| s.mission.cruise_speed,
         set: |_, _, v| mission(|r| r.cruise_speed = Some(v)),
     },
     Param {
         name: "MIS_ALT",
         integer: false,
+        doc: "cruise altitude A_z, m above home",
         get: |s, _| s.mission.altitude,
         set: |_, _, v| mission(|r| r.altitude = Some(v)),
     },
     Param {
         name: "MIS_DIP_T",
         integer: false,
+        doc: "dip duration t_g, s",
         get: |s, _| s.mission.dip_duration,
         set: |_, _, v| mission(|r| r.dip_duration = Some(v)),
     },
     Param {
         name: "SIM_TIME_SCALE",
         integer: false,
+        doc: "sim seconds per wall second (0: free-running, read-only as such)",
         get: |s, _| s.clock.time_scale,
         set: |_, _, v| Ok(Change::TimeScale(v)),
     },
     Param {
         name: "SIM_WIND_SPD",
         integer: false,
+        doc: "mean wind speed, m/s (ArduPilot SITL's name)",
         get: |s, _| s.wind.config.mean_speed,
         set: |s, _, v| wind(s, |w| w.mean_speed = v),
     },
     Param {
         name: "SIM_WIND_DIR",
         integer: false,
+        doc: "where the wind comes from, deg clockwise from north (ArduPilot's sense; only its component along the heading acts on the planar chain)",
         get: |s, c| wind_from(s.wind.config.direction, c.home.heading),
         set: |s, c, v| {
             // From v (true) is towards v + 180 (true), which is v + 180 − heading from the sim's +x.
@@ -274,6 +256,7 @@ const COMMON: [Param; 9] = [
     Param {
         name: "SIM_WIND_TURB",
         integer: false,
+        doc: "Dryden turbulence level: 0 none, 1 light, 2 moderate, 3 severe (ArduPilot's is an amplitude in m/s)",
         get: |s, _| TURBULENCE.iter().position(|&i| i == s.wind.config.turbulence).unwrap_or(0) as f64,
         set: |s, _, v| match super::number::whole::<usize>(v).filter(|&k| k < TURBULENCE.len()) {
             Some(k) => wind(s, |w| w.turbulence = TURBULENCE[k]),
@@ -285,23 +268,25 @@ const COMMON: [Param; 9] = [
 ];
 
 /// Parameter `of` under another autopilot's `name`: the same value, read and set alike.
-const fn alias(name: &'static str, of: &Param) -> Param {
-    Param { name, integer: of.integer, get: of.get, set: of.set }
+const fn alias(name: &'static str, of: &Param, doc: &'static str) -> Param {
+    Param { name, integer: of.integer, doc, get: of.get, set: of.set }
 }
 
 /// PX4's names (after [`COMMON`]): `MIS_TAKEOFF_ALT` is `MIS_ALT`, `MPC_XY_CRUISE` is `MIS_SPEED`.
 const PX4: [Param; 14] = [
-    alias("MIS_TAKEOFF_ALT", &COMMON[3]),
-    alias("MPC_XY_CRUISE", &COMMON[2]),
+    alias("MIS_TAKEOFF_ALT", &COMMON[3], "the cruise altitude A_z, m above home (`MIS_ALT`; MAVSDK's `get/set_takeoff_altitude`)"),
+    alias("MPC_XY_CRUISE", &COMMON[2], "the cruise speed v_h, m/s (`MIS_SPEED`)"),
     Param {
         name: "RTL_RETURN_ALT",
         integer: false,
+        doc: "Return's altitude, m above home (0: the cruise altitude)",
         get: |_, c| c.settings.return_altitude().unwrap_or(0.0),
         set: |_, c, v| set_return_altitude(c, v),
     },
     Param {
         name: "SYS_FAILURE_EN",
         integer: true,
+        doc: "whether `INJECT_FAILURE` is accepted: 0 (PX4's default) or 1",
         get: |_, c| f64::from(u8::from(c.settings.failure_injection())),
         set: |_, c, v| match super::number::whole::<u8>(v).filter(|&k| k <= 1) {
             Some(k) => {
@@ -314,18 +299,19 @@ const PX4: [Param; 14] = [
     Param {
         name: "GF_ACTION",
         integer: true,
+        doc: "what a geofence breach does: 0 none and 1 warning (the breach event only), 2 Hold (PX4's default), 3 Return, 5 Land; 4 (flight termination) is refused",
         get: |_, c| f64::from(c.settings.fence_action_value(Flavour::Px4)),
         set: |_, c, v| set_fence_action(c, Flavour::Px4, v),
     },
-    fixed!("SYS_AUTOSTART", 4001),
-    fixed!("CAL_GYRO0_ID", 1),
-    fixed!("CAL_ACC0_ID", 1),
-    fixed!("CAL_MAG0_ID", 1),
-    fixed!("COM_RC_IN_MODE", 4),
-    fixed!("RC_MAP_ROLL", 1),
-    fixed!("RC_MAP_PITCH", 2),
-    fixed!("RC_MAP_YAW", 4),
-    fixed!("RC_MAP_THROTTLE", 3),
+    fixed!("SYS_AUTOSTART", 4001, "read-only: a generic quadrotor (QGroundControl's airframe check)"),
+    fixed!("CAL_GYRO0_ID", 1, "read-only: the gyro calibrated"),
+    fixed!("CAL_ACC0_ID", 1, "read-only: the accelerometer calibrated"),
+    fixed!("CAL_MAG0_ID", 1, "read-only: the magnetometer calibrated"),
+    fixed!("COM_RC_IN_MODE", 4, "read-only: no RC, MAVLink only (4)"),
+    fixed!("RC_MAP_ROLL", 1, "read-only: roll on channel 1"),
+    fixed!("RC_MAP_PITCH", 2, "read-only: pitch on channel 2"),
+    fixed!("RC_MAP_YAW", 4, "read-only: yaw on channel 4"),
+    fixed!("RC_MAP_THROTTLE", 3, "read-only: throttle on channel 3"),
 ];
 
 /// ArduPilot's names (after [`COMMON`]).
@@ -333,26 +319,29 @@ const ARDUPILOT: [Param; 8] = [
     Param {
         name: "WPNAV_SPEED",
         integer: false,
+        doc: "the cruise speed v_h, cm/s",
         get: |s, _| 100.0 * s.mission.cruise_speed,
         set: |_, _, v| mission(|r| r.cruise_speed = Some(v / 100.0)),
     },
     Param {
         name: "RTL_ALT",
         integer: false,
+        doc: "Return's altitude, cm above home (0: the cruise altitude)",
         get: |_, c| 100.0 * c.settings.return_altitude().unwrap_or(0.0),
         set: |_, c, v| set_return_altitude(c, v / 100.0),
     },
     Param {
         name: "FENCE_ACTION",
         integer: true,
+        doc: "what a geofence breach does: 0 report only, 1 RTL (ArduPilot's default), 2 land, 3 and 5 (SmartRTL) RTL, 4 brake (Hold)",
         get: |_, c| f64::from(c.settings.fence_action_value(Flavour::Ardupilot)),
         set: |_, c, v| set_fence_action(c, Flavour::Ardupilot, v),
     },
-    fixed!("FRAME_CLASS", 1),
-    fixed!("RCMAP_ROLL", 1),
-    fixed!("RCMAP_PITCH", 2),
-    fixed!("RCMAP_THROTTLE", 3),
-    fixed!("RCMAP_YAW", 4),
+    fixed!("FRAME_CLASS", 1, "read-only: a quad"),
+    fixed!("RCMAP_ROLL", 1, "read-only: roll on channel 1"),
+    fixed!("RCMAP_PITCH", 2, "read-only: pitch on channel 2"),
+    fixed!("RCMAP_THROTTLE", 3, "read-only: throttle on channel 3"),
+    fixed!("RCMAP_YAW", 4, "read-only: yaw on channel 4"),
 ];
 
 static TABLES: LazyLock<[Vec<&'static Param>; 2]> = LazyLock::new(|| {
@@ -520,6 +509,45 @@ pub async fn set(v: &Vehicles, asker: &Asker, r: &apm::PARAM_SET_DATA) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The reference table of `flavour`'s parameters, in Markdown: each one's name, type, value in
+    /// the paper's scenario with the settings' defaults, and what it is.
+    fn reference(flavour: Flavour) -> String {
+        let (s, home, settings) =
+            (crate::mavlink::tests::paper_state(), Home::default(), Settings::default());
+        let c = Context { home: &home, settings: &settings };
+        let mut md = String::from("| name | type | default | what |\n|---|---|---|---|\n");
+        for (k, p) in table(flavour).iter().enumerate() {
+            let kind = if p.integer { "INT32" } else { "REAL32" };
+            // The value as it goes on the wire (REAL32 or a whole INT32).
+            let v = f64::from(value(flavour, k, &s, &c) as f32);
+            md += &format!("| `{}` | {kind} | {v} | {} |\n", p.name, p.doc);
+        }
+        md
+    }
+
+    /// The book's MAVLink reference lists every parameter of each flavour as the tables here
+    /// describe them (`UPDATE_DOCS=1` writes the page's tables again).
+    #[test]
+    fn the_reference_page_lists_every_parameter() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/reference/mavlink.md");
+        let mut page = std::fs::read_to_string(&path).expect("the MAVLink reference");
+        for (flavour, name) in [(Flavour::Px4, "px4"), (Flavour::Ardupilot, "ardupilot")] {
+            let (begin, end) =
+                (format!("<!-- parameters {name}: begin -->\n"), format!("<!-- parameters {name}: end -->"));
+            let at = page.find(&begin).map(|i| i + begin.len()).expect("the table's begin marker");
+            let to = at + page[at..].find(&end).expect("the table's end marker");
+            let want = reference(flavour);
+            if std::env::var_os("UPDATE_DOCS").is_some() {
+                page.replace_range(at..to, &want);
+            } else {
+                assert_eq!(page[at..to], want, "docs/reference/mavlink.md: {name}'s parameters (UPDATE_DOCS=1)");
+            }
+        }
+        if std::env::var_os("UPDATE_DOCS").is_some() {
+            std::fs::write(&path, page).expect("the page written");
+        }
+    }
 
     #[test]
     fn every_parameter_is_found_by_name_and_reads_a_finite_value() {
