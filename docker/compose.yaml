@@ -10,7 +10,8 @@
 # MAVLink on udp 14560 and tcp 5760 (changes signed with the passphrase in
 # secrets/signing_passphrase, e.g. MAVProxy's `signing key <passphrase>`), Zenoh through the
 # router on localhost:7447 as user `viewer` or `operator` with the password in secrets/zenoh_<user>.
-name: mluas
+# MLUAS_HTTP_PORT, MLUAS_MAVLINK_PORT, MLUAS_MAVLINK_TCP_PORT and MLUAS_ZENOH_PORT move the host's
+# side of those ports (the tests use free ones). The telemetry log is kept in the volume `state`.
 
 services:
   zenohd:
@@ -25,7 +26,7 @@ services:
     secrets:
       - zenoh_users
     ports:
-      - "7447:7447/tcp"
+      - "${MLUAS_ZENOH_PORT:-7447}:7447/tcp"
     restart: unless-stopped
 
   server:
@@ -46,9 +47,11 @@ services:
     depends_on:
       - zenohd
     ports:
-      - "8080:8080/tcp"
-      - "14560:14560/udp"
-      - "5760:5760/tcp"
+      - "${MLUAS_HTTP_PORT:-8080}:8080/tcp"
+      - "${MLUAS_MAVLINK_PORT:-14560}:14560/udp"
+      - "${MLUAS_MAVLINK_TCP_PORT:-5760}:5760/tcp"
+    volumes:
+      - "state:/var/lib/mluas"
     healthcheck:
       test: ["CMD", "curl", "-fsS", "http://127.0.0.1:8080/api/v1/health"]
       interval: 10s
@@ -56,6 +59,10 @@ services:
       start_period: 5s
       retries: 3
     restart: unless-stopped
+
+# The server's working directory: the telemetry log (mluas.toml's mavlink.tlog) outlives the container.
+volumes:
+  state:
 
 # Bind-mounted from ./secrets (compose keeps the files' modes: make-secrets.sh makes them readable
 # in a directory only its owner can enter, so the container's unprivileged user can read them).

@@ -274,7 +274,11 @@ const fn alias(name: &'static str, of: &Param, doc: &'static str) -> Param {
 
 /// PX4's names (after [`COMMON`]): `MIS_TAKEOFF_ALT` is `MIS_ALT`, `MPC_XY_CRUISE` is `MIS_SPEED`.
 const PX4: [Param; 14] = [
-    alias("MIS_TAKEOFF_ALT", &COMMON[3], "the cruise altitude A_z, m above home (`MIS_ALT`; MAVSDK's `get/set_takeoff_altitude`)"),
+    alias(
+        "MIS_TAKEOFF_ALT",
+        &COMMON[3],
+        "the cruise altitude A_z, m above home (`MIS_ALT`; MAVSDK's `get/set_takeoff_altitude`)",
+    ),
     alias("MPC_XY_CRUISE", &COMMON[2], "the cruise speed v_h, m/s (`MIS_SPEED`)"),
     Param {
         name: "RTL_RETURN_ALT",
@@ -541,7 +545,11 @@ mod tests {
             if std::env::var_os("UPDATE_DOCS").is_some() {
                 page.replace_range(at..to, &want);
             } else {
-                assert_eq!(page[at..to], want, "docs/reference/mavlink.md: {name}'s parameters (UPDATE_DOCS=1)");
+                assert_eq!(
+                    page[at..to],
+                    want,
+                    "docs/reference/mavlink.md: {name}'s parameters (UPDATE_DOCS=1)"
+                );
             }
         }
         if std::env::var_os("UPDATE_DOCS").is_some() {

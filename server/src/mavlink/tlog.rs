@@ -5,7 +5,9 @@
 //! [`QUEUE`]; past that they are dropped and counted), and written out in whole records at least
 //! every [`FLUSH_EVERY`], so a SIGKILL loses at most the last second. A log that would pass
 //! `mavlink.tlog_max_bytes` is rotated first: `x.tlog` becomes `x.tlog.1` (and so on, the oldest
-//! of [`KEEP`] old files going), so the logs take at most (`KEEP` + 1) × the cap on disk.
+//! of [`KEEP`] old files going), so the logs take at most (`KEEP` + 1) × the cap on disk. A log
+//! already there when the server starts (a crashed or stopped server's) is rotated the same way,
+//! never truncated: a restart loses nothing the last run wrote.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -34,8 +36,12 @@ pub struct Tlog {
 }
 
 impl Tlog {
-    /// Creates (or truncates) the log at `path`, rotated at `max_bytes`, and starts its writer.
+    /// Creates the log at `path` (an earlier one there rotated to `path.1`), rotated at
+    /// `max_bytes`, and starts its writer.
     pub fn create(path: &Path, max_bytes: u64) -> anyhow::Result<Self> {
+        if std::fs::metadata(path).is_ok_and(|m| m.len() > 0) {
+            shift_old(path);
+        }
         let file = std::fs::File::create(path)
             .map_err(|e| anyhow::anyhow!("mavlink.tlog: cannot create {}: {e}", path.display()))?;
         let (tx, rx) = crossbeam_channel::bounded(QUEUE);
@@ -126,11 +132,7 @@ impl Writer {
 
     /// `x.tlog` → `x.tlog.1` → … → `x.tlog.KEEP` (dropped), and a new `x.tlog`.
     fn rotate(&mut self) {
-        let name = |k: usize| PathBuf::from(format!("{}.{k}", self.path.display()));
-        for k in (1..KEEP).rev() {
-            let _ = std::fs::rename(name(k), name(k + 1));
-        }
-        let _ = std::fs::rename(&self.path, name(1));
+        shift_old(&self.path);
         match std::fs::File::create(&self.path) {
             Ok(f) => {
                 self.file = f;
@@ -139,6 +141,15 @@ impl Writer {
             Err(e) => tracing::warn!(error = %e, "mavlink tlog: cannot start a new log after rotating"),
         }
     }
+}
+
+/// `x.tlog` → `x.tlog.1` → … → `x.tlog.KEEP` (the oldest dropped).
+fn shift_old(path: &Path) {
+    let name = |k: usize| PathBuf::from(format!("{}.{k}", path.display()));
+    for k in (1..KEEP).rev() {
+        let _ = std::fs::rename(name(k), name(k + 1));
+    }
+    let _ = std::fs::rename(path, name(1));
 }
 
 #[cfg(test)]
@@ -166,6 +177,21 @@ mod tests {
         assert!(sizes.iter().all(|&n| n <= 1000 && (n == 0 || n % 50 == 0 || n % 50 == 28)), "{sizes:?}");
         assert_eq!(sizes[0] % 50, 0, "the current log holds whole records");
         assert!(sizes[KEEP] > 0, "three old logs kept: {sizes:?}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_restarted_server_keeps_the_log_it_finds() {
+        let dir = std::env::temp_dir().join(format!("mluas-tlog-restart-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("x.tlog");
+        std::fs::write(&path, [7u8; 50]).unwrap(); // the crashed server's log
+        let log = Tlog::create(&path, 1 << 20).unwrap();
+        log.write(&[0xFD; 12]);
+        log.close();
+        assert_eq!(std::fs::read(dir.join("x.tlog.1")).unwrap(), [7u8; 50], "kept whole, beside");
+        assert_eq!(std::fs::metadata(&path).unwrap().len(), 20, "the new log begins empty");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
