@@ -24,6 +24,8 @@ COPY clients/rust clients/rust
 RUN cargo build --release --locked --bin mluas-server \
     && install -D target/release/mluas-server /out/mluas-server \
     && rm -rf target /usr/local/cargo/registry
+# The release profile keeps debug info for profiling; the image needs none of it.
+RUN strip /out/mluas-server
 
 # --- run -----------------------------------------------------------------------------------------
 FROM ${RUN_IMAGE} AS run

@@ -41,7 +41,20 @@ image() {
     rm -rf "$dir"
 }
 
-nothing() { :; }
+# As Debian's slim images are: no documentation, manual pages or translations, now or from
+# packages installed later.
+slim() {
+    mkdir -p "$1/etc/dpkg/dpkg.cfg.d"
+    printf '%s\n' 'path-exclude /usr/share/doc/*' 'path-include /usr/share/doc/*/copyright' \
+        'path-exclude /usr/share/man/*' 'path-exclude /usr/share/info/*' 'path-exclude /usr/share/locale/*' \
+        >"$1/etc/dpkg/dpkg.cfg.d/slim"
+    find "$1/usr/share/doc" -mindepth 1 -not -name copyright -not -type d -delete
+    rm -rf "$1/usr/share/man" "$1/usr/share/info" "$1/usr/share/locale"
+    # apt keeps no downloaded package once installed (Debian's images' docker-clean).
+    printf '%s\n' 'DPkg::Post-Invoke { "rm -f /var/cache/apt/archives/*.deb /var/cache/apt/*.bin || true"; };' \
+        'APT::Update::Post-Invoke { "rm -f /var/cache/apt/archives/*.deb /var/cache/apt/*.bin || true"; };' \
+        'Dir::Cache::pkgcache ""; Dir::Cache::srcpkgcache "";' >"$1/etc/apt/apt.conf.d/docker-clean"
+}
 
 # The host's toolchain at /usr/local/rust, with cargo's home at /usr/local/cargo (as the rust
 # images have it).
@@ -51,7 +64,7 @@ toolchain() {
     for tool in cargo rustc rustdoc; do ln -sf ../../rust/bin/$tool "$1/usr/local/cargo/bin/$tool"; done
 }
 
-have "$debian" || image "" "$debian" nothing
+have "$debian" || image "" "$debian" slim
 have "$rust" || image "gcc,libc6-dev,pkg-config,ca-certificates,curl,git" "$rust" toolchain \
     --change 'ENV PATH=/usr/local/cargo/bin:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin' \
     --change 'ENV CARGO_HOME=/usr/local/cargo'

@@ -75,7 +75,8 @@ def zenoh_client(args) -> None:
             replies = list(session.get("mluas/v1/default/mission", payload=json.dumps({"cruise_speed": args.query_speed}),
                                        timeout=5.0))
             answers = [json.loads(r.ok.payload.to_bytes())["mission"]["cruise_speed"] for r in replies if r.ok]
-            say(kind="query", replies=len(replies), cruise_speeds=answers)
+            errors = [json.loads(r.err.payload.to_bytes()) for r in replies if not r.ok]
+            say(kind="query", replies=len(replies), cruise_speeds=answers, errors=errors)
 
         def sample(s) -> None:
             t = json.loads(s.payload.to_bytes())

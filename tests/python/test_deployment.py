@@ -126,6 +126,13 @@ class Deployment:
                  "--entrypoint", "sh", CLIENTS, "-c", "curl -s " + " ".join(args))
         return out.stdout
 
+    def command(self, path: str) -> httpx.Response:
+        """A mutating request from the host, with the deployment's token."""
+        token = (self.dir / "secrets" / "api_token").read_text().strip()
+        r = httpx.post(f"{self.http}{path}", headers={"Authorization": f"Bearer {token}"}, timeout=5)
+        r.raise_for_status()
+        return r
+
     def state(self) -> dict:
         return httpx.get(f"{self.http}/api/v1/state", timeout=5).json()
 
@@ -219,11 +226,12 @@ def test_a_ground_station_container_sees_the_four_and_only_signed_changes_count(
 
 def test_zenoh_through_the_router_reads_for_the_viewer_and_changes_only_for_the_operator(deployment):
     d = deployment
+    d.command("/api/v1/sim/reset")  # from t = 0: a mission change is refused in the swoop
     viewer = d.run("zenoh", "viewer", "/secrets/zenoh_viewer", "--query-speed", "0.23", "--seconds", "2")
-    assert {"kind": "query", "replies": 0, "cruise_speeds": []} in viewer, viewer
+    assert {"kind": "query", "replies": 0, "cruise_speeds": [], "errors": []} in viewer, viewer
     assert sum(x["kind"] == "telemetry" for x in viewer) > 50, "a viewer reads the telemetry"
     operator = d.run("zenoh", "operator", "/secrets/zenoh_operator", "--query-speed", "0.24", "--seconds", "1")
-    assert {"kind": "query", "replies": 1, "cruise_speeds": [0.24]} in operator, operator
+    assert {"kind": "query", "replies": 1, "cruise_speeds": [0.24], "errors": []} in operator, operator
     assert abs(d.state()["mission"]["cruise_speed"] - 0.24) < 1e-6
 
 
@@ -238,6 +246,7 @@ def test_the_router_cut_off_for_10_s_and_back(deployment):
     """The server keeps real time while its router is gone; a subscriber through the router gets
     telemetry again soon after it is back, in order (sim time increasing, within a run)."""
     d = deployment
+    d.command("/api/v1/sim/reset")  # a run of 100 s: telemetry is published only while it steps
     sub = d.start("zenoh", "viewer", "/secrets/zenoh_viewer", "--seconds", "35")
     time.sleep(8)
     router = d.container("zenohd")
@@ -272,7 +281,7 @@ def test_the_server_killed_with_sigkill_comes_back_and_its_tlog_survives(deploym
     time.sleep(6)
     server = d.container("server")
     pid = json.loads(sh("docker", "inspect", server).stdout)[0]["State"]["Pid"]
-    killed = time.monotonic()
+    killed, killed_wall = time.monotonic(), time.time()
     os.kill(pid, 9)
     back = d.wait_healthy(60) + 0  # from the kill
     recovery = time.monotonic() - killed
@@ -282,17 +291,21 @@ def test_the_server_killed_with_sigkill_comes_back_and_its_tlog_survives(deploym
     print(f"SIGKILL: healthy again after {recovery:.1f} s; the ground station heard nothing for {len(silent)} s")
     assert back < 60 and silent, "the kill was seen"
     assert resumed, "the ground station heard the four again without reconnecting by hand"
-    # The tlog, read with pymavlink from the volume: whole frames, timestamps in order.
+    # The crashed server's tlog, kept beside the new one (mluas.tlog.1), read with pymavlink from
+    # the volume: whole frames, in order, up to within its flush period (1 s) of the kill.
     volume = f"{d.project}_state"
     out = sh("docker", "run", "--rm", "-v", f"{volume}:/state:ro", "--entrypoint", "python3", CLIENTS, "-c",
              "from pymavlink import mavutil\n"
-             "m = mavutil.mavlink_connection('/state/mluas.tlog')\n"
-             "n, last, back = 0, 0.0, 0\n"
-             "while (msg := m.recv_match()) is not None:\n"
-             "    n += 1; back += msg._timestamp < last; last = msg._timestamp\n"
-             "print(n, back)\n").stdout.split()
-    frames, backwards = int(out[0]), int(out[1])
-    assert frames > 1000 and backwards == 0, out
+             "for f in ('/state/mluas.tlog.1', '/state/mluas.tlog'):\n"
+             "    m = mavutil.mavlink_connection(f)\n"
+             "    n, last, back = 0, 0.0, 0\n"
+             "    while (msg := m.recv_match()) is not None:\n"
+             "        n += 1; back += msg._timestamp < last; last = msg._timestamp\n"
+             "    print(n, back, last)\n").stdout.splitlines()
+    (old_frames, old_back, old_last), (new_frames, new_back, _) = [line.split() for line in out]
+    print(f"tlog: {old_frames} frames before the kill, the last {killed_wall - float(old_last):.2f} s before it")
+    assert int(old_frames) > 1000 and int(old_back) == 0 and int(new_frames) > 100 and int(new_back) == 0, out
+    assert killed_wall - float(old_last) < 2.0, "the crashed log holds all but its last flush period"
 
 
 def test_a_ground_station_cut_off_past_the_link_loss_timeout_is_forgotten_then_heard_again(deployment):
@@ -314,3 +327,57 @@ def test_a_ground_station_cut_off_past_the_link_loss_timeout_is_forgotten_then_h
     lines = [x for x in d.lines(gcs) if x["kind"] == "second"]
     assert gone >= before + 1, (before, gone)
     assert set(lines[-1]["systems"]) == {1, 2, 3, 4}, lines[-5:]
+
+
+def test_the_router_restarted(deployment):
+    """`docker restart` of the router: a subscriber that stays gets telemetry again, in order."""
+    d = deployment
+    d.command("/api/v1/sim/reset")  # a run of 100 s: telemetry is published only while it steps
+    sub = d.start("zenoh", "viewer", "/secrets/zenoh_viewer", "--seconds", "30")
+    time.sleep(6)
+    t0 = time.monotonic()
+    sh("docker", "restart", d.container("zenohd"))
+    restarted = time.monotonic() - t0
+    gap, samples = telemetry_gap(d.lines(sub))
+    print(f"router restart: {restarted:.1f} s; longest telemetry gap {gap:.2f} s")
+    assert samples and samples[-1]["wall"] - samples[0]["wall"] > 20, "telemetry after the restart"
+    assert gap < restarted + 15
+    for a, b in zip(samples, samples[1:]):
+        assert (b["run"], b["sim_time"]) > (a["run"], a["sim_time"])
+
+
+def test_an_external_controller_in_its_own_container_flies_in_lockstep_through_the_router(deployment):
+    """The Python controller of clients/examples, as operator, through the router: the run it flies
+    steps only as it answers; cut off from the network, the run waits in its failsafe and goes on
+    when it is back."""
+    d = deployment
+    for step in ("reset", "pause", "reset"):  # a new run, paused before its first step
+        d.command(f"/api/v1/sim/{step}")
+    token = (d.dir / "secrets" / "api_token").read_text().strip()
+    r = httpx.post(f"{d.http}/api/v1/mission", json={"controller": "external"},
+                   headers={"Authorization": f"Bearer {token}"}, timeout=5)
+    assert r.status_code == 202, r.text
+    d.command("/api/v1/sim/resume")
+    name = f"{d.project}-controller"
+    sh("docker", "run", "-d", "--name", name, "--network", d.network, "-v", f"{d.dir / 'secrets'}:/secrets:ro",
+       "-v", f"{ROOT / 'clients' / 'examples'}:/examples:ro", CLIENTS, "/examples/external_pd_controller.py",
+       "--connect", "tcp/zenohd:7447", "--user", "operator", "--password-file", "/secrets/zenoh_operator",
+       "--seconds", "40")
+    try:
+        until = time.monotonic() + 30
+        while d.state()["controller"] != "external" or d.state()["steps"] < 2000:
+            assert time.monotonic() < until, d.state()
+            time.sleep(0.5)
+        sh("docker", "network", "disconnect", d.network, name)
+        time.sleep(4)
+        held = d.state()
+        time.sleep(2)
+        assert d.state()["steps"] == held["steps"] and held["mode"] == "failsafe", held["mode"]
+        sh("docker", "network", "connect", d.network, name)
+        until = time.monotonic() + 20
+        while d.state()["steps"] <= held["steps"]:
+            assert time.monotonic() < until, "the run did not go on when the controller came back"
+            time.sleep(0.5)
+        assert d.state()["mode"] == "running"
+    finally:
+        sh("docker", "rm", "-f", name, check=False)

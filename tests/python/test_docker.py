@@ -1,7 +1,7 @@
-"""docker/: what can be checked without a Docker engine (none runs here). The compose file and the
-Dockerfile are parsed, cross-checked against each other, and the server command and configuration
-file they give the container are run through the real binary (`--print-config`), so a flag or a
-field the server does not accept fails here."""
+"""docker/ read as files, on any machine (test_deployment.py builds and runs it where a Docker
+engine is): the compose file and the Dockerfile are parsed, cross-checked against each other, and
+the server command and configuration file they give the container are run through the real binary
+(`--print-config`), so a flag or a field the server does not accept fails here, engine or not."""
 
 from __future__ import annotations
 
@@ -23,8 +23,13 @@ def compose() -> dict:
     return yaml.safe_load((DOCKER / "compose.yaml").read_text())
 
 
+def public(image: str) -> str:
+    """`${NAME:-default}` as compose reads it without NAME set: the public image."""
+    return re.sub(r"\$\{\w+:-([^}]+)\}", r"\1", image)
+
+
 def dockerfile() -> list[tuple[str, str]]:
-    """(instruction, arguments) with continuation lines joined."""
+    """(instruction, arguments) with continuation lines joined, and each `${ARG}` its default."""
     text = re.sub(r"\\\n\s*", " ", (DOCKER / "Dockerfile").read_text())
     out = []
     for line in text.splitlines():
@@ -32,7 +37,13 @@ def dockerfile() -> list[tuple[str, str]]:
         if line and not line.startswith("#"):
             word, _, rest = line.partition(" ")
             out.append((word.upper(), rest.strip()))
-    return out
+    defaults = dict(a.split("=", 1) for i, a in out if i == "ARG" and "=" in a)
+    return [(i, re.sub(r"\$\{(\w+)\}", lambda m: defaults.get(m.group(1), m.group(0)), a)) for i, a in out]
+
+
+def dockerfile_args() -> list[tuple[str, str]]:
+    text = (DOCKER / "Dockerfile").read_text()
+    return [("ARG", a) for a in re.findall(r"^ARG (\S+=\S+)$", text, re.M)]
 
 
 def container_files(tmp: Path) -> Path:
@@ -68,7 +79,7 @@ def test_compose_runs_the_server_against_the_router_with_its_ports_published(tmp
     assert any(e.endswith(":7447") for e in router["command"]) and "--no-multicast-scouting" in router["command"]
     assert cfg["access"]["mode"] == "protected" and cfg["zenoh"]["listen"] == []
     assert cfg["zenoh"]["user"] == "server"
-    published = {p.split(":", 1)[1] for p in server["ports"]}
+    published = {public(p).split(":", 1)[1] for p in server["ports"]}
     http_port = cfg["http"]["listen"].rsplit(":", 1)[1]
     assert cfg["http"]["listen"].startswith("0.0.0.0:")
     assert {f"{http_port}/tcp", cfg["mavlink"]["udp_listen"].rsplit(":", 1)[1] + "/udp"} <= published
@@ -76,17 +87,22 @@ def test_compose_runs_the_server_against_the_router_with_its_ports_published(tmp
     assert server["healthcheck"]["test"][-1] == f"http://127.0.0.1:{http_port}/api/v1/health"
     # The router is the Zenoh the server is built with.
     zenoh = re.search(r'^zenoh = \{ version = "=([0-9.]+)"', (ROOT / "Cargo.toml").read_text(), re.M).group(1)
-    assert router["image"] == f"eclipse/zenoh:{zenoh}"
-    if shutil.which("docker") and subprocess.run(["docker", "compose", "version"], capture_output=True).returncode == 0:
-        check = subprocess.run(["docker", "compose", "-f", str(DOCKER / "compose.yaml"), "config", "-q"],
-                               capture_output=True, text=True)
-        assert check.returncode == 0, check.stderr
+    assert public(router["image"]) == f"eclipse/zenoh:{zenoh}"
+    assert re.search(rf"zenohd@{re.escape(zenoh)}\b", (DOCKER / "zenohd.Dockerfile").read_text()), "the local router too"
+    args = server["build"]["args"]
+    assert {k: public(v) for k, v in args.items()} == {
+        k: v for k, v in (a.split("=", 1) for i, a in dockerfile_args()) if k in args}
+    for cmd in (["docker", "compose"], ["docker-compose"]):
+        if shutil.which(cmd[0]) and subprocess.run([*cmd, "version"], capture_output=True).returncode == 0:
+            check = subprocess.run([*cmd, "-f", str(DOCKER / "compose.yaml"), "config", "-q"],
+                                   capture_output=True, text=True)
+            assert check.returncode == 0, check.stderr
 
 
 def test_the_dockerfile_builds_in_stages_and_runs_unprivileged(tmp_path):
     ins = dockerfile()
     froms = [a for i, a in ins if i == "FROM"]
-    assert len(froms) == 2 and froms[0].endswith(" AS build") and "slim" in froms[1]
+    assert len(froms) == 2 and froms[0].endswith(" AS build") and "slim" in froms[1], froms
     rust = re.match(r"rust:(\d+)\.(\d+)", froms[0]).groups()
     want = re.search(r'^rust-version = "(\d+)\.(\d+)"', (ROOT / "Cargo.toml").read_text(), re.M).groups()
     assert tuple(map(int, rust)) >= tuple(map(int, want))
@@ -100,7 +116,7 @@ def test_the_dockerfile_builds_in_stages_and_runs_unprivileged(tmp_path):
             for src in a.split()[:-1]:
                 assert (ROOT / src).exists(), src
     exposed = {p for i, a in run_stage if i == "EXPOSE" for p in a.split()}
-    published = {p.split(":", 1)[1] for p in compose()["services"]["server"]["ports"]}
+    published = {public(p).split(":", 1)[1] for p in compose()["services"]["server"]["ports"]}
     assert published <= exposed
     health = next(a for i, a in run_stage if i == "HEALTHCHECK")
     assert "http://127.0.0.1:8080/api/v1/health" in health

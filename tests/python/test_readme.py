@@ -4,7 +4,7 @@ the book's (docs/SUMMARY.md), and checked.
 
 The clone builds in this checkout's cargo target directory (a `target` symlink), so only the
 workspace's own crates are compiled again. `tests/run` is the command `.ci/run` calls, so CI runs
-it; the Docker commands need an engine (none here) and are checked by test_docker.py instead;
+it; the Docker commands are run by test_deployment.py (an engine, images built) instead;
 benchmarks run with their durations cut to seconds. It runs in a network namespace of its own
 (`own_network`), on the default ports, so a `serve` the user left running does not break it. Every README command must be claimed by exactly
 one step below, so a command added to the README without a test fails here.
@@ -315,9 +315,11 @@ def follow_the_docs(r: Runner) -> None:
         r.run(f"{cmd} --shard 1/100", timeout=600)
         assert (r.clone / cmd.split("--out ")[1].split()[0] / "report.md").stat().st_size > 200, cmd
 
-    # Docker: no engine here (test_docker.py checks the files and the container's command line).
-    take("sh", r"^docker ")
-    assert (ROOT / "tests" / "python" / "test_docker.py").exists()
+    # Docker: test_deployment.py builds the images and runs the deployment these commands make.
+    docker = take("sh", r"^(docker |eval \"\$\(docker/local-images\.sh\)\"$|export RUST_IMAGE=)")
+    deployment = (ROOT / "tests" / "python" / "test_deployment.py").read_text()
+    assert any("-f docker/compose.yaml up" in c for c in docker), docker
+    assert '"local-images.sh"' in deployment and '"zenohd.Dockerfile"' in deployment and '"up", "-d"' in deployment
 
     # Benchmarks, their durations cut to seconds.
     for cmd in take("sh", r"^cargo bench "):

@@ -133,7 +133,9 @@ pub struct Param {
     pub name: &'static str,
     /// Whether it is an INT32 (else a REAL32).
     integer: bool,
-    /// What it is, with its unit (the reference's row).
+    /// What it is, with its unit: the book's reference is made from it (by a test, so only tests
+    /// read it).
+    #[cfg_attr(not(test), expect(dead_code))]
     doc: &'static str,
     get: fn(&State, &Context) -> f64,
     set: fn(&State, &Context, f64) -> Result<Change, String>,
