@@ -8,7 +8,8 @@ container's log:
         is given) and the value the vehicles answer with.
     client.py zenoh USER PASSWORD_FILE [--seconds S] [--query-speed V]
         a Zenoh client through the router as USER: each telemetry sample of MAV 1 (wall time, sim
-        time, seq, run); with --query-speed, the mission query and its answer.
+        time, seq, run) and each change of the server's liveliness token; with --query-speed, the
+        mission query and its answer.
 """
 
 from __future__ import annotations
@@ -82,7 +83,11 @@ def zenoh_client(args) -> None:
             t = json.loads(s.payload.to_bytes())
             say(kind="telemetry", wall=time.time(), sim_time=t["sim_time"], seq=t["seq"], run=t["run"])
 
+        def alive(s) -> None:
+            say(kind="liveliness", wall=time.time(), alive=s.kind == zenoh.SampleKind.PUT)
+
         session.declare_subscriber("mluas/v1/default/mav/1/telemetry", sample)
+        session.liveliness().declare_subscriber("mluas/v1/default/alive", alive, history=True)
         say(kind="subscribed", wall=time.time())
         time.sleep(args.seconds)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -203,3 +204,40 @@ class EventStream:
                 raise AssertionError(f"{count} `{name}` events not seen; got {[n for n, _ in self.events][-20:]}")
             time.sleep(0.02)
         return self.named(name)
+
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+DRIVER = shutil.which("chromedriver")
+
+
+@pytest.fixture
+def browser():
+    """Headless Chromium (Debian's `chromium` and `chromium-driver`, installed by tests/run), driven
+    by the pinned Selenium."""
+    from selenium import webdriver
+
+    assert CHROMIUM and DRIVER, "no chromium or chromedriver: tests/run installs Debian's chromium and chromium-driver"
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    for a in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=1280,1000",
+              "--disable-gpu", "--no-first-run"):
+        opts.add_argument(a)
+    opts.set_capability("goog:loggingPrefs", {"browser": "ALL", "performance": "ALL"})
+    d = webdriver.Chrome(options=opts, service=webdriver.ChromeService(executable_path=DRIVER))
+    d.set_script_timeout(10)
+    yield d
+    d.quit()
+
+
+def until(predicate, timeout: float = 10.0, what: str = "a condition"):
+    """The first true value of `predicate()` within `timeout` s (an exception counts as not yet)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            v = predicate()
+        except Exception:  # noqa: BLE001 - the page may still be loading
+            v = None
+        if v:
+            return v
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}")

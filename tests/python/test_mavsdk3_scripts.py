@@ -55,7 +55,9 @@ def test_takeoff_and_land(serve, name):
 
 
 def test_goto(serve):
-    srv, url = udp_server(serve, "--paused", "--time-scale", "10")
+    # At 5×: the script's goto comes about 1.5 s of wall time after its arm, well before the swoop
+    # (about 29 s of sim time), where a goto is refused; at 10× a loaded machine crossed it.
+    srv, url = udp_server(serve, "--paused", "--time-scale", "5")
     run_script("goto", url)
     st = srv.wait_for(lambda s: abs(s["chain"]["position"]["x"] + 15.1) < 0.1
                       and abs(s["chain"]["position"]["z"] - 20.0) < 0.1, timeout=60)
