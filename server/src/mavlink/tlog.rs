@@ -156,12 +156,18 @@ fn shift_old(path: &Path) {
 mod tests {
     use super::*;
 
-    #[test]
-    fn records_are_written_whole_within_a_second_and_the_log_rotates_at_its_cap() {
-        let dir = std::env::temp_dir().join(format!("mluas-tlog-{}", std::process::id()));
+    /// An empty folder of this test's own, and the log's path in it.
+    fn scratch(name: &str) -> (PathBuf, PathBuf) {
+        let dir = std::env::temp_dir().join(format!("mluas-tlog-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("x.tlog");
+        (dir, path)
+    }
+
+    #[test]
+    fn records_are_written_whole_within_a_second_and_the_log_rotates_at_its_cap() {
+        let (dir, path) = scratch("rotate");
         let log = Tlog::create(&path, 1000).unwrap();
         log.write(&[0xFD; 20]);
         std::thread::sleep(FLUSH_EVERY + Duration::from_millis(300));
@@ -182,10 +188,7 @@ mod tests {
 
     #[test]
     fn a_restarted_server_keeps_the_log_it_finds() {
-        let dir = std::env::temp_dir().join(format!("mluas-tlog-restart-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("x.tlog");
+        let (dir, path) = scratch("restart");
         std::fs::write(&path, [7u8; 50]).unwrap(); // the crashed server's log
         let log = Tlog::create(&path, 1 << 20).unwrap();
         log.write(&[0xFD; 12]);
