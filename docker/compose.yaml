@@ -27,6 +27,9 @@ services:
       - zenoh_users
     ports:
       - "${MLUAS_ZENOH_PORT:-7447}:7447/tcp"
+    # zenohd as PID 1 would ignore SIGTERM (a stop or restart would wait 10 s for the kill): an init
+    # process passes the signal on.
+    init: true
     restart: unless-stopped
 
   server:

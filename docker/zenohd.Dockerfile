@@ -10,7 +10,12 @@ ARG RUST_IMAGE=rust:1.95-slim-bookworm
 ARG RUN_IMAGE=debian:bookworm-slim
 
 FROM ${RUST_IMAGE} AS build
-RUN cargo install --locked --root /out zenohd@1.10.2 && rm -rf /usr/local/cargo/registry
+# With the transport and the authentication the deployment uses (TCP, user and password; the ACL is
+# the library's own), not the default's QUIC, TLS, WebSocket, UDP and public-key stacks: the cold
+# build takes half the time. The public image has them all.
+RUN cargo install --locked --root /out --no-default-features --features zenoh/transport_tcp,zenoh/auth_usrpwd \
+        zenohd@1.10.2 \
+    && rm -rf /usr/local/cargo/registry
 
 FROM ${RUN_IMAGE}
 COPY --from=build /out/bin/zenohd /usr/local/bin/zenohd

@@ -21,6 +21,7 @@ import shutil
 import subprocess
 import time
 import uuid
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,60 +29,9 @@ import httpx
 import pytest
 
 from conftest import ROOT, free_port, until
+from docker_helpers import CLIENTS, DOCKER, compose_command, images, sh, skip_without_engine
 
-DOCKER = ROOT / "docker"
-CLIENTS = "mluas-test/clients:latest"
-
-
-def sh(*cmd: str, timeout: float = 120, check: bool = True, env: dict | None = None) -> subprocess.CompletedProcess:
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
-    assert not check or out.returncode == 0, f"{' '.join(cmd)}\n{out.stdout[-3000:]}\n{out.stderr[-3000:]}"
-    return out
-
-
-def compose_command() -> list[str] | None:
-    for cmd in (["docker", "compose"], ["docker-compose"]):
-        if shutil.which(cmd[0]) and subprocess.run([*cmd, "version"], capture_output=True).returncode == 0:
-            return cmd
-    return None
-
-
-def engine_ready() -> bool:
-    return bool(shutil.which("docker")) and subprocess.run(["docker", "info"], capture_output=True).returncode == 0
-
-
-if not (engine_ready() and compose_command()):
-    if os.environ.get("MLUAS_REQUIRE_DOCKER") == "1":
-        raise RuntimeError("MLUAS_REQUIRE_DOCKER=1 but no Docker engine with Compose answers")
-    pytest.skip("no Docker engine with Compose here", allow_module_level=True)
-
-
-def have_image(name: str) -> bool:
-    return subprocess.run(["docker", "image", "inspect", name], capture_output=True).returncode == 0
-
-
-@pytest.fixture(scope="module")
-def images() -> dict:
-    """The base images compose builds with (public, else local), the server's and the router's
-    images built, and the clients' image; each made once per machine (Docker's cache)."""
-    zenoh = re.search(r'^zenoh = \{ version = "=([0-9.]+)"', (ROOT / "Cargo.toml").read_text(), re.M).group(1)
-    public = {"RUST_IMAGE": "rust:1.95-slim-bookworm", "RUN_IMAGE": "debian:bookworm-slim",
-              "ZENOH_IMAGE": f"eclipse/zenoh:{zenoh}"}
-    if all(have_image(i) for i in public.values()):
-        bases = public
-    else:
-        args = sh("bash", str(DOCKER / "local-images.sh"), timeout=1800).stdout
-        bases = dict(re.findall(r"--build-arg (\w+)=(\S+?)'?(?:\s|$)", args))
-        bases["ZENOH_IMAGE"] = f"mluas-local/zenohd:{zenoh}"
-        if not have_image(bases["ZENOH_IMAGE"]):
-            sh("docker", "build", "--build-arg", f"RUST_IMAGE={bases['RUST_IMAGE']}", "--build-arg",
-               f"RUN_IMAGE={bases['RUN_IMAGE']}", "-f", str(DOCKER / "zenohd.Dockerfile"), "-t", bases["ZENOH_IMAGE"],
-               str(DOCKER), timeout=3600)
-    env = {**os.environ, **bases}
-    sh(*compose_command(), "-f", str(DOCKER / "compose.yaml"), "build", "server", timeout=3600, env=env)
-    sh("docker", "build", "--build-arg", f"RUN_IMAGE={bases['RUN_IMAGE']}", "-f",
-       str(ROOT / "tests" / "docker" / "clients.Dockerfile"), "-t", CLIENTS, str(ROOT / "tests" / "docker"), timeout=1800)
-    return bases
+skip_without_engine()
 
 
 @dataclass
@@ -102,6 +52,16 @@ class Deployment:
     def compose(self, *args: str, timeout: float = 300) -> subprocess.CompletedProcess:
         return sh(*compose_command(), "-p", self.project, "-f", str(self.dir / "docker" / "compose.yaml"), *args,
                   timeout=timeout, env=self.env)
+
+    @contextmanager
+    def cut_off(self, container: str, alias: str | None = None):
+        """`container` off the compose network for the block's time (a partition), then back,
+        under its compose name `alias` for those that others reach by name."""
+        sh("docker", "network", "disconnect", self.network, container)
+        try:
+            yield
+        finally:
+            sh("docker", "network", "connect", *(["--alias", alias] if alias else []), self.network, container)
 
     def run(self, *args: str, timeout: float = 120) -> list[dict]:
         """A client container on the compose network, to its end: the JSON lines it printed."""
@@ -255,10 +215,9 @@ def test_the_router_cut_off_for_10_s_and_back(deployment):
     router = d.container("zenohd")
     t0 = d.state()["loop_stats"]["sim_time"]
     w0 = time.monotonic()
-    sh("docker", "network", "disconnect", d.network, router)
-    time.sleep(10)
-    rtf_cut = d.state()["real_time_factor"]
-    sh("docker", "network", "connect", "--alias", "zenohd", d.network, router)
+    with d.cut_off(router, alias="zenohd"):
+        time.sleep(10)
+        rtf_cut = d.state()["real_time_factor"]
     w1 = time.monotonic()
     t1 = d.state()["loop_stats"]["sim_time"]
     lines = d.lines(sub)
@@ -326,10 +285,9 @@ def test_a_ground_station_cut_off_past_the_link_loss_timeout_is_forgotten_then_h
     before = expired()
     gcs = d.start("mavlink", "udpout:server:14560", "--seconds", "55")
     time.sleep(6)
-    sh("docker", "network", "disconnect", d.network, gcs)
-    time.sleep(36)
-    gone = expired()
-    sh("docker", "network", "connect", d.network, gcs)
+    with d.cut_off(gcs):
+        time.sleep(36)
+        gone = expired()
     lines = [x for x in d.lines(gcs) if x["kind"] == "second"]
     assert gone >= before + 1, (before, gone)
     assert set(lines[-1]["systems"]) == {1, 2, 3, 4}, lines[-5:]
@@ -352,10 +310,12 @@ def test_the_router_restarted(deployment):
         assert (b["run"], b["sim_time"]) > (a["run"], a["sim_time"])
 
 
-def test_an_external_controller_in_its_own_container_flies_in_lockstep_through_the_router(deployment):
+@pytest.mark.parametrize("cut", ["controller", "router"])
+def test_an_external_controller_in_its_own_container_flies_in_lockstep_through_the_router(deployment, cut):
     """The Python controller of clients/examples, as operator, through the router: the run it flies
-    steps only as it answers; cut off from the network, the run waits in its failsafe and goes on
-    when it is back."""
+    steps only as it answers. With the controller cut off the network, or the router between it
+    and the server, the run waits in its failsafe at a step boundary and goes on when the path is
+    back (the pending request is sent again every lockstep timeout)."""
     d = deployment
     for step in ("reset", "pause", "reset"):  # a new run, paused before its first step
         d.command(f"/api/v1/sim/{step}")
@@ -368,22 +328,19 @@ def test_an_external_controller_in_its_own_container_flies_in_lockstep_through_t
     sh("docker", "run", "-d", "--name", name, "--network", d.network, "-v", f"{d.dir / 'secrets'}:/secrets:ro",
        "-v", f"{ROOT / 'clients' / 'examples'}:/examples:ro", CLIENTS, "/examples/external_pd_controller.py",
        "--connect", "tcp/zenohd:7447", "--user", "operator", "--password-file", "/secrets/zenoh_operator",
-       "--seconds", "40")
+       "--seconds", "50")
     try:
-        until = time.monotonic() + 30
-        while d.state()["controller"] != "external" or d.state()["steps"] < 2000:
-            assert time.monotonic() < until, d.state()
-            time.sleep(0.5)
-        sh("docker", "network", "disconnect", d.network, name)
-        time.sleep(4)
-        held = d.state()
-        time.sleep(2)
-        assert d.state()["steps"] == held["steps"] and held["mode"] == "failsafe", held["mode"]
-        sh("docker", "network", "connect", d.network, name)
-        until = time.monotonic() + 20
-        while d.state()["steps"] <= held["steps"]:
-            assert time.monotonic() < until, "the run did not go on when the controller came back"
-            time.sleep(0.5)
+        until(lambda: d.state()["controller"] == "external" and d.state()["steps"] >= 2000, timeout=30,
+              what="the external controller flying")
+        with d.cut_off(name) if cut == "controller" else d.cut_off(d.container("zenohd"), alias="zenohd"):
+            time.sleep(4)
+            held = d.state()
+            time.sleep(2)
+            assert d.state()["steps"] == held["steps"] and held["mode"] == "failsafe", held["mode"]
+        back = time.monotonic()
+        until(lambda: d.state()["steps"] > held["steps"], timeout=20, what="the run going on after the cut")
+        print(f"lockstep, {cut} cut off: held at step {held['steps']} in failsafe; "
+              f"stepping again {time.monotonic() - back:.1f} s after the cut ended")
         assert d.state()["mode"] == "running"
     finally:
         sh("docker", "rm", "-f", name, check=False)

@@ -77,6 +77,7 @@ def test_compose_runs_the_server_against_the_router_with_its_ports_published(tmp
     cfg = container_config(server["command"], tmp_path)
     assert cfg["zenoh"]["connect"] == ["tcp/zenohd:7447"]
     assert any(e.endswith(":7447") for e in router["command"]) and "--no-multicast-scouting" in router["command"]
+    assert router["init"] is True, "zenohd as PID 1 ignores SIGTERM: a restart would wait for the kill"
     assert cfg["access"]["mode"] == "protected" and cfg["zenoh"]["listen"] == []
     assert cfg["zenoh"]["user"] == "server"
     published = {public(p).split(":", 1)[1] for p in server["ports"]}
@@ -141,3 +142,33 @@ def test_compose_mounts_every_secret_the_configuration_names_and_the_router_is_p
     config = next(a.split("=", 1)[1] for a in router["command"] if a.startswith("--config="))
     assert mounts[config] == (ROOT / "docs" / "zenoh" / "protected.json5").resolve()
     assert '--cfg=transport/auth/usrpwd/dictionary_file:"/run/secrets/zenoh_users"' in router["command"]
+
+
+def pins(path: Path) -> dict[str, str]:
+    lines = [line.strip() for line in path.read_text().splitlines()]
+    return dict(line.lower().split("==") for line in lines if line and not line.startswith("#"))
+
+
+def test_the_containers_python_packages_are_the_suites_pins():
+    """The clients' and the campaign nodes' images install what the suite tests against."""
+    suite = pins(ROOT / "tests" / "requirements.txt")
+    for path in (ROOT / "tests" / "docker" / "requirements.txt", DOCKER / "campaign-requirements.txt"):
+        theirs = pins(path)
+        assert {k: suite.get(k) for k in theirs} == theirs, path
+
+
+def test_the_campaign_cluster_shares_one_volume_and_the_nodes_one_image():
+    """docker/campaign.yaml: a head with no CPUs and workers joining it, every node on the same image
+    with the volume at /campaigns (where the shards write and the driver merges), built on the
+    server's image; and the files the node image copies are in the build context."""
+    c = yaml.safe_load((DOCKER / "campaign.yaml").read_text())
+    head, worker = c["services"]["head"], c["services"]["worker"]
+    assert head["image"] == worker["image"] == "mluas-campaign:0.3.0"
+    assert head["volumes"] == worker["volumes"] == ["campaigns:/campaigns"] and "campaigns" in c["volumes"]
+    assert "--num-cpus=0" in head["command"] and "--port=6379" in head["command"]
+    assert "--address=head:6379" in worker["command"] and worker["deploy"]["replicas"] == 2
+    assert public(head["build"]["args"]["SERVER_IMAGE"]) == compose()["services"]["server"]["image"]
+    node = (DOCKER / "campaign.Dockerfile").read_text()
+    ignore = (ROOT / ".dockerignore").read_text().splitlines()
+    for src in re.findall(r"^COPY (\S+) ", node, re.M):
+        assert f"!{src}" in ignore, f"{src} is left out of the build context by .dockerignore"

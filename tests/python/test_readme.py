@@ -315,11 +315,16 @@ def follow_the_docs(r: Runner) -> None:
         r.run(f"{cmd} --shard 1/100", timeout=600)
         assert (r.clone / cmd.split("--out ")[1].split()[0] / "report.md").stat().st_size > 200, cmd
 
-    # Docker: test_deployment.py builds the images and runs the deployment these commands make.
+    # Docker: test_deployment.py builds the images and runs the deployment these commands make ...
     docker = take("sh", r"^(docker |eval \"\$\(docker/local-images\.sh\)\"$|export RUST_IMAGE=)")
     deployment = (ROOT / "tests" / "python" / "test_deployment.py").read_text()
     assert any("-f docker/compose.yaml up" in c for c in docker), docker
     assert '"local-images.sh"' in deployment and '"zenohd.Dockerfile"' in deployment and '"up", "-d"' in deployment
+    # ... and test_campaign_cluster.py the Ray cluster's, with the driver as the page gives it.
+    cluster = (ROOT / "tests" / "python" / "test_campaign_cluster.py").read_text()
+    (driver,) = [c for c in docker if "-f docker/campaign.yaml exec head mluas campaign" in c]
+    assert '"campaign.yaml"' in cluster and '"mluas", "campaign"' in cluster and '"--ray", "auto"' in cluster
+    assert driver.endswith("--ray auto"), driver
 
     # Benchmarks, their durations cut to seconds.
     for cmd in take("sh", r"^cargo bench "):

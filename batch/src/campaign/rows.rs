@@ -189,9 +189,19 @@ pub fn read(dir: &Path) -> anyhow::Result<BTreeMap<u64, Row>> {
 pub struct Recorder(File);
 
 impl Recorder {
-    /// The record of `dir`, created if missing.
+    /// The record of `dir`, created if missing. A last line cut short (the process killed while it
+    /// wrote it: a lost node, SIGKILL) is dropped, so the next row starts a line of its own rather
+    /// than being glued to the fragment and lost with it; that run is done again.
     pub fn open(dir: &Path) -> anyhow::Result<Self> {
-        Ok(Self(std::fs::OpenOptions::new().create(true).append(true).open(dir.join(ROWS))?))
+        let path = dir.join(ROWS);
+        let mut file = std::fs::OpenOptions::new().create(true).read(true).append(true).open(&path)?;
+        let mut text = Vec::new();
+        std::io::Read::read_to_end(&mut file, &mut text)?;
+        if text.last().is_some_and(|&b| b != b'\n') {
+            let whole = text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+            file.set_len(whole as u64)?;
+        }
+        Ok(Self(file))
     }
 
     /// Appends `row`.
@@ -359,4 +369,39 @@ enum Values {
 /// Whether a run succeeded: it completed and picked every object.
 pub fn success(r: &Row) -> bool {
     r.exit == "completed" && r.misses == 0 && r.unpicked == 0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(index: u64) -> Row {
+        Row::invalid(index, index, BTreeMap::new(), "aismc", "a rule".into())
+    }
+
+    #[test]
+    fn a_record_cut_mid_line_by_a_kill_keeps_its_whole_rows_and_the_next_one() {
+        let dir = std::env::temp_dir().join(format!("mluas-rows-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut r = Recorder::open(&dir).unwrap();
+        r.append(&row(0)).unwrap();
+        r.append(&row(1)).unwrap();
+        drop(r);
+        // The kill: half of row 2's line on disk.
+        let line = serde_json::to_string(&row(2)).unwrap();
+        let mut f = std::fs::OpenOptions::new().append(true).open(dir.join(ROWS)).unwrap();
+        f.write_all(&line.as_bytes()[..line.len() / 2]).unwrap();
+        drop(f);
+        assert_eq!(read(&dir).unwrap().len(), 2);
+        // The resumed shard runs row 2 again and goes on.
+        let mut r = Recorder::open(&dir).unwrap();
+        r.append(&row(2)).unwrap();
+        r.append(&row(3)).unwrap();
+        drop(r);
+        let rows = read(&dir).unwrap();
+        let text = std::fs::read_to_string(dir.join(ROWS)).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(rows.keys().copied().collect::<Vec<_>>(), [0, 1, 2, 3]);
+        assert_eq!(text.lines().count(), 4, "one line per row, the fragment gone: {text}");
+    }
 }
