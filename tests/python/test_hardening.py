@@ -187,25 +187,29 @@ def test_a_slow_command_holds_up_only_its_own_ground_station(serve):
     other = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=252)
     other.mav.heartbeat_send(_M.MAV_TYPE_GCS, _M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
     other.wait_heartbeat(timeout=3)
-    # Four 100,000-step commands keep the loop busy for about half a second.
-    steppers = [threading.Thread(target=httpx.post, args=(f"{srv.url}/api/v1/sim/step",),
-                                 kwargs={"json": {"steps": 100000}, "timeout": 10}) for _ in range(4)]
-    for t in steppers:
-        t.start()
-    time.sleep(0.15)  # the commands have reached the loop
+    # One 90,000-step command (90 s of the 100 s run) keeps the loop busy for about a quarter of a
+    # second. Sent on a warm connection, it is in the loop well within the 50 ms before the ARM
+    # (four commands from cold clients were not, on a loaded machine: the ARM overtook them,
+    # resumed the run, and they were refused).
+    client = httpx.Client(timeout=10)
+    client.get(f"{srv.url}/api/v1/state")
+    stepper = threading.Thread(target=client.post, args=(f"{srv.url}/api/v1/sim/step",),
+                               kwargs={"json": {"steps": 90000}})
+    stepper.start()
+    time.sleep(0.05)
     drain(slow)  # so that its ACK is not behind (or dropped after) telemetry it has not read
     slow.mav.command_long_send(1, 1, _M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     t0 = time.monotonic()
     other.mav.timesync_send(0, 12345)
     reply = other.recv_match(type="TIMESYNC", condition="TIMESYNC.ts1 == 12345", blocking=True, timeout=3)
     answered_other = time.monotonic() - t0
-    # (After 400,000 steps: about half a second alone, several seconds on a loaded machine.)
+    # (After the steps: a quarter of a second alone, several seconds on a loaded machine.)
     ack = slow.recv_match(type="COMMAND_ACK", blocking=True, timeout=20)
     answered_slow = time.monotonic() - t0
-    for t in steppers:
-        t.join()
+    stepper.join()
+    client.close()
     assert reply is not None and ack is not None
-    assert srv.state()["steps"] >= 100000, "the steps ran before the ARM (queued after them) resumed the run"
+    assert srv.state()["steps"] >= 90000, "the steps ran before the ARM (queued after them) resumed the run"
     assert answered_other < answered_slow, (answered_other, answered_slow)
 
 

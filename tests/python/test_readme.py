@@ -317,7 +317,7 @@ def follow_the_docs(r: Runner) -> None:
 
     # Docker: test_deployment.py builds the images and runs the deployment these commands make ...
     docker = take("sh", r"^(docker |eval \"\$\(docker/local-images\.sh\)\"$|export RUST_IMAGE=)")
-    deployment = (ROOT / "tests" / "python" / "test_deployment.py").read_text()
+    deployment = "".join((ROOT / "tests" / "python" / f).read_text() for f in ("test_deployment.py", "docker_helpers.py"))
     assert any("-f docker/compose.yaml up" in c for c in docker), docker
     assert '"local-images.sh"' in deployment and '"zenohd.Dockerfile"' in deployment and '"up", "-d"' in deployment
     # ... and test_campaign_cluster.py the Ray cluster's, with the driver as the page gives it.
@@ -346,6 +346,8 @@ def follow_the_docs(r: Runner) -> None:
         assert "/s" in out.stdout
         if "mavlink" in cmd:  # every configuration paired frames for a latency
             assert len(re.findall(r"latency p50 \d+ us", out.stdout)) == 2, out.stdout
+        else:  # each lockstep figure beside its floor, measured in the same run
+            assert len(re.findall(r"round trips/s, .*; ratio floor/lockstep \d+\.\d+", out.stdout)) == 2, out.stdout
 
     # The architecture's promises: no OpenAPI in the core, no batch tooling in the server, and the
     # lint CI runs.

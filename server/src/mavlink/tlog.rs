@@ -29,7 +29,10 @@ pub const KEEP: usize = 3;
 
 /// An open telemetry log.
 pub struct Tlog {
-    tx: Mutex<Option<Sender<Vec<u8>>>>,
+    /// The writer's queue and the last stamp given, µs: records are stamped and queued under
+    /// this lock, so their times never go back (tlog readers expect them in order), even when
+    /// several tasks log at once or the wall clock steps back.
+    tx: Mutex<(Option<Sender<Vec<u8>>>, u64)>,
     thread: Mutex<Option<JoinHandle<()>>>,
     /// Records dropped: the writer's queue was full.
     pub dropped: Arc<AtomicU64>,
@@ -50,18 +53,20 @@ impl Tlog {
             .name("mluas-tlog".into())
             .spawn(move || writer.run(&rx))
             .map_err(|e| anyhow::anyhow!("mavlink.tlog: cannot start its writer: {e}"))?;
-        Ok(Self { tx: Mutex::new(Some(tx)), thread: Mutex::new(Some(thread)), dropped: Arc::default() })
+        Ok(Self { tx: Mutex::new((Some(tx), 0)), thread: Mutex::new(Some(thread)), dropped: Arc::default() })
     }
 
-    /// Appends one frame, stamped now (queued; never waits).
+    /// Appends one frame, stamped now, and never before the frame logged last (queued; never waits).
     pub fn write(&self, frame: &[u8]) {
-        let us = std::time::SystemTime::now()
+        let mut record = vec![0; 8];
+        record.extend_from_slice(frame);
+        let mut guard = self.tx.lock().unwrap_or_else(PoisonError::into_inner);
+        let (tx, last) = &mut *guard;
+        let now = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| u64::try_from(d.as_micros()).unwrap_or(u64::MAX));
-        let mut record = Vec::with_capacity(8 + frame.len());
-        record.extend_from_slice(&us.to_be_bytes());
-        record.extend_from_slice(frame);
-        let tx = self.tx.lock().unwrap_or_else(PoisonError::into_inner);
+        *last = now.max(*last);
+        record[..8].copy_from_slice(&last.to_be_bytes());
         if tx.as_ref().is_none_or(|t| t.try_send(record).is_err()) {
             self.dropped.fetch_add(1, Ordering::Relaxed);
         }
@@ -69,7 +74,7 @@ impl Tlog {
 
     /// Writes out everything queued and stops the writer (later writes are dropped).
     pub fn close(&self) {
-        self.tx.lock().unwrap_or_else(PoisonError::into_inner).take();
+        self.tx.lock().unwrap_or_else(PoisonError::into_inner).0.take();
         if let Some(t) = self.thread.lock().unwrap_or_else(PoisonError::into_inner).take()
             && t.join().is_err()
         {
@@ -184,6 +189,27 @@ mod tests {
         assert_eq!(sizes[0] % 50, 0, "the current log holds whole records");
         assert!(sizes[KEEP] > 0, "three old logs kept: {sizes:?}");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn frames_logged_from_several_threads_at_once_are_in_time_order() {
+        let (dir, path) = scratch("order");
+        let log = Arc::new(Tlog::create(&path, 1 << 30).unwrap());
+        let writers: Vec<_> = (0..4)
+            .map(|_| {
+                let log = log.clone();
+                std::thread::spawn(move || (0..20_000).for_each(|_| log.write(&[0xFD; 12])))
+            })
+            .collect();
+        writers.into_iter().for_each(|w| w.join().unwrap());
+        log.close();
+        let bytes = std::fs::read(&path).unwrap();
+        let stamps: Vec<u64> =
+            bytes.chunks(20).map(|r| u64::from_be_bytes(r[..8].try_into().unwrap())).collect();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(stamps.len(), 80_000 - log.dropped.load(Ordering::Relaxed) as usize);
+        let back = stamps.windows(2).filter(|w| w[1] < w[0]).count();
+        assert_eq!(back, 0, "{back} records stamped before the one ahead of them");
     }
 
     #[test]
