@@ -77,10 +77,12 @@ impl History {
         r.follow(run);
         if r.states.back().is_some_and(|(last, _)| t - last < SPACING - 1e-9 && t >= *last) {
             r.latest = Some((t, json()));
-            return;
+        } else {
+            r.latest = None;
+            r.states.push_back((t, json()));
         }
-        r.latest = None;
-        r.states.push_back((t, json()));
+        // The window is measured to the state answered last, the latest one too: trimmed to the
+        // last spaced state only, the answer spanned up to a spacing more than the window.
         while r.states.front().is_some_and(|(first, _)| t - first > WINDOW) || r.states.len() > MAX_STATES {
             r.states.pop_front();
         }
