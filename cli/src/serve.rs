@@ -115,6 +115,17 @@ pub struct Serve {
     /// No MAVLink.
     #[arg(long, env = "MLUAS_NO_MAVLINK")]
     no_mavlink: bool,
+    /// Where the UDP lockstep transport listens (an external controller's datagrams; ArduPilot's
+    /// JSON SITL port, 127.0.0.1:9002, by default) [config: lockstep.udp_listen]
+    #[arg(long, value_name = "ADDR", env = "MLUAS_LOCKSTEP_UDP_LISTEN")]
+    lockstep_udp_listen: Option<SocketAddr>,
+    /// No UDP lockstep transport (lockstep over Zenoh only) [config: lockstep.udp]
+    #[arg(long, env = "MLUAS_NO_LOCKSTEP_UDP")]
+    no_lockstep_udp: bool,
+    /// How long lockstep waits for the external controller before its failsafe, s
+    /// [config: lockstep.timeout]
+    #[arg(long, value_name = "S", env = "MLUAS_LOCKSTEP_TIMEOUT")]
+    lockstep_timeout: Option<f64>,
     /// Print the effective configuration (TOML) and exit.
     #[arg(long)]
     print_config: bool,
@@ -131,6 +142,7 @@ pub fn serve(s: &Serve) -> anyhow::Result<()> {
     s.apply_loop(&mut cfg);
     s.apply_zenoh(&mut cfg);
     s.apply_mavlink(&mut cfg);
+    s.apply_lockstep(&mut cfg);
     if s.print_config {
         cfg.validate()?;
         print!("{}", cfg.to_toml()?);
@@ -209,6 +221,18 @@ impl Serve {
             z.password_file = Some(f.clone());
         }
         z.enabled &= !self.no_zenoh;
+    }
+
+    /// `[lockstep]`.
+    fn apply_lockstep(&self, cfg: &mut Config) {
+        let l = &mut cfg.lockstep;
+        if let Some(a) = self.lockstep_udp_listen {
+            l.udp_listen = a;
+        }
+        if let Some(t) = self.lockstep_timeout {
+            l.timeout = t;
+        }
+        l.udp &= !self.no_lockstep_udp;
     }
 
     /// `[mavlink]`.

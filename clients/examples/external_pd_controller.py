@@ -25,23 +25,7 @@ import time
 
 import zenoh
 
-KP = [25.02, 25.02, 5.92, 6.14, 5.92]
-KV = [16.68, 16.68, 3.945, 4.095, 3.945]
-
-
-def pd_law(req: dict, kp=KP, kv=KV) -> list[float]:
-    """The PD law for one control request (the same operations, in the same order, as the server's)."""
-    m, bias = req["model_ref"]["mass"], req["model_ref"]["bias"]
-    qdd = req["qdd_ref"]
-    u = []
-    for i in range(5):
-        e = req["q"][i] - req["q_ref"][i]
-        ed = req["qd"][i] - req["qd_ref"][i]
-        ff = 0.0
-        for j in range(5):
-            ff += m[i][j] * qdd[j]
-        u.append(-kp[i] * e - kv[i] * ed + ff + bias[i])
-    return u
+from pd_law import pd_law
 
 
 def open_session(connect: str, user: str | None = None, password: str | None = None) -> zenoh.Session:

@@ -11,16 +11,9 @@ use std::time::{Duration, Instant};
 use mluas_protocol::streams::{ControlCommand, ControlRequest, Keys};
 use zenoh::Wait;
 
-const KP: [f64; 5] = [25.02, 25.02, 5.92, 6.14, 5.92];
-const KV: [f64; 5] = [16.68, 16.68, 3.945, 4.095, 3.945];
-
-/// u = −K_P e − K_V ė + M(q^d) q̈^d + C q̇^d + G(q^d), in the server's order of operations.
-fn pd(r: &ControlRequest) -> [f64; 5] {
-    core::array::from_fn(|i| {
-        let ff = (0..5).fold(0.0, |acc, j| acc + r.model_ref.mass[i][j] * r.qdd_ref[j]);
-        -KP[i] * (r.q[i] - r.q_ref[i]) - KV[i] * (r.qd[i] - r.qd_ref[i]) + ff + r.model_ref.bias[i]
-    })
-}
+#[path = "support/pd.rs"]
+mod support;
+use support::pd;
 
 fn main() -> anyhow::Result<()> {
     let mut args = std::env::args().skip(1);

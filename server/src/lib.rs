@@ -16,6 +16,7 @@
 //! - [`http`]: the HTTP API and `/metrics`; [`dashboard`]: the live web page at `/`.
 //! - [`mavlink`]: the MAVLink ground-station interface (four vehicles on one UDP endpoint, and TCP).
 //! - [`streams`]: the Zenoh telemetry, queryables, liveliness and lockstep link.
+//! - [`lockstep_udp`]: the lockstep link over UDP (no Zenoh on the controller's side).
 //! - [`serve`]: starting and stopping the loop and its services.
 //!
 //! The headless commands (runs, figures, campaigns) are `mluas-batch`'s; the command line that
@@ -26,6 +27,7 @@ pub(crate) mod dashboard;
 pub(crate) mod health;
 pub(crate) mod history;
 pub(crate) mod http;
+pub(crate) mod lockstep_udp;
 pub(crate) mod mavlink;
 pub(crate) mod metrics;
 pub(crate) mod problem;

@@ -20,27 +20,26 @@ use mluas_protocol::streams::BusEvent;
 
 use crate::config::Config;
 use crate::http::{self, server::HttpStats};
+use crate::lockstep_udp::LockstepUdp;
 use crate::mavlink::Mavlink;
 use crate::metrics::Metrics;
-use crate::realtime::{self, Handle, Heard, Listener, LoopConfig, LoopThread};
+use crate::realtime::{self, Handle, Heard, Listener, LoopConfig, LoopThread, Transports};
 use crate::snapshot::Snapshot;
 use crate::streams::Streams;
 use crate::supervise::Supervisor;
 
 /// Longest the HTTP server may take to finish its requests at shutdown.
 pub const DRAIN_TIMEOUT: Duration = Duration::from_millis(500);
-/// Requests the loop may have out to the Zenoh service at once (it has one out at a time; a full
-/// channel drops a re-send, and the failsafe re-sends again a timeout later).
-const LOCKSTEP_REQUESTS: usize = 4;
 
 /// The services of `cfg` around the loop of `handle`, each bound before the next starts: the HTTP
-/// listener, MAVLink, Zenoh, then HTTP serving (with every service's metrics) and the logger.
+/// listener, MAVLink, Zenoh, UDP lockstep, then HTTP serving (with every service's metrics) and the
+/// logger.
 async fn start_services(
     cfg: &Config,
     handle: &Handle,
     supervisor: &Supervisor,
-    requests: tokio::sync::mpsc::Receiver<mluas_protocol::streams::ControlRequest>,
-) -> anyhow::Result<(SocketAddr, Option<Mavlink>, Option<Streams>)> {
+    transports: &Arc<Transports>,
+) -> anyhow::Result<Services> {
     let listener = tokio::net::TcpListener::bind(cfg.http.listen)
         .await
         .map_err(|e| anyhow::anyhow!("http.listen: cannot listen on {}: {e}", cfg.http.listen))?;
@@ -54,7 +53,12 @@ async fn start_services(
         None
     };
     let streams = if cfg.zenoh.enabled {
-        Some(Streams::start(&cfg.zenoh, handle.clone(), requests, &mut metrics, supervisor).await?)
+        Some(Streams::start(&cfg.zenoh, handle.clone(), transports.clone(), &mut metrics, supervisor).await?)
+    } else {
+        None
+    };
+    let lockstep_udp = if cfg.lockstep.udp {
+        Some(LockstepUdp::start(&cfg.lockstep, handle.clone(), transports, &mut metrics, supervisor)?)
     } else {
         None
     };
@@ -74,7 +78,15 @@ async fn start_services(
     });
     let (h, stop) = (handle.clone(), supervisor.shutdown().clone());
     supervisor.spawn("logger", move || log_notices(h.clone(), stop.clone()));
-    Ok((http_addr, mavlink, streams))
+    Ok(Services { http_addr, mavlink, streams, lockstep_udp })
+}
+
+/// The services started around the loop.
+struct Services {
+    http_addr: SocketAddr,
+    mavlink: Option<Mavlink>,
+    streams: Option<Streams>,
+    lockstep_udp: Option<LockstepUdp>,
 }
 
 /// Why `serve` stopped without being asked to: the simulation loop's thread ended. This is the one
@@ -93,6 +105,7 @@ pub struct Server {
     fatal: CancellationToken,
     streams: Option<Streams>,
     mavlink: Option<Mavlink>,
+    lockstep_udp: Option<LockstepUdp>,
     zenoh_listen: Vec<String>,
 }
 
@@ -103,10 +116,10 @@ impl Server {
         for warning in cfg.resolve_secrets()? {
             tracing::warn!("{warning}");
         }
-        let (requests_tx, requests_rx) = tokio::sync::mpsc::channel(LOCKSTEP_REQUESTS);
-        let lockstep = cfg.zenoh.enabled.then(|| realtime::LockstepLink {
-            requests: requests_tx,
-            timeout: Duration::from_secs_f64(cfg.zenoh.lockstep_timeout),
+        let transports = Arc::new(Transports::default());
+        let lockstep = cfg.lockstep_transport().then(|| realtime::LockstepLink {
+            transports: transports.clone(),
+            timeout: Duration::from_secs_f64(cfg.lockstep.timeout),
         });
         let (handle, thread) = realtime::spawn(LoopConfig {
             scenario: cfg.scenario.clone(),
@@ -119,8 +132,8 @@ impl Server {
         let supervisor = Supervisor::new(CancellationToken::new());
         // The services, in order; if one cannot start, those started stop with the loop (the
         // thread stops when dropped).
-        let services = start_services(&cfg, &handle, &supervisor, requests_rx);
-        let (http_addr, mavlink, streams) = match services.await {
+        let services = start_services(&cfg, &handle, &supervisor, &transports);
+        let Services { http_addr, mavlink, streams, lockstep_udp } = match services.await {
             Ok(s) => s,
             Err(e) => {
                 supervisor.shutdown().cancel();
@@ -148,6 +161,7 @@ impl Server {
             fatal,
             streams,
             mavlink,
+            lockstep_udp,
             zenoh_listen: cfg.zenoh.listen.clone(),
         })
     }
@@ -176,6 +190,11 @@ impl Server {
     /// The MAVLink UDP address (`None` when MAVLink is off).
     pub fn mavlink_addr(&self) -> Option<std::net::SocketAddr> {
         self.mavlink.as_ref().map(Mavlink::local_addr)
+    }
+
+    /// The UDP lockstep address (`None` when it is off).
+    pub fn lockstep_udp_addr(&self) -> Option<SocketAddr> {
+        self.lockstep_udp.as_ref().map(LockstepUdp::local_addr)
     }
 
     /// The MAVLink TCP listening addresses.
@@ -316,6 +335,7 @@ pub async fn run_until_signal(cfg: Config) -> anyhow::Result<()> {
         "zenoh": server.zenoh_listen(),
         "mavlink": server.mavlink_addr().map(|a| format!("udp://{a}")),
         "mavlink_tcp": server.mavlink_tcp_addrs().iter().map(|a| format!("tcp://{a}")).collect::<Vec<_>>(),
+        "lockstep_udp": server.lockstep_udp_addr().map(|a| format!("udp://{a}")),
     });
     println!("{ready}");
     let fatal = server.fatal().clone();

@@ -41,7 +41,7 @@ const FIELDS: &[(&str, &str)] = &[
     ("http", "max_event_rate"),
     ("http", "header_read_timeout"),
     ("zenoh", "telemetry_rate"),
-    ("zenoh", "lockstep_timeout"),
+    ("lockstep", "timeout"),
     ("mavlink.home", "lat"),
     ("mavlink.home", "lon"),
     ("mavlink.home", "alt"),

@@ -217,6 +217,7 @@ async fn a_service_that_cannot_start_fails_the_start_and_names_its_setting() {
     cfg.http.listen = taken.local_addr().unwrap();
     cfg.zenoh.enabled = false;
     cfg.mavlink.enabled = false;
+    cfg.lockstep.udp_listen = "127.0.0.1:0".parse().unwrap();
     let err = Server::start(cfg.clone()).await.err().expect("the port is taken");
     assert!(err.to_string().contains("http.listen"), "{err}");
     // A failed start leaves nothing behind that stops the next: the same config on a free port starts.

@@ -32,6 +32,8 @@ class Server:
     stderr: list[str] = field(default_factory=list)
     zenoh: list[str] = field(default_factory=list)
     mavlink_tcp: list[str] = field(default_factory=list)
+    #: The UDP lockstep address, `udp://host:port` (None: off).
+    lockstep_udp: str | None = None
 
     def state(self) -> dict:
         r = self.client.get("/api/v1/state")
@@ -68,8 +70,8 @@ def metric(srv: "Server", name: str, labels: str = "") -> float:
     raise AssertionError(f"{name}{{{labels}}} not in /metrics")
 
 
-#: The ports `serve` takes with no flags: HTTP, MAVLink UDP, MAVLink TCP, Zenoh.
-DEFAULT_PORTS = {"tcp": (8080, 5760, 7447), "udp": (14560,)}
+#: The ports `serve` takes with no flags: HTTP, MAVLink TCP, Zenoh; MAVLink UDP, UDP lockstep.
+DEFAULT_PORTS = {"tcp": (8080, 5760, 7447), "udp": (14560, 9002)}
 
 
 def port_taken(kind: str, port: int) -> bool:
@@ -142,6 +144,8 @@ def start_server(*args: str, env: dict | None = None, zenoh: bool = False, mavli
         cmd.append("--no-mavlink")
     elif "--mavlink-tcp-listen" not in args:
         cmd += ["--mavlink-tcp-listen", f"127.0.0.1:{free_port()}"]  # never the shared 5760
+    if not {"--lockstep-udp-listen", "--no-lockstep-udp", "--protected"} & set(args):
+        cmd += ["--lockstep-udp-listen", "127.0.0.1:0"]  # never the shared 9002
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=full_env, cwd=cwd)
     stderr: list[str] = []
     threading.Thread(target=lambda: stderr.extend(proc.stderr), daemon=True).start()
@@ -152,7 +156,8 @@ def start_server(*args: str, env: dict | None = None, zenoh: bool = False, mavli
     ready = json.loads(line)
     assert ready["event"] == "ready"
     client = httpx.Client(base_url=ready["http"], timeout=5.0)
-    return Server(proc, ready["http"], client, stderr, ready["zenoh"], ready.get("mavlink_tcp", []))
+    return Server(proc, ready["http"], client, stderr, ready["zenoh"], ready.get("mavlink_tcp", []),
+                  ready.get("lockstep_udp"))
 
 
 @pytest.fixture

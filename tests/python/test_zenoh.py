@@ -182,7 +182,7 @@ def test_lockstep_python_pd_flies_the_scenario_exactly_as_the_builtin_pd(serve, 
 
 def test_a_silent_controller_triggers_the_failsafe_and_a_controller_resumes_it(serve, tmp_path):
     cfg = tmp_path / "fs.toml"
-    cfg.write_text("[zenoh]\nlockstep_timeout = 0.3\n")
+    cfg.write_text("[lockstep]\ntimeout = 0.3\n")
     srv, ep = zserve(serve, "--config", str(cfg), "--controller", "external", "--free-running")
     with session(ep) as s:
         events = Collector(s, "mluas/v1/default/events")

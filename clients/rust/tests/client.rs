@@ -12,6 +12,7 @@ async fn server(edit: impl FnOnce(&mut Config)) -> (Server, Client) {
     cfg.http.listen = "127.0.0.1:0".parse().unwrap();
     cfg.zenoh.enabled = false;
     cfg.mavlink.enabled = false;
+    cfg.lockstep.udp_listen = "127.0.0.1:0".parse().unwrap();
     edit(&mut cfg);
     let server = Server::start(cfg).await.expect("server starts");
     let client = Client::new(&format!("http://{}", server.http_addr()));

@@ -11,7 +11,8 @@
 //! | Zenoh, protected | who Zenoh's authentication admits and its access control allows | the same: user/password on every session, the ACL on key expressions (required in the server's Zenoh configuration when it accepts connections, in the router's when it only connects to one) |
 //!
 //! In both modes the lockstep link binds each run to the first controller that answers it
-//! (`controller` in its command); another is refused and counted.
+//! (`controller` in its command); another is refused and counted. UDP lockstep has no
+//! authentication: a protected server turns it off (and says so at start).
 //!
 //! **Exposure.** An open server with any listener on an address other than loopback refuses to
 //! start, naming the listener, unless `access.expose_open = true`, with which it starts and logs a
@@ -85,6 +86,9 @@ pub fn exposed(cfg: &Config) -> Vec<(&'static str, String)> {
         for a in cfg.mavlink.tcp_listen.iter().filter(|a| !loopback(a.ip())) {
             out.push(("mavlink.tcp_listen", a.to_string()));
         }
+    }
+    if cfg.lockstep.udp && !loopback(cfg.lockstep.udp_listen.ip()) {
+        out.push(("lockstep.udp_listen", cfg.lockstep.udp_listen.to_string()));
     }
     if cfg.zenoh.enabled {
         for e in &cfg.zenoh.listen {

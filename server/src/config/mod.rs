@@ -9,7 +9,8 @@
 //!   [`ScenarioConfig::validate`]).
 //! - [`serve`]: `[serve]`, the real-time loop of `serve`.
 //! - [`http`]: `[http]`, the HTTP API.
-//! - [`zenoh`]: `[zenoh]`, the Zenoh session, its streams and the lockstep link.
+//! - [`zenoh`]: `[zenoh]`, the Zenoh session and its streams.
+//! - [`lockstep`]: `[lockstep]`, the external controller's timeout and the UDP lockstep transport.
 //! - [`mavlink`]: `[mavlink]`, the ground-station interface.
 //! - [`access`]: `[access]`, who may change the simulation.
 //!
@@ -22,6 +23,7 @@
 
 pub mod access;
 pub mod http;
+pub mod lockstep;
 pub mod mavlink;
 pub mod serve;
 pub mod zenoh;
@@ -34,6 +36,7 @@ use mluas_sim::scenario::{ConfigError, ScenarioConfig};
 
 pub use access::{AccessConfig, AccessMode};
 pub use http::HttpConfig;
+pub use lockstep::LockstepConfig;
 pub use mavlink::{Flavour, Home, MavlinkConfig};
 pub use serve::{ServeConfig, TIME_SCALE_RANGE};
 pub use zenoh::{ZenohConfig, check_protected, session_config};
@@ -44,14 +47,15 @@ fn within(field: &str, v: f64, range: Range) -> anyhow::Result<()> {
 }
 
 /// The one check that a control source can fly: `external` is flown over the lockstep link, which
-/// needs the Zenoh session. The file, the loop's start and every new run ask it.
-pub fn check_control_source(kind: ControllerKind, zenoh: bool) -> Result<(), ConfigError> {
-    if kind == ControllerKind::External && !zenoh {
+/// needs a transport (the Zenoh session or UDP lockstep). The file, the loop's start and every new
+/// run ask it.
+pub fn check_control_source(kind: ControllerKind, transport: bool) -> Result<(), ConfigError> {
+    if kind == ControllerKind::External && !transport {
         return Err(ConfigError::Field {
             field: "controller".into(),
-            rule:
-                "`external` needs the Zenoh session (enable [zenoh]: `zenoh.enabled = true`, no --no-zenoh)"
-                    .into(),
+            rule: "`external` needs a lockstep transport: the Zenoh session (`zenoh.enabled = true`, no \
+                   --no-zenoh) or UDP lockstep (`lockstep.udp = true`, open access, no --no-lockstep-udp)"
+                .into(),
         });
     }
     Ok(())
@@ -70,12 +74,14 @@ pub struct Config {
     pub zenoh: ZenohConfig,
     /// `[mavlink]`.
     pub mavlink: MavlinkConfig,
+    /// `[lockstep]`.
+    pub lockstep: LockstepConfig,
     /// `[access]`: who may change the simulation.
     pub access: AccessConfig,
 }
 
 /// The top-level tables that belong to services rather than to the scenario.
-const SERVICE_TABLES: [&str; 5] = ["serve", "http", "zenoh", "mavlink", "access"];
+const SERVICE_TABLES: [&str; 6] = ["serve", "http", "zenoh", "mavlink", "lockstep", "access"];
 
 /// The first line of the secrets file `path` (for `field`): not empty.
 fn read_secret(field: &str, path: &Path) -> anyhow::Result<String> {
@@ -109,8 +115,18 @@ impl Config {
         let z = &mut self.zenoh;
         secret("zenoh.password_file", &mut z.password, z.password_file.as_deref())?;
         anyhow::ensure!(z.password.is_none() || z.user.is_some(), "zenoh.user: a password needs its user");
+        let mut notes = Vec::new();
+        if self.access.protected() && self.lockstep.udp {
+            self.lockstep.udp = false;
+            notes.push(
+                "lockstep.udp is off: access is protected and UDP lockstep has no authentication (fly in \
+                 lockstep over Zenoh, as a user its access control lets publish control commands)"
+                    .to_string(),
+            );
+        }
         self.validate()?;
-        access::check(self)
+        notes.extend(access::check(self)?);
+        Ok(notes)
     }
 
     /// Checks every table: the scenario, then each service's.
@@ -120,8 +136,14 @@ impl Config {
         self.http.validate()?;
         self.zenoh.validate()?;
         self.mavlink.validate()?;
-        check_control_source(self.scenario.controller, self.zenoh.enabled)?;
+        self.lockstep.validate()?;
+        check_control_source(self.scenario.controller, self.lockstep_transport())?;
         Ok(())
+    }
+
+    /// Whether any lockstep transport is on (the Zenoh session, UDP lockstep).
+    pub fn lockstep_transport(&self) -> bool {
+        self.zenoh.enabled || self.lockstep.udp
     }
 
     /// The effective configuration as TOML, with the API token and signing passphrase redacted.
@@ -139,6 +161,7 @@ impl Config {
             mavlink.signing_passphrase = Some("<redacted>".into());
         }
         table.insert("mavlink".into(), toml::Value::try_from(mavlink)?);
+        table.insert("lockstep".into(), toml::Value::try_from(self.lockstep)?);
         table.insert("access".into(), toml::Value::try_from(self.access)?);
         Ok(toml::to_string(&table)?)
     }
@@ -182,12 +205,13 @@ fn parse_unchecked(text: &str) -> anyhow::Result<Config> {
         let value = table.remove(name).unwrap_or_else(|| toml::Value::Table(Default::default()));
         value.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("[{name}]: {}", e.message()))
     }
-    let [serve, http, zenoh, mavlink, access] = SERVICE_TABLES;
+    let [serve, http, zenoh, mavlink, lockstep, access] = SERVICE_TABLES;
     let cfg = Config {
         serve: service(&mut table, serve)?,
         http: service(&mut table, http)?,
         zenoh: service(&mut table, zenoh)?,
         mavlink: service(&mut table, mavlink)?,
+        lockstep: service(&mut table, lockstep)?,
         access: service(&mut table, access)?,
         scenario: table.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("{}", e.message()))?,
     };

@@ -1,5 +1,5 @@
-//! `[zenoh]`: the Zenoh session (mode, endpoints, credentials, a JSON5 file to start from), its
-//! telemetry rate and the lockstep timeout; the session configuration they make, and what
+//! `[zenoh]`: the Zenoh session (mode, endpoints, credentials, a JSON5 file to start from) and its
+//! telemetry rate; the session configuration they make, and what
 //! protected access requires of it.
 
 use std::path::PathBuf;
@@ -30,8 +30,6 @@ pub struct ZenohConfig {
     pub config_file: Option<PathBuf>,
     /// Telemetry rate of every stream, Hz.
     pub telemetry_rate: f64,
-    /// Lockstep: how long to wait for the external controller before the failsafe, s.
-    pub lockstep_timeout: f64,
     /// The user this session authenticates as (Zenoh user/password authentication), if any.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub user: Option<String>,
@@ -54,7 +52,6 @@ impl Default for ZenohConfig {
             multicast_scouting: false,
             config_file: None,
             telemetry_rate: 100.0,
-            lockstep_timeout: 1.0,
             user: None,
             password_file: None,
             password: None,
@@ -77,7 +74,6 @@ impl ZenohConfig {
             self.mode
         );
         within("zenoh.telemetry_rate", self.telemetry_rate, Range::above(0.0, 1000.0, "Hz"))?;
-        within("zenoh.lockstep_timeout", self.lockstep_timeout, Range::closed(0.01, 3600.0, "s"))?;
         Ok(())
     }
 }

@@ -9,30 +9,99 @@
 //! binding and the resend: a request unanswered for the timeout is re-sent every timeout while
 //! the loop holds the run in its failsafe ([`ExternalController::wait`]).
 //!
-//! The Zenoh service publishes the requests this link hands it and puts the answers it hears into
-//! the loop's one-slot control channel, apart from the command queue, so a burst of HTTP or
-//! MAVLink commands can never push a controller's answer out.
+//! The transports (Zenoh, `crate::streams`; UDP, `crate::lockstep_udp`) each attach a
+//! [`RequestSink`] to the link's [`Transports`]: the loop's thread serialises each request once and
+//! hands the bytes to every sink itself, with no task between (a sink never blocks: what it cannot
+//! send now it drops, and the failsafe re-sends). The answers they hear go, read by
+//! [`read_answer`], into the loop's one-slot control channel, apart from the command queue, so a
+//! burst of HTTP or MAVLink commands can never push a controller's answer out.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::task::Poll;
 use std::time::{Duration, Instant};
 
-use arc_swap::ArcSwapOption;
+use arc_swap::{ArcSwap, ArcSwapOption};
 
-use mluas_protocol::streams::{ControlCommand, ControlRequest, ReducedModel};
+use mluas_protocol::streams::{ControlCommand, ControlRequest, MAX_CONTROLLER_NAME, ReducedModel};
 use mluas_sim::control::{ControlInput, Controller};
 use mluas_sim::dynamics::{Q5, reduced};
 use mluas_sim::params::PlantParams;
 
+use crate::problem::{ApiError, parse_json};
+
 /// The loop's side of the lockstep link to an external controller.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct LockstepLink {
-    /// Where the loop sends each control request (the Zenoh service publishes them); bounded,
-    /// and never waited on: a full channel drops the send (the failsafe re-sends a timeout later).
-    pub requests: tokio::sync::mpsc::Sender<ControlRequest>,
+    /// The transports each request goes to.
+    pub transports: Arc<Transports>,
     /// How long the loop waits for an answer before the failsafe.
     pub timeout: Duration,
+}
+
+/// One transport's way to send a request: called on the loop's thread with the request's JSON
+/// ([`ControlRequest`]). It must not block: a request it cannot send at once is dropped (and
+/// counted by the transport), and the failsafe re-sends it a timeout later.
+pub trait RequestSink: Send + Sync {
+    /// Sends one request's payload to this transport's controllers.
+    fn send(&self, payload: &[u8]);
+}
+
+impl std::fmt::Debug for LockstepLink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let n = self.transports.sinks.load().len();
+        f.debug_struct("LockstepLink").field("transports", &n).field("timeout", &self.timeout).finish()
+    }
+}
+
+/// The transports attached now (each for as long as its [`Attached`] guard lives).
+#[derive(Default)]
+pub struct Transports {
+    sinks: ArcSwap<Vec<(u64, Arc<dyn RequestSink>)>>,
+    next: AtomicU64,
+}
+
+impl Transports {
+    /// Attaches `sink` until the guard is dropped (a transport's task holds it: a restarted task
+    /// attaches afresh, a stopped one is gone).
+    pub fn attach(self: &Arc<Self>, sink: Arc<dyn RequestSink>) -> Attached {
+        let id = self.next.fetch_add(1, Ordering::Relaxed);
+        self.sinks.rcu(|v| {
+            let mut v = Vec::clone(v);
+            v.push((id, sink.clone()));
+            v
+        });
+        Attached { transports: self.clone(), id }
+    }
+
+    /// Hands `payload` to every sink attached.
+    fn send(&self, payload: &[u8]) {
+        for (_, sink) in self.sinks.load().iter() {
+            sink.send(payload);
+        }
+    }
+}
+
+/// A transport's attachment: dropping it detaches the transport.
+pub struct Attached {
+    transports: Arc<Transports>,
+    id: u64,
+}
+
+impl Drop for Attached {
+    fn drop(&mut self) {
+        self.transports.sinks.rcu(|v| v.iter().filter(|(id, _)| *id != self.id).cloned().collect::<Vec<_>>());
+    }
+}
+
+/// An answer's payload, as any transport hears it: a [`ControlCommand`]'s JSON, read strictly, with
+/// a controller name of at most [`MAX_CONTROLLER_NAME`] bytes.
+pub fn read_answer(payload: &[u8]) -> Result<ControlCommand, ApiError> {
+    let cmd: ControlCommand = parse_json(payload)?;
+    if cmd.controller.as_ref().is_some_and(|c| c.len() > MAX_CONTROLLER_NAME) {
+        return Err(ApiError::invalid("controller", format!("must be at most {MAX_CONTROLLER_NAME} bytes")));
+    }
+    Ok(cmd)
 }
 
 /// The controller the current run is bound to, shared with the services: another controller's
@@ -109,6 +178,8 @@ struct State {
     owner: Option<String>,
     /// The same, as the services see it.
     shared: Arc<Owner>,
+    /// The last request's JSON (kept: the buffer is reused).
+    payload: Vec<u8>,
 }
 
 /// The external controller (cheap to clone: every clone is the same controller).
@@ -118,8 +189,16 @@ pub struct ExternalController(Arc<Mutex<State>>);
 impl ExternalController {
     /// The controller on `link`; `shared` is where the services see the run's owner.
     pub fn new(link: LockstepLink, shared: Arc<Owner>) -> Self {
-        let state =
-            State { link, seq: 0, run: 0, plant: PlantParams::default(), out: None, owner: None, shared };
+        let state = State {
+            link,
+            seq: 0,
+            run: 0,
+            plant: PlantParams::default(),
+            out: None,
+            owner: None,
+            shared,
+            payload: Vec::new(),
+        };
         Self(Arc::new(Mutex::new(state)))
     }
 
@@ -167,8 +246,8 @@ impl ExternalController {
     /// while `failsafe` (so a controller that reconnects gets it).
     pub fn wait(&self, failsafe: bool, now: Instant) -> Wait {
         let mut s = self.state();
+        let s = &mut *s;
         let timeout = s.link.timeout;
-        let requests = s.link.requests.clone();
         // Nothing out (never so while a tick is held): step, and the poll asks.
         let Some(out) = s.out.as_mut() else { return Wait::Answered };
         if out.answer.is_some() {
@@ -176,7 +255,7 @@ impl ExternalController {
         }
         let (since, sent) = *out.since.get_or_insert((now, now));
         if failsafe && now - sent >= timeout {
-            let _ = requests.try_send(out.request.clone());
+            s.link.transports.send(&s.payload);
             out.since = Some((since, now));
             return Wait::Silent(now + timeout);
         }
@@ -206,7 +285,11 @@ impl Controller for ExternalController {
         s.seq += 1;
         let mut request = control_request(s.seq, s.run, &s.plant, input);
         request.controller.clone_from(&s.owner);
-        let _ = s.link.requests.try_send(request.clone());
+        let s = &mut *s;
+        s.payload.clear();
+        // Serialising plain numbers and strings into a Vec cannot fail.
+        let _ = serde_json::to_writer(&mut s.payload, &request);
+        s.link.transports.send(&s.payload);
         s.out = Some(Outstanding { request, input: *input, since: None, answer: None });
         Poll::Pending
     }
@@ -238,13 +321,36 @@ fn control_request(seq: u64, run: u64, plant: &PlantParams, input: &ControlInput
     }
 }
 
+/// A transport of the tests' own: each request, read back, into a channel.
+#[cfg(test)]
+struct ChannelSink(Mutex<std::sync::mpsc::Sender<ControlRequest>>);
+
+#[cfg(test)]
+impl RequestSink for ChannelSink {
+    fn send(&self, payload: &[u8]) {
+        let r = serde_json::from_slice(payload).expect("a request's JSON");
+        let _ = self.0.lock().unwrap().send(r);
+    }
+}
+
+/// A link whose requests arrive, read back, on the receiver.
+#[cfg(test)]
+pub(crate) fn channel_link(timeout: Duration) -> (LockstepLink, std::sync::mpsc::Receiver<ControlRequest>) {
+    let (tx, rx) = std::sync::mpsc::channel();
+    let transports = Arc::new(Transports::default());
+    transports
+        .sinks
+        .store(Arc::new(vec![(0, Arc::new(ChannelSink(Mutex::new(tx))) as Arc<dyn RequestSink>)]));
+    (LockstepLink { transports, timeout }, rx)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use mluas_sim::control::Observation;
     use mluas_sim::mission::{Mission, Timing, plan};
     use mluas_sim::trajectory::Start;
-    use tokio::sync::mpsc;
+    use std::sync::mpsc;
 
     const MS: Duration = Duration::from_millis(1);
 
@@ -260,9 +366,9 @@ mod tests {
     }
 
     fn rig() -> (ExternalController, mpsc::Receiver<ControlRequest>, Arc<Owner>) {
-        let (tx, rx) = mpsc::channel(8);
+        let (link, rx) = channel_link(100 * MS);
         let owner = Arc::new(Owner::default());
-        let ext = ExternalController::new(LockstepLink { requests: tx, timeout: 100 * MS }, owner.clone());
+        let ext = ExternalController::new(link, owner.clone());
         (ext, rx, owner)
     }
 
@@ -272,7 +378,7 @@ mod tests {
 
     #[test]
     fn a_tick_is_asked_once_held_until_answered_and_numbered_across_runs() {
-        let (ext, mut rx, _) = rig();
+        let (ext, rx, _) = rig();
         let mut c = ext.for_run(1, PlantParams::default());
         let a = input(0.0);
         assert_eq!(c.poll(&a), Poll::Pending);
@@ -292,7 +398,7 @@ mod tests {
 
     #[test]
     fn a_new_input_withdraws_the_request_out() {
-        let (ext, mut rx, _) = rig();
+        let (ext, rx, _) = rig();
         let mut c = ext.for_run(1, PlantParams::default());
         assert_eq!(c.poll(&input(0.0)), Poll::Pending);
         assert_eq!(c.poll(&input(0.5)), Poll::Pending, "the plan changed: asked again");
@@ -303,7 +409,7 @@ mod tests {
 
     #[test]
     fn the_first_answer_binds_the_run_and_others_are_foreign() {
-        let (ext, mut rx, owner) = rig();
+        let (ext, rx, owner) = rig();
         let mut c = ext.for_run(1, PlantParams::default());
         let _ = c.poll(&input(0.0));
         assert_eq!(ext.offer(&answer(1, Some("pilot"))), Offer::Taken);
@@ -320,7 +426,7 @@ mod tests {
 
     #[test]
     fn a_silent_controller_is_told_again_every_timeout_in_the_failsafe() {
-        let (ext, mut rx, _) = rig();
+        let (ext, rx, _) = rig();
         let mut c = ext.for_run(1, PlantParams::default());
         let _ = c.poll(&input(0.0));
         let t0 = Instant::now();

@@ -17,7 +17,8 @@
 //!   notices).
 //! - [`command`]: the commands, one `apply` each; [`refusal`]: their replies and refusals.
 //! - [`lockstep`]: the external controller (a controller in another process, answering each
-//!   control tick over the wire), its numbering, owner binding and resend.
+//!   control tick over the wire), its numbering, owner binding and resend, and the transports'
+//!   sinks it hands each request to from this thread.
 //! - [`priority`]: the thread's real-time scheduling while paced.
 //! - here: [`spawn`], the [`Handle`] services hold, the thread and its stop ([`LoopThread`], which
 //!   also stops the thread when dropped, so a test that panics leaves no 1 kHz thread behind).
@@ -47,7 +48,7 @@ use tokio_util::sync::CancellationToken;
 
 pub use command::{Command, FaultFilter, PathPlan};
 pub use liveness::Reading as LoopReading;
-pub use lockstep::LockstepLink;
+pub use lockstep::{Attached, LockstepLink, RequestSink, Transports, read_answer};
 pub use pacing::Pace;
 pub use refusal::{Refusal, RefusalKind, Reply};
 
@@ -391,6 +392,26 @@ fn set_timer_slack() {
     unsafe {
         libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong);
     }
+}
+
+/// A real loop for the services' tests: the paper's scenario, paused at t = 0, paced at real time;
+/// flown by the external controller on `lockstep` if given, else by the built-in one (keep the
+/// thread: dropping it stops the loop).
+#[cfg(test)]
+pub(crate) fn paused_loop(lockstep: Option<LockstepLink>) -> (Handle, LoopThread) {
+    let mut scenario = ScenarioConfig::default();
+    if lockstep.is_some() {
+        scenario.controller = mluas_sim::control::ControllerKind::External;
+    }
+    let cfg = LoopConfig {
+        scenario,
+        length: RunLength::settling(100.0).unwrap(),
+        pace: Pace::Scaled(1.0),
+        start_paused: true,
+        queue: 8,
+        lockstep,
+    };
+    spawn(cfg).unwrap()
 }
 
 #[cfg(test)]

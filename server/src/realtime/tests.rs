@@ -10,10 +10,10 @@ use mluas_protocol::state::RunMode;
 use mluas_protocol::streams::{BusEvent, ControlCommand, ControlRequest};
 use mluas_sim::control::ControllerKind;
 use mluas_sim::scenario::{RunLength, ScenarioConfig};
-use tokio::sync::{broadcast, mpsc, oneshot};
+use tokio::sync::{broadcast, oneshot};
 
 use super::core::{Core, Next};
-use super::{Command, LockstepLink, LoopConfig, Pace, Refusal, RefusalKind, Shared};
+use super::{Command, LoopConfig, Pace, Refusal, RefusalKind, Shared};
 
 const MS: Duration = Duration::from_millis(1);
 
@@ -22,14 +22,14 @@ struct Rig {
     core: Core,
     t0: Instant,
     notices: broadcast::Receiver<BusEvent>,
-    requests: Option<mpsc::Receiver<ControlRequest>>,
+    requests: Option<std::sync::mpsc::Receiver<ControlRequest>>,
     owner: Arc<super::lockstep::Owner>,
 }
 
 fn rig(pace: Pace, paused: bool, external: bool) -> Rig {
     let mut scenario = ScenarioConfig::default();
-    let (tx, rx) = mpsc::channel(4);
-    let lockstep = external.then(|| LockstepLink { requests: tx, timeout: Duration::from_millis(100) });
+    let (link, rx) = super::lockstep::channel_link(Duration::from_millis(100));
+    let lockstep = external.then_some(link);
     if external {
         scenario.controller = ControllerKind::External;
     }

@@ -1,34 +1,40 @@
-//! The lockstep transport over Zenoh: the external controller's requests published (blocking,
-//! real-time priority, express), its answers read and handed to the loop's control slot.
+//! The lockstep transport over Zenoh: the loop's requests published from its own thread (a
+//! [`RequestSink`]: real-time priority, express, dropped rather than waited for when congested,
+//! since the failsafe re-sends), the controllers' answers read and handed to the loop's control
+//! slot.
 
 use std::sync::Arc;
 
-use mluas_protocol::streams::{ControlCommand, ControlRequest, MAX_CONTROLLER_NAME};
-use tokio::sync::mpsc::Receiver;
+use zenoh::Wait;
 use zenoh::bytes::Encoding;
+use zenoh::pubsub::Publisher;
 use zenoh::qos::{CongestionControl, Priority};
 
-use super::{Ctx, json};
-use crate::problem::{ApiError, parse_json};
+use super::{Ctx, ZenohStats};
+use crate::realtime::{RequestSink, Transports, read_answer};
 
-/// An answer's payload as a command: its JSON, and a controller name of at most
-/// [`MAX_CONTROLLER_NAME`] bytes.
-fn command(payload: &[u8]) -> Result<ControlCommand, ApiError> {
-    let cmd: ControlCommand = parse_json(payload)?;
-    if cmd.controller.as_ref().is_some_and(|c| c.len() > MAX_CONTROLLER_NAME) {
-        return Err(ApiError::invalid("controller", format!("must be at most {MAX_CONTROLLER_NAME} bytes")));
-    }
-    Ok(cmd)
+/// The publisher of the requests, as the loop's thread uses it.
+struct Requests {
+    publisher: Publisher<'static>,
+    stats: Arc<ZenohStats>,
 }
 
-/// The lockstep link: the loop's requests published, the controllers' answers put into the loop's
-/// control slot.
-pub(super) async fn run(c: Ctx, requests: Arc<tokio::sync::Mutex<Receiver<ControlRequest>>>) {
+impl RequestSink for Requests {
+    fn send(&self, payload: &[u8]) {
+        if let Err(e) = self.publisher.put(payload.to_vec()).wait() {
+            self.stats.put_failed("lockstep request", &e);
+        }
+    }
+}
+
+/// The lockstep link: the publisher attached to the loop's transports while this task runs, the
+/// controllers' answers put into the loop's control slot.
+pub(super) async fn run(c: Ctx, transports: Arc<Transports>) {
     let publisher = c
         .session
         .declare_publisher(c.keys.control_request())
         .encoding(Encoding::APPLICATION_JSON)
-        .congestion_control(CongestionControl::Block)
+        .congestion_control(CongestionControl::Drop)
         .priority(Priority::RealTime)
         .express(true)
         .await;
@@ -36,7 +42,7 @@ pub(super) async fn run(c: Ctx, requests: Arc<tokio::sync::Mutex<Receiver<Contro
     let commands = c
         .session
         .declare_subscriber(c.keys.control_command())
-        .callback(move |sample| match command(&sample.payload().to_bytes()) {
+        .callback(move |sample| match read_answer(&sample.payload().to_bytes()) {
             Ok(cmd) => {
                 handle.send_control(cmd);
             }
@@ -50,41 +56,33 @@ pub(super) async fn run(c: Ctx, requests: Arc<tokio::sync::Mutex<Receiver<Contro
         (Ok(p), Ok(s)) => (p, s),
         (Err(e), _) | (_, Err(e)) => return tracing::error!(error = %e, "zenoh lockstep link"),
     };
-    let mut requests = requests.lock().await;
-    loop {
-        let req = tokio::select! {
-            r = requests.recv() => r,
-            () = c.shutdown.cancelled() => return,
-        };
-        let Some(req) = req else { return c.shutdown.cancelled().await };
-        if let Err(e) = publisher.put(json(&req)).await {
-            c.stats.put_failed("lockstep request", &e);
-        }
-    }
+    let _attached = transports.attach(Arc::new(Requests { publisher, stats: c.stats.clone() }));
+    c.shutdown.cancelled().await;
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::realtime::LockstepLink;
+    use mluas_protocol::streams::ControlRequest;
     use std::time::Duration;
 
     #[test]
     fn an_answer_is_read_strictly_and_a_long_name_is_refused() {
-        let ok = command(br#"{"seq": 3, "u": [0, 1, 2, 3, 4], "controller": "pilot"}"#).unwrap();
+        let ok = read_answer(br#"{"seq": 3, "u": [0, 1, 2, 3, 4], "controller": "pilot"}"#).unwrap();
         assert_eq!((ok.seq, ok.controller.as_deref()), (3, Some("pilot")));
         let long = format!(r#"{{"seq": 3, "u": [0, 1, 2, 3, 4], "controller": "{}"}}"#, "x".repeat(65));
-        assert_eq!(command(long.as_bytes()).unwrap_err().0.field.as_deref(), Some("controller"));
-        assert!(command(br#"{"seq": 3, "u": [0, 1]}"#).is_err(), "five components");
+        assert_eq!(read_answer(long.as_bytes()).unwrap_err().0.field.as_deref(), Some("controller"));
+        assert!(read_answer(br#"{"seq": 3, "u": [0, 1]}"#).is_err(), "five components");
     }
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn the_loops_request_is_published_and_the_answer_steps_the_run() {
-        let (tx, rx) = tokio::sync::mpsc::channel(4);
-        let link = LockstepLink { requests: tx, timeout: Duration::from_secs(5) };
+        let transports = Arc::new(Transports::default());
+        let link = LockstepLink { transports: transports.clone(), timeout: Duration::from_secs(5) };
         let (c, _thread) = super::super::tests::rig(Some(link)).await;
         let requests = c.session.declare_subscriber(c.keys.control_request()).await.unwrap();
-        tokio::spawn(run(c.clone(), Arc::new(tokio::sync::Mutex::new(rx))));
+        tokio::spawn(run(c.clone(), transports));
         tokio::time::sleep(Duration::from_millis(200)).await;
         c.handle.request(crate::realtime::Command::Resume).await.unwrap();
         let sample =

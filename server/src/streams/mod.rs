@@ -7,8 +7,8 @@
 //! (it reads snapshots, hears notices and hands commands over) or another interface.
 //!
 //! Telemetry publishers drop on congestion and keep their latest sample for late joiners (zenoh-ext
-//! advanced publishers with a one-sample cache); events and lockstep requests block rather than
-//! drop. Telemetry is published at `zenoh.telemetry_rate` from the loop's snapshots, only when the
+//! advanced publishers with a one-sample cache); events block rather than drop; lockstep requests,
+//! published from the loop's own thread, drop (the failsafe re-sends them). Telemetry is published at `zenoh.telemetry_rate` from the loop's snapshots, only when the
 //! simulation has stepped, so sim time increases along every stream. Nothing here can block the
 //! loop: it reads snapshots and hands commands over with `try_send`.
 
@@ -22,17 +22,16 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
-use mluas_protocol::streams::{ControlRequest, Keys};
+use mluas_protocol::streams::Keys;
 use prometheus_client::collector::Collector;
 use prometheus_client::encoding::DescriptorEncoder;
 use serde::Serialize;
-use tokio::sync::mpsc::Receiver;
 use tokio_util::sync::CancellationToken;
 use zenoh::Session;
 
 use crate::config::{ZenohConfig, session_config};
 use crate::metrics::{Metrics, counter};
-use crate::realtime::Handle;
+use crate::realtime::{Handle, Transports};
 use crate::supervise::Supervisor;
 
 /// Longest the session may take to close at shutdown.
@@ -73,12 +72,12 @@ fn json<T: Serialize>(v: &T) -> Vec<u8> {
 }
 
 impl Streams {
-    /// Opens the session and starts every stream, queryable and the lockstep link; its counters
-    /// go to `metrics`.
+    /// Opens the session and starts every stream, queryable and the lockstep link (attached to
+    /// `transports`); its counters go to `metrics`.
     pub async fn start(
         cfg: &ZenohConfig,
         handle: Handle,
-        requests: Receiver<ControlRequest>,
+        transports: Arc<Transports>,
         metrics: &mut Metrics,
         supervisor: &Supervisor,
     ) -> anyhow::Result<Self> {
@@ -103,9 +102,7 @@ impl Streams {
         supervisor.spawn("zenoh.queryables", move || queryables::run(c.clone()));
         let c = ctx.clone();
         supervisor.spawn("zenoh.target", move || target::run(c.clone()));
-        // The receiver outlives a restart of the task that reads it.
-        let requests = Arc::new(tokio::sync::Mutex::new(requests));
-        supervisor.spawn("zenoh.lockstep", move || lockstep::run(ctx.clone(), requests.clone()));
+        supervisor.spawn("zenoh.lockstep", move || lockstep::run(ctx.clone(), transports.clone()));
         tracing::info!(chain = %cfg.chain, mode = %cfg.mode, listen = ?cfg.listen, connect = ?cfg.connect, "zenoh session open");
         Ok(Self { session, token })
     }
@@ -157,24 +154,11 @@ pub(crate) mod tests {
     //! A real loop (paused, built-in control) and a Zenoh session of the tests' own that reaches
     //! no other (no listener, no scouting): what a task declares, the test's subscriber hears.
     use super::*;
-    use crate::realtime::{LoopConfig, LoopThread, Pace, spawn};
-    use mluas_sim::scenario::{RunLength, ScenarioConfig};
+    use crate::realtime::LoopThread;
 
     /// The loop and a context on an isolated session (keep the thread: dropping it stops the loop).
     pub(crate) async fn rig(lockstep: Option<crate::realtime::LockstepLink>) -> (Ctx, LoopThread) {
-        let mut scenario = ScenarioConfig::default();
-        if lockstep.is_some() {
-            scenario.controller = mluas_sim::control::ControllerKind::External;
-        }
-        let cfg = LoopConfig {
-            scenario,
-            length: RunLength::settling(100.0).unwrap(),
-            pace: Pace::Scaled(1.0),
-            start_paused: true,
-            queue: 8,
-            lockstep,
-        };
-        let (handle, thread) = spawn(cfg).unwrap();
+        let (handle, thread) = crate::realtime::paused_loop(lockstep);
         let zenoh = ZenohConfig { listen: Vec::new(), ..ZenohConfig::default() };
         let session = zenoh::open(session_config(&zenoh).unwrap()).await.unwrap();
         let ctx = Ctx {

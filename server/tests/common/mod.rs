@@ -23,6 +23,7 @@ impl Api {
         // These tests are about HTTP (tests/python covers Zenoh and MAVLink): no fixed ports.
         cfg.zenoh.enabled = false;
         cfg.mavlink.enabled = false;
+        cfg.lockstep.udp_listen = "127.0.0.1:0".parse().unwrap();
         edit(&mut cfg);
         let server = Server::start(cfg).await.expect("server starts");
         let base = format!("http://{}", server.http_addr());

@@ -1,0 +1,283 @@
+//! The lockstep transport over UDP, for the controllers flight-software people already have: one
+//! datagram each way per control tick, as ArduPilot's JSON SITL interface does (its port, 9002, by
+//! default). No Zenoh on the controller's side: a socket and a JSON parser are all it needs.
+//!
+//! **The wire** (`docs/reference/lockstep.md`): each datagram is one JSON document.
+//! - Controller → server: a [`ControlCommand`](mluas_protocol::streams::ControlCommand), read as
+//!   the Zenoh transport reads it ([`crate::realtime::read_answer`]). `seq` 0 answers nothing: it
+//!   is a hello, which asks for the requests. A controller silent for [`PEER_TIMEOUT`] is told no
+//!   more, so an idle one says hello every second or so.
+//! - Server → controller: each [`ControlRequest`](mluas_protocol::streams::ControlRequest), sent
+//!   by the loop's thread itself to every controller heard from (at most [`MAX_PEERS`]; a new
+//!   one takes the place of the one heard from longest ago).
+//!
+//! The numbering, the owner binding (the first controller that answers a run flies it; another's
+//! answers are refused and counted) and the failsafe (the request re-sent every timeout) are the
+//! external controller's (`crate::realtime`), the same as over Zenoh. A malformed datagram is
+//! dropped and counted and registers no one. UDP lockstep has no authentication: it serves open
+//! access only (a protected server turns it off).
+//!
+//! **Owns:** the socket and the set of controllers heard. **Must not touch:** the simulation.
+
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
+use std::time::{Duration, Instant};
+
+use arc_swap::ArcSwap;
+use prometheus_client::collector::Collector;
+use prometheus_client::encoding::DescriptorEncoder;
+use tokio::net::UdpSocket;
+use tokio_util::sync::CancellationToken;
+
+use crate::config::LockstepConfig;
+use crate::metrics::{Metrics, counter, gauge};
+use crate::realtime::{Attached, Handle, RequestSink, Transports, read_answer};
+use crate::supervise::Supervisor;
+
+/// Most controllers told the requests at once.
+pub const MAX_PEERS: usize = 8;
+/// A controller not heard from for this long is told no more.
+pub const PEER_TIMEOUT: Duration = Duration::from_secs(5);
+/// The longest datagram read; a longer one is cut, so it does not parse, and is dropped.
+const MAX_DATAGRAM: usize = 2048;
+/// How often silent controllers are forgotten.
+const PRUNE_EVERY: Duration = Duration::from_secs(1);
+
+/// The running UDP lockstep transport (detached when dropped).
+pub struct LockstepUdp {
+    local: SocketAddr,
+    _attached: Attached,
+}
+
+impl LockstepUdp {
+    /// Binds `cfg.udp_listen`, attaches the transport to the loop's lockstep link and starts the
+    /// task that reads the answers; its counters go to `metrics`.
+    pub fn start(
+        cfg: &LockstepConfig,
+        handle: Handle,
+        transports: &Arc<Transports>,
+        metrics: &mut Metrics,
+        supervisor: &Supervisor,
+    ) -> anyhow::Result<Self> {
+        let listen = cfg.udp_listen;
+        let bound = std::net::UdpSocket::bind(listen)
+            .map_err(|e| anyhow::anyhow!("lockstep.udp_listen: cannot listen on {listen}: {e}"))?;
+        // Non-blocking on both handles (one open file): the loop's sends never wait.
+        bound.set_nonblocking(true)?;
+        let local = bound.local_addr()?;
+        let stats = Arc::new(UdpStats::default());
+        let peers = Arc::new(Peers::default());
+        let sink = Sink { socket: bound.try_clone()?, peers: peers.clone(), stats: stats.clone() };
+        let socket = Arc::new(UdpSocket::from_std(bound)?);
+        metrics.register(Box::new(UdpCollector(stats.clone(), peers.clone())));
+        let stop = supervisor.shutdown().clone();
+        supervisor.spawn("lockstep.udp", move || {
+            read_answers(socket.clone(), handle.clone(), peers.clone(), stats.clone(), stop.clone())
+        });
+        tracing::info!(listen = %local, "lockstep over UDP");
+        Ok(Self { local, _attached: transports.attach(Arc::new(sink)) })
+    }
+
+    /// Where it listens.
+    pub fn local_addr(&self) -> SocketAddr {
+        self.local
+    }
+}
+
+/// The controllers heard from: who is told the requests.
+#[derive(Default)]
+struct Peers {
+    /// (address, last heard), at most [`MAX_PEERS`]; only the reading task changes it.
+    heard: Mutex<Vec<(SocketAddr, Instant)>>,
+    /// The addresses, as the loop's thread reads them (never locked).
+    addrs: ArcSwap<Vec<SocketAddr>>,
+}
+
+impl Peers {
+    /// `addr` was heard at `now`: kept, or added (in the place of the one heard from longest ago
+    /// when the set is full).
+    fn heard(&self, addr: SocketAddr, now: Instant) {
+        let mut heard = self.heard.lock().unwrap_or_else(PoisonError::into_inner);
+        if let Some(p) = heard.iter_mut().find(|(a, _)| *a == addr) {
+            p.1 = now;
+            return;
+        }
+        if heard.len() >= MAX_PEERS
+            && let Some(oldest) = heard.iter().enumerate().min_by_key(|(_, (_, t))| *t).map(|(k, _)| k)
+        {
+            heard.swap_remove(oldest);
+        }
+        heard.push((addr, now));
+        self.addrs.store(Arc::new(heard.iter().map(|(a, _)| *a).collect()));
+    }
+
+    /// Forgets the controllers silent for [`PEER_TIMEOUT`] at `now`.
+    fn prune(&self, now: Instant) {
+        let mut heard = self.heard.lock().unwrap_or_else(PoisonError::into_inner);
+        let before = heard.len();
+        heard.retain(|(_, t)| now.saturating_duration_since(*t) < PEER_TIMEOUT);
+        if heard.len() != before {
+            self.addrs.store(Arc::new(heard.iter().map(|(a, _)| *a).collect()));
+        }
+    }
+}
+
+/// The transport's side of the loop's link: each request to every controller heard.
+struct Sink {
+    socket: std::net::UdpSocket,
+    peers: Arc<Peers>,
+    stats: Arc<UdpStats>,
+}
+
+impl RequestSink for Sink {
+    fn send(&self, payload: &[u8]) {
+        for addr in self.peers.addrs.load().iter() {
+            match self.socket.send_to(payload, addr) {
+                Ok(_) => self.stats.sent.fetch_add(1, Ordering::Relaxed),
+                Err(_) => self.stats.send_failed.fetch_add(1, Ordering::Relaxed),
+            };
+        }
+    }
+}
+
+/// Reads every datagram: a controller's answer goes to the loop, a hello registers its sender,
+/// anything else is dropped and counted.
+async fn read_answers(
+    socket: Arc<UdpSocket>,
+    handle: Handle,
+    peers: Arc<Peers>,
+    stats: Arc<UdpStats>,
+    stop: CancellationToken,
+) {
+    let mut buf = [0u8; MAX_DATAGRAM];
+    let mut prune = tokio::time::interval(PRUNE_EVERY);
+    loop {
+        let (n, from) = tokio::select! {
+            r = socket.recv_from(&mut buf) => match r {
+                Ok(got) => got,
+                // An ICMP "port unreachable" for an earlier send (a controller gone) reads as an
+                // error on Linux: nothing was received.
+                Err(_) => continue,
+            },
+            _ = prune.tick() => {
+                peers.prune(Instant::now());
+                continue;
+            }
+            () = stop.cancelled() => return,
+        };
+        stats.received.fetch_add(1, Ordering::Relaxed);
+        match read_answer(&buf[..n]) {
+            Ok(cmd) => {
+                peers.heard(from, Instant::now());
+                if cmd.seq != 0 {
+                    handle.send_control(cmd);
+                }
+            }
+            Err(e) => {
+                stats.rejected.fetch_add(1, Ordering::Relaxed);
+                tracing::debug!(%from, problem = %e.0.detail, "lockstep datagram dropped");
+            }
+        }
+    }
+}
+
+/// The transport's counters.
+#[derive(Debug, Default)]
+struct UdpStats {
+    received: AtomicU64,
+    rejected: AtomicU64,
+    sent: AtomicU64,
+    send_failed: AtomicU64,
+}
+
+/// The UDP lockstep transport's metric source.
+struct UdpCollector(Arc<UdpStats>, Arc<Peers>);
+
+impl std::fmt::Debug for UdpCollector {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("UdpCollector")
+    }
+}
+
+impl Collector for UdpCollector {
+    fn encode(&self, mut e: DescriptorEncoder) -> std::fmt::Result {
+        let s = &self.0;
+        let n = |c: &AtomicU64| c.load(Ordering::Relaxed);
+        counter(&mut e, "lockstep_udp_received", "UDP lockstep datagrams received", n(&s.received))?;
+        counter(
+            &mut e,
+            "lockstep_udp_rejected",
+            "UDP lockstep datagrams dropped: not a control command (bad JSON, wrong shape, too long)",
+            n(&s.rejected),
+        )?;
+        counter(&mut e, "lockstep_udp_sent", "UDP lockstep requests sent (one per controller)", n(&s.sent))?;
+        counter(
+            &mut e,
+            "lockstep_udp_send_failed",
+            "UDP lockstep requests that could not be sent",
+            n(&s.send_failed),
+        )?;
+        let peers = self.1.addrs.load().len() as f64;
+        gauge(&mut e, "lockstep_udp_controllers", "Controllers the UDP lockstep requests go to", None, peers)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mluas_protocol::streams::ControlRequest;
+
+    fn addr(port: u16) -> SocketAddr {
+        SocketAddr::from(([127, 0, 0, 1], port))
+    }
+
+    #[test]
+    fn the_controllers_told_are_bounded_refreshed_and_forgotten_when_silent() {
+        let peers = Peers::default();
+        let t0 = Instant::now();
+        for k in 0..MAX_PEERS as u16 {
+            peers.heard(addr(1000 + k), t0 + Duration::from_millis(k.into()));
+        }
+        peers.heard(addr(1000), t0 + Duration::from_secs(1));
+        peers.heard(addr(2000), t0 + Duration::from_secs(2));
+        let told = peers.addrs.load();
+        assert_eq!(told.len(), MAX_PEERS);
+        assert!(told.contains(&addr(2000)) && told.contains(&addr(1000)), "refreshed, so kept");
+        assert!(!told.contains(&addr(1001)), "the one heard from longest ago made room");
+        peers.prune(t0 + Duration::from_secs(1) + PEER_TIMEOUT);
+        assert_eq!(**peers.addrs.load(), [addr(2000)], "the silent ones are forgotten");
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_hello_gets_the_requests_an_answer_steps_the_run_and_garbage_is_counted() {
+        let transports = Arc::new(Transports::default());
+        let link =
+            crate::realtime::LockstepLink { transports: transports.clone(), timeout: Duration::from_secs(5) };
+        let (handle, _thread) = crate::realtime::paused_loop(Some(link));
+        let supervisor = Supervisor::new(CancellationToken::new());
+        let mut metrics = Metrics::new(handle.clone());
+        let cfg = LockstepConfig { udp_listen: addr(0), ..LockstepConfig::default() };
+        let udp = LockstepUdp::start(&cfg, handle.clone(), &transports, &mut metrics, &supervisor).unwrap();
+        let ctl = tokio::net::UdpSocket::bind(addr(0)).await.unwrap();
+        ctl.connect(udp.local_addr()).await.unwrap();
+        ctl.send(b"{not json").await.unwrap();
+        ctl.send(br#"{"seq": 0, "u": [0, 0, 0, 0, 0]}"#).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        handle.request(crate::realtime::Command::Resume).await.unwrap();
+        let mut buf = [0u8; MAX_DATAGRAM];
+        let mut next = async || {
+            let n = tokio::time::timeout(Duration::from_secs(5), ctl.recv(&mut buf)).await.unwrap().unwrap();
+            serde_json::from_slice::<ControlRequest>(&buf[..n]).unwrap()
+        };
+        let req = next().await;
+        assert_eq!((req.seq, req.run), (1, 1));
+        let answer = serde_json::json!({"seq": req.seq, "u": [0.0, 30.0, 0.0, 0.0, 0.0]});
+        ctl.send(answer.to_string().as_bytes()).await.unwrap();
+        assert_eq!(next().await.seq, 2, "answered: the run stepped and asks for the next tick");
+        let text = metrics.encode();
+        assert!(text.contains("mluas_lockstep_udp_rejected_total 1"), "{text}");
+        assert!(text.contains("mluas_lockstep_udp_controllers 1"), "{text}");
+        supervisor.shutdown().cancel();
+    }
+}
