@@ -70,6 +70,16 @@ def test_the_external_pd_controller_flies_the_chain_in_lockstep(serve):
     assert st["exit_status"] is None  # flown, not diverged
 
 
+def test_the_udp_pd_controller_flies_the_chain_in_lockstep_with_no_zenoh(serve):
+    srv = serve("--controller", "external", "--time-scale", "10")  # no Zenoh session at all
+    out = example("udp_pd_controller.py", "--server", srv.lockstep_udp, "--seconds", "3")
+    assert out.returncode == 0, out.stderr
+    answered = int(out.stdout.splitlines()[-1].split()[1])
+    st = srv.state()
+    assert answered > 500 and st["sim_time"] >= answered * 1e-3 - 2e-3 and st["mode"] in ("running", "failsafe")
+    assert st["exit_status"] is None
+
+
 def test_the_rust_client_example_flies_a_mission(serve):
     from conftest import BINARY
 
