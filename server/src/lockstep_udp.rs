@@ -76,7 +76,7 @@ impl LockstepUdp {
             read_answers(socket.clone(), handle.clone(), peers.clone(), stats.clone(), stop.clone())
         });
         tracing::info!(listen = %local, "lockstep over UDP");
-        Ok(Self { local, _attached: transports.attach(Arc::new(sink)) })
+        Ok(Self { local, _attached: transports.attach(sink) })
     }
 
     /// Where it listens.

@@ -64,7 +64,8 @@ pub struct Transports {
 impl Transports {
     /// Attaches `sink` until the guard is dropped (a transport's task holds it: a restarted task
     /// attaches afresh, a stopped one is gone).
-    pub fn attach(self: &Arc<Self>, sink: Arc<dyn RequestSink>) -> Attached {
+    pub fn attach(self: &Arc<Self>, sink: impl RequestSink + 'static) -> Attached {
+        let sink: Arc<dyn RequestSink> = Arc::new(sink);
         let id = self.next.fetch_add(1, Ordering::Relaxed);
         self.sinks.rcu(|v| {
             let mut v = Vec::clone(v);

@@ -56,7 +56,7 @@ pub(super) async fn run(c: Ctx, transports: Arc<Transports>) {
         (Ok(p), Ok(s)) => (p, s),
         (Err(e), _) | (_, Err(e)) => return tracing::error!(error = %e, "zenoh lockstep link"),
     };
-    let _attached = transports.attach(Arc::new(Requests { publisher, stats: c.stats.clone() }));
+    let _attached = transports.attach(Requests { publisher, stats: c.stats.clone() });
     c.shutdown.cancelled().await;
 }
 
