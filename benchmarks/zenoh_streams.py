@@ -80,7 +80,7 @@ def latency(seconds: float, rate: float) -> None:
         sub.undeclare()
     stop(p)
     print(f"telemetry at {rate:.0f} Hz per stream (9 streams), {seconds:.0f} s: {count[0] / seconds:.0f} messages/s received; "
-          f"step -> Python subscriber latency (MAV streams, includes the wait for the next publication tick): "
+          f"step -> Python subscriber latency (MAV streams): "
           f"p50 {pct(lat, 0.5):.0f} us, p99 {pct(lat, 0.99):.0f} us")
 
 

@@ -11,6 +11,9 @@
 //!   by the loop's thread itself to every controller heard from (at most [`MAX_PEERS`]; a new
 //!   one takes the place of the one heard from longest ago).
 //!
+//! The answers are read by a thread blocked on the socket (under the supervisor, through
+//! `spawn_blocking`): a datagram wakes it, and it wakes the loop, with no async task between.
+//!
 //! The numbering, the owner binding (the first controller that answers a run flies it; another's
 //! answers are refused and counted) and the failsafe (the request re-sent every timeout) are the
 //! external controller's (`crate::realtime`), the same as over Zenoh. A malformed datagram is
@@ -24,10 +27,12 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
+use std::net::UdpSocket;
+
 use arc_swap::ArcSwap;
 use prometheus_client::collector::Collector;
 use prometheus_client::encoding::DescriptorEncoder;
-use tokio::net::UdpSocket;
+use socket2::SockRef;
 use tokio_util::sync::CancellationToken;
 
 use crate::config::LockstepConfig;
@@ -43,6 +48,8 @@ pub const PEER_TIMEOUT: Duration = Duration::from_secs(5);
 const MAX_DATAGRAM: usize = 2048;
 /// How often silent controllers are forgotten.
 const PRUNE_EVERY: Duration = Duration::from_secs(1);
+/// Longest the reading thread waits for a datagram before it looks at the stop and the pruning.
+const READ_TIMEOUT: Duration = Duration::from_millis(100);
 
 /// The running UDP lockstep transport (detached when dropped).
 pub struct LockstepUdp {
@@ -61,19 +68,27 @@ impl LockstepUdp {
         supervisor: &Supervisor,
     ) -> anyhow::Result<Self> {
         let listen = cfg.udp_listen;
-        let bound = std::net::UdpSocket::bind(listen)
+        let socket = UdpSocket::bind(listen)
             .map_err(|e| anyhow::anyhow!("lockstep.udp_listen: cannot listen on {listen}: {e}"))?;
-        // Non-blocking on both handles (one open file): the loop's sends never wait.
-        bound.set_nonblocking(true)?;
-        let local = bound.local_addr()?;
+        // The reader blocks (a while at most); the loop's sends never do (`MSG_DONTWAIT`).
+        socket.set_read_timeout(Some(READ_TIMEOUT))?;
+        let local = socket.local_addr()?;
+        let socket = Arc::new(socket);
         let stats = Arc::new(UdpStats::default());
         let peers = Arc::new(Peers::default());
-        let sink = Sink { socket: bound.try_clone()?, peers: peers.clone(), stats: stats.clone() };
-        let socket = Arc::new(UdpSocket::from_std(bound)?);
+        let sink = Sink { socket: socket.clone(), peers: peers.clone(), stats: stats.clone() };
         metrics.register(Box::new(UdpCollector(stats.clone(), peers.clone())));
-        let stop = supervisor.shutdown().clone();
+        let reader = Reader { socket, handle, peers, stats, stop: supervisor.shutdown().clone() };
         supervisor.spawn("lockstep.udp", move || {
-            read_answers(socket.clone(), handle.clone(), peers.clone(), stats.clone(), stop.clone())
+            let reader = reader.clone();
+            async move {
+                // A panic of the thread is the task's: the supervisor counts it and restarts.
+                if let Err(e) = tokio::task::spawn_blocking(move || reader.run()).await
+                    && e.is_panic()
+                {
+                    std::panic::resume_unwind(e.into_panic());
+                }
+            }
         });
         tracing::info!(listen = %local, "lockstep over UDP");
         Ok(Self { local, _attached: transports.attach(sink) })
@@ -125,15 +140,16 @@ impl Peers {
 
 /// The transport's side of the loop's link: each request to every controller heard.
 struct Sink {
-    socket: std::net::UdpSocket,
+    socket: Arc<UdpSocket>,
     peers: Arc<Peers>,
     stats: Arc<UdpStats>,
 }
 
 impl RequestSink for Sink {
     fn send(&self, payload: &[u8]) {
+        let socket = SockRef::from(&*self.socket);
         for addr in self.peers.addrs.load().iter() {
-            match self.socket.send_to(payload, addr) {
+            match socket.send_to_with_flags(payload, &(*addr).into(), libc::MSG_DONTWAIT) {
                 Ok(_) => self.stats.sent.fetch_add(1, Ordering::Relaxed),
                 Err(_) => self.stats.send_failed.fetch_add(1, Ordering::Relaxed),
             };
@@ -141,42 +157,44 @@ impl RequestSink for Sink {
     }
 }
 
-/// Reads every datagram: a controller's answer goes to the loop, a hello registers its sender,
-/// anything else is dropped and counted.
-async fn read_answers(
+/// The reading thread's share: every datagram read, a controller's answer to the loop, a hello
+/// registering its sender, anything else dropped and counted.
+#[derive(Clone)]
+struct Reader {
     socket: Arc<UdpSocket>,
     handle: Handle,
     peers: Arc<Peers>,
     stats: Arc<UdpStats>,
     stop: CancellationToken,
-) {
-    let mut buf = [0u8; MAX_DATAGRAM];
-    let mut prune = tokio::time::interval(PRUNE_EVERY);
-    loop {
-        let (n, from) = tokio::select! {
-            r = socket.recv_from(&mut buf) => match r {
-                Ok(got) => got,
-                // An ICMP "port unreachable" for an earlier send (a controller gone) reads as an
-                // error on Linux: nothing was received.
-                Err(_) => continue,
-            },
-            _ = prune.tick() => {
-                peers.prune(Instant::now());
-                continue;
+}
+
+impl Reader {
+    /// Reads until the server stops.
+    fn run(&self) {
+        let mut buf = [0u8; MAX_DATAGRAM];
+        let mut pruned = Instant::now();
+        while !self.stop.is_cancelled() {
+            let got = self.socket.recv_from(&mut buf);
+            let now = Instant::now();
+            if now.duration_since(pruned) >= PRUNE_EVERY {
+                self.peers.prune(now);
+                pruned = now;
             }
-            () = stop.cancelled() => return,
-        };
-        stats.received.fetch_add(1, Ordering::Relaxed);
-        match read_answer(&buf[..n]) {
-            Ok(cmd) => {
-                peers.heard(from, Instant::now());
-                if cmd.seq != 0 {
-                    handle.send_control(cmd);
+            // Timed out, or an ICMP "port unreachable" for an earlier send (a controller gone),
+            // which Linux reports on the next read: nothing was received.
+            let Ok((n, from)) = got else { continue };
+            self.stats.received.fetch_add(1, Ordering::Relaxed);
+            match read_answer(&buf[..n]) {
+                Ok(cmd) => {
+                    self.peers.heard(from, now);
+                    if cmd.seq != 0 {
+                        self.handle.send_control(cmd);
+                    }
                 }
-            }
-            Err(e) => {
-                stats.rejected.fetch_add(1, Ordering::Relaxed);
-                tracing::debug!(%from, problem = %e.0.detail, "lockstep datagram dropped");
+                Err(e) => {
+                    self.stats.rejected.fetch_add(1, Ordering::Relaxed);
+                    tracing::debug!(%from, problem = %e.0.detail, "lockstep datagram dropped");
+                }
             }
         }
     }

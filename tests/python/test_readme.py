@@ -262,17 +262,20 @@ def follow_the_docs(r: Runner) -> None:
     assert httpx.get("http://127.0.0.1:8080/api/v1/mission").json()["mission"]["cruise_speed"] == 0.2
     r.stop(protected)
 
-    # Lockstep: the server with an external controller, and the Python controller.
-    (lock_server, lock_ctl) = take("sh", r"--controller external --free-running &$|external_pd_controller\.py")
-    lock = r.start(lock_server.removesuffix("&").strip())
-    wait_ready(lock, timeout=30)
-    ctl = r.start(lock_ctl)
-    time.sleep(4)
-    r.stop(ctl)
-    st = httpx.get("http://127.0.0.1:8080/api/v1/state").json()
-    assert st["controller"] == "external" and st["steps"] > 1000, st["steps"]
-    assert "answered" in ctl.stdout.read()
-    r.stop(lock)
+    # Lockstep: the server with an external controller, and the Python controller, over Zenoh and
+    # then over UDP with no Zenoh.
+    for pattern in (r"--controller external --free-running &$|external_pd_controller\.py",
+                    r"--free-running --no-zenoh &$|udp_pd_controller\.py"):
+        (lock_server, lock_ctl) = take("sh", pattern)
+        lock = r.start(lock_server.removesuffix("&").strip())
+        wait_ready(lock, timeout=30)
+        ctl = r.start(lock_ctl)
+        time.sleep(4)
+        r.stop(ctl)
+        st = httpx.get("http://127.0.0.1:8080/api/v1/state").json()
+        assert st["controller"] == "external" and st["steps"] > 1000, (lock_ctl, st["steps"])
+        assert "answered" in ctl.stdout.read()
+        r.stop(lock)
 
     # Headless runs, the figures, inspect.
     for cmd in take("sh", r"^cargo run --release --bin mluas-server -- (run|compare) "):

@@ -71,7 +71,7 @@ impl Core {
             run,
             pacing: Pacing::new(cfg.pace, now),
             metering: Metering::new(!cfg.start_paused, now, shared.dropped, shared.owner),
-            outbox: Outbox::new(shared.notices, first, now),
+            outbox: Outbox::new(shared.notices, shared.published, first, now),
             liveness: shared.liveness,
             stop: shared.stop,
         })

@@ -43,7 +43,7 @@ use arc_swap::ArcSwap;
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 use mluas_protocol::streams::{BusEvent, ControlCommand};
 use mluas_sim::scenario::{ConfigError, RunLength, ScenarioConfig};
-use tokio::sync::{broadcast, oneshot};
+use tokio::sync::{broadcast, oneshot, watch};
 use tokio_util::sync::CancellationToken;
 
 pub use command::{Command, FaultFilter, PathPlan};
@@ -103,6 +103,7 @@ pub struct Handle {
     liveness: Arc<Liveness>,
     owner: Arc<lockstep::Owner>,
     missed: Arc<[AtomicU64; Listener::ALL.len()]>,
+    published: watch::Receiver<()>,
 }
 
 /// Who listens to the loop's notices, so that what each misses is counted.
@@ -149,6 +150,8 @@ pub(crate) struct Shared {
     pub owner: Arc<lockstep::Owner>,
     /// Set to stop the loop.
     pub stop: Arc<AtomicBool>,
+    /// Told each time a snapshot is published.
+    pub published: watch::Sender<()>,
 }
 
 impl Handle {
@@ -160,6 +163,12 @@ impl Handle {
     /// The latest snapshot.
     pub fn snapshot(&self) -> Arc<Snapshot> {
         self.snapshot.load_full()
+    }
+
+    /// Told each time the loop publishes a snapshot (the moment a step's state is out, for a
+    /// stream that sends it at once rather than at its next tick).
+    pub fn published(&self) -> watch::Receiver<()> {
+        self.published.clone()
     }
 
     /// Hands an external controller's answer to the loop's one-slot control channel (no reply; a
@@ -330,7 +339,9 @@ pub fn spawn(cfg: LoopConfig) -> Result<(Handle, LoopThread), ConfigError> {
     let (commands, commands_rx) = crossbeam_channel::bounded(cfg.queue.max(1));
     let (controls, controls_rx) = crossbeam_channel::bounded(1);
     let (notices, _) = broadcast::channel(NOTICE_CAPACITY);
+    let (published, published_rx) = watch::channel(());
     let shared = Shared {
+        published,
         notices: notices.clone(),
         dropped: Arc::new(AtomicU64::new(0)),
         liveness: Arc::new(Liveness::default()),
@@ -355,8 +366,17 @@ pub fn spawn(cfg: LoopConfig) -> Result<(Handle, LoopThread), ConfigError> {
             .expect("spawn the simulation thread")
     };
     let missed = Arc::new(std::array::from_fn(|_| AtomicU64::new(0)));
-    let handle =
-        Handle { commands, controls, snapshot: snapshot.clone(), notices, dropped, liveness, owner, missed };
+    let handle = Handle {
+        commands,
+        controls,
+        snapshot: snapshot.clone(),
+        notices,
+        dropped,
+        liveness,
+        owner,
+        missed,
+        published: published_rx,
+    };
     Ok((handle, LoopThread { stop, thread: Some(thread), snapshot }))
 }
 

@@ -1,5 +1,5 @@
 //! What the loop sends out: the snapshot it publishes (an `ArcSwap`: a reader never blocks the
-//! writer) and its notices (a broadcast: a slow listener lags, the loop never waits), with the
+//! writer, and a `watch` tells the streams that wait for it) and its notices (a broadcast: a slow listener lags, the loop never waits), with the
 //! buffer a step's events are gathered in (allocated once).
 
 use std::sync::Arc;
@@ -8,7 +8,7 @@ use std::time::Instant;
 use arc_swap::ArcSwap;
 use mluas_protocol::Event;
 use mluas_protocol::streams::BusEvent;
-use tokio::sync::broadcast;
+use tokio::sync::{broadcast, watch};
 
 use crate::snapshot::Snapshot;
 
@@ -16,15 +16,22 @@ use crate::snapshot::Snapshot;
 pub(super) struct Outbox {
     notices: broadcast::Sender<BusEvent>,
     published: Arc<ArcSwap<Snapshot>>,
+    told: watch::Sender<()>,
     events: Vec<Event>,
     last_publish: Instant,
 }
 
 impl Outbox {
     /// The outbox with `first` published at `now`.
-    pub(super) fn new(notices: broadcast::Sender<BusEvent>, first: Snapshot, now: Instant) -> Self {
+    pub(super) fn new(
+        notices: broadcast::Sender<BusEvent>,
+        told: watch::Sender<()>,
+        first: Snapshot,
+        now: Instant,
+    ) -> Self {
         Self {
             notices,
+            told,
             published: Arc::new(ArcSwap::from_pointee(first)),
             events: Vec::with_capacity(16),
             last_publish: now,
@@ -55,6 +62,8 @@ impl Outbox {
     /// Publishes `snap` at `now`.
     pub(super) fn publish(&mut self, snap: Snapshot, now: Instant) {
         self.published.store(Arc::new(snap));
+        // Wakes whoever waits for it; no one waiting: a counter bumped.
+        self.told.send_replace(());
         self.last_publish = now;
     }
 

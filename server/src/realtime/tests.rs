@@ -50,6 +50,7 @@ fn rig(pace: Pace, paused: bool, external: bool) -> Rig {
         liveness: Arc::default(),
         owner: Arc::default(),
         stop: stop.clone(),
+        published: tokio::sync::watch::channel(()).0,
     };
     let owner = shared.owner.clone();
     let core = Core::new(cfg, shared, t0).unwrap();

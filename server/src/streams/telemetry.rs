@@ -1,6 +1,7 @@
 //! The telemetry streams: each MAV, the chain, each payload and the clock, at `zenoh.telemetry_rate`
 //! from the loop's snapshots, only when the simulation has stepped (sim time increases along every
-//! stream). Publishers drop on congestion and keep their latest sample for late joiners (zenoh-ext
+//! stream). At each tick the task waits for the next snapshot the loop publishes and sends it at
+//! once, so a sample leaves as its step ends, not up to a tick later. Publishers drop on congestion and keep their latest sample for late joiners (zenoh-ext
 //! advanced publishers with a one-sample cache).
 
 use std::time::Duration;
@@ -65,9 +66,17 @@ pub(super) async fn run(c: Ctx, period: Duration) {
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut seq = Seqs::default();
     let mut last = (0, u64::MAX);
+    let mut published = c.handle.published();
     loop {
         tokio::select! {
             _ = tick.tick() => {}
+            () = c.shutdown.cancelled() => return,
+        }
+        // The next snapshot, as soon as the loop has it; none within a tick (paused, held): the
+        // latest, if it is new.
+        published.mark_unchanged();
+        tokio::select! {
+            _ = tokio::time::timeout(period, published.changed()) => {}
             () = c.shutdown.cancelled() => return,
         }
         let snap = c.handle.snapshot();
@@ -134,6 +143,27 @@ mod tests {
     fn state() -> State {
         let (ctx, _thread) = tokio::runtime::Runtime::new().unwrap().block_on(super::super::tests::rig(None));
         ctx.handle.snapshot().to_state()
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_waiting_stream_is_told_as_a_step_is_published_and_not_while_paused() {
+        let (ctx, _thread) = super::super::tests::rig(None).await;
+        let mut published = ctx.handle.published();
+        tokio::time::sleep(Duration::from_millis(100)).await; // the loop has begun
+        published.mark_unchanged();
+        let quiet = tokio::time::timeout(Duration::from_millis(200), published.changed()).await;
+        assert!(quiet.is_err(), "paused: nothing published");
+        let before = ctx.handle.snapshot().steps;
+        ctx.handle.request(|r| crate::realtime::Command::Step(1, r)).await.unwrap();
+        let stepped = tokio::time::timeout(Duration::from_secs(2), async {
+            while published.changed().await.is_ok() {
+                if ctx.handle.snapshot().steps == before + 1 {
+                    return true;
+                }
+            }
+            false
+        });
+        assert_eq!(stepped.await, Ok(true), "told once the step's snapshot is out");
     }
 
     #[test]
