@@ -51,15 +51,18 @@ const PRUNE_EVERY: Duration = Duration::from_secs(1);
 /// Longest the reading thread waits for a datagram before it looks at the stop and the pruning.
 const READ_TIMEOUT: Duration = Duration::from_millis(100);
 
-/// The running UDP lockstep transport (detached when dropped).
+/// The running UDP lockstep transport: dropping it detaches it from the loop and stops its reader
+/// (a thread cannot be dropped as a task is: a server dropped without its shutdown, as a failed
+/// test drops it, would otherwise leave it reading, and its runtime waiting for it).
 pub struct LockstepUdp {
     local: SocketAddr,
     _attached: Attached,
+    _stop: tokio_util::sync::DropGuard,
 }
 
 impl LockstepUdp {
     /// Binds `cfg.udp_listen`, attaches the transport to the loop's lockstep link and starts the
-    /// task that reads the answers; its counters go to `metrics`.
+    /// thread that reads the answers (a supervised task); its counters go to `metrics`.
     pub fn start(
         cfg: &LockstepConfig,
         handle: Handle,
@@ -78,7 +81,8 @@ impl LockstepUdp {
         let peers = Arc::new(Peers::default());
         let sink = Sink { socket: socket.clone(), peers: peers.clone(), stats: stats.clone() };
         metrics.register(Box::new(UdpCollector(stats.clone(), peers.clone())));
-        let reader = Reader { socket, handle, peers, stats, stop: supervisor.shutdown().clone() };
+        let stop = supervisor.shutdown().child_token();
+        let reader = Reader { socket, handle, peers, stats, stop: stop.clone() };
         supervisor.spawn("lockstep.udp", move || {
             let reader = reader.clone();
             async move {
@@ -91,7 +95,7 @@ impl LockstepUdp {
             }
         });
         tracing::info!(listen = %local, "lockstep over UDP");
-        Ok(Self { local, _attached: transports.attach(sink) })
+        Ok(Self { local, _attached: transports.attach(sink), _stop: stop.drop_guard() })
     }
 
     /// Where it listens.
@@ -265,6 +269,28 @@ mod tests {
         assert!(!told.contains(&addr(1001)), "the one heard from longest ago made room");
         peers.prune(t0 + Duration::from_secs(1) + PEER_TIMEOUT);
         assert_eq!(**peers.addrs.load(), [addr(2000)], "the silent ones are forgotten");
+    }
+
+    #[test]
+    fn dropping_the_transport_stops_its_reader_so_its_runtime_can_end() {
+        // A server dropped without its shutdown (a failed test's): the supervisor never stops.
+        let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
+        let (handle, _thread) = crate::realtime::paused_loop(None);
+        let (supervisor, mut metrics) =
+            (Supervisor::new(CancellationToken::new()), Metrics::new(handle.clone()));
+        let cfg = LockstepConfig { udp_listen: addr(0), ..LockstepConfig::default() };
+        let udp = rt
+            .block_on(async { LockstepUdp::start(&cfg, handle, &Arc::default(), &mut metrics, &supervisor) })
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(200)); // the reader is reading
+        drop(udp);
+        let t0 = Instant::now();
+        rt.shutdown_timeout(Duration::from_secs(5)); // returns at the timeout if a thread still runs
+        assert!(
+            t0.elapsed() < Duration::from_secs(4),
+            "the reader outlived its transport: {:?}",
+            t0.elapsed()
+        );
     }
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
