@@ -16,7 +16,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from conftest import metric  # noqa: E402
 from mavlink_helpers import (  # noqa: E402
-    collect, command, download, free_udp_port, mserve, signed_gcs, statustexts, wait_type,
+    collect, command, download, drain, free_udp_port, mserve, signed_gcs, statustexts, wait_type,
 )
 
 HOME_LAT, HOME_LON = 47.397742, 8.545594
@@ -581,3 +581,20 @@ def test_time_since_boot_is_monotonic_across_runs(serve):
     assert first and after and first == sorted(first) and after == sorted(after)
     assert after[0] >= first[-1], "a reset does not take the vehicles' clock back"
     assert srv.state()["sim_time"] * 1000 < after[-1], "time since boot is more than this run's time"
+
+
+def test_land_where_the_chain_stands_is_accepted_though_it_ends_the_run_at_once(serve):
+    """Land on the ground lands at once: the run can end before the server resumes it after the
+    manoeuvre, and the ACK must still say accepted (MAVSDK's land() saw COMMAND_DENIED)."""
+    srv, gcs, _ = mserve(serve, "--paused", "--time-scale", "5")
+    results = []
+    for _ in range(8):
+        srv.client.post("/api/v1/sim/reset").raise_for_status()
+        srv.client.post("/api/v1/sim/resume")  # 409 when the reset left it running: the same
+        assert srv.state()["mode"] == "running"  # on the ground, climbing from t = 0
+        drain(gcs)
+        acks = command(gcs, 1, _S.MAV_CMD_NAV_LAND)
+        results.append([a.result for a in acks])
+        st = srv.state()
+        assert st["mode"] == "ended" and st["exit_status"]["status"] == "landed", st["exit_status"]
+    assert results == [[_S.MAV_RESULT_ACCEPTED]] * 8, results
