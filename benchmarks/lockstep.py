@@ -16,12 +16,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import socket
 import subprocess
 import sys
 import time
-import urllib.request
 from pathlib import Path
 
 import zenoh
@@ -32,6 +30,7 @@ EXAMPLES = BIN.parent / "examples"
 sys.path.insert(0, str(ROOT / "clients" / "examples"))
 from external_pd_controller import Controller as ZenohController, open_session  # noqa: E402
 from udp_pd_controller import Controller as UdpController  # noqa: E402
+from zenoh_streams import state, stop  # noqa: E402  (this folder: the server's stop and state)
 
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -50,16 +49,6 @@ def serve(*args: str) -> tuple[subprocess.Popen, str, str, tuple[str, int]]:
     ready = json.loads(p.stdout.readline())
     host, port = ready["lockstep_udp"].removeprefix("udp://").rsplit(":", 1)
     return p, ready["http"], f"tcp/127.0.0.1:{zp}", (host, int(port))
-
-
-def stop(p: subprocess.Popen) -> None:
-    p.send_signal(signal.SIGINT)
-    p.wait(timeout=10)
-
-
-def state(http: str) -> dict:
-    with urllib.request.urlopen(f"{http}/api/v1/state") as r:
-        return json.load(r)
 
 
 def rust_controller(transport: str, zenoh_ep: str, udp: tuple[str, int], seconds: float) -> subprocess.Popen:
