@@ -282,7 +282,7 @@ async fn manoeuvre(
     State(app): State<App>,
     JsonBody(m): JsonBody<Manoeuvre, false>,
 ) -> Result<Json<SimStatus>, ApiError> {
-    control(&app, |r| Command::Manoeuvre(m, r)).await
+    control(&app, |r| Command::Manoeuvre(m, false, r)).await
 }
 
 /// Sets the pacing: `{"time_scale": 10}` (1 = real time) or `{"free_running": true}`.

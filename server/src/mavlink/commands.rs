@@ -420,15 +420,7 @@ async fn takeoff(v: &Vehicles, command: &RawCommand) -> Outcome {
 
 /// Flies manoeuvre `m`; `resume`: and resumes a paused run, so that it flies now.
 async fn fly(v: &Vehicles, m: Manoeuvre, resume: bool) -> Outcome {
-    match v.handle.request(|r| Command::Manoeuvre(m, r)).await {
-        Ok(_) if resume => match set_running(&v.handle, true).await {
-            // The manoeuvre ended the run before the resume came (Land where the chain stands on
-            // the ground lands at once): it did what it said.
-            o if o.result() != Ack::Accepted && v.handle.snapshot().mode == RunMode::Ended => {
-                Outcome::done(Ack::Accepted)
-            }
-            o => o,
-        },
+    match v.handle.request(|r| Command::Manoeuvre(m, resume, r)).await {
         Ok(_) => Outcome::done(Ack::Accepted),
         Err(e) => refused(&e),
     }

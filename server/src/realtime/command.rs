@@ -46,8 +46,10 @@ pub enum Command {
     SetWind(WindConfig, Reply<WindConfig>),
     /// A live estimate of the target (hook 2's object).
     Target(TargetEstimate, Reply<TargetAccepted>),
-    /// Fly a manoeuvre (goto, Land, Return) instead of the swoop.
-    Manoeuvre(Manoeuvre, Reply<SimStatus>),
+    /// Fly a manoeuvre (goto, Land, Return) instead of the swoop; `true`: and resume a paused run
+    /// with it, at the same step boundary (a ground station's modes fly at once; apart, a Land on
+    /// the ground could end the run before the resume came).
+    Manoeuvre(Manoeuvre, bool, Reply<SimStatus>),
     /// Fly a ground station's plan without a pick.
     Path(Box<PathPlan>, Reply<SimStatus>),
     /// Follow an offboard setpoint (`None`: stop following, and hold); answers what is flown
@@ -169,8 +171,11 @@ impl Command {
                 }
                 core.answer(reply, r, now);
             }
-            Command::Manoeuvre(m, reply) => {
-                let r = manoeuvre(core, m);
+            Command::Manoeuvre(m, and_resume, reply) => {
+                let r = manoeuvre(core, m).and_then(|status| match core.mode() {
+                    RunMode::Paused if and_resume => resume(core, now),
+                    _ => Ok(status),
+                });
                 core.answer(reply, r, now);
             }
             Command::Path(path, reply) => {
