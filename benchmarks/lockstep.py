@@ -1,11 +1,12 @@
 #!/usr/bin/env python3
 """Lockstep benchmark: the exchanges per second an external controller sustains, over each transport
-(Zenoh, UDP) with the Python controllers (clients/examples) and the Rust ones (server/examples),
-each beside its floor measured in the same run: a bare ping-pong between two processes over the
-same transport with the same payload sizes (server/examples/pingpong.rs as the server's side; the
-controller's side in Rust, or in Python here), and the ratio of the two. Then control slower than
-physics: the physics steps per second with the Rust controllers answering at 100 Hz over the 1 kHz
-physics. Needs eclipse-zenoh (the test venv has it):
+(Zenoh, UDP) with the Python controllers (clients/examples) and the Rust ones (server/examples), in
+each encoding (JSON, and the binary layout), each beside its floor measured in the same run: a bare
+ping-pong between two processes over the same transport with the same payload sizes
+(server/examples/pingpong.rs as the server's side; the controller's side in Rust, or in Python
+here), and the ratio of the two. Then control slower than physics: the physics steps per second
+with the Rust controllers answering at 100 Hz over the 1 kHz physics (binary). Needs eclipse-zenoh
+(the test venv has it):
 
     cargo build --release --bin mluas-server --examples
     target/test-venv/bin/python benchmarks/lockstep.py [--seconds 10]
@@ -51,22 +52,24 @@ def serve(*args: str) -> tuple[subprocess.Popen, str, str, tuple[str, int]]:
     return p, ready["http"], f"tcp/127.0.0.1:{zp}", (host, int(port))
 
 
-def rust_controller(transport: str, zenoh_ep: str, udp: tuple[str, int], seconds: float) -> subprocess.Popen:
-    cmd = [str(EXAMPLES / "lockstep_pd"), zenoh_ep, "default", str(seconds)] if transport == "zenoh" else \
-        [str(EXAMPLES / "lockstep_udp_pd"), f"{udp[0]}:{udp[1]}", str(seconds)]
+def rust_controller(transport: str, zenoh_ep: str, udp: tuple[str, int], seconds: float,
+                    encoding: str) -> subprocess.Popen:
+    cmd = [str(EXAMPLES / "lockstep_pd"), zenoh_ep, "default", str(seconds), encoding] if transport == "zenoh" else \
+        [str(EXAMPLES / "lockstep_udp_pd"), f"{udp[0]}:{udp[1]}", str(seconds), encoding]
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL)
 
 
-def request_sizes(zenoh_ep: str) -> tuple[int, int]:
-    """The sizes of a request and of an answer, bytes, as the wire carries them (a moment's worth:
-    watching every exchange would slow it)."""
+def request_sizes(zenoh_ep: str, encoding: str) -> tuple[int, int]:
+    """The sizes of a request and of an answer in `encoding`, bytes, as the wire carries them (a
+    moment's worth: watching every exchange would slow it)."""
     sizes = [0, 0]
 
     def seen(i: int):
         return lambda sample: sizes.__setitem__(i, max(sizes[i], len(sample.payload.to_bytes())))
 
+    requests = "mluas/v1/default/control/request" + ("/binary" if encoding == "binary" else "")
     with open_session(zenoh_ep) as s:
-        watch = [s.declare_subscriber("mluas/v1/default/control/request", seen(0)),
+        watch = [s.declare_subscriber(requests, seen(0)),
                  s.declare_subscriber("mluas/v1/default/control/command", seen(1))]
         time.sleep(0.5)
         for w in watch:
@@ -74,9 +77,10 @@ def request_sizes(zenoh_ep: str) -> tuple[int, int]:
     return sizes[0], sizes[1]
 
 
-def lockstep(seconds: float, transport: str, language: str, control_period: float | None = None) -> dict:
-    """Steps and exchanges per second with the controller of `language` over `transport`, and the
-    wire sizes (Zenoh: measured; UDP: the same JSON)."""
+def lockstep(seconds: float, transport: str, language: str, encoding: str,
+             control_period: float | None = None) -> dict:
+    """Steps and exchanges per second with the controller of `language` over `transport` in
+    `encoding`, and the wire sizes (Zenoh: measured; UDP: the same messages)."""
     args = []
     if control_period is not None:
         cfg = ROOT / "target" / f"lockstep-bench-{control_period}.toml"
@@ -84,14 +88,15 @@ def lockstep(seconds: float, transport: str, language: str, control_period: floa
         args = ["--config", str(cfg)]
     p, http, ep, udp = serve(*args)
     session = open_session(ep) if language == "python" and transport == "zenoh" else None
+    binary = encoding == "binary"
     if language == "rust":
-        ctl = rust_controller(transport, ep, udp, seconds + 3)
+        ctl = rust_controller(transport, ep, udp, seconds + 3, encoding)
     elif transport == "zenoh":
-        ctl = ZenohController(session)
+        ctl = ZenohController(session, binary=binary)
     else:
-        ctl = UdpController(udp)
+        ctl = UdpController(udp, binary=binary)
     time.sleep(1.0)
-    sizes = request_sizes(ep) if transport == "zenoh" else (0, 0)
+    sizes = request_sizes(ep, encoding) if transport == "zenoh" else (0, 0)
     s0, t0 = state(http), time.monotonic()
     time.sleep(seconds)
     s1, t1 = state(http), time.monotonic()
@@ -149,23 +154,26 @@ def main() -> None:
     a = ap.parse_args()
     if a.pong:
         return pong_python(a.pong[0], int(a.pong[1]))
-    sizes = None
+    sizes = {}
     for transport in ("zenoh", "udp"):
         for language in ("python", "rust"):
-            run = lockstep(a.seconds, transport, language)
-            if transport == "zenoh" and language == "python":
-                sizes = run["sizes"]
-            f = floor(a.seconds, transport, language, sizes)
-            print(f"lockstep over {transport.capitalize() if transport == 'zenoh' else 'UDP'}, {language.capitalize()} "
-                  f"PD controller: {run['exchanges_per_s']:.0f} exchanges/s (control every 1 ms step); floor, a bare "
-                  f"ping-pong over the same transport with a {language.capitalize()} answerer and the same sizes "
-                  f"({sizes[0]} B out, {sizes[1]} B back): {f['round_trips_per_s']:.0f} round trips/s, "
-                  f"p50 {f['p50_us']:.0f} us, p99 {f['p99_us']:.0f} us; ratio floor/lockstep "
-                  f"{f['round_trips_per_s'] / run['exchanges_per_s']:.2f}", flush=True)
+            for encoding in ("json", "binary"):
+                run = lockstep(a.seconds, transport, language, encoding)
+                if transport == "zenoh" and language == "python":
+                    sizes[encoding] = run["sizes"]
+                size = sizes[encoding]
+                f = floor(a.seconds, transport, language, size)
+                print(f"lockstep over {transport.capitalize() if transport == 'zenoh' else 'UDP'}, "
+                      f"{language.capitalize()} PD controller, {encoding.upper() if encoding == 'json' else encoding}: "
+                      f"{run['exchanges_per_s']:.0f} exchanges/s (control every 1 ms step); floor, a bare ping-pong over "
+                      f"the same transport with a {language.capitalize()} answerer and the same sizes ({size[0]} B out, "
+                      f"{size[1]} B back): {f['round_trips_per_s']:.0f} round trips/s, p50 {f['p50_us']:.0f} us, "
+                      f"p99 {f['p99_us']:.0f} us; ratio floor/lockstep {f['round_trips_per_s'] / run['exchanges_per_s']:.2f}",
+                      flush=True)
     for transport in ("zenoh", "udp"):
-        run = lockstep(a.seconds, transport, "rust", control_period=0.01)
+        run = lockstep(a.seconds, transport, "rust", "binary", control_period=0.01)
         print(f"control at 100 Hz over 1 kHz physics, Rust PD controller over "
-              f"{'Zenoh' if transport == 'zenoh' else 'UDP'}: {run['steps_per_s']:.0f} physics steps/s, "
+              f"{'Zenoh' if transport == 'zenoh' else 'UDP'}, binary: {run['steps_per_s']:.0f} physics steps/s, "
               f"{run['exchanges_per_s']:.0f} exchanges/s, {run['rtf']:.0f}x real time", flush=True)
 
 

@@ -5,12 +5,15 @@ with 10 ground stations connected (each one a UDP peer that has sent the server 
 other nine draining in a second process, so that they do not share its interpreter lock), and the
 real-time loop's own lateness and real-time factor meanwhile.
 
-Each configuration runs twice as long as --seconds: first the frame rate at the default rates, then the
-latency. For the latency SYSTEM_TIME is asked for (SET_MESSAGE_INTERVAL) at GLOBAL_POSITION_INT's
-rate: the server sends both from the same state, whose SYSTEM_TIME.time_unix_usec is the wall time at
-which the loop captured it; a GLOBAL_POSITION_INT's latency is its arrival time minus the
-time_unix_usec of the SYSTEM_TIME with the same vehicle and time_boot_ms (the server's and the
-client's clocks are the same clock: loopback). It includes the telemetry scheduler's 10 ms tick.
+Each configuration runs three times as long as --seconds: first the frame rate at the default rates,
+then the latency in pymavlink, then the latency at the socket. For the latency SYSTEM_TIME is asked
+for (SET_MESSAGE_INTERVAL) at GLOBAL_POSITION_INT's rate: the server sends both from the same state,
+whose SYSTEM_TIME.time_unix_usec is the wall time at which the loop captured it; a
+GLOBAL_POSITION_INT's latency is its arrival time minus the time_unix_usec of the SYSTEM_TIME with the
+same vehicle and time_boot_ms (the server's and the client's clocks are the same clock: loopback).
+"In pymavlink": when `recv_match` hands it over, so it includes pymavlink's parse of every frame
+before it in the burst of that tick; "at the socket": when its datagram is read from the same
+socket, the two messages' fields read with `struct` (what the server's side costs alone).
 
     cargo build --release --bin mluas-server
     target/test-venv/bin/python benchmarks/mavlink_streams.py [--seconds 10]
@@ -25,6 +28,7 @@ import os
 import select
 import signal
 import socket
+import struct
 import subprocess
 import threading
 import time
@@ -106,6 +110,27 @@ def run(gcs_count: int, seconds: float) -> None:
             elif m.get_type() == "SYSTEM_TIME":
                 captured[(m.get_srcSystem(), m.time_boot_ms)] = m.time_unix_usec / 1e6
 
+    def at_socket(t_end: float) -> list[float]:
+        """Latencies, us, read off the raw datagrams (one MAVLink 2 frame each, its payload at byte 10)."""
+        got: dict[tuple[int, int], float] = {}
+        cap: dict[tuple[int, int], float] = {}
+        sock = gcs.port
+        while time.monotonic() < t_end:
+            if not select.select([sock], [], [], 0.2)[0]:
+                continue
+            frame = sock.recv(4096)
+            now = time.time()
+            if len(frame) < 10 or frame[0] != 0xFD:
+                continue
+            msgid = int.from_bytes(frame[7:10], "little")
+            payload = frame[10:10 + frame[1]] + bytes(16)  # MAVLink 2 trims trailing zeros
+            if msgid == mavutil.mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+                got[(frame[5], struct.unpack_from("<I", payload)[0])] = now
+            elif msgid == mavutil.mavlink.MAVLINK_MSG_ID_SYSTEM_TIME:
+                usec, boot = struct.unpack_from("<QI", payload)
+                cap[(frame[5], boot)] = usec / 1e6
+        return [(got[k] - cap[k]) * 1e6 for k in got.keys() & cap.keys()]
+
     counting.set()
     until(time.monotonic() + seconds, count=True)
     counting.clear()
@@ -115,6 +140,7 @@ def run(gcs_count: int, seconds: float) -> None:
     gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                               mavutil.mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 100_000, 0, 0, 0, 0, 0)
     until(time.monotonic() + seconds, count=False)
+    raw = at_socket(time.monotonic() + seconds)
     loop = get_state(http)["loop_stats"]
     stop.set()
     if gcs_count > 1:
@@ -125,11 +151,12 @@ def run(gcs_count: int, seconds: float) -> None:
     lat = [(arrived[k] - captured[k]) * 1e6 for k in arrived.keys() & captured.keys()]
     late = loop["lateness"]
     overruns = loop["overruns"] - loop0["overruns"]
-    print(f"{gcs_count} ground station(s), {seconds:.0f} s + {seconds:.0f} s: {frames / seconds:.0f} frames/s to the "
+    print(f"{gcs_count} ground station(s), 3 x {seconds:.0f} s: {frames / seconds:.0f} frames/s to the "
           f"measuring one ({total / seconds:.0f}/s in all); step -> GLOBAL_POSITION_INT latency p50 {pct(lat, 0.5):.0f} us, "
-          f"p99 {pct(lat, 0.99):.0f} us ({len(lat)} of {len(arrived)} paired); loop: RTF {loop['real_time_factor']:.5f}, "
+          f"p99 {pct(lat, 0.99):.0f} us ({len(lat)} of {len(arrived)} paired); at the socket p50 {pct(raw, 0.5):.0f} us, "
+          f"p99 {pct(raw, 0.99):.0f} us ({len(raw)} paired); loop: RTF {loop['real_time_factor']:.5f}, "
           f"lateness p50 {late['p50_us']:.0f} us, p99 {late['p99_us']:.0f} us, max {late['max_us']:.0f} us "
-          f"(since start), {overruns} overruns in the latency half")
+          f"(since start), {overruns} overruns in the latency phases")
 
 
 def main() -> None:

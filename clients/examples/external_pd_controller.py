@@ -8,11 +8,12 @@ For every control request on `mluas/v1/{chain}/control/request` it answers on
 
 using the reduced model the server sends at the reference (`model_ref`). With the default gains it
 flies exactly as the built-in `pd` controller. Each answer names the controller (`controller`): the
-server binds a run to the first controller that answers it and refuses any other. Against a
-protected server, give a Zenoh user and a file with its password.
+server binds a run to the first controller that answers it and refuses any other. With `--binary`
+it reads `.../control/request/binary` and answers in the compact binary layout
+(`lockstep_binary.py`). Against a protected server, give a Zenoh user and a file with its password.
 
     python3 clients/examples/external_pd_controller.py --connect tcp/127.0.0.1:7447 [--chain default]
-        [--user pilot --password-file pilot.pass]
+        [--binary] [--user pilot --password-file pilot.pass]
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import time
 
 import zenoh
 
+import lockstep_binary
 from pd_law import pd_law
 
 
@@ -40,10 +42,11 @@ def open_session(connect: str, user: str | None = None, password: str | None = N
 
 
 class Controller:
-    """Answers every request; counts them and keeps each observed state if `record`."""
+    """Answers every request, in JSON or, if `binary`, in the binary layout; counts them and keeps
+    each observed state if `record`."""
 
     def __init__(self, session: zenoh.Session, chain: str = "default", record: bool = False,
-                 name: str | None = None):
+                 name: str | None = None, binary: bool = False):
         self.name = name or f"external_pd_controller-{os.getpid()}"
         self.answered = 0
         self.states: list[tuple[float, list[float], list[float]]] = []
@@ -52,23 +55,27 @@ class Controller:
         self._closed = False
         # Zenoh may call back from several threads; the publisher is used by one at a time.
         self._lock = threading.Lock()
+        self._binary = binary
         prefix = f"mluas/v1/{chain}/control"
         self._pub = session.declare_publisher(
             f"{prefix}/command",
-            encoding=zenoh.Encoding.APPLICATION_JSON,
+            encoding=zenoh.Encoding.APPLICATION_OCTET_STREAM if binary else zenoh.Encoding.APPLICATION_JSON,
             congestion_control=zenoh.CongestionControl.BLOCK,
             priority=zenoh.Priority.REAL_TIME,
             express=True,
         )
-        self._sub = session.declare_subscriber(f"{prefix}/request", self._on_request)
+        self._sub = session.declare_subscriber(f"{prefix}/request{'/binary' if binary else ''}", self._on_request)
 
     def _on_request(self, sample: zenoh.Sample) -> None:
-        req = json.loads(sample.payload.to_bytes())
+        data = sample.payload.to_bytes()
+        req = lockstep_binary.read_request(data) if self._binary else json.loads(data)
         u = pd_law(req)
+        answer = lockstep_binary.write_command(req["seq"], u, self.name) if self._binary else \
+            json.dumps({"seq": req["seq"], "u": u, "controller": self.name})
         with self._lock:
             if self._closed:
                 return
-            self._pub.put(json.dumps({"seq": req["seq"], "u": u, "controller": self.name}))
+            self._pub.put(answer)
             self.answered += 1
             self.last_seq = req["seq"]
             if self._record:
@@ -88,12 +95,13 @@ def main() -> None:
     ap.add_argument("--connect", default="tcp/127.0.0.1:7447", help="the server's Zenoh endpoint")
     ap.add_argument("--chain", default="default")
     ap.add_argument("--seconds", type=float, default=0.0, help="stop after this long (0: run until Ctrl-C)")
+    ap.add_argument("--binary", action="store_true", help="speak the binary layout instead of JSON")
     ap.add_argument("--user", help="the Zenoh user to authenticate as (a protected server)")
     ap.add_argument("--password-file", help="a file whose first line is that user's password")
     args = ap.parse_args()
     password = open(args.password_file).readline().rstrip("\n") if args.password_file else None
     with open_session(args.connect, args.user, password) as session:
-        ctl = Controller(session, args.chain)
+        ctl = Controller(session, args.chain, binary=args.binary)
         t0 = time.monotonic()
         try:
             while args.seconds == 0 or time.monotonic() - t0 < args.seconds:

@@ -20,6 +20,7 @@ import socket
 import threading
 import time
 
+import lockstep_binary
 from pd_law import pd_law
 
 #: Say hello again after this long without a request, s.
@@ -27,11 +28,11 @@ HELLO_EVERY = 1.0
 
 
 class Controller:
-    """Answers every request on a thread of its own until `close()`; counts them and keeps each
-    observed state if `record`."""
+    """Answers every request on a thread of its own until `close()`, in JSON or, if `binary`, in the
+    binary layout; counts them and keeps each observed state if `record`."""
 
     def __init__(self, server: tuple[str, int] = ("127.0.0.1", 9002), record: bool = False,
-                 name: str | None = None):
+                 name: str | None = None, binary: bool = False):
         self.name = name or f"udp_pd_controller-{os.getpid()}"
         self.answered = 0
         self.states: list[tuple[float, list[float], list[float]]] = []
@@ -41,9 +42,15 @@ class Controller:
         self._sock.connect(server)
         self._sock.settimeout(HELLO_EVERY)
         self._stop = threading.Event()
-        self._hello = json.dumps({"seq": 0, "u": [0.0] * 5, "controller": self.name}).encode()
+        self._binary = binary
+        self._hello = self._answer(0, [0.0] * 5)
         self._thread = threading.Thread(target=self._serve, daemon=True)
         self._thread.start()
+
+    def _answer(self, seq: int, u: list[float]) -> bytes:
+        if self._binary:
+            return lockstep_binary.write_command(seq, u, self.name)
+        return json.dumps({"seq": seq, "u": u, "controller": self.name}).encode()
 
     def _send(self, data: bytes) -> None:
         try:
@@ -61,11 +68,11 @@ class Controller:
                 continue
             except OSError:  # closed
                 return
-            req = json.loads(data)
+            req = lockstep_binary.read_request(data) if lockstep_binary.is_binary(data) else json.loads(data)
             u = pd_law(req)
             if self._stop.is_set():
                 return
-            self._send(json.dumps({"seq": req["seq"], "u": u, "controller": self.name}).encode())
+            self._send(self._answer(req["seq"], u))
             self.answered += 1
             self.last_seq = req["seq"]
             if self._record:
@@ -82,9 +89,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--server", default="127.0.0.1:9002", help="the server's UDP lockstep address")
     ap.add_argument("--seconds", type=float, default=0.0, help="stop after this long (0: run until Ctrl-C)")
+    ap.add_argument("--binary", action="store_true", help="speak the binary layout instead of JSON")
     args = ap.parse_args()
     host, port = args.server.removeprefix("udp://").rsplit(":", 1)
-    ctl = Controller((host, int(port)))
+    ctl = Controller((host, int(port)), binary=args.binary)
     t0 = time.monotonic()
     try:
         while args.seconds == 0 or time.monotonic() - t0 < args.seconds:

@@ -12,9 +12,11 @@
 //! - [`events`]: mission phases, how a run ends, and the events of a run.
 //! - [`state`]: the full snapshot of the running simulation and the loop's own statistics.
 //! - [`streams`]: the Zenoh keys, stream payloads and lockstep messages.
+//! - [`binary`]: the lockstep messages in their compact binary layout (version 1).
 //! - [`api`]: the small request and response bodies of the HTTP API, and its error body.
 
 pub mod api;
+pub mod binary;
 pub mod disturbance;
 pub mod events;
 pub mod inspect;

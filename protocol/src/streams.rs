@@ -1,6 +1,6 @@
 //! The Zenoh interface: key expressions, the payload of each stream, and the lockstep messages by
 //! which an external controller flies the chain. Every payload is JSON (`application/json`); its
-//! schema is [`schemas`].
+//! schema is [`schemas`]. The lockstep messages also go in a binary layout ([`crate::binary`]).
 //!
 //! | key | what | how |
 //! |---|---|---|
@@ -12,8 +12,9 @@
 //! | `mluas/v1/{chain}/state` | [`crate::state::State`] | queryable |
 //! | `mluas/v1/{chain}/mission` | [`crate::mission::ActiveMission`]; a query with a [`crate::MissionRequest`] payload submits one | queryable |
 //! | `mluas/v1/{chain}/alive` | | liveliness token |
-//! | `mluas/v1/{chain}/control/request` | [`ControlRequest`] (server → controller) | publication, blocking |
-//! | `mluas/v1/{chain}/control/command` | [`ControlCommand`] (controller → server) | subscription |
+//! | `mluas/v1/{chain}/control/request` | [`ControlRequest`] (server → controller) | publication, drop on congestion (the failsafe re-sends) |
+//! | `mluas/v1/{chain}/control/request/binary` | the same in the binary layout ([`crate::binary`], `application/octet-stream`), published while someone subscribes | same |
+//! | `mluas/v1/{chain}/control/command` | [`ControlCommand`], JSON or binary (controller → server) | subscription |
 
 use serde::{Deserialize, Serialize};
 
@@ -97,6 +98,11 @@ impl Keys {
     /// `mluas/v1/{chain}/control/request` (lockstep, server → controller).
     pub fn control_request(&self) -> String {
         format!("{}/control/request", self.prefix)
+    }
+    /// `mluas/v1/{chain}/control/request/binary` (lockstep, server → controller, in the binary
+    /// layout of [`crate::binary`]).
+    pub fn control_request_binary(&self) -> String {
+        format!("{}/control/request/binary", self.prefix)
     }
     /// `mluas/v1/{chain}/control/command` (lockstep, controller → server).
     pub fn control_command(&self) -> String {

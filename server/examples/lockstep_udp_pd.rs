@@ -8,21 +8,23 @@
 use std::net::UdpSocket;
 use std::time::{Duration, Instant};
 
-use mluas_protocol::streams::{ControlCommand, ControlRequest};
+use mluas_protocol::streams::ControlCommand;
 
-#[path = "support/pd.rs"]
+#[path = "support/controller.rs"]
 mod support;
-use support::pd;
+use support::{Wire, pd};
 
 fn main() -> anyhow::Result<()> {
     let mut args = std::env::args().skip(1);
     let server = args.next().unwrap_or_else(|| "127.0.0.1:9002".into());
     let seconds: f64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(10.0);
+    let wire = Wire::named(args.next())?;
     let name = format!("lockstep_udp_pd-{}", std::process::id());
     let socket = UdpSocket::bind("127.0.0.1:0")?;
     socket.connect(&server)?;
     socket.set_read_timeout(Some(Duration::from_secs(1)))?;
-    let hello = serde_json::to_vec(&ControlCommand { seq: 0, u: [0.0; 5], controller: Some(name.clone()) })?;
+    let mut hello = Vec::new();
+    wire.write(&ControlCommand { seq: 0, u: [0.0; 5], controller: Some(name.clone()) }, &mut hello);
     let _ = socket.send(&hello);
     let (t0, mut last_print, mut answered) = (Instant::now(), Instant::now(), 0u64);
     let mut buf = [0u8; 2048];
@@ -30,10 +32,9 @@ fn main() -> anyhow::Result<()> {
     while t0.elapsed().as_secs_f64() < seconds {
         match socket.recv(&mut buf) {
             Ok(n) => {
-                if let Ok(r) = serde_json::from_slice::<ControlRequest>(&buf[..n]) {
-                    answer.clear();
+                if let Some(r) = wire.read(&buf[..n]) {
                     let cmd = ControlCommand { seq: r.seq, u: pd(&r), controller: Some(name.clone()) };
-                    serde_json::to_writer(&mut answer, &cmd)?;
+                    wire.write(&cmd, &mut answer);
                     let _ = socket.send(&answer);
                     answered += 1;
                 }

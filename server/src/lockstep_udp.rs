@@ -2,14 +2,16 @@
 //! datagram each way per control tick, as ArduPilot's JSON SITL interface does (its port, 9002, by
 //! default). No Zenoh on the controller's side: a socket and a JSON parser are all it needs.
 //!
-//! **The wire** (`docs/reference/lockstep.md`): each datagram is one JSON document.
+//! **The wire** (`docs/reference/lockstep.md`): each datagram is one message, as JSON or in the
+//! binary layout of [`mluas_protocol::binary`].
 //! - Controller → server: a [`ControlCommand`](mluas_protocol::streams::ControlCommand), read as
 //!   the Zenoh transport reads it ([`crate::realtime::read_answer`]). `seq` 0 answers nothing: it
 //!   is a hello, which asks for the requests. A controller silent for [`PEER_TIMEOUT`] is told no
 //!   more, so an idle one says hello every second or so.
 //! - Server → controller: each [`ControlRequest`](mluas_protocol::streams::ControlRequest), sent
 //!   by the loop's thread itself to every controller heard from (at most [`MAX_PEERS`]; a new
-//!   one takes the place of the one heard from longest ago).
+//!   one takes the place of the one heard from longest ago), in the encoding of the last datagram
+//!   it sent.
 //!
 //! The answers are read by a thread blocked on the socket (under the supervisor, through
 //! `spawn_blocking`): a datagram wakes it, and it wakes the loop, with no async task between.
@@ -37,7 +39,7 @@ use tokio_util::sync::CancellationToken;
 
 use crate::config::LockstepConfig;
 use crate::metrics::{Metrics, counter, gauge};
-use crate::realtime::{Attached, Handle, RequestSink, Transports, read_answer};
+use crate::realtime::{Attached, Encodings, Handle, Payloads, RequestSink, Transports, read_answer};
 use crate::supervise::Supervisor;
 
 /// Most controllers told the requests at once.
@@ -104,22 +106,30 @@ impl LockstepUdp {
     }
 }
 
-/// The controllers heard from: who is told the requests.
+/// A controller heard from: where it is and whether it reads the binary layout (it wrote its last
+/// datagram in it).
+type Peer = (SocketAddr, bool);
+
+/// The controllers heard from: who is told the requests, and in which encoding.
 #[derive(Default)]
 struct Peers {
-    /// (address, last heard), at most [`MAX_PEERS`]; only the reading task changes it.
-    heard: Mutex<Vec<(SocketAddr, Instant)>>,
-    /// The addresses, as the loop's thread reads them (never locked).
-    addrs: ArcSwap<Vec<SocketAddr>>,
+    /// (controller, last heard), at most [`MAX_PEERS`]; only the reading task changes it.
+    heard: Mutex<Vec<(Peer, Instant)>>,
+    /// The controllers, as the loop's thread reads them (never locked).
+    told: ArcSwap<Vec<Peer>>,
 }
 
 impl Peers {
-    /// `addr` was heard at `now`: kept, or added (in the place of the one heard from longest ago
-    /// when the set is full).
-    fn heard(&self, addr: SocketAddr, now: Instant) {
+    /// `addr` was heard at `now`, writing `binary` or JSON: kept (in that encoding from now), or
+    /// added (in the place of the one heard from longest ago when the set is full).
+    fn heard(&self, addr: SocketAddr, binary: bool, now: Instant) {
         let mut heard = self.heard.lock().unwrap_or_else(PoisonError::into_inner);
-        if let Some(p) = heard.iter_mut().find(|(a, _)| *a == addr) {
-            p.1 = now;
+        if let Some(p) = heard.iter_mut().find(|((a, _), _)| *a == addr) {
+            let changed = p.0.1 != binary;
+            *p = ((addr, binary), now);
+            if changed {
+                self.told.store(Arc::new(heard.iter().map(|(p, _)| *p).collect()));
+            }
             return;
         }
         if heard.len() >= MAX_PEERS
@@ -127,8 +137,8 @@ impl Peers {
         {
             heard.swap_remove(oldest);
         }
-        heard.push((addr, now));
-        self.addrs.store(Arc::new(heard.iter().map(|(a, _)| *a).collect()));
+        heard.push(((addr, binary), now));
+        self.told.store(Arc::new(heard.iter().map(|(p, _)| *p).collect()));
     }
 
     /// Forgets the controllers silent for [`PEER_TIMEOUT`] at `now`.
@@ -137,12 +147,13 @@ impl Peers {
         let before = heard.len();
         heard.retain(|(_, t)| now.saturating_duration_since(*t) < PEER_TIMEOUT);
         if heard.len() != before {
-            self.addrs.store(Arc::new(heard.iter().map(|(a, _)| *a).collect()));
+            self.told.store(Arc::new(heard.iter().map(|(p, _)| *p).collect()));
         }
     }
 }
 
-/// The transport's side of the loop's link: each request to every controller heard.
+/// The transport's side of the loop's link: each request to every controller heard, in its
+/// encoding.
 struct Sink {
     socket: Arc<UdpSocket>,
     peers: Arc<Peers>,
@@ -150,13 +161,20 @@ struct Sink {
 }
 
 impl RequestSink for Sink {
-    fn send(&self, payload: &[u8]) {
+    fn wants(&self) -> Encodings {
+        let told = self.peers.told.load();
+        Encodings { json: told.iter().any(|(_, b)| !b), binary: told.iter().any(|(_, b)| *b) }
+    }
+
+    fn send(&self, request: &Payloads<'_>) {
         let socket = SockRef::from(&*self.socket);
-        for addr in self.peers.addrs.load().iter() {
-            match socket.send_to_with_flags(payload, &(*addr).into(), libc::MSG_DONTWAIT) {
-                Ok(_) => self.stats.sent.fetch_add(1, Ordering::Relaxed),
-                Err(_) => self.stats.send_failed.fetch_add(1, Ordering::Relaxed),
-            };
+        for &(addr, binary) in self.peers.told.load().iter() {
+            let payload = if binary { request.binary } else { request.json };
+            // Empty: it changed encoding since the request was written; the failsafe re-sends.
+            let sent = !payload.is_empty()
+                && socket.send_to_with_flags(payload, &addr.into(), libc::MSG_DONTWAIT).is_ok();
+            let counter = if sent { &self.stats.sent } else { &self.stats.send_failed };
+            counter.fetch_add(1, Ordering::Relaxed);
         }
     }
 }
@@ -190,7 +208,7 @@ impl Reader {
             self.stats.received.fetch_add(1, Ordering::Relaxed);
             match read_answer(&buf[..n]) {
                 Ok(cmd) => {
-                    self.peers.heard(from, now);
+                    self.peers.heard(from, mluas_protocol::binary::is_binary(&buf[..n]), now);
                     if cmd.seq != 0 {
                         self.handle.send_control(cmd);
                     }
@@ -230,7 +248,7 @@ impl Collector for UdpCollector {
         counter(
             &mut e,
             "lockstep_udp_rejected",
-            "UDP lockstep datagrams dropped: not a control command (bad JSON, wrong shape, too long)",
+            "UDP lockstep datagrams dropped: not a control command (bad JSON or binary layout, wrong shape, too long)",
             n(&s.rejected),
         )?;
         counter(&mut e, "lockstep_udp_sent", "UDP lockstep requests sent (one per controller)", n(&s.sent))?;
@@ -240,7 +258,7 @@ impl Collector for UdpCollector {
             "UDP lockstep requests that could not be sent",
             n(&s.send_failed),
         )?;
-        let peers = self.1.addrs.load().len() as f64;
+        let peers = self.1.told.load().len() as f64;
         gauge(&mut e, "lockstep_udp_controllers", "Controllers the UDP lockstep requests go to", None, peers)
     }
 }
@@ -259,16 +277,17 @@ mod tests {
         let peers = Peers::default();
         let t0 = Instant::now();
         for k in 0..MAX_PEERS as u16 {
-            peers.heard(addr(1000 + k), t0 + Duration::from_millis(k.into()));
+            peers.heard(addr(1000 + k), false, t0 + Duration::from_millis(k.into()));
         }
-        peers.heard(addr(1000), t0 + Duration::from_secs(1));
-        peers.heard(addr(2000), t0 + Duration::from_secs(2));
-        let told = peers.addrs.load();
+        peers.heard(addr(1000), true, t0 + Duration::from_secs(1));
+        peers.heard(addr(2000), false, t0 + Duration::from_secs(2));
+        let told = peers.told.load();
         assert_eq!(told.len(), MAX_PEERS);
-        assert!(told.contains(&addr(2000)) && told.contains(&addr(1000)), "refreshed, so kept");
-        assert!(!told.contains(&addr(1001)), "the one heard from longest ago made room");
+        assert!(told.contains(&(addr(2000), false)), "added");
+        assert!(told.contains(&(addr(1000), true)), "refreshed, so kept, in the encoding it wrote last");
+        assert!(!told.iter().any(|(a, _)| *a == addr(1001)), "the one heard from longest ago made room");
         peers.prune(t0 + Duration::from_secs(1) + PEER_TIMEOUT);
-        assert_eq!(**peers.addrs.load(), [addr(2000)], "the silent ones are forgotten");
+        assert_eq!(**peers.told.load(), [(addr(2000), false)], "the silent ones are forgotten");
     }
 
     #[test]
@@ -293,27 +312,39 @@ mod tests {
         );
     }
 
-    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-    async fn a_hello_gets_the_requests_an_answer_steps_the_run_and_garbage_is_counted() {
+    /// A paused loop with the UDP transport attached, and a controller's socket connected to it.
+    async fn rig()
+    -> (LockstepUdp, Handle, Metrics, Supervisor, crate::realtime::LoopThread, tokio::net::UdpSocket) {
         let transports = Arc::new(Transports::default());
-        let link =
-            crate::realtime::LockstepLink { transports: transports.clone(), timeout: Duration::from_secs(5) };
-        let (handle, _thread) = crate::realtime::paused_loop(Some(link));
+        let link = crate::realtime::LockstepLink {
+            transports: transports.clone(),
+            timeout: Duration::from_secs(5),
+            spin: Duration::ZERO,
+        };
+        let (handle, thread) = crate::realtime::paused_loop(Some(link));
         let supervisor = Supervisor::new(CancellationToken::new());
         let mut metrics = Metrics::new(handle.clone());
         let cfg = LockstepConfig { udp_listen: addr(0), ..LockstepConfig::default() };
         let udp = LockstepUdp::start(&cfg, handle.clone(), &transports, &mut metrics, &supervisor).unwrap();
         let ctl = tokio::net::UdpSocket::bind(addr(0)).await.unwrap();
         ctl.connect(udp.local_addr()).await.unwrap();
+        (udp, handle, metrics, supervisor, thread, ctl)
+    }
+
+    async fn recv(ctl: &tokio::net::UdpSocket) -> Vec<u8> {
+        let mut buf = [0u8; MAX_DATAGRAM];
+        let n = tokio::time::timeout(Duration::from_secs(5), ctl.recv(&mut buf)).await.unwrap().unwrap();
+        buf[..n].to_vec()
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_hello_gets_the_requests_an_answer_steps_the_run_and_garbage_is_counted() {
+        let (_udp, handle, metrics, supervisor, _thread, ctl) = rig().await;
         ctl.send(b"{not json").await.unwrap();
         ctl.send(br#"{"seq": 0, "u": [0, 0, 0, 0, 0]}"#).await.unwrap();
         tokio::time::sleep(Duration::from_millis(100)).await;
         handle.request(crate::realtime::Command::Resume).await.unwrap();
-        let mut buf = [0u8; MAX_DATAGRAM];
-        let mut next = async || {
-            let n = tokio::time::timeout(Duration::from_secs(5), ctl.recv(&mut buf)).await.unwrap().unwrap();
-            serde_json::from_slice::<ControlRequest>(&buf[..n]).unwrap()
-        };
+        let next = async || serde_json::from_slice::<ControlRequest>(&recv(&ctl).await).unwrap();
         let req = next().await;
         assert_eq!((req.seq, req.run), (1, 1));
         let answer = serde_json::json!({"seq": req.seq, "u": [0.0, 30.0, 0.0, 0.0, 0.0]});
@@ -322,6 +353,45 @@ mod tests {
         let text = metrics.encode();
         assert!(text.contains("mluas_lockstep_udp_rejected_total 1"), "{text}");
         assert!(text.contains("mluas_lockstep_udp_controllers 1"), "{text}");
+        supervisor.shutdown().cancel();
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_controller_writing_binary_is_sent_binary_and_its_binary_answer_steps_the_run() {
+        use mluas_protocol::binary;
+        use mluas_protocol::streams::ControlCommand;
+        let (_udp, handle, metrics, supervisor, _thread, ctl) = rig().await;
+        let command = |seq, controller: &str| {
+            let mut b = Vec::new();
+            binary::write_command(
+                &ControlCommand { seq, u: [0.0, 30.0, 0.0, 0.0, 0.0], controller: Some(controller.into()) },
+                &mut b,
+            );
+            b
+        };
+        let mut bad = command(0, "pilot");
+        bad[4] = 9; // version 9
+        ctl.send(&bad).await.unwrap();
+        ctl.send(&command(0, "pilot")).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        handle.request(crate::realtime::Command::Resume).await.unwrap();
+        let req = binary::read_request(&recv(&ctl).await).expect("a binary request");
+        assert_eq!((req.seq, req.run), (1, 1));
+        ctl.send(&command(req.seq, "pilot")).await.unwrap();
+        let next = binary::read_request(&recv(&ctl).await).unwrap();
+        assert_eq!(
+            (next.seq, next.controller.as_deref()),
+            (2, Some("pilot")),
+            "stepped; bound to the binary answerer"
+        );
+        // A JSON datagram from the same controller: JSON from then on.
+        let answer =
+            serde_json::json!({"seq": next.seq, "u": [0.0, 30.0, 0.0, 0.0, 0.0], "controller": "pilot"});
+        ctl.send(answer.to_string().as_bytes()).await.unwrap();
+        let third: ControlRequest = serde_json::from_slice(&recv(&ctl).await).expect("JSON again");
+        assert_eq!(third.seq, 3);
+        let text = metrics.encode();
+        assert!(text.contains("mluas_lockstep_udp_rejected_total 1"), "the wrong version is counted: {text}");
         supervisor.shutdown().cancel();
     }
 }

@@ -120,6 +120,7 @@ impl Server {
         let lockstep = cfg.lockstep_transport().then(|| realtime::LockstepLink {
             transports: transports.clone(),
             timeout: Duration::from_secs_f64(cfg.lockstep.timeout),
+            spin: Duration::from_secs_f64(cfg.lockstep.spin),
         });
         let (handle, thread) = realtime::spawn(LoopConfig {
             scenario: cfg.scenario.clone(),

@@ -352,7 +352,7 @@ def follow_the_docs(r: Runner) -> None:
     (lockstep_bench,) = take("sh", r"benchmarks/lockstep\.py --seconds 10$")
     out = r.run(lockstep_bench.replace("--seconds 10", "--seconds 2"), timeout=300)
     # Each transport's figures beside its floor, measured in the same run; then control at 100 Hz.
-    assert len(re.findall(r"exchanges/s .*round trips/s, .*; ratio floor/lockstep \d+\.\d+", out.stdout)) == 4, out.stdout
+    assert len(re.findall(r"exchanges/s .*round trips/s, .*; ratio floor/lockstep \d+\.\d+", out.stdout)) == 8, out.stdout
     assert len(re.findall(r"100 Hz over 1 kHz physics, .*: \d+ physics steps/s", out.stdout)) == 2, out.stdout
 
     # The architecture's promises: no OpenAPI in the core, no batch tooling in the server, and the

@@ -1,6 +1,6 @@
 //! `[lockstep]`: how long the loop waits for an external controller before its failsafe, and the
-//! UDP lockstep transport (`crate::lockstep_udp`): on or off, and its address. The Zenoh transport
-//! is on with the Zenoh session.
+//! UDP lockstep transport (`crate::lockstep_udp`): on or off, and its address; how long a
+//! free-running loop busy-waits for an answer. The Zenoh transport is on with the Zenoh session.
 
 use std::net::SocketAddr;
 
@@ -20,6 +20,11 @@ pub struct LockstepConfig {
     pub udp: bool,
     /// Where the UDP lockstep transport listens.
     pub udp_listen: SocketAddr,
+    /// While a lockstep run free-runs, how long the loop busy-waits for each answer before it
+    /// sleeps, s (0: it sleeps at once). Spinning saves the wake-up of a sleeping thread on every
+    /// exchange (about a third of a fast controller's), at the cost of a core while it spins; a
+    /// paced run never spins.
+    pub spin: f64,
 }
 
 /// The UDP lockstep port by default: ArduPilot's JSON SITL interface's.
@@ -27,13 +32,19 @@ pub const UDP_PORT: u16 = 9002;
 
 impl Default for LockstepConfig {
     fn default() -> Self {
-        Self { timeout: 1.0, udp: true, udp_listen: SocketAddr::from(([127, 0, 0, 1], UDP_PORT)) }
+        Self {
+            timeout: 1.0,
+            udp: true,
+            udp_listen: SocketAddr::from(([127, 0, 0, 1], UDP_PORT)),
+            spin: 50e-6,
+        }
     }
 }
 
 impl LockstepConfig {
     /// Checks the table.
     pub fn validate(&self) -> anyhow::Result<()> {
-        within("lockstep.timeout", self.timeout, Range::closed(0.01, 3600.0, "s"))
+        within("lockstep.timeout", self.timeout, Range::closed(0.01, 3600.0, "s"))?;
+        within("lockstep.spin", self.spin, Range::closed(0.0, 0.01, "s"))
     }
 }

@@ -1,8 +1,8 @@
 //! The telemetry each vehicle streams: which messages, at which rates (`SET_MESSAGE_INTERVAL` and
 //! the legacy `REQUEST_DATA_STREAM` change them, for the four vehicles together: one rigid
-//! system), the scheduler that sends them from the latest snapshot, and the per-MAV batteries.
+//! system), the scheduler that sends them as a step ends, and the per-MAV batteries.
 
-use std::collections::HashMap;
+use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
@@ -47,8 +47,8 @@ pub const DEFAULT_RATES: [(u32, f64); 15] = [
 
 /// The rates in force, the batteries, and how the vehicles declare themselves.
 pub struct Telemetry {
-    /// Message intervals (the same for the four vehicles), by message id.
-    intervals: Mutex<HashMap<u32, Duration>>,
+    /// Message intervals (the same for the four vehicles), by message id (sent in id order).
+    intervals: Mutex<BTreeMap<u32, Duration>>,
     batteries: Mutex<[Battery; 4]>,
     f_max: f64,
     /// The autopilot and mode encoding declared.
@@ -179,19 +179,19 @@ fn due_on(prev: Option<u64>, k: u64, every: Duration) -> bool {
     prev.is_none_or(|p| k / n > p / n)
 }
 
-/// The scheduler: every [`TICK`], the messages due go out from the latest snapshot, from each of
-/// the four vehicles (and HEARTBEAT and CURRENT_MODE at once when the mode or arm state changes);
-/// once a second, peers silent too long are forgotten.
+/// The scheduler: every [`TICK`], as the loop's next step ends ([`Ticker`](crate::realtime::Ticker)),
+/// the messages due go out from its snapshot, from each of the four vehicles (and HEARTBEAT and
+/// CURRENT_MODE at once when the mode or arm state changes); once a second, peers silent too long
+/// are forgotten.
 pub async fn stream(v: Arc<Vehicles>, shutdown: CancellationToken) {
     let start = Instant::now();
-    let mut tick = tokio::time::interval(TICK);
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut ticker = v.handle.ticker(TICK);
     let mut prev = None;
     let mut status: Option<vehicle::Status> = None;
     let mut last_sweep = start;
     loop {
         tokio::select! {
-            _ = tick.tick() => {}
+            () = ticker.tick() => {}
             () = shutdown.cancelled() => return,
         }
         let k = (start.elapsed().as_nanos() / TICK.as_nanos()) as u64;

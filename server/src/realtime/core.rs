@@ -50,11 +50,14 @@ pub struct Core {
     outbox: Outbox,
     liveness: Arc<Liveness>,
     stop: Arc<AtomicBool>,
+    /// How long a free-running lockstep run busy-waits for an answer.
+    spin: Duration,
 }
 
 impl Core {
     /// The loop of `cfg` at `now`, its first snapshot published.
     pub fn new(cfg: LoopConfig, shared: Shared, now: Instant) -> Result<Self, ConfigError> {
+        let spin = cfg.lockstep.as_ref().map_or(Duration::ZERO, |link| link.spin);
         let external = cfg.lockstep.map(|link| ExternalController::new(link, shared.owner.clone()));
         let mode = if cfg.start_paused { RunMode::Paused } else { RunMode::Running };
         let run = Lifecycle::new(cfg.scenario, cfg.length, mode, external)?;
@@ -74,7 +77,18 @@ impl Core {
             outbox: Outbox::new(shared.notices, shared.published, first, now),
             liveness: shared.liveness,
             stop: shared.stop,
+            spin,
         })
+    }
+
+    /// How long to busy-wait for input before sleeping: the lockstep spin while an external
+    /// controller flies a free-running run, else none.
+    pub fn spin(&self) -> Duration {
+        if self.pacing.pace() == Pace::FreeRunning && self.run.paced_by_controller() {
+            self.spin
+        } else {
+            Duration::ZERO
+        }
     }
 
     /// Where the snapshots are published.

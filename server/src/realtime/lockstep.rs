@@ -10,11 +10,13 @@
 //! the loop holds the run in its failsafe ([`ExternalController::wait`]).
 //!
 //! The transports (Zenoh, `crate::streams`; UDP, `crate::lockstep_udp`) each attach a
-//! [`RequestSink`] to the link's [`Transports`]: the loop's thread serialises each request once and
-//! hands the bytes to every sink itself, with no task between (a sink never blocks: what it cannot
-//! send now it drops, and the failsafe re-sends). The answers they hear go, read by
-//! [`read_answer`], into the loop's one-slot control channel, apart from the command queue, so a
-//! burst of HTTP or MAVLink commands can never push a controller's answer out.
+//! [`RequestSink`] to the link's [`Transports`]: the loop's thread serialises each request once in
+//! each encoding some sink wants ([`Encodings`]: JSON, and the binary layout of
+//! [`mluas_protocol::binary`]) and hands the bytes to every sink itself, with no task between (a
+//! sink never blocks: what it cannot send now it drops, and the failsafe re-sends). The answers
+//! they hear, in either encoding, go, read by [`read_answer`], into the loop's one-slot control
+//! channel, apart from the command queue, so a burst of HTTP or MAVLink commands can never push a
+//! controller's answer out.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -23,6 +25,7 @@ use std::time::{Duration, Instant};
 
 use arc_swap::{ArcSwap, ArcSwapOption};
 
+use mluas_protocol::binary;
 use mluas_protocol::streams::{ControlCommand, ControlRequest, MAX_CONTROLLER_NAME, ReducedModel};
 use mluas_sim::control::{ControlInput, Controller};
 use mluas_sim::dynamics::{Q5, reduced};
@@ -37,20 +40,54 @@ pub struct LockstepLink {
     pub transports: Arc<Transports>,
     /// How long the loop waits for an answer before the failsafe.
     pub timeout: Duration,
+    /// While free-running, how long the loop busy-waits for an answer before it sleeps.
+    pub spin: Duration,
 }
 
-/// One transport's way to send a request: called on the loop's thread with the request's JSON
-/// ([`ControlRequest`]). It must not block: a request it cannot send at once is dropped (and
-/// counted by the transport), and the failsafe re-sends it a timeout later.
+/// The encodings of a request a transport's controllers read now.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Encodings {
+    /// The [`ControlRequest`]'s JSON.
+    pub json: bool,
+    /// Its binary layout ([`mluas_protocol::binary`]).
+    pub binary: bool,
+}
+
+impl std::ops::BitOr for Encodings {
+    type Output = Self;
+    fn bitor(self, o: Self) -> Self {
+        Self { json: self.json || o.json, binary: self.binary || o.binary }
+    }
+}
+
+/// One request in the encodings the sinks wanted when it was written (one none wanted is empty).
+#[derive(Debug, Clone, Copy)]
+pub struct Payloads<'a> {
+    /// Its JSON.
+    pub json: &'a [u8],
+    /// Its binary layout.
+    pub binary: &'a [u8],
+}
+
+/// One transport's way to send a request: called on the loop's thread. It must not block: a
+/// request it cannot send at once is dropped (and counted by the transport), and the failsafe
+/// re-sends it a timeout later.
 pub trait RequestSink: Send + Sync {
-    /// Sends one request's payload to this transport's controllers.
-    fn send(&self, payload: &[u8]);
+    /// The encodings its controllers read now (asked just before each [`RequestSink::send`]).
+    fn wants(&self) -> Encodings;
+    /// Sends one request to this transport's controllers, each in its encoding (an empty payload,
+    /// one that was not wanted when the request was written, is not sent: the failsafe re-sends).
+    fn send(&self, request: &Payloads<'_>);
 }
 
 impl std::fmt::Debug for LockstepLink {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let n = self.transports.sinks.load().len();
-        f.debug_struct("LockstepLink").field("transports", &n).field("timeout", &self.timeout).finish()
+        f.debug_struct("LockstepLink")
+            .field("transports", &n)
+            .field("timeout", &self.timeout)
+            .field("spin", &self.spin)
+            .finish()
     }
 }
 
@@ -75,12 +112,32 @@ impl Transports {
         Attached { transports: self.clone(), id }
     }
 
-    /// Hands `payload` to every sink attached.
-    fn send(&self, payload: &[u8]) {
-        for (_, sink) in self.sinks.load().iter() {
-            sink.send(payload);
+    /// Writes `request` in each encoding some sink wants, into `buffers`, and hands it to every
+    /// sink attached.
+    fn send(&self, request: &ControlRequest, buffers: &mut Buffers) {
+        let sinks = self.sinks.load();
+        let want = sinks.iter().fold(Encodings::default(), |w, (_, sink)| w | sink.wants());
+        buffers.json.clear();
+        buffers.binary.clear();
+        if want.json {
+            // Serialising plain numbers and strings into a Vec cannot fail.
+            let _ = serde_json::to_writer(&mut buffers.json, request);
+        }
+        if want.binary {
+            binary::write_request(request, &mut buffers.binary);
+        }
+        let payloads = Payloads { json: &buffers.json, binary: &buffers.binary };
+        for (_, sink) in sinks.iter() {
+            sink.send(&payloads);
         }
     }
+}
+
+/// Where the requests are written (allocated once, reused).
+#[derive(Default)]
+struct Buffers {
+    json: Vec<u8>,
+    binary: Vec<u8>,
 }
 
 /// A transport's attachment: dropping it detaches the transport.
@@ -95,10 +152,15 @@ impl Drop for Attached {
     }
 }
 
-/// An answer's payload, as any transport hears it: a [`ControlCommand`]'s JSON, read strictly, with
-/// a controller name of at most [`MAX_CONTROLLER_NAME`] bytes.
+/// An answer's payload, as any transport hears it: a [`ControlCommand`] in its binary layout (it
+/// begins with [`binary::MAGIC`]) or its JSON, read strictly, with a controller name of at most
+/// [`MAX_CONTROLLER_NAME`] bytes.
 pub fn read_answer(payload: &[u8]) -> Result<ControlCommand, ApiError> {
-    let cmd: ControlCommand = parse_json(payload)?;
+    let cmd: ControlCommand = if binary::is_binary(payload) {
+        binary::read_command(payload).map_err(|e| ApiError::invalid(e.field, e.rule))?
+    } else {
+        parse_json(payload)?
+    };
     if cmd.controller.as_ref().is_some_and(|c| c.len() > MAX_CONTROLLER_NAME) {
         return Err(ApiError::invalid("controller", format!("must be at most {MAX_CONTROLLER_NAME} bytes")));
     }
@@ -179,8 +241,8 @@ struct State {
     owner: Option<String>,
     /// The same, as the services see it.
     shared: Arc<Owner>,
-    /// The last request's JSON (kept: the buffer is reused).
-    payload: Vec<u8>,
+    /// Where each request is written.
+    buffers: Buffers,
 }
 
 /// The external controller (cheap to clone: every clone is the same controller).
@@ -198,7 +260,7 @@ impl ExternalController {
             out: None,
             owner: None,
             shared,
-            payload: Vec::new(),
+            buffers: Buffers::default(),
         };
         Self(Arc::new(Mutex::new(state)))
     }
@@ -256,7 +318,7 @@ impl ExternalController {
         }
         let (since, sent) = *out.since.get_or_insert((now, now));
         if failsafe && now - sent >= timeout {
-            s.link.transports.send(&s.payload);
+            s.link.transports.send(&out.request, &mut s.buffers);
             out.since = Some((since, now));
             return Wait::Silent(now + timeout);
         }
@@ -287,10 +349,7 @@ impl Controller for ExternalController {
         let mut request = control_request(s.seq, s.run, &s.plant, input);
         request.controller.clone_from(&s.owner);
         let s = &mut *s;
-        s.payload.clear();
-        // Serialising plain numbers and strings into a Vec cannot fail.
-        let _ = serde_json::to_writer(&mut s.payload, &request);
-        s.link.transports.send(&s.payload);
+        s.link.transports.send(&request, &mut s.buffers);
         s.out = Some(Outstanding { request, input: *input, since: None, answer: None });
         Poll::Pending
     }
@@ -322,14 +381,23 @@ fn control_request(seq: u64, run: u64, plant: &PlantParams, input: &ControlInput
     }
 }
 
-/// A transport of the tests' own: each request, read back, into a channel.
+/// A transport of the tests' own: each request, read back from both encodings (which must agree),
+/// into a channel.
 #[cfg(test)]
 struct ChannelSink(Mutex<std::sync::mpsc::Sender<ControlRequest>>);
 
 #[cfg(test)]
 impl RequestSink for ChannelSink {
-    fn send(&self, payload: &[u8]) {
-        let r = serde_json::from_slice(payload).expect("a request's JSON");
+    fn wants(&self) -> Encodings {
+        Encodings { json: true, binary: true }
+    }
+    fn send(&self, request: &Payloads<'_>) {
+        let r: ControlRequest = serde_json::from_slice(request.json).expect("a request's JSON");
+        assert_eq!(
+            binary::read_request(request.binary).as_ref(),
+            Ok(&r),
+            "the binary request is the JSON one"
+        );
         let _ = self.0.lock().unwrap().send(r);
     }
 }
@@ -342,7 +410,7 @@ pub(crate) fn channel_link(timeout: Duration) -> (LockstepLink, std::sync::mpsc:
     transports
         .sinks
         .store(Arc::new(vec![(0, Arc::new(ChannelSink(Mutex::new(tx))) as Arc<dyn RequestSink>)]));
-    (LockstepLink { transports, timeout }, rx)
+    (LockstepLink { transports, timeout, spin: Duration::ZERO }, rx)
 }
 
 #[cfg(test)]

@@ -13,8 +13,8 @@
 //! - [`core`]: the state machine, with the clock injected, composed of parts that own their state:
 //!   [`lifecycle`] (the run, its mode and mission, the controller that flies it), [`pacing`]
 //!   ([`Pace`], the absolute-deadline clock and the lateness histogram), [`meter`] (running wall
-//!   time, the real-time factor and the counters) and [`outbox`] (the published snapshot and the
-//!   notices).
+//!   time, the real-time factor and the counters) and [`outbox`] (the published snapshot, the
+//!   notices, and the [`Ticker`] streams pace themselves by).
 //! - [`command`]: the commands, one `apply` each; [`refusal`]: their replies and refusals.
 //! - [`lockstep`]: the external controller (a controller in another process, answering each
 //!   control tick over the wire), its numbering, owner binding and resend, and the transports'
@@ -48,7 +48,8 @@ use tokio_util::sync::CancellationToken;
 
 pub use command::{Command, FaultFilter, PathPlan};
 pub use liveness::Reading as LoopReading;
-pub use lockstep::{Attached, LockstepLink, RequestSink, Transports, read_answer};
+pub use lockstep::{Attached, Encodings, LockstepLink, Payloads, RequestSink, Transports, read_answer};
+pub use outbox::Ticker;
 pub use pacing::Pace;
 pub use refusal::{Refusal, RefusalKind, Reply};
 
@@ -165,10 +166,10 @@ impl Handle {
         self.snapshot.load_full()
     }
 
-    /// Told each time the loop publishes a snapshot (the moment a step's state is out, for a
-    /// stream that sends it at once rather than at its next tick).
-    pub fn published(&self) -> watch::Receiver<()> {
-        self.published.clone()
+    /// A stream's clock: every `period`, the moment the loop next publishes a snapshot
+    /// ([`Ticker`]).
+    pub fn ticker(&self, period: Duration) -> Ticker {
+        Ticker::new(self.published.clone(), period)
     }
 
     /// Hands an external controller's answer to the loop's one-slot control channel (no reply; a
@@ -313,6 +314,19 @@ impl Inputs {
             .ok()
     }
 
+    /// An input that arrives before `deadline`, looked for without sleeping (none: at once).
+    fn spin_until(&self, deadline: Instant) -> Option<Input> {
+        loop {
+            if let Some(input) = self.try_recv() {
+                return Some(input);
+            }
+            if Instant::now() >= deadline {
+                return None;
+            }
+            std::hint::spin_loop();
+        }
+    }
+
     /// The next input, waiting at most until `deadline`.
     fn recv_deadline(&self, deadline: Instant) -> Option<Input> {
         let input = crossbeam_channel::select_biased! {
@@ -382,7 +396,8 @@ pub fn spawn(cfg: LoopConfig) -> Result<(Handle, LoopThread), ConfigError> {
 
 /// The loop: every input that has arrived is applied (commands at step boundaries), then the core
 /// steps or the thread waits for input until the core's next deadline, at most [`MAX_WAIT`] so
-/// that the stop flag is seen.
+/// that the stop flag is seen (busy-waiting first for [`Core::spin`]: while an external controller
+/// flies a free-running run, its answer is looked for without sleeping, for a while).
 fn run(core: &mut Core, inputs: &Inputs, stop: &AtomicBool, liveness: &Liveness) {
     let mut scheduling = priority::Scheduling::default();
     while !stop.load(Ordering::Acquire) {
@@ -396,7 +411,8 @@ fn run(core: &mut Core, inputs: &Inputs, stop: &AtomicBool, liveness: &Liveness)
             Next::Step => core.step(now),
             Next::Wait(until) => {
                 let until = until.map_or(now + MAX_WAIT, |t| t.min(now + MAX_WAIT));
-                if let Some(input) = inputs.recv_deadline(until) {
+                let spun = (now + core.spin()).min(until);
+                if let Some(input) = inputs.spin_until(spun).or_else(|| inputs.recv_deadline(until)) {
                     core.on_input(input, Instant::now());
                 }
             }

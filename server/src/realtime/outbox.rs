@@ -1,9 +1,10 @@
 //! What the loop sends out: the snapshot it publishes (an `ArcSwap`: a reader never blocks the
 //! writer, and a `watch` tells the streams that wait for it) and its notices (a broadcast: a slow listener lags, the loop never waits), with the
-//! buffer a step's events are gathered in (allocated once).
+//! buffer a step's events are gathered in (allocated once), and the [`Ticker`] a stream paces
+//! itself by, which sends each step's state as the step ends.
 
 use std::sync::Arc;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use arc_swap::ArcSwap;
 use mluas_protocol::Event;
@@ -70,5 +71,30 @@ impl Outbox {
     /// When the last snapshot was published.
     pub(super) fn last_publish(&self) -> Instant {
         self.last_publish
+    }
+}
+
+/// A stream's clock: every period, the moment the loop next publishes a snapshot (at most a period
+/// later: paused or held, at the period). A stream that sends at each tick so sends a step's state
+/// as the step ends, not up to a period later; the same state, as it would have at the tick.
+pub struct Ticker {
+    interval: tokio::time::Interval,
+    published: watch::Receiver<()>,
+    period: Duration,
+}
+
+impl Ticker {
+    /// Every `period`, told by `published`.
+    pub(super) fn new(published: watch::Receiver<()>, period: Duration) -> Self {
+        let mut interval = tokio::time::interval(period);
+        interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        Self { interval, published, period }
+    }
+
+    /// Waits for the next tick, then for the next snapshot published (at most a period).
+    pub async fn tick(&mut self) {
+        self.interval.tick().await;
+        self.published.mark_unchanged();
+        let _ = tokio::time::timeout(self.period, self.published.changed()).await;
     }
 }

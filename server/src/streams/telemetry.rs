@@ -1,8 +1,8 @@
 //! The telemetry streams: each MAV, the chain, each payload and the clock, at `zenoh.telemetry_rate`
 //! from the loop's snapshots, only when the simulation has stepped (sim time increases along every
-//! stream). At each tick the task waits for the next snapshot the loop publishes and sends it at
-//! once, so a sample leaves as its step ends, not up to a tick later. Publishers drop on congestion and keep their latest sample for late joiners (zenoh-ext
-//! advanced publishers with a one-sample cache).
+//! stream). The task paces itself by the loop's [`Ticker`](crate::realtime::Ticker), so a sample
+//! leaves as its step ends, not up to a tick later. Publishers drop on congestion and keep their
+//! latest sample for late joiners (zenoh-ext advanced publishers with a one-sample cache).
 
 use std::time::Duration;
 
@@ -62,21 +62,12 @@ pub(super) async fn run(c: Ctx, period: Duration) {
             c.stats.put_failed("telemetry", &e);
         }
     };
-    let mut tick = tokio::time::interval(period);
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut seq = Seqs::default();
     let mut last = (0, u64::MAX);
-    let mut published = c.handle.published();
+    let mut ticker = c.handle.ticker(period);
     loop {
         tokio::select! {
-            _ = tick.tick() => {}
-            () = c.shutdown.cancelled() => return,
-        }
-        // The next snapshot, as soon as the loop has it; none within a tick (paused, held): the
-        // latest, if it is new.
-        published.mark_unchanged();
-        tokio::select! {
-            _ = tokio::time::timeout(period, published.changed()) => {}
+            () = ticker.tick() => {}
             () = c.shutdown.cancelled() => return,
         }
         let snap = c.handle.snapshot();
@@ -146,24 +137,32 @@ mod tests {
     }
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-    async fn a_waiting_stream_is_told_as_a_step_is_published_and_not_while_paused() {
+    async fn a_stream_ticks_as_a_step_is_published_and_at_its_period_while_paused() {
         let (ctx, _thread) = super::super::tests::rig(None).await;
-        let mut published = ctx.handle.published();
         tokio::time::sleep(Duration::from_millis(100)).await; // the loop has begun
-        published.mark_unchanged();
-        let quiet = tokio::time::timeout(Duration::from_millis(200), published.changed()).await;
-        assert!(quiet.is_err(), "paused: nothing published");
-        let before = ctx.handle.snapshot().steps;
-        ctx.handle.request(|r| crate::realtime::Command::Step(1, r)).await.unwrap();
-        let stepped = tokio::time::timeout(Duration::from_secs(2), async {
-            while published.changed().await.is_ok() {
-                if ctx.handle.snapshot().steps == before + 1 {
-                    return true;
-                }
-            }
-            false
+        let period = Duration::from_millis(300);
+        let mut ticker = ctx.handle.ticker(period);
+        let t0 = std::time::Instant::now();
+        ticker.tick().await;
+        assert!(
+            t0.elapsed() >= period - Duration::from_millis(10),
+            "paused: nothing published, a period waited"
+        );
+        // A fresh ticker: its first tick is at once, then it waits for the next snapshot.
+        let slow = Duration::from_secs(5);
+        let mut ticker = ctx.handle.ticker(slow);
+        let waiting = tokio::spawn(async move {
+            ticker.tick().await;
+            std::time::Instant::now()
         });
-        assert_eq!(stepped.await, Ok(true), "told once the step's snapshot is out");
+        tokio::time::sleep(Duration::from_millis(200)).await; // it is waiting
+        let before = ctx.handle.snapshot().steps;
+        let t0 = std::time::Instant::now();
+        ctx.handle.request(|r| crate::realtime::Command::Step(1, r)).await.unwrap();
+        let told = waiting.await.unwrap();
+        assert!(told >= t0, "not before the step");
+        assert!(told - t0 < slow / 2, "told as the step's snapshot is out, not at the period");
+        assert_eq!(ctx.handle.snapshot().steps, before + 1);
     }
 
     #[test]
