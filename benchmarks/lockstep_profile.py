@@ -5,16 +5,17 @@ kernel's share of a send, a receive and a wake-up is not in it, and is what the 
 of benchmarks/lockstep.py add on top).
 
 The server (`serve --controller external --free-running`, UDP lockstep only) and the Rust UDP PD
-controller (server/examples/lockstep_udp_pd.rs) both run under callgrind. After a warm-up both
+controller (server/examples/lockstep_udp_pd.rs, in --encoding: JSON or the binary layout) both run
+under callgrind. After a warm-up both
 profiles are zeroed, the pair runs for --seconds, and both are dumped; the exchanges in that window
 are the calls of the UDP transport's request sink counted in the server's profile. Printed: the
 instructions per exchange of each process, and the functions that take the most of them
 (inclusive: a function's own and its callees'), per exchange. Then the Python controller's share
-(clients/examples/udp_pd_controller.py), timed with timeit on a request the server sent: its JSON
-parse, the PD law and the answer's JSON.
+(clients/examples/udp_pd_controller.py), timed with timeit on requests the server sent: reading
+one (JSON, binary), the PD law, and writing the answer (JSON, binary).
 
     cargo build --release --bin mluas-server --examples
-    python3 benchmarks/lockstep_profile.py [--seconds 20] [--top 25]
+    python3 benchmarks/lockstep_profile.py [--seconds 20] [--top 25] [--encoding json|binary]
 """
 
 from __future__ import annotations
@@ -101,6 +102,7 @@ def report(title: str, profile: Path, exchanges: int, top: int) -> None:
 def python_costs() -> None:
     """The Python controller's work per exchange, µs (timeit, best of 5), on a request the server sent."""
     sys.path.insert(0, str(ROOT / "clients" / "examples"))
+    import lockstep_binary
     from pd_law import pd_law
 
     srv = subprocess.Popen([str(BIN), "serve", "--http-listen", "127.0.0.1:0", "--no-zenoh", "--no-mavlink",
@@ -108,19 +110,26 @@ def python_costs() -> None:
                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         host, port = json.loads(srv.stdout.readline())["lockstep_udp"].removeprefix("udp://").rsplit(":", 1)
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.settimeout(5)
-            s.sendto(json.dumps({"seq": 0, "u": [0.0] * 5, "controller": "profile"}).encode(), (host, int(port)))
-            data = s.recv(65536)
+        got = {}
+        for hello in (json.dumps({"seq": 0, "u": [0.0] * 5, "controller": "profile"}).encode(),
+                      lockstep_binary.write_command(0, [0.0] * 5, "profile")):
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                s.settimeout(5)
+                s.sendto(hello, (host, int(port)))
+                data = s.recv(65536)
+                got[lockstep_binary.is_binary(data)] = data
     finally:
         srv.kill()
         srv.wait()
-    req = json.loads(data)
+    text, raw = got[False], got[True]
+    req = json.loads(text)
     u = pd_law(req)
     costs = {
-        f"json.loads of the request ({len(data)} B)": lambda: json.loads(data),
+        f"json.loads of the request ({len(text)} B)": lambda: json.loads(text),
+        f"lockstep_binary.read_request of the request ({len(raw)} B)": lambda: lockstep_binary.read_request(raw),
         "pd_law (clients/examples/pd_law.py)": lambda: pd_law(req),
         "json.dumps of the answer, encoded": lambda: json.dumps({"seq": 1, "u": u, "controller": "profile"}).encode(),
+        "lockstep_binary.write_command of the answer": lambda: lockstep_binary.write_command(1, u, "profile"),
     }
     print("Python controller, per exchange (timeit, best of 5):")
     for what, f in costs.items():
@@ -133,6 +142,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--top", type=int, default=25)
+    ap.add_argument("--encoding", choices=("json", "binary"), default="binary")
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         srv_out, ctl_out = Path(tmp) / "server.out", Path(tmp) / "controller.out"
@@ -141,7 +151,7 @@ def main() -> None:
                         "--duration", "100000", stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         ready = json.loads(srv.stdout.readline())
         udp = ready["lockstep_udp"].removeprefix("udp://")
-        ctl = callgrind(ctl_out, str(CONTROLLER), udp, "100000", stdout=subprocess.DEVNULL,
+        ctl = callgrind(ctl_out, str(CONTROLLER), udp, "100000", a.encoding, stdout=subprocess.DEVNULL,
                         stderr=subprocess.DEVNULL)
         try:
             time.sleep(10)  # both started and exchanging
@@ -159,7 +169,7 @@ def main() -> None:
         exchanges = calls_of(server, SINK)
         if exchanges == 0:
             raise SystemExit("no exchange in the window")
-        print(f"{exchanges} exchanges in {a.seconds:.0f} s under callgrind")
+        print(f"{exchanges} exchanges in {a.seconds:.0f} s under callgrind, {a.encoding}")
         report("server (mluas-server serve, every thread)", server, exchanges, a.top)
         report("controller (examples/lockstep_udp_pd)", controller, exchanges, a.top)
     python_costs()

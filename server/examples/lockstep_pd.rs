@@ -21,7 +21,7 @@ fn main() -> anyhow::Result<()> {
     let connect = args.next().unwrap_or_else(|| "tcp/127.0.0.1:7447".into());
     let keys = Keys::new(&args.next().unwrap_or_else(|| "default".into()));
     let seconds: f64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(10.0);
-    let wire = Wire::named(args.next())?;
+    let wire = Wire::named(args.next().as_deref())?;
     let mut c = zenoh::Config::default();
     let set = |c: &mut zenoh::Config, k: &str, v: String| {
         c.insert_json5(k, &v).map_err(|e| anyhow::anyhow!("{k}: {e}"))

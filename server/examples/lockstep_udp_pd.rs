@@ -18,7 +18,7 @@ fn main() -> anyhow::Result<()> {
     let mut args = std::env::args().skip(1);
     let server = args.next().unwrap_or_else(|| "127.0.0.1:9002".into());
     let seconds: f64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(10.0);
-    let wire = Wire::named(args.next())?;
+    let wire = Wire::named(args.next().as_deref())?;
     let name = format!("lockstep_udp_pd-{}", std::process::id());
     let socket = UdpSocket::bind("127.0.0.1:0")?;
     socket.connect(&server)?;

@@ -8,6 +8,7 @@ reaches a log, the printed configuration, /metrics, an error or the tlog."""
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -326,9 +327,11 @@ def test_lockstep_is_bound_to_its_controller_and_viewers_cannot_answer(serve, tm
     assert st["loop_stats"]["foreign_controls"] <= counted <= later, (st["loop_stats"], counted, later)
 
 
-def test_the_docker_topology_a_protected_router_in_front_of_the_server(serve, tmp_path):
-    """The server connects to a router as user `server`; the router authenticates clients and
-    applies the same access control (docker/compose.yaml runs zenohd so)."""
+@contextlib.contextmanager
+def behind_protected_router(serve, tmp_path: Path, *args: str):
+    """A protected server connected as user `server` to a router (the repository's zenoh_router)
+    that authenticates clients and applies the same access control, as docker/compose.yaml runs
+    zenohd; yields it as `Protected` with the router as its Zenoh endpoint."""
     secrets = make_secrets(tmp_path)
     router_ep = f"tcp/127.0.0.1:{free_port()}"
     router = subprocess.Popen([str(BINARY.parent / "examples" / "zenoh_router"), router_ep, "--config", str(ACL),
@@ -340,8 +343,17 @@ def test_the_docker_topology_a_protected_router_in_front_of_the_server(serve, tm
         cfg.write_text(f'[zenoh]\nlisten = []\nconnect = ["{router_ep}"]\nuser = "server"\n'
                        'password_file = "secrets/zenoh_server"\n')
         srv = serve("--config", str(cfg), "--protected", "--api-token-file", "secrets/api_token",
-                    "--mavlink-signing-passphrase", "unused here", zenoh=True, cwd=tmp_path)
-        p = Protected(srv, secrets, 0, 0, router_ep)
+                    "--mavlink-signing-passphrase", "unused here", *args, zenoh=True, cwd=tmp_path)
+        yield Protected(srv, secrets, 0, 0, router_ep)
+    finally:
+        router.stdin.close()
+        router.wait(timeout=5)
+
+
+def test_the_docker_topology_a_protected_router_in_front_of_the_server(serve, tmp_path):
+    """The server connects to a router as user `server`; the router authenticates clients and
+    applies the same access control (docker/compose.yaml runs zenohd so)."""
+    with behind_protected_router(serve, tmp_path) as p:
         assert not opens(p, None) and not opens(p, "operator", "wrong")
         with p.zsession("viewer") as s:
             telemetry = Collector(s, "mluas/v1/default/mav/1/telemetry")
@@ -354,9 +366,21 @@ def test_the_docker_topology_a_protected_router_in_front_of_the_server(serve, tm
         with p.zsession("operator") as s:
             assert [ok for ok, _ in query(s, "mluas/v1/default/mission", {"cruise_speed": 0.2})] == [True]
         assert mission_cruise(p) == 0.2
-    finally:
-        router.stdin.close()
-        router.wait(timeout=5)
+
+
+def test_an_operator_flies_in_lockstep_through_the_protected_router_in_either_encoding(serve, tmp_path):
+    """The server publishes each request only where a subscriber matches it (JSON and binary keys
+    apart): through a router that filters declarations by its ACL, the operator's subscription
+    must reach it, in JSON and in the binary layout."""
+    with behind_protected_router(serve, tmp_path, "--controller", "external", "--free-running",
+                                 "--duration", "100000") as p:
+        with p.zsession("operator") as s:
+            for binary in (True, False):
+                ctl = Controller(s, name="pilot", binary=binary)
+                before = p.srv.state()["steps"]
+                p.srv.wait_for(lambda st: st["mode"] == "running" and st["steps"] > before + 1000, timeout=15)
+                ctl.close()
+                assert ctl.answered > 1000, (binary, ctl.answered)
 
 
 # --- secrets ------------------------------------------------------------------------------------

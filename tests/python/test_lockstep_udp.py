@@ -1,6 +1,6 @@
 """Lockstep over UDP against the real server, with the example controllers of clients/examples:
-the same run as over Zenoh bit for bit, the same owner binding and failsafe, garbage dropped and
-counted, and the transport's place in the access model."""
+the same run as over Zenoh bit for bit, in JSON and in the binary layout, the same owner binding
+and failsafe, garbage dropped and counted, and the transport's place in the access model."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from test_access import check_config, protected
 from zenoh_helpers import session
 from external_pd_controller import Controller as ZenohController  # noqa: E402  (zenoh_helpers put clients/examples on the path)
 from udp_pd_controller import Controller as UdpController  # noqa: E402
+import lockstep_binary  # noqa: E402
 
 EXAMPLES = BINARY.parent / "examples"
 #: 20 s of the paper's mission with control every 5 ms: 4,000 exchanges.
@@ -35,20 +36,24 @@ def fly(srv, make_controller) -> tuple[list, dict]:
     return ctl.states, done
 
 
-def test_a_udp_run_equals_the_zenoh_run_bit_for_bit(serve, tmp_path):
+def test_a_udp_run_equals_the_zenoh_run_bit_for_bit_in_either_encoding(serve, tmp_path):
     cfg = tmp_path / "lockstep.toml"
     cfg.write_text(CONFIG)
     common = ("--config", str(cfg), "--controller", "external", "--free-running")
-    port = free_port()
-    over_zenoh = serve(*common, "--zenoh-listen", f"tcp/127.0.0.1:{port}", "--no-lockstep-udp", zenoh=True)
-    with session(f"tcp/127.0.0.1:{port}") as s:
-        zenoh_states, zenoh_done = fly(over_zenoh, lambda: ZenohController(s, record=True))
-    over_udp = serve(*common)  # no Zenoh at all
-    udp_states, udp_done = fly(over_udp, lambda: UdpController(udp_address(over_udp), record=True))
-    assert len(udp_states) == len(zenoh_states) >= 4000
-    assert udp_states == zenoh_states, "every observed state equal, bit for bit"
-    for key in ("chain", "payloads", "mavs", "sim_time", "steps"):
-        assert udp_done[key] == zenoh_done[key], key
+    runs = {}
+    for binary in (False, True):
+        port = free_port()
+        over_zenoh = serve(*common, "--zenoh-listen", f"tcp/127.0.0.1:{port}", "--no-lockstep-udp", zenoh=True)
+        with session(f"tcp/127.0.0.1:{port}") as s:
+            runs[("zenoh", binary)] = fly(over_zenoh, lambda: ZenohController(s, record=True, binary=binary))
+        over_udp = serve(*common)  # no Zenoh at all
+        runs[("udp", binary)] = fly(over_udp, lambda: UdpController(udp_address(over_udp), record=True, binary=binary))
+    zenoh_states, zenoh_done = runs[("zenoh", False)]
+    assert len(zenoh_states) >= 4000
+    for run, (states, done) in runs.items():
+        assert states == zenoh_states, f"{run}: every observed state equal, bit for bit"
+        for key in ("chain", "payloads", "mavs", "sim_time", "steps"):
+            assert done[key] == zenoh_done[key], (run, key)
 
 
 def test_a_udp_run_is_bound_to_its_first_controller_and_another_is_refused_and_counted(serve, tmp_path):
@@ -99,6 +104,10 @@ def test_garbage_datagrams_are_dropped_counted_and_register_no_one(serve):
         b'{"seq": -1, "u": [0, 0, 0, 0, 0]}',
         json.dumps({"seq": 1, "u": [0] * 5, "controller": "x" * 65}).encode(),
         b'{"seq": 1, "u": [0, 0, 0, 0, 0], "controller": "' + b"y" * 3000 + b'"}',  # longer than a datagram is read
+        b"MLUA",  # the binary layout, cut after its magic
+        b"MLUA\x02" + lockstep_binary.write_command(1, [0.0] * 5)[5:],  # version 2
+        lockstep_binary.write_command(1, [0.0] * 5, "ab")[:-1],  # a byte short of its name
+        lockstep_binary.write_command(1, [0.0] * 5, "x" * 65),  # a name too long
     ]
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         for g in garbage:

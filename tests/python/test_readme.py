@@ -354,6 +354,11 @@ def follow_the_docs(r: Runner) -> None:
     # Each transport's figures beside its floor, measured in the same run; then control at 100 Hz.
     assert len(re.findall(r"exchanges/s .*round trips/s, .*; ratio floor/lockstep \d+\.\d+", out.stdout)) == 8, out.stdout
     assert len(re.findall(r"100 Hz over 1 kHz physics, .*: \d+ physics steps/s", out.stdout)) == 2, out.stdout
+    (profile,) = take("sh", r"benchmarks/lockstep_profile\.py --seconds 20$")
+    out = r.run(profile.replace("--seconds 20", "--seconds 2"), timeout=300)
+    # Both processes' counts per exchange, and the Python controller's costs in either encoding.
+    assert len(re.findall(r"^(server|controller) .*: [\d,]+ instructions per exchange", out.stdout, re.M)) == 2, out.stdout
+    assert "json.loads" in out.stdout and "lockstep_binary.read_request" in out.stdout, out.stdout
 
     # The architecture's promises: no OpenAPI in the core, no batch tooling in the server, and the
     # lint CI runs.

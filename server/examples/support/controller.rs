@@ -30,8 +30,8 @@ pub enum Wire {
 
 impl Wire {
     /// The encoding named `arg` (none: JSON).
-    pub fn named(arg: Option<String>) -> anyhow::Result<Self> {
-        match arg.as_deref() {
+    pub fn named(arg: Option<&str>) -> anyhow::Result<Self> {
+        match arg {
             None | Some("json") => Ok(Self::Json),
             Some("binary") => Ok(Self::Binary),
             Some(other) => anyhow::bail!("encoding: must be json or binary (got {other})"),
