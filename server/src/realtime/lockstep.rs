@@ -60,7 +60,8 @@ impl std::ops::BitOr for Encodings {
     }
 }
 
-/// One request in the encodings the sinks wanted when it was written (one none wanted is empty).
+/// One request in the encodings the sinks wanted when it was written (an encoding no sink wanted
+/// is empty).
 #[derive(Debug, Clone, Copy)]
 pub struct Payloads<'a> {
     /// Its JSON.
