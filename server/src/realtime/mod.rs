@@ -17,8 +17,9 @@
 //!   notices, and the [`Ticker`] streams pace themselves by).
 //! - [`command`]: the commands, one `apply` each; [`refusal`]: their replies and refusals.
 //! - [`lockstep`]: the external controller (a controller in another process, answering each
-//!   control tick over the wire), its numbering, owner binding and resend, and the transports'
-//!   sinks it hands each request to from this thread.
+//!   control tick over the wire), its numbering, owner binding and resend; [`transports`]: the
+//!   sinks it hands each request to from this thread, in the encodings they want, and how an
+//!   answer is read.
 //! - [`priority`]: the thread's real-time scheduling while paced.
 //! - here: [`spawn`], the [`Handle`] services hold, the thread and its stop ([`LoopThread`], which
 //!   also stops the thread when dropped, so a test that panics leaves no 1 kHz thread behind).
@@ -33,6 +34,7 @@ mod outbox;
 mod pacing;
 mod priority;
 mod refusal;
+mod transports;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -48,10 +50,11 @@ use tokio_util::sync::CancellationToken;
 
 pub use command::{Command, FaultFilter, PathPlan};
 pub use liveness::Reading as LoopReading;
-pub use lockstep::{Attached, Encodings, LockstepLink, Payloads, RequestSink, Transports, read_answer};
+pub use lockstep::LockstepLink;
 pub use outbox::Ticker;
 pub use pacing::Pace;
 pub use refusal::{Refusal, RefusalKind, Reply};
+pub use transports::{Attached, Encodings, Payloads, RequestSink, Transports, read_answer};
 
 use self::core::{Core, Next};
 use self::liveness::{FinishGuard, Liveness};

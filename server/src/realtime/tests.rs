@@ -28,7 +28,7 @@ struct Rig {
 
 fn rig(pace: Pace, paused: bool, external: bool) -> Rig {
     let mut scenario = ScenarioConfig::default();
-    let (link, rx) = super::lockstep::channel_link(Duration::from_millis(100));
+    let (link, rx) = super::transports::channel_link(Duration::from_millis(100));
     let lockstep = external.then_some(link);
     if external {
         scenario.controller = ControllerKind::External;
