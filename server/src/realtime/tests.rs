@@ -26,9 +26,13 @@ struct Rig {
     owner: Arc<super::lockstep::Owner>,
 }
 
+/// The busy-wait of the rig's lockstep link.
+const SPIN: Duration = Duration::from_micros(50);
+
 fn rig(pace: Pace, paused: bool, external: bool) -> Rig {
     let mut scenario = ScenarioConfig::default();
-    let (link, rx) = super::transports::channel_link(Duration::from_millis(100));
+    let (mut link, rx) = super::transports::channel_link(Duration::from_millis(100));
+    link.spin = SPIN;
     let lockstep = external.then_some(link);
     if external {
         scenario.controller = ControllerKind::External;
@@ -266,4 +270,17 @@ fn a_run_is_bound_to_the_first_controller_that_answers_it() {
     answer(&mut r, seq, "intruder");
     assert_eq!(r.core.next(r.at(6)), Next::Step, "the new run's first answer binds it");
     assert!(!r.owner.admits(Some("pilot")));
+}
+
+#[test]
+fn the_loop_busy_waits_only_while_an_external_controller_flies_a_free_running_run() {
+    let spin_at_first_tick = |pace, external| {
+        let mut r = rig(pace, false, external);
+        // The first tick: the built-in controller steps it; the external one holds it for its answer.
+        r.core.step(r.at(0));
+        r.core.spin()
+    };
+    assert_eq!(spin_at_first_tick(Pace::FreeRunning, true), SPIN);
+    assert_eq!(spin_at_first_tick(Pace::Scaled(1.0), true), Duration::ZERO, "paced: never");
+    assert_eq!(spin_at_first_tick(Pace::FreeRunning, false), Duration::ZERO, "the built-in controller");
 }
