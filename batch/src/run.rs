@@ -1,13 +1,18 @@
 //! Headless runs on the machine's clock and disk: [`mluas_sim::run::run`] timed, logged to
-//! `timeseries.csv`, summarised in `summary.json` and drawn by [`crate::plots`].
+//! `timeseries.csv`, summarised in `summary.json`, recorded as MCAP on request and drawn by
+//! [`crate::plots`].
 
+use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
 
+use mluas_protocol::mission::MissionStart;
+use mluas_record::RunRecord;
+
 use mluas_sim::run::{CHANNELS, RunOutput, Summary};
-use mluas_sim::scenario::{ConfigError, ScenarioConfig};
-use mluas_sim::simulation::Sample;
+use mluas_sim::scenario::{ConfigError, RunLength, ScenarioConfig};
+use mluas_sim::simulation::{Sample, Simulation};
 use serde::Serialize;
 
 /// A headless run and how long its stepping took on the wall clock.
@@ -98,6 +103,25 @@ pub fn write_timeseries(path: &Path, samples: &[Sample]) -> std::io::Result<()> 
         writeln!(w, ",{},{},{}", s.intercept.x, s.intercept.y, s.grasp_time)?;
     }
     w.flush()
+}
+
+/// Writes the run as an MCAP recording (`mluas_record`): every sample on every topic, the events,
+/// the mission, and the scenario (as TOML) and the run's settings as the file's metadata.
+pub fn write_recording(path: &Path, cfg: &ScenarioConfig, duration: f64, run: &Timed) -> anyhow::Result<()> {
+    let sim = Simulation::new(cfg.clone(), RunLength::fixed(duration)?)?;
+    let mission = mluas_sim::wire::active_mission(&sim, 1, MissionStart::NewRun);
+    let settings = BTreeMap::from([
+        ("mluas_version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
+        ("duration_s".to_string(), duration.to_string()),
+        ("samples".to_string(), run.output.samples.len().to_string()),
+        ("scenario_toml".to_string(), toml::to_string(cfg)?),
+    ]);
+    let metadata = BTreeMap::from([("mluas.run".to_string(), settings)]);
+    let setup = mluas_record::Setup { plant: cfg.plant, f_max: cfg.allocation.f_max };
+    let record =
+        RunRecord { run: 1, mission: &mission, samples: &run.output.samples, events: &run.output.events };
+    mluas_record::write_run(path, setup, &metadata, &record)?;
+    Ok(())
 }
 
 /// Writes `summary.json`.

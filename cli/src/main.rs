@@ -34,13 +34,17 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         state: PathBuf,
     },
-    /// Run the scenario headless as fast as possible; write timeseries.csv, summary.json and figures.
+    /// Run the scenario headless as fast as possible; write timeseries.csv, summary.json and figures
+    /// (and an MCAP recording with --record).
     Run {
         #[command(flatten)]
         scenario: Scenario,
         /// Chain controller.
         #[arg(long)]
         controller: Option<Ctrl>,
+        /// Also record the run as MCAP (Foxglove, PlotJuggler, Rerun): every sample on every topic.
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<PathBuf>,
     },
     /// Run AISMC and PD on the same scenario and draw them on the same axes, with a table.
     Compare {
@@ -60,7 +64,9 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Inspect { state } => scenario::inspect(&state).map(|json| println!("{json}")),
-        Command::Run { scenario, controller } => scenario::run_one(&scenario, controller),
+        Command::Run { scenario, controller, record } => {
+            scenario::run_one(&scenario, controller, record.as_deref())
+        }
         Command::Compare { scenario } => scenario::compare(&scenario),
         Command::Serve(args) => serve::serve(&args),
         Command::Campaign(c) => campaign::campaign(c),

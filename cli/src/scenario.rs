@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use clap::ValueEnum;
 use mluas_batch::plots::{Series, draw_all};
-use mluas_batch::run::{Timed, run, write_summary, write_timeseries};
+use mluas_batch::run::{Timed, run, write_recording, write_summary, write_timeseries};
 use mluas_server::config::Config;
 use mluas_sim::allocation::AllocationKind;
 use mluas_sim::control::ControllerKind;
@@ -140,13 +140,23 @@ fn marks(cfg: &ScenarioConfig) -> anyhow::Result<Vec<f64>> {
     Ok(vec![t1, t2])
 }
 
-/// `run`: one scenario to its end, its files and figures.
-pub fn run_one(s: &Scenario, controller: Option<Ctrl>) -> anyhow::Result<()> {
+/// `run`: one scenario to its end, its files and figures (and its recording, if asked for).
+pub fn run_one(s: &Scenario, controller: Option<Ctrl>, record: Option<&Path>) -> anyhow::Result<()> {
     let mut cfg = scenario_config(s)?;
     if let Some(c) = controller {
         cfg.controller = controller_kind(c);
     }
     let out = execute(cfg.clone(), s, &s.out)?;
+    if let Some(path) = record {
+        let started = std::time::Instant::now();
+        write_recording(path, &cfg, s.duration, &out)?;
+        println!(
+            "recorded {} samples in {:.3} s → {}",
+            out.output.samples.len(),
+            started.elapsed().as_secs_f64(),
+            path.display()
+        );
+    }
     if !s.no_plots {
         let label = out.output.summary.controller.to_uppercase();
         draw_all(&s.out, &[Series { label: &label, samples: &out.output.samples }], &marks(&cfg)?)?;

@@ -109,6 +109,9 @@ pub struct Serve {
     /// default: MAVSDK, QGroundControl) or ardupilot (ArduCopter modes) [config: mavlink.flavour]
     #[arg(long, value_enum, value_name = "FLAVOUR", env = "MLUAS_MAVLINK_FLAVOUR")]
     mavlink_flavour: Option<mluas_server::config::Flavour>,
+    /// Record what is served as MCAP (Foxglove, PlotJuggler, Rerun) to this file [config: record.path]
+    #[arg(long, value_name = "FILE.mcap", env = "MLUAS_RECORD")]
+    record: Option<PathBuf>,
     /// Write every MAVLink frame sent and received to this `.tlog`.
     #[arg(long, value_name = "FILE", env = "MLUAS_MAVLINK_TLOG")]
     mavlink_tlog: Option<PathBuf>,
@@ -193,6 +196,9 @@ impl Serve {
         cfg.serve.paused |= self.paused;
         if let Some(d) = self.duration {
             cfg.serve.duration = d;
+        }
+        if let Some(r) = &self.record {
+            cfg.record.path = Some(r.clone());
         }
     }
 

@@ -262,6 +262,23 @@ pub enum Event {
 }
 
 impl Event {
+    /// When it happened, sim time, s.
+    pub fn t(&self) -> f64 {
+        match self {
+            Event::PhaseChange { t, .. }
+            | Event::Pick { t, .. }
+            | Event::Miss { t, .. }
+            | Event::SetDown { t, .. }
+            | Event::FenceBreach { t, .. }
+            | Event::FaultInjected { t, .. }
+            | Event::FaultCleared { t, .. }
+            | Event::WindChanged { t, .. }
+            | Event::InterceptReplanned { t, .. }
+            | Event::InterceptAborted { t, .. } => *t,
+            Event::Exit { status } => status.t(),
+        }
+    }
+
     /// The event's kind as on the wire: `phase_change`, `pick`, `miss`, `set_down`, `fence_breach`, `fault_injected`,
     /// `fault_cleared`, `wind_changed`, `intercept_replanned`, `intercept_aborted`, `exit`.
     pub fn kind(&self) -> &'static str {

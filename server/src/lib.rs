@@ -17,6 +17,7 @@
 //! - [`mavlink`]: the MAVLink ground-station interface (four vehicles on one UDP endpoint, and TCP).
 //! - [`streams`]: the Zenoh telemetry, queryables, liveliness and lockstep link.
 //! - [`lockstep_udp`]: the lockstep link over UDP (no Zenoh on the controller's side).
+//! - [`recording`]: what is served, recorded as MCAP (`serve --record`).
 //! - [`serve`]: starting and stopping the loop and its services.
 //!
 //! The headless commands (runs, figures, campaigns) are `mluas-batch`'s; the command line that
@@ -32,6 +33,7 @@ pub(crate) mod mavlink;
 pub(crate) mod metrics;
 pub(crate) mod problem;
 pub(crate) mod realtime;
+pub(crate) mod recording;
 pub mod serve;
 pub(crate) mod snapshot;
 pub(crate) mod streams;

@@ -24,6 +24,7 @@ use crate::lockstep_udp::LockstepUdp;
 use crate::mavlink::Mavlink;
 use crate::metrics::Metrics;
 use crate::realtime::{self, Handle, Heard, Listener, LoopConfig, LoopThread, Transports};
+use crate::recording::{RecordCollector, Recorder};
 use crate::snapshot::Snapshot;
 use crate::streams::Streams;
 use crate::supervise::Supervisor;
@@ -62,6 +63,17 @@ async fn start_services(
     } else {
         None
     };
+    let recorder = match &cfg.record.path {
+        Some(path) => {
+            let setup = mluas_record::Setup { plant: cfg.scenario.plant, f_max };
+            let rec = Recorder::create(&cfg.record, path, setup)?;
+            metrics.register(Box::new(RecordCollector(rec.stats.clone())));
+            let (r, h, stop) = (rec.clone(), handle.clone(), supervisor.shutdown().clone());
+            supervisor.spawn("record", move || crate::recording::feed(r.clone(), h.clone(), stop.clone()));
+            Some(rec)
+        }
+        None => None,
+    };
     let stats = Arc::new(HttpStats::default());
     metrics.register(Box::new(HttpCollector(stats.clone())));
     let router = crate::http::router(handle.clone(), &cfg.http, supervisor.clone(), Arc::new(metrics))
@@ -78,7 +90,7 @@ async fn start_services(
     });
     let (h, stop) = (handle.clone(), supervisor.shutdown().clone());
     supervisor.spawn("logger", move || log_notices(h.clone(), stop.clone()));
-    Ok(Services { http_addr, mavlink, streams, lockstep_udp })
+    Ok(Services { http_addr, mavlink, streams, lockstep_udp, recorder })
 }
 
 /// The services started around the loop.
@@ -87,6 +99,7 @@ struct Services {
     mavlink: Option<Mavlink>,
     streams: Option<Streams>,
     lockstep_udp: Option<LockstepUdp>,
+    recorder: Option<Arc<Recorder>>,
 }
 
 /// Why `serve` stopped without being asked to: the simulation loop's thread ended. This is the one
@@ -106,6 +119,7 @@ pub struct Server {
     streams: Option<Streams>,
     mavlink: Option<Mavlink>,
     lockstep_udp: Option<LockstepUdp>,
+    recorder: Option<Arc<Recorder>>,
     zenoh_listen: Vec<String>,
 }
 
@@ -134,7 +148,7 @@ impl Server {
         // The services, in order; if one cannot start, those started stop with the loop (the
         // thread stops when dropped).
         let services = start_services(&cfg, &handle, &supervisor, &transports);
-        let Services { http_addr, mavlink, streams, lockstep_udp } = match services.await {
+        let Services { http_addr, mavlink, streams, lockstep_udp, recorder } = match services.await {
             Ok(s) => s,
             Err(e) => {
                 supervisor.shutdown().cancel();
@@ -163,6 +177,7 @@ impl Server {
             streams,
             mavlink,
             lockstep_udp,
+            recorder,
             zenoh_listen: cfg.zenoh.listen.clone(),
         })
     }
@@ -217,6 +232,9 @@ impl Server {
         }
         if let Some(m) = self.mavlink {
             m.close();
+        }
+        if let Some(r) = self.recorder {
+            r.close();
         }
         let thread = self.thread;
         let last = tokio::task::spawn_blocking(move || thread.stop()).await.expect("join the loop thread");

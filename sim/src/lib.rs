@@ -43,6 +43,7 @@
 //!   makes it act ([`dynamics`]).
 //! - [`tracker`]: a simulated tracker of the target, its fixes noisy and late as configured.
 //! - [`rule`]: the interval a number must lie in, checked and said one way everywhere.
+//! - [`wire`]: a sample's parts in the protocol's state types, never NaN.
 //! - [`faults`]: injected faults (motors, attitude loops, loads, sensors, data link), their
 //!   schedule and combined effect.
 
@@ -70,3 +71,4 @@ pub mod simulation;
 pub mod tracker;
 pub mod trajectory;
 pub mod wind;
+pub mod wire;

@@ -70,10 +70,12 @@ def test_rate_requests_are_capped(serve):
         key = (m.get_srcSystem(), m.get_type())
         rates[key] = rates.get(key, 0) + 0.5
     # At most 10 Hz for each stream of each vehicle (six values each for NAMED_VALUE_FLOAT, from
-    # MAV 1) and 50 Hz for ATTITUDE; one frame more or less at the window's edges.
+    # MAV 1) and 50 Hz for ATTITUDE; one pass more at each of the window's edges (a pass of
+    # NAMED_VALUE_FLOAT is six frames: 21 passes fall in a 2 s window when both edges catch one).
     for (sysid, kind), hz in rates.items():
         cap = {"ATTITUDE": 50, "NAMED_VALUE_FLOAT": 60}.get(kind, 10)
-        assert hz <= cap + 1, (sysid, kind, hz)
+        per_pass = 6 if kind == "NAMED_VALUE_FLOAT" else 1
+        assert hz <= cap + per_pass, (sysid, kind, hz)
     assert all(40 <= rates.get((v, "ATTITUDE"), 0) <= 51 for v in (1, 2, 3, 4)), rates
     assert len(got) / 2.0 < 1000, len(got)  # not the 5,400 of old
 

@@ -13,6 +13,7 @@
 //! - [`lockstep`]: `[lockstep]`, the external controller's timeout and the UDP lockstep transport.
 //! - [`mavlink`]: `[mavlink]`, the ground-station interface.
 //! - [`access`]: `[access]`, who may change the simulation.
+//! - [`record`]: `[record]`, an MCAP recording of what is served.
 //!
 //! Secrets (the API token, the signing passphrase, the Zenoh password) may be given as files
 //! (`*_file`: a secrets file's first line, as Docker and Kubernetes mount them), read at start.
@@ -25,6 +26,7 @@ pub mod access;
 pub mod http;
 pub mod lockstep;
 pub mod mavlink;
+pub mod record;
 pub mod serve;
 pub mod zenoh;
 
@@ -38,6 +40,7 @@ pub use access::{AccessConfig, AccessMode};
 pub use http::HttpConfig;
 pub use lockstep::LockstepConfig;
 pub use mavlink::{Flavour, Home, MavlinkConfig};
+pub use record::RecordConfig;
 pub use serve::{ServeConfig, TIME_SCALE_RANGE};
 pub use zenoh::{ZenohConfig, check_protected, session_config};
 
@@ -78,10 +81,12 @@ pub struct Config {
     pub lockstep: LockstepConfig,
     /// `[access]`: who may change the simulation.
     pub access: AccessConfig,
+    /// `[record]`: an MCAP recording.
+    pub record: RecordConfig,
 }
 
 /// The top-level tables that belong to services rather than to the scenario.
-const SERVICE_TABLES: [&str; 6] = ["serve", "http", "zenoh", "mavlink", "lockstep", "access"];
+const SERVICE_TABLES: [&str; 7] = ["serve", "http", "zenoh", "mavlink", "lockstep", "access", "record"];
 
 /// The first line of the secrets file `path` (for `field`): not empty.
 fn read_secret(field: &str, path: &Path) -> anyhow::Result<String> {
@@ -137,6 +142,7 @@ impl Config {
         self.zenoh.validate()?;
         self.mavlink.validate()?;
         self.lockstep.validate()?;
+        self.record.validate()?;
         check_control_source(self.scenario.controller, self.lockstep_transport())?;
         Ok(())
     }
@@ -163,6 +169,7 @@ impl Config {
         table.insert("mavlink".into(), toml::Value::try_from(mavlink)?);
         table.insert("lockstep".into(), toml::Value::try_from(self.lockstep)?);
         table.insert("access".into(), toml::Value::try_from(self.access)?);
+        table.insert("record".into(), toml::Value::try_from(self.record.clone())?);
         Ok(toml::to_string(&table)?)
     }
 }
@@ -205,7 +212,7 @@ fn parse_unchecked(text: &str) -> anyhow::Result<Config> {
         let value = table.remove(name).unwrap_or_else(|| toml::Value::Table(Default::default()));
         value.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("[{name}]: {}", e.message()))
     }
-    let [serve, http, zenoh, mavlink, lockstep, access] = SERVICE_TABLES;
+    let [serve, http, zenoh, mavlink, lockstep, access, record] = SERVICE_TABLES;
     let cfg = Config {
         serve: service(&mut table, serve)?,
         http: service(&mut table, http)?,
@@ -213,6 +220,7 @@ fn parse_unchecked(text: &str) -> anyhow::Result<Config> {
         mavlink: service(&mut table, mavlink)?,
         lockstep: service(&mut table, lockstep)?,
         access: service(&mut table, access)?,
+        record: service(&mut table, record)?,
         scenario: table.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("{}", e.message()))?,
     };
     Ok(cfg)

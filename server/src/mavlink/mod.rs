@@ -324,7 +324,7 @@ mod tests {
         let cfg = mluas_sim::scenario::ScenarioConfig::default();
         let length = mluas_sim::scenario::RunLength::fixed(10.0).unwrap();
         let sim = mluas_sim::simulation::Simulation::new(cfg, length).unwrap();
-        let mission = crate::snapshot::active_mission(&sim, 1, mluas_protocol::mission::MissionStart::NewRun);
+        let mission = mluas_sim::wire::active_mission(&sim, 1, mluas_protocol::mission::MissionStart::NewRun);
         let state = crate::snapshot::LoopState {
             run: 1,
             mode: mluas_protocol::state::RunMode::Paused,

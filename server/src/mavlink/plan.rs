@@ -361,7 +361,7 @@ mod tests {
             mluas_sim::scenario::RunLength::fixed(10.0).unwrap(),
         )
         .unwrap();
-        let mission = crate::snapshot::active_mission(&sim, 1, mluas_protocol::mission::MissionStart::NewRun);
+        let mission = mluas_sim::wire::active_mission(&sim, 1, mluas_protocol::mission::MissionStart::NewRun);
         let clock = crate::realtime::Pace::Scaled(1.0).clock();
         let state = crate::snapshot::LoopState {
             run: 1,

@@ -16,7 +16,7 @@ use mluas_sim::simulation::{Simulation, StepOutcome};
 use super::lockstep::{ExternalController, Offer, Wait};
 use super::refusal::Refusal;
 use crate::config::check_control_source;
-use crate::snapshot::active_mission;
+use mluas_sim::wire::active_mission;
 
 /// The run and what flies it.
 pub(super) struct Lifecycle {

@@ -123,12 +123,20 @@ pub enum Listener {
     Logger,
     /// The history a late client reads (`GET /api/v1/history`).
     History,
+    /// The MCAP recording (`serve --record`).
+    Recorder,
 }
 
 impl Listener {
     /// Every listener, in counter order.
-    pub const ALL: [Listener; 5] =
-        [Listener::Sse, Listener::Mavlink, Listener::Zenoh, Listener::Logger, Listener::History];
+    pub const ALL: [Listener; 6] = [
+        Listener::Sse,
+        Listener::Mavlink,
+        Listener::Zenoh,
+        Listener::Logger,
+        Listener::History,
+        Listener::Recorder,
+    ];
 
     /// Its name in `/metrics`.
     pub fn name(self) -> &'static str {
@@ -138,6 +146,7 @@ impl Listener {
             Listener::Zenoh => "zenoh",
             Listener::Logger => "logger",
             Listener::History => "history",
+            Listener::Recorder => "recorder",
         }
     }
 }

@@ -48,6 +48,10 @@ pub struct Sample {
     pub loads: [f64; 3],
     /// Where each hook's object is now (a picked one: where it was picked), m.
     pub objects: [Point; 3],
+    /// Whether each hook's object still waits on the ground (not picked, not given up).
+    pub waiting: [bool; 3],
+    /// How fast each hook's object moves now, m/s.
+    pub object_velocities: [Point; 3],
     /// Where the latest live estimate puts the target (hook 2's object) now, extrapolated from
     /// its fix at its velocity, m; `None` without an estimate.
     pub target: Option<Point>,
@@ -177,6 +181,8 @@ impl Simulation {
             rho: m * qdd + bias - thrust_force,
             loads: self.plant.model().loads,
             objects: *self.captures.objects(),
+            waiting: self.waiting(),
+            object_velocities: self.object_velocities(),
             target: self.intercept.predicted(t),
             intercept: Point::new(self.trajectory.spec().x_o, self.trajectory.spec().z_o),
             grasp_time: self.trajectory.grasp_time(),

@@ -1,0 +1,235 @@
+//! Every topic of a recording (and of a live view: the same [`Channels`] on any Foxglove sink),
+//! and how one sample of a run becomes a message on each. Message times are sim time.
+//!
+//! | topic | schema | encoding | when |
+//! |---|---|---|---|
+//! | `/chain/state` | `ChainTelemetry` (as on Zenoh) | JSON | every sample |
+//! | `/mav{i}/telemetry`, i = 1..4 | `MavTelemetry` (as on Zenoh) | JSON | every sample |
+//! | `/payload{j}/state`, j = 1..3 | `PayloadTelemetry` (as on Zenoh) | JSON | every sample |
+//! | `/control` | [`ControlTelemetry`]: e, u, η, ρ | JSON | every sample |
+//! | `/mission` | `ActiveMission` (as on Zenoh) | JSON | at its start and each re-plan |
+//! | `/events` | `foxglove.Log`, the event as JSON | protobuf | each event |
+//! | `/tf` | `foxglove.FrameTransforms` | protobuf | every sample |
+//! | `/mavs/poses` | `foxglove.PosesInFrame` | protobuf | every sample |
+//! | `/scene` | `foxglove.SceneUpdate` | protobuf | every sample; the swoop with each mission |
+
+use std::sync::Arc;
+
+use foxglove::messages::{FrameTransforms, Log, PosesInFrame, SceneUpdate, log};
+use foxglove::{Context, Encode, FoxgloveError, PartialMetadata, RawChannel, Schema};
+use mluas_protocol::events::Event;
+use mluas_protocol::mission::ActiveMission;
+use mluas_protocol::state::ChainVector;
+use mluas_protocol::streams::{ChainTelemetry, MavTelemetry, PayloadTelemetry};
+use mluas_sim::params::PlantParams;
+use mluas_sim::simulation::Sample;
+use mluas_sim::wire::{self, Bodies, chain_vector, finite};
+use serde::Serialize;
+
+use crate::scene::{self, timestamp};
+
+/// The controller's internals at one sample.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct ControlTelemetry {
+    /// Sim time, s.
+    pub sim_time: f64,
+    /// Sample number on this topic, from 1.
+    pub seq: u64,
+    /// Run number.
+    pub run: u64,
+    /// e = q − q^d.
+    pub tracking_error: ChainVector,
+    /// u = [u_x, u_z, u_Θ1, u_Θ2, u_Θ3], N and N·m.
+    pub control: ChainVector,
+    /// The AISMC's adaptive gains η (absent for the other controllers).
+    pub adaptive_gains: Option<ChainVector>,
+    /// ρ = M q̈ + C q̇ + G − Q: what the payloads and friction do to the chain (ERRATA §7).
+    pub disturbance: ChainVector,
+}
+
+/// One topic: a channel with its schema, whose messages the caller encodes into a buffer it
+/// reuses (JSON, or protobuf for Foxglove's well-known schemas).
+struct Topic {
+    channel: Arc<RawChannel>,
+}
+
+impl Topic {
+    /// A JSON topic of `T`, with `T`'s JSON Schema.
+    fn json<T: utoipa::ToSchema>(ctx: &Arc<Context>, topic: &str) -> Result<Self, FoxgloveError> {
+        let schema = Schema::new(T::name(), "jsonschema", crate::schema::of::<T>());
+        let channel = ctx.channel_builder(topic).message_encoding("json").schema(schema).build_raw()?;
+        Ok(Self { channel })
+    }
+
+    /// JSON topics 1..=N of `T`, named by `topic`.
+    fn numbered<T: utoipa::ToSchema, const N: usize>(
+        ctx: &Arc<Context>,
+        topic: impl Fn(usize) -> String,
+    ) -> Result<[Self; N], FoxgloveError> {
+        let topics = (1..=N).map(|k| Self::json::<T>(ctx, &topic(k))).collect::<Result<Vec<_>, _>>()?;
+        topics.try_into().map_err(|_| FoxgloveError::ValueError(format!("{N} topics")))
+    }
+
+    /// A topic in the well-known schema `T` (protobuf).
+    fn well_known<T: Encode>(ctx: &Arc<Context>, topic: &str) -> Result<Self, FoxgloveError> {
+        let channel = ctx
+            .channel_builder(topic)
+            .message_encoding(T::get_message_encoding())
+            .schema(T::get_schema())
+            .build_raw()?;
+        Ok(Self { channel })
+    }
+
+    fn json_message<T: Serialize>(&self, buf: &mut Vec<u8>, msg: &T, ns: u64) {
+        buf.clear();
+        if serde_json::to_writer(&mut *buf, msg).is_ok() {
+            self.channel.log_with_meta(buf, PartialMetadata::with_log_time(ns));
+        }
+    }
+
+    fn message<T: Encode>(&self, buf: &mut Vec<u8>, msg: &T, ns: u64) {
+        buf.clear();
+        if msg.encode(buf).is_ok() {
+            self.channel.log_with_meta(buf, PartialMetadata::with_log_time(ns));
+        }
+    }
+}
+
+/// The plant's geometry and limits a recording draws with.
+#[derive(Debug, Clone, Copy)]
+pub struct Setup {
+    /// Table I (l_l, l_p: where the bodies are).
+    pub plant: PlantParams,
+    /// f_max, N (the length of a thrust arrow at its limit).
+    pub f_max: f64,
+}
+
+/// Every topic, on one context.
+pub struct Channels {
+    setup: Setup,
+    chain: Topic,
+    mavs: [Topic; 4],
+    payloads: [Topic; 3],
+    control: Topic,
+    mission: Topic,
+    events: Topic,
+    tf: Topic,
+    poses: Topic,
+    scene: Topic,
+    seq: u64,
+    buf: Vec<u8>,
+    /// Log time = sim time + this, ns: a served recording's later runs continue after its earlier
+    /// ones ([`Channels::next_run`]); 0 for a headless run.
+    offset: u64,
+    /// The latest log time given, ns.
+    latest: u64,
+}
+
+impl Channels {
+    /// Every topic on `ctx`, for a chain built as `setup` says.
+    pub fn new(ctx: &Arc<Context>, setup: Setup) -> Result<Self, FoxgloveError> {
+        Ok(Self {
+            setup,
+            chain: Topic::json::<ChainTelemetry>(ctx, "/chain/state")?,
+            mavs: Topic::numbered::<MavTelemetry, 4>(ctx, |i| format!("/mav{i}/telemetry"))?,
+            payloads: Topic::numbered::<PayloadTelemetry, 3>(ctx, |j| format!("/payload{j}/state"))?,
+            control: Topic::json::<ControlTelemetry>(ctx, "/control")?,
+            mission: Topic::json::<ActiveMission>(ctx, "/mission")?,
+            events: Topic::well_known::<Log>(ctx, "/events")?,
+            tf: Topic::well_known::<FrameTransforms>(ctx, "/tf")?,
+            poses: Topic::well_known::<PosesInFrame>(ctx, "/mavs/poses")?,
+            scene: Topic::well_known::<SceneUpdate>(ctx, "/scene")?,
+            seq: 0,
+            buf: Vec::with_capacity(4096),
+            offset: 0,
+            latest: 0,
+        })
+    }
+
+    /// A new run begins (its sim time starts again at 0): its messages go after everything
+    /// logged so far, 1 ms after the latest.
+    pub fn next_run(&mut self) {
+        self.offset = self.latest.saturating_add(1_000_000);
+    }
+
+    /// The log time of sim time `t`, ns: never before the latest given (a served run's notices
+    /// and samples come by different paths).
+    fn log_time(&mut self, t: f64) -> u64 {
+        let ns = scene::nanos(t).saturating_add(self.offset).max(self.latest);
+        self.latest = self.latest.max(ns);
+        ns
+    }
+
+    /// Sample `s` of run `run` on every per-sample topic (`wall_clock`: the Unix time the loop
+    /// published it, s; 0 in a headless run).
+    pub fn sample(&mut self, run: u64, s: &Sample, wall_clock: f64) {
+        self.seq += 1;
+        let ns = self.log_time(s.t);
+        let (seq, buf) = (self.seq, &mut self.buf);
+        let sim_time = finite(s.t);
+        let b = Bodies::at(s, &self.setup.plant);
+        let chain = ChainTelemetry {
+            sim_time,
+            seq,
+            run,
+            phase: s.phase,
+            chain: wire::chain(s),
+            reference: wire::reference(s),
+            tracking_error: chain_vector(&s.error),
+            control: chain_vector(&s.u),
+            wind: [finite(s.air.x), finite(s.air.y)],
+            active_faults: s.faults_active,
+        };
+        self.chain.json_message(buf, &chain, ns);
+        for (i, topic) in self.mavs.iter().enumerate() {
+            topic.json_message(buf, &MavTelemetry { sim_time, wall_clock, seq, run, mav: b.mav(s, i) }, ns);
+        }
+        for (j, topic) in self.payloads.iter().enumerate() {
+            topic.json_message(buf, &PayloadTelemetry { sim_time, seq, run, payload: b.payload(s, j) }, ns);
+        }
+        let control = ControlTelemetry {
+            sim_time,
+            seq,
+            run,
+            tracking_error: chain.tracking_error,
+            control: chain.control,
+            adaptive_gains: s.gains.as_ref().map(chain_vector),
+            disturbance: chain_vector(&s.rho),
+        };
+        self.control.json_message(buf, &control, ns);
+        self.tf.message(buf, &scene::transforms(s, &b), ns);
+        self.poses.message(buf, &scene::mav_poses(s, &b), ns);
+        self.scene.message(buf, &scene::chain(s, &b, &self.setup.plant, self.setup.f_max), ns);
+    }
+
+    /// A mission accepted at sim time `t`: on `/mission`, and its swoop on `/scene`.
+    pub fn mission(&mut self, t: f64, m: &ActiveMission) {
+        let ns = self.log_time(t);
+        self.mission.json_message(&mut self.buf, m, ns);
+        self.scene.message(&mut self.buf, &scene::swoop(t, m), ns);
+    }
+
+    /// An event of run `run`, as a log line (a miss, a fence breach, a fault or an unsuccessful
+    /// exit as a warning).
+    pub fn event(&mut self, run: u64, e: &Event) {
+        let (ts, _) = timestamp(e.t());
+        let ns = self.log_time(e.t());
+        let warning = match e {
+            Event::Miss { .. }
+            | Event::FenceBreach { .. }
+            | Event::FaultInjected { .. }
+            | Event::InterceptAborted { .. } => true,
+            Event::Exit { status } => !status.is_success(),
+            _ => false,
+        };
+        let level = if warning { log::Level::Warning } else { log::Level::Info };
+        let msg = Log {
+            timestamp: Some(ts),
+            level: level as i32,
+            message: serde_json::to_string(e).unwrap_or_default(),
+            name: format!("run {run}: {}", e.kind()),
+            ..Default::default()
+        };
+        self.events.message(&mut self.buf, &msg, ns);
+    }
+}

@@ -1,0 +1,261 @@
+//! `serve --record FILE.mcap` (`[record]`): what the server serves, recorded as MCAP on the topics
+//! of `mluas_record` (the same a headless `run --record` writes).
+//!
+//! A supervised task takes the loop's latest snapshot at `record.rate` (by the loop's
+//! [`Ticker`](crate::realtime::Ticker), so a sample goes as its step ends) and hears its notices
+//! (events, missions); it queues them for a writer thread of its own (at most [`QUEUE`]; past that
+//! they are dropped and counted), never blocking the loop or a tokio worker. The writer finishes a
+//! chunk and flushes the file at least every [`FLUSH_EVERY`], so a SIGKILL loses at most the last
+//! second (the file then lacks its summary; MCAP readers recover it by scanning); a clean stop
+//! writes the summary. Once the file passes `record.max_bytes` it is closed and the recording stops.
+//! Log times are sim time, each new run continuing 1 ms after the last message of the one before.
+
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
+use std::sync::{Arc, Mutex, PoisonError};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{Receiver, RecvTimeoutError, Sender};
+use mluas_protocol::events::Event;
+use mluas_protocol::mission::ActiveMission;
+use mluas_protocol::streams::BusEvent;
+use mluas_record::{Recording, Setup};
+use mluas_sim::simulation::Sample;
+use tokio_util::sync::CancellationToken;
+
+use crate::config::RecordConfig;
+use crate::realtime::{Handle, Heard, Listener};
+
+/// Items queued for the writer at most.
+pub const QUEUE: usize = 4096;
+/// The longest a message waits before it is in the file.
+pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
+
+/// What the writer logs.
+enum Item {
+    Sample { run: u64, sample: Box<Sample>, wall_clock: f64 },
+    Event { run: u64, event: Event },
+    Mission(Box<ActiveMission>),
+}
+
+impl Item {
+    fn run(&self) -> u64 {
+        match self {
+            Item::Sample { run, .. } | Item::Event { run, .. } => *run,
+            Item::Mission(m) => m.run,
+        }
+    }
+}
+
+/// What the recording has done, for `/metrics`.
+#[derive(Debug, Default)]
+pub struct RecordStats {
+    /// Samples written.
+    pub samples: AtomicU64,
+    /// Items dropped: the writer's queue was full, or the recording had stopped.
+    pub dropped: AtomicU64,
+    /// Bytes in the file as of its last flush.
+    pub bytes: AtomicU64,
+    /// Whether the recording is still being written.
+    pub open: AtomicBool,
+}
+
+/// The recording: its writer thread and the queue into it.
+pub struct Recorder {
+    tx: Mutex<Option<Sender<Item>>>,
+    thread: Mutex<Option<JoinHandle<()>>>,
+    /// What it has done.
+    pub stats: Arc<RecordStats>,
+    period: Duration,
+}
+
+impl Recorder {
+    /// Creates the file of `cfg` (replacing one there) and starts its writer.
+    pub fn create(cfg: &RecordConfig, path: &Path, setup: Setup) -> anyhow::Result<Arc<Self>> {
+        let rec = Recording::create(path, setup, &Default::default())
+            .map_err(|e| anyhow::anyhow!("record.path: {e}"))?;
+        let (tx, rx) = crossbeam_channel::bounded(QUEUE);
+        let stats = Arc::new(RecordStats::default());
+        stats.open.store(true, Relaxed);
+        let mut writer = Writer {
+            rec: Some(rec),
+            path: path.to_path_buf(),
+            max_bytes: cfg.max_bytes,
+            stats: stats.clone(),
+            run: None,
+        };
+        let thread = std::thread::Builder::new()
+            .name("mluas-record".into())
+            .spawn(move || writer.run(&rx))
+            .map_err(|e| anyhow::anyhow!("record: cannot start its writer: {e}"))?;
+        Ok(Arc::new(Self {
+            tx: Mutex::new(Some(tx)),
+            thread: Mutex::new(Some(thread)),
+            stats,
+            period: Duration::from_secs_f64(1.0 / cfg.rate),
+        }))
+    }
+
+    fn send(&self, item: Item) {
+        let guard = self.tx.lock().unwrap_or_else(PoisonError::into_inner);
+        if guard.as_ref().is_none_or(|tx| tx.try_send(item).is_err()) {
+            self.stats.dropped.fetch_add(1, Relaxed);
+        }
+    }
+
+    /// Writes out everything queued, the summary, and closes the file (later items are dropped).
+    pub fn close(&self) {
+        self.tx.lock().unwrap_or_else(PoisonError::into_inner).take();
+        if let Some(t) = self.thread.lock().unwrap_or_else(PoisonError::into_inner).take()
+            && t.join().is_err()
+        {
+            tracing::warn!("record: the writer panicked");
+        }
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        self.close();
+    }
+}
+
+/// The supervised task: the latest snapshot at the recording's rate, and every event and
+/// mission, queued for the writer. The mission being flown goes first (its notice came before).
+pub async fn feed(rec: Arc<Recorder>, handle: Handle, shutdown: CancellationToken) {
+    let mut notices = handle.notices(&shutdown, Listener::Recorder);
+    rec.send(Item::Mission(Box::new(handle.snapshot().mission)));
+    let mut ticker = handle.ticker(rec.period);
+    let mut last = (0, u64::MAX);
+    loop {
+        tokio::select! {
+            () = ticker.tick() => {
+                let snap = handle.snapshot();
+                if (snap.run, snap.steps) != last {
+                    last = (snap.run, snap.steps);
+                    rec.send(Item::Sample { run: snap.run, sample: Box::new(snap.sample), wall_clock: snap.wall_clock });
+                }
+            }
+            heard = notices.next() => match heard {
+                Some(Heard::Notice(BusEvent::Run { run, event })) => rec.send(Item::Event { run, event }),
+                Some(Heard::Notice(BusEvent::Mission { mission })) => rec.send(Item::Mission(mission)),
+                Some(Heard::Notice(BusEvent::Failsafe { .. })) => {}
+                Some(Heard::Lagged(k)) => {
+                    rec.stats.dropped.fetch_add(k, Relaxed);
+                }
+                None => return,
+            },
+        }
+    }
+}
+
+/// The writer thread's recording.
+struct Writer {
+    rec: Option<Recording>,
+    path: std::path::PathBuf,
+    max_bytes: u64,
+    stats: Arc<RecordStats>,
+    /// The run being logged.
+    run: Option<u64>,
+}
+
+impl Writer {
+    fn run(&mut self, rx: &Receiver<Item>) {
+        let mut due = Instant::now() + FLUSH_EVERY;
+        loop {
+            match rx.recv_timeout(due.saturating_duration_since(Instant::now())) {
+                Ok(item) => self.log(&item),
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => return self.close(),
+            }
+            if Instant::now() >= due {
+                self.flush();
+                due = Instant::now() + FLUSH_EVERY;
+            }
+        }
+    }
+
+    fn log(&mut self, item: &Item) {
+        let Some(rec) = self.rec.as_mut() else {
+            self.stats.dropped.fetch_add(1, Relaxed);
+            return;
+        };
+        let c = &mut rec.channels;
+        if self.run.is_some_and(|r| r < item.run()) {
+            c.next_run();
+        }
+        self.run = Some(self.run.map_or(item.run(), |r| r.max(item.run())));
+        match item {
+            Item::Sample { run, sample, wall_clock } => {
+                c.sample(*run, sample, *wall_clock);
+                self.stats.samples.fetch_add(1, Relaxed);
+            }
+            Item::Event { run, event } => c.event(*run, event),
+            Item::Mission(m) => c.mission(0.0, m),
+        }
+    }
+
+    /// Finishes the chunk, flushes the file, and closes it once past its bound.
+    fn flush(&mut self) {
+        let Some(rec) = &self.rec else { return };
+        if let Err(e) = rec.flush() {
+            tracing::warn!(error = %e, "record: flush failed");
+        }
+        let bytes = std::fs::metadata(&self.path).map_or(0, |m| m.len());
+        self.stats.bytes.store(bytes, Relaxed);
+        if bytes > self.max_bytes {
+            tracing::warn!(
+                bytes,
+                max_bytes = self.max_bytes,
+                "record: the file passed record.max_bytes; the recording stops"
+            );
+            self.close();
+        }
+    }
+
+    fn close(&mut self) {
+        if let Some(rec) = self.rec.take()
+            && let Err(e) = rec.close()
+        {
+            tracing::warn!(error = %e, "record: closing failed");
+        }
+        self.stats.open.store(false, Relaxed);
+    }
+}
+
+/// The recording's metric source.
+#[derive(Debug)]
+pub struct RecordCollector(pub Arc<RecordStats>);
+
+impl prometheus_client::collector::Collector for RecordCollector {
+    fn encode(&self, mut e: prometheus_client::encoding::DescriptorEncoder) -> std::fmt::Result {
+        let s = &self.0;
+        crate::metrics::counter(
+            &mut e,
+            "record_samples",
+            "Samples written to the MCAP recording",
+            s.samples.load(Relaxed),
+        )?;
+        crate::metrics::counter(
+            &mut e,
+            "record_dropped",
+            "Recording items dropped: its queue was full, its event stream lagged, or it had stopped",
+            s.dropped.load(Relaxed),
+        )?;
+        crate::metrics::gauge(
+            &mut e,
+            "record_bytes",
+            "Bytes in the MCAP recording as of its last flush",
+            None,
+            s.bytes.load(Relaxed) as f64,
+        )?;
+        crate::metrics::gauge(
+            &mut e,
+            "record_open",
+            "1 while the MCAP recording is being written",
+            None,
+            f64::from(u8::from(s.open.load(Relaxed))),
+        )
+    }
+}
