@@ -277,6 +277,12 @@ def follow_the_docs(r: Runner) -> None:
         assert "answered" in ctl.stdout.read()
         r.stop(lock)
 
+    # A recorded run, read back with Python's mcap as the Recordings page does.
+    (recorded,) = take("sh", r"-- run .*--record ")
+    r.run(recorded, timeout=600)
+    (reading,) = take("python", r"from mcap.reader import make_reader")
+    assert re.match(r"10001 samples, x from 0\.0 to \d+\.\d{3} m$", r.python(reading).strip())
+
     # Headless runs, the figures, inspect.
     for cmd in take("sh", r"^cargo run --release --bin mluas-server -- (run|compare) "):
         r.run(cmd, timeout=600)
@@ -359,6 +365,11 @@ def follow_the_docs(r: Runner) -> None:
     # Both processes' counts per exchange, and the Python controller's costs in either encoding.
     assert len(re.findall(r"^(server|controller) .*: [\d,]+ instructions per exchange", out.stdout, re.M)) == 2, out.stdout
     assert "json.loads" in out.stdout and "lockstep_binary.read_request" in out.stdout, out.stdout
+
+    (recording_bench,) = take("sh", r"benchmarks/recording\.py --seconds 20$")
+    out = r.run(recording_bench.replace("--seconds 20", "--seconds 2") + " --repeats 1", timeout=300)
+    assert len(re.findall(r"MB per simulated minute", out.stdout)) == 2, out.stdout
+    assert len(re.findall(r"RTF worst \d+\.\d+ % off 1 each second", out.stdout)) == 3, out.stdout
 
     # The architecture's promises: no OpenAPI in the core, no batch tooling in the server, and the
     # lint CI runs.

@@ -7,8 +7,10 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import signal
 import subprocess
+import sys
 import tomllib
 from collections import defaultdict
 from pathlib import Path
@@ -80,9 +82,19 @@ def recover(mcap: Path) -> list:
 
 
 @pytest.fixture(scope="module")
-def recorded(tmp_path_factory):
+def recorded_run(tmp_path_factory) -> tuple[Path, Path]:
     # 100 s at one sample every 50 ms: the paper's whole mission, 2,001 samples on each topic.
-    out, mcap = record(tmp_path_factory.mktemp("rec"), "--duration", "100", "--log-period", "0.05")
+    return record(tmp_path_factory.mktemp("rec"), "--duration", "100", "--log-period", "0.05")
+
+
+@pytest.fixture(scope="module")
+def recorded_file(recorded_run) -> Path:
+    return recorded_run[1]
+
+
+@pytest.fixture(scope="module")
+def recorded(recorded_run):
+    out, mcap = recorded_run
     topics, metadata = read(mcap)
     with (out / "timeseries.csv").open() as f:
         rows = list(csv.DictReader(f))
@@ -240,3 +252,20 @@ def test_a_record_file_that_cannot_be_created_stops_serve_with_its_name(tmp_path
     rate = subprocess.run([str(BINARY), "serve", "--print-config", "--config", "/dev/stdin"], input="[record]\nrate = 0\n",
                           capture_output=True, text=True, timeout=30)
     assert rate.returncode == 2 and "record.rate" in rate.stderr, rate.stderr
+
+
+def test_rerun_imports_the_recording_topic_for_topic(recorded_file, tmp_path):
+    """Rerun's own MCAP import (`rerun mcap check`, `rerun mcap convert`, PyPI's rerun-sdk) takes
+    every topic: none flagged, each an entity of the .rrd it makes."""
+    rerun = Path(sys.executable).parent / "rerun"
+    check = subprocess.run([str(rerun), "mcap", "check", str(recorded_file)], capture_output=True, text=True, timeout=300)
+    assert check.returncode == 0, check.stderr
+    rows = re.findall(r"^(\w+)\s+\d+\s+\d+\s+(/\S+)\s", check.stdout, re.M)
+    assert {t for _, t in rows} == set(PER_SAMPLE) | {"/mission", "/events"}, check.stdout
+    assert {s for s, _ in rows} == {"ok"}, check.stdout
+    rrd = tmp_path / "run.rrd"
+    subprocess.run([str(rerun), "mcap", "convert", str(recorded_file), "-o", str(rrd)], check=True, capture_output=True,
+                   timeout=300)
+    stats = subprocess.run([str(rerun), "rrd", "stats", str(rrd)], check=True, capture_output=True, text=True, timeout=300)
+    entities = set(re.findall(r"^(/[\w/]+): \d+$", stats.stdout, re.M))
+    assert set(PER_SAMPLE) <= entities, stats.stdout
