@@ -17,6 +17,7 @@ WORKDIR /src
 COPY Cargo.toml Cargo.lock ./
 COPY protocol protocol
 COPY sim sim
+COPY record record
 COPY server server
 COPY batch batch
 COPY cli cli

@@ -17,7 +17,8 @@
 //! - [`mavlink`]: the MAVLink ground-station interface (four vehicles on one UDP endpoint, and TCP).
 //! - [`streams`]: the Zenoh telemetry, queryables, liveliness and lockstep link.
 //! - [`lockstep_udp`]: the lockstep link over UDP (no Zenoh on the controller's side).
-//! - [`recording`]: what is served, recorded as MCAP (`serve --record`).
+//! - [`recording`]: what is served, recorded as MCAP (`serve --record`); [`rotation`]: the old
+//!   files kept beside a log or recording.
 //! - [`serve`]: starting and stopping the loop and its services.
 //!
 //! The headless commands (runs, figures, campaigns) are `mluas-batch`'s; the command line that
@@ -34,6 +35,7 @@ pub(crate) mod metrics;
 pub(crate) mod problem;
 pub(crate) mod realtime;
 pub(crate) mod recording;
+pub(crate) mod rotation;
 pub mod serve;
 pub(crate) mod snapshot;
 pub(crate) mod streams;

@@ -8,6 +8,7 @@
 //! chunk and flushes the file at least every [`FLUSH_EVERY`], so a SIGKILL loses at most the last
 //! second (the file then lacks its summary; MCAP readers recover it by scanning); a clean stop
 //! writes the summary. Once the file passes `record.max_bytes` it is closed and the recording stops.
+//! A file already there when the server starts is shifted to `x.mcap.1` ([`crate::rotation`]).
 //! Log times are sim time, each new run continuing 1 ms after the last message of the one before.
 
 use std::path::Path;
@@ -71,8 +72,10 @@ pub struct Recorder {
 }
 
 impl Recorder {
-    /// Creates the file of `cfg` (replacing one there) and starts its writer.
+    /// Creates the file of `cfg` (one already there shifted to `path.1`, and so on: nothing a
+    /// last run recorded is lost) and starts its writer.
     pub fn create(cfg: &RecordConfig, path: &Path, setup: Setup) -> anyhow::Result<Arc<Self>> {
+        crate::rotation::keep_existing(path);
         let rec = Recording::create(path, setup, &Default::default())
             .map_err(|e| anyhow::anyhow!("record.path: {e}"))?;
         let (tx, rx) = crossbeam_channel::bounded(QUEUE);

@@ -172,3 +172,14 @@ def test_the_campaign_cluster_shares_one_volume_and_the_nodes_one_image():
     ignore = (ROOT / ".dockerignore").read_text().splitlines()
     for src in re.findall(r"^COPY (\S+) ", node, re.M):
         assert f"!{src}" in ignore, f"{src} is left out of the build context by .dockerignore"
+
+
+def test_the_image_builds_every_crate_of_the_workspace():
+    """Every workspace member (a new crate too) is copied into the build stage and let through
+    the .dockerignore: once, a crate added without it broke `docker build` with cargo's 101."""
+    members = tomllib.loads((ROOT / "Cargo.toml").read_text())["workspace"]["members"]
+    copied = {a.split()[0] for i, a in dockerfile() if i == "COPY" and not a.startswith("--from")}
+    allowed = {line[1:] for line in (ROOT / ".dockerignore").read_text().splitlines() if line.startswith("!")}
+    for member in members:
+        assert member in copied, f"docker/Dockerfile does not COPY {member}"
+        assert member in allowed, f".dockerignore does not let {member} through"

@@ -134,8 +134,11 @@ def test_the_rust_udp_example_flies_the_chain_in_lockstep(serve):
                          text=True, timeout=30)
     assert out.returncode == 0, out.stderr
     answered = int(out.stdout.splitlines()[-1].split()[1])
-    st = srv.state()
-    assert answered > 1000 and st["steps"] >= answered - 1 and st["exit_status"] is None, (answered, st["steps"])
+    assert answered > 1000
+    # Every answered step shows at once, though the run now waits for an answer that will not come:
+    # within 0.5 s, not only when the failsafe (1 s) publishes (the state was once 4 steps old).
+    st = srv.wait_for(lambda s: s["steps"] >= answered - 1, timeout=0.5)
+    assert st["exit_status"] is None and st["mode"] == "running", st["mode"]
 
 
 def test_udp_lockstep_keeps_to_the_access_model(serve, tmp_path):

@@ -228,6 +228,18 @@ def test_a_served_run_is_recorded_across_runs_and_summarised_on_a_clean_stop(ser
     assert "phase_change" in kinds
 
 
+def test_a_restarted_server_keeps_the_last_recording_beside_the_new_one(serve, tmp_path):
+    mcap = tmp_path / "kept.mcap"
+    for _ in range(2):
+        srv = serve("--record", str(mcap))
+        srv.wait_for(lambda s: s["sim_time"] > 0.5)
+        srv.stop()
+    for path in (mcap, tmp_path / "kept.mcap.1"):
+        with path.open("rb") as f:
+            summary = make_reader(f).get_summary()
+        assert summary is not None and summary.statistics.message_count > 50, path
+
+
 def test_a_recording_killed_mid_run_is_readable_up_to_its_last_flush(serve, tmp_path):
     mcap = tmp_path / "killed.mcap"
     srv = serve("--record", str(mcap))

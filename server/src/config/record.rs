@@ -12,7 +12,8 @@ use super::within;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RecordConfig {
-    /// Record to this MCAP file (replaced if it exists; none: no recording).
+    /// Record to this MCAP file (one already there is kept as `FILE.1`, as the tlog's are; none:
+    /// no recording).
     pub path: Option<PathBuf>,
     /// Samples recorded per second of wall time, Hz (each the latest step's).
     pub rate: f64,

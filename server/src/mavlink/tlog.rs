@@ -5,7 +5,7 @@
 //! [`QUEUE`]; past that they are dropped and counted), and written out in whole records at least
 //! every [`FLUSH_EVERY`], so a SIGKILL loses at most the last second. A log that would pass
 //! `mavlink.tlog_max_bytes` is rotated first: `x.tlog` becomes `x.tlog.1` (and so on, the oldest
-//! of [`KEEP`] old files going), so the logs take at most (`KEEP` + 1) × the cap on disk. A log
+//! of [`KEEP`](crate::rotation::KEEP) old files going), so the logs take at most (`KEEP` + 1) × the cap on disk. A log
 //! already there when the server starts (a crashed or stopped server's) is rotated the same way,
 //! never truncated: a restart loses nothing the last run wrote.
 
@@ -24,8 +24,7 @@ pub const QUEUE: usize = 16_384;
 pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
 /// Written out sooner once this much is buffered, bytes.
 const BUFFER: usize = 64 * 1024;
-/// Old logs kept beside the current one.
-pub const KEEP: usize = 3;
+use crate::rotation::{keep_existing, shift_old};
 
 /// An open telemetry log.
 pub struct Tlog {
@@ -42,9 +41,7 @@ impl Tlog {
     /// Creates the log at `path` (an earlier one there rotated to `path.1`), rotated at
     /// `max_bytes`, and starts its writer.
     pub fn create(path: &Path, max_bytes: u64) -> anyhow::Result<Self> {
-        if std::fs::metadata(path).is_ok_and(|m| m.len() > 0) {
-            shift_old(path);
-        }
+        keep_existing(path);
         let file = std::fs::File::create(path)
             .map_err(|e| anyhow::anyhow!("mavlink.tlog: cannot create {}: {e}", path.display()))?;
         let (tx, rx) = crossbeam_channel::bounded(QUEUE);
@@ -148,18 +145,10 @@ impl Writer {
     }
 }
 
-/// `x.tlog` → `x.tlog.1` → … → `x.tlog.KEEP` (the oldest dropped).
-fn shift_old(path: &Path) {
-    let name = |k: usize| PathBuf::from(format!("{}.{k}", path.display()));
-    for k in (1..KEEP).rev() {
-        let _ = std::fs::rename(name(k), name(k + 1));
-    }
-    let _ = std::fs::rename(path, name(1));
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::rotation::KEEP;
 
     /// An empty folder of this test's own, and the log's path in it.
     fn scratch(name: &str) -> (PathBuf, PathBuf) {

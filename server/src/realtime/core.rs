@@ -28,8 +28,9 @@ use crate::snapshot::{LoopState, Snapshot};
 
 /// Paced at a period of at least this, the loop publishes a snapshot after every step, s.
 const PUBLISH_EVERY_STEP_PERIOD: f64 = 100e-6;
-/// Faster (and free-running), it publishes at most once per this interval of wall time.
-const PUBLISH_INTERVAL: Duration = Duration::from_micros(1000);
+/// Faster (and free-running), it publishes at most once per this interval of wall time, and what
+/// it has not yet published once it has waited this long ([`Core::publish_pending`]).
+pub(super) const PUBLISH_INTERVAL: Duration = Duration::from_micros(1000);
 /// How long a held run waits at most when no controller could answer (not reached: refused).
 const NO_CONTROLLER_WAIT: Duration = Duration::from_secs(1);
 
@@ -302,6 +303,16 @@ impl Core {
     /// The loop's figures at `now`.
     pub(super) fn stats(&mut self, now: Instant) -> LoopStats {
         self.metering.stats(&self.pacing, now)
+    }
+
+    /// Publishes the snapshot of `now` if a step taken is not in the last one. The loop calls this
+    /// once it has waited [`PUBLISH_INTERVAL`] for input: a free-running run publishes at most that
+    /// often while it steps, so without it a run held for its controller's answer (a controller
+    /// that stopped) would show a state some steps old until the failsafe.
+    pub(super) fn publish_pending(&mut self, now: Instant) {
+        if !self.outbox.holds(self.run.number(), self.run.sim().plant().steps()) {
+            self.publish(now);
+        }
     }
 
     /// Publishes the snapshot of `now`.

@@ -56,7 +56,7 @@ pub use pacing::Pace;
 pub use refusal::{Refusal, RefusalKind, Reply};
 pub use transports::{Attached, Encodings, Payloads, RequestSink, Transports, read_answer};
 
-use self::core::{Core, Next};
+use self::core::{Core, Next, PUBLISH_INTERVAL};
 use self::liveness::{FinishGuard, Liveness};
 use crate::snapshot::Snapshot;
 
@@ -409,7 +409,8 @@ pub fn spawn(cfg: LoopConfig) -> Result<(Handle, LoopThread), ConfigError> {
 /// The loop: every input that has arrived is applied (commands at step boundaries), then the core
 /// steps or the thread waits for input until the core's next deadline, at most [`MAX_WAIT`] so
 /// that the stop flag is seen (busy-waiting first for [`Core::spin`]: while an external controller
-/// flies a free-running run, its answer is looked for without sleeping, for a while).
+/// flies a free-running run, its answer is looked for without sleeping, for a while; what is not
+/// yet published goes out once it has waited [`PUBLISH_INTERVAL`]).
 fn run(core: &mut Core, inputs: &Inputs, stop: &AtomicBool, liveness: &Liveness) {
     let mut scheduling = priority::Scheduling::default();
     while !stop.load(Ordering::Acquire) {
@@ -424,7 +425,14 @@ fn run(core: &mut Core, inputs: &Inputs, stop: &AtomicBool, liveness: &Liveness)
             Next::Wait(until) => {
                 let until = until.map_or(now + MAX_WAIT, |t| t.min(now + MAX_WAIT));
                 let spun = (now + core.spin()).min(until);
-                if let Some(input) = inputs.spin_until(spun).or_else(|| inputs.recv_deadline(until)) {
+                let input = inputs
+                    .spin_until(spun)
+                    .or_else(|| inputs.recv_deadline(until.min(Instant::now() + PUBLISH_INTERVAL)))
+                    .or_else(|| {
+                        core.publish_pending(Instant::now());
+                        inputs.recv_deadline(until)
+                    });
+                if let Some(input) = input {
                     core.on_input(input, Instant::now());
                 }
             }

@@ -68,6 +68,12 @@ impl Outbox {
         self.last_publish = now;
     }
 
+    /// Whether the last snapshot published is of step `steps` of run `run`.
+    pub(super) fn holds(&self, run: u64, steps: u64) -> bool {
+        let s = self.published.load();
+        (s.run, s.steps) == (run, steps)
+    }
+
     /// When the last snapshot was published.
     pub(super) fn last_publish(&self) -> Instant {
         self.last_publish
