@@ -18,7 +18,7 @@
 //! - [`streams`]: the Zenoh telemetry, queryables, liveliness and lockstep link.
 //! - [`lockstep_udp`]: the lockstep link over UDP (no Zenoh on the controller's side).
 //! - [`recording`]: what is served, recorded as MCAP (`serve --record`); [`rotation`]: the old
-//!   files kept beside a log or recording.
+//!   files kept beside a log or recording; [`writer`]: the thread each of them writes on.
 //! - [`serve`]: starting and stopping the loop and its services.
 //!
 //! The headless commands (runs, figures, campaigns) are `mluas-batch`'s; the command line that
@@ -40,3 +40,4 @@ pub mod serve;
 pub(crate) mod snapshot;
 pub(crate) mod streams;
 pub(crate) mod supervise;
+pub(crate) mod writer;

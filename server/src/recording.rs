@@ -12,12 +12,11 @@
 //! Log times are sim time, each new run continuing 1 ms after the last message of the one before.
 
 use std::path::Path;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
-use std::sync::{Arc, Mutex, PoisonError};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crossbeam_channel::{Receiver, RecvTimeoutError, Sender};
+use crossbeam_channel::{Receiver, RecvTimeoutError};
 use mluas_protocol::events::Event;
 use mluas_protocol::mission::ActiveMission;
 use mluas_protocol::streams::BusEvent;
@@ -27,6 +26,7 @@ use tokio_util::sync::CancellationToken;
 
 use crate::config::RecordConfig;
 use crate::realtime::{Handle, Heard, Listener};
+use crate::writer::WriterThread;
 
 /// Items queued for the writer at most.
 pub const QUEUE: usize = 4096;
@@ -64,8 +64,7 @@ pub struct RecordStats {
 
 /// The recording: its writer thread and the queue into it.
 pub struct Recorder {
-    tx: Mutex<Option<Sender<Item>>>,
-    thread: Mutex<Option<JoinHandle<()>>>,
+    writer: WriterThread<Item>,
     /// What it has done.
     pub stats: Arc<RecordStats>,
     period: Duration,
@@ -78,7 +77,6 @@ impl Recorder {
         crate::rotation::keep_existing(path);
         let rec = Recording::create(path, setup, &Default::default())
             .map_err(|e| anyhow::anyhow!("record.path: {e}"))?;
-        let (tx, rx) = crossbeam_channel::bounded(QUEUE);
         let stats = Arc::new(RecordStats::default());
         stats.open.store(true, Relaxed);
         let mut writer = Writer {
@@ -88,39 +86,19 @@ impl Recorder {
             stats: stats.clone(),
             run: None,
         };
-        let thread = std::thread::Builder::new()
-            .name("mluas-record".into())
-            .spawn(move || writer.run(&rx))
-            .map_err(|e| anyhow::anyhow!("record: cannot start its writer: {e}"))?;
-        Ok(Arc::new(Self {
-            tx: Mutex::new(Some(tx)),
-            thread: Mutex::new(Some(thread)),
-            stats,
-            period: Duration::from_secs_f64(1.0 / cfg.rate),
-        }))
+        let writer = WriterThread::spawn("record", QUEUE, move |rx| writer.run(&rx))?;
+        Ok(Arc::new(Self { writer, stats, period: Duration::from_secs_f64(1.0 / cfg.rate) }))
     }
 
     fn send(&self, item: Item) {
-        let guard = self.tx.lock().unwrap_or_else(PoisonError::into_inner);
-        if guard.as_ref().is_none_or(|tx| tx.try_send(item).is_err()) {
+        if !self.writer.send(item) {
             self.stats.dropped.fetch_add(1, Relaxed);
         }
     }
 
     /// Writes out everything queued, the summary, and closes the file (later items are dropped).
     pub fn close(&self) {
-        self.tx.lock().unwrap_or_else(PoisonError::into_inner).take();
-        if let Some(t) = self.thread.lock().unwrap_or_else(PoisonError::into_inner).take()
-            && t.join().is_err()
-        {
-            tracing::warn!("record: the writer panicked");
-        }
-    }
-}
-
-impl Drop for Recorder {
-    fn drop(&mut self) {
-        self.close();
+        self.writer.close();
     }
 }
 

@@ -13,10 +13,9 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crossbeam_channel::{Receiver, RecvTimeoutError, Sender};
+use crossbeam_channel::{Receiver, RecvTimeoutError};
 
 /// Records queued for the writer at most.
 pub const QUEUE: usize = 16_384;
@@ -25,14 +24,15 @@ pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
 /// Written out sooner once this much is buffered, bytes.
 const BUFFER: usize = 64 * 1024;
 use crate::rotation::{keep_existing, shift_old};
+use crate::writer::WriterThread;
 
 /// An open telemetry log.
 pub struct Tlog {
-    /// The writer's queue and the last stamp given, µs: records are stamped and queued under
-    /// this lock, so their times never go back (tlog readers expect them in order), even when
-    /// several tasks log at once or the wall clock steps back.
-    tx: Mutex<(Option<Sender<Vec<u8>>>, u64)>,
-    thread: Mutex<Option<JoinHandle<()>>>,
+    writer: WriterThread<Vec<u8>>,
+    /// The last stamp given, µs: records are stamped and queued under this lock, so their times
+    /// never go back (tlog readers expect them in order), even when several tasks log at once or
+    /// the wall clock steps back.
+    last: Mutex<u64>,
     /// Records dropped: the writer's queue was full.
     pub dropped: Arc<AtomicU64>,
 }
@@ -44,45 +44,29 @@ impl Tlog {
         keep_existing(path);
         let file = std::fs::File::create(path)
             .map_err(|e| anyhow::anyhow!("mavlink.tlog: cannot create {}: {e}", path.display()))?;
-        let (tx, rx) = crossbeam_channel::bounded(QUEUE);
         let mut writer = Writer { path: path.to_path_buf(), file, written: 0, max_bytes, buf: Vec::new() };
-        let thread = std::thread::Builder::new()
-            .name("mluas-tlog".into())
-            .spawn(move || writer.run(&rx))
-            .map_err(|e| anyhow::anyhow!("mavlink.tlog: cannot start its writer: {e}"))?;
-        Ok(Self { tx: Mutex::new((Some(tx), 0)), thread: Mutex::new(Some(thread)), dropped: Arc::default() })
+        let writer = WriterThread::spawn("tlog", QUEUE, move |rx| writer.run(&rx))?;
+        Ok(Self { writer, last: Mutex::new(0), dropped: Arc::default() })
     }
 
     /// Appends one frame, stamped now, and never before the frame logged last (queued; never waits).
     pub fn write(&self, frame: &[u8]) {
         let mut record = vec![0; 8];
         record.extend_from_slice(frame);
-        let mut guard = self.tx.lock().unwrap_or_else(PoisonError::into_inner);
-        let (tx, last) = &mut *guard;
+        let mut last = self.last.lock().unwrap_or_else(PoisonError::into_inner);
         let now = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| u64::try_from(d.as_micros()).unwrap_or(u64::MAX));
         *last = now.max(*last);
         record[..8].copy_from_slice(&last.to_be_bytes());
-        if tx.as_ref().is_none_or(|t| t.try_send(record).is_err()) {
+        if !self.writer.send(record) {
             self.dropped.fetch_add(1, Ordering::Relaxed);
         }
     }
 
     /// Writes out everything queued and stops the writer (later writes are dropped).
     pub fn close(&self) {
-        self.tx.lock().unwrap_or_else(PoisonError::into_inner).0.take();
-        if let Some(t) = self.thread.lock().unwrap_or_else(PoisonError::into_inner).take()
-            && t.join().is_err()
-        {
-            tracing::warn!("mavlink tlog: the writer panicked");
-        }
-    }
-}
-
-impl Drop for Tlog {
-    fn drop(&mut self) {
-        self.close();
+        self.writer.close();
     }
 }
 
