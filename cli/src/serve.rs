@@ -112,6 +112,10 @@ pub struct Serve {
     /// Record what is served as MCAP (Foxglove, PlotJuggler, Rerun) to this file [config: record.path]
     #[arg(long, value_name = "FILE.mcap", env = "MLUAS_RECORD")]
     record: Option<PathBuf>,
+    /// Serve the live view to Foxglove (its "Foxglove WebSocket" connection) on this address,
+    /// e.g. 127.0.0.1:8765 [config: foxglove.listen]
+    #[arg(long, value_name = "ADDR", env = "MLUAS_FOXGLOVE")]
+    foxglove: Option<SocketAddr>,
     /// Write every MAVLink frame sent and received to this `.tlog`.
     #[arg(long, value_name = "FILE", env = "MLUAS_MAVLINK_TLOG")]
     mavlink_tlog: Option<PathBuf>,
@@ -199,6 +203,9 @@ impl Serve {
         }
         if let Some(r) = &self.record {
             cfg.record.path = Some(r.clone());
+        }
+        if let Some(a) = self.foxglove {
+            cfg.foxglove.listen = Some(a);
         }
     }
 

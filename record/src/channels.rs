@@ -81,6 +81,9 @@ impl Topic {
     }
 
     fn json_message<T: Serialize>(&self, buf: &mut Vec<u8>, msg: &T, ns: u64) {
+        if !self.channel.has_sinks() {
+            return;
+        }
         buf.clear();
         if serde_json::to_writer(&mut *buf, msg).is_ok() {
             self.channel.log_with_meta(buf, PartialMetadata::with_log_time(ns));
@@ -88,6 +91,9 @@ impl Topic {
     }
 
     fn message<T: Encode>(&self, buf: &mut Vec<u8>, msg: &T, ns: u64) {
+        if !self.channel.has_sinks() {
+            return;
+        }
         buf.clear();
         if msg.encode(buf).is_ok() {
             self.channel.log_with_meta(buf, PartialMetadata::with_log_time(ns));
@@ -102,6 +108,39 @@ pub struct Setup {
     pub plant: PlantParams,
     /// f_max, N (the length of a thrust arrow at its limit).
     pub f_max: f64,
+}
+
+/// What a served run gives a recording or a live view to log, in the order it happened.
+#[derive(Debug, Clone)]
+pub enum Item {
+    /// Sample `sample` of run `run`, published by the loop at Unix time `wall_clock`, s.
+    Sample {
+        /// Run number.
+        run: u64,
+        /// The sample.
+        sample: Box<Sample>,
+        /// Unix time the loop published it, s.
+        wall_clock: f64,
+    },
+    /// An event of run `run`.
+    Event {
+        /// Run number.
+        run: u64,
+        /// The event.
+        event: Event,
+    },
+    /// A mission accepted (a new run's or a re-plan).
+    Mission(Box<ActiveMission>),
+}
+
+impl Item {
+    /// The run it belongs to.
+    pub fn run(&self) -> u64 {
+        match self {
+            Item::Sample { run, .. } | Item::Event { run, .. } => *run,
+            Item::Mission(m) => m.run,
+        }
+    }
 }
 
 /// Every topic, on one context.
@@ -123,6 +162,8 @@ pub struct Channels {
     offset: u64,
     /// The latest log time given, ns.
     latest: u64,
+    /// The run of the latest [`Item`] logged.
+    run: Option<u64>,
 }
 
 impl Channels {
@@ -143,6 +184,7 @@ impl Channels {
             buf: Vec::with_capacity(4096),
             offset: 0,
             latest: 0,
+            run: None,
         })
     }
 
@@ -150,6 +192,24 @@ impl Channels {
     /// logged so far, 1 ms after the latest.
     pub fn next_run(&mut self) {
         self.offset = self.latest.saturating_add(1_000_000);
+    }
+
+    /// Logs `item`, a later run's after everything logged so far ([`Channels::next_run`]).
+    pub fn log(&mut self, item: &Item) {
+        if self.run.is_some_and(|r| r < item.run()) {
+            self.next_run();
+        }
+        self.run = Some(self.run.map_or(item.run(), |r| r.max(item.run())));
+        match item {
+            Item::Sample { run, sample, wall_clock } => self.sample(*run, sample, *wall_clock),
+            Item::Event { run, event } => self.event(*run, event),
+            Item::Mission(m) => self.mission(0.0, m),
+        }
+    }
+
+    /// The latest log time given, ns (sim time, with the offset of the runs before).
+    pub fn latest(&self) -> u64 {
+        self.latest
     }
 
     /// The log time of sim time `t`, ns: never before the latest given (a served run's notices

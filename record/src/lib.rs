@@ -28,5 +28,5 @@ pub mod file;
 pub mod scene;
 pub mod schema;
 
-pub use channels::{Channels, ControlTelemetry, Setup};
+pub use channels::{Channels, ControlTelemetry, Item, Setup};
 pub use file::{RecordError, Recording, RunRecord, write_run};

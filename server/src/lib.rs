@@ -19,6 +19,8 @@
 //! - [`lockstep_udp`]: the lockstep link over UDP (no Zenoh on the controller's side).
 //! - [`recording`]: what is served, recorded as MCAP (`serve --record`); [`rotation`]: the old
 //!   files kept beside a log or recording; [`writer`]: the thread each of them writes on.
+//! - [`foxglove_view`]: the live view in Foxglove (`serve --foxglove`); [`follow`]: what it and the
+//!   recording hear of the loop.
 //! - [`serve`]: starting and stopping the loop and its services.
 //!
 //! The headless commands (runs, figures, campaigns) are `mluas-batch`'s; the command line that
@@ -26,6 +28,8 @@
 
 pub mod config;
 pub(crate) mod dashboard;
+pub(crate) mod follow;
+pub(crate) mod foxglove_view;
 pub(crate) mod health;
 pub(crate) mod history;
 pub(crate) mod http;

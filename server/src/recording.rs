@@ -17,37 +17,18 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, RecvTimeoutError};
-use mluas_protocol::events::Event;
-use mluas_protocol::mission::ActiveMission;
-use mluas_protocol::streams::BusEvent;
-use mluas_record::{Recording, Setup};
-use mluas_sim::simulation::Sample;
+use mluas_record::{Item, Recording, Setup};
 use tokio_util::sync::CancellationToken;
 
 use crate::config::RecordConfig;
-use crate::realtime::{Handle, Heard, Listener};
+use crate::follow::{Followed, follow};
+use crate::realtime::{Handle, Listener};
 use crate::writer::WriterThread;
 
 /// Items queued for the writer at most.
 pub const QUEUE: usize = 4096;
 /// The longest a message waits before it is in the file.
 pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
-
-/// What the writer logs.
-enum Item {
-    Sample { run: u64, sample: Box<Sample>, wall_clock: f64 },
-    Event { run: u64, event: Event },
-    Mission(Box<ActiveMission>),
-}
-
-impl Item {
-    fn run(&self) -> u64 {
-        match self {
-            Item::Sample { run, .. } | Item::Event { run, .. } => *run,
-            Item::Mission(m) => m.run,
-        }
-    }
-}
 
 /// What the recording has done, for `/metrics`.
 #[derive(Debug, Default)]
@@ -84,7 +65,6 @@ impl Recorder {
             path: path.to_path_buf(),
             max_bytes: cfg.max_bytes,
             stats: stats.clone(),
-            run: None,
         };
         let writer = WriterThread::spawn("record", QUEUE, move |rx| writer.run(&rx))?;
         Ok(Arc::new(Self { writer, stats, period: Duration::from_secs_f64(1.0 / cfg.rate) }))
@@ -102,33 +82,16 @@ impl Recorder {
     }
 }
 
-/// The supervised task: the latest snapshot at the recording's rate, and every event and
-/// mission, queued for the writer. The mission being flown goes first (its notice came before).
+/// The supervised task: what the loop serves ([`follow`]) at the recording's rate, queued for the
+/// writer.
 pub async fn feed(rec: Arc<Recorder>, handle: Handle, shutdown: CancellationToken) {
-    let mut notices = handle.notices(&shutdown, Listener::Recorder);
-    rec.send(Item::Mission(Box::new(handle.snapshot().mission)));
-    let mut ticker = handle.ticker(rec.period);
-    let mut last = (0, u64::MAX);
-    loop {
-        tokio::select! {
-            () = ticker.tick() => {
-                let snap = handle.snapshot();
-                if (snap.run, snap.steps) != last {
-                    last = (snap.run, snap.steps);
-                    rec.send(Item::Sample { run: snap.run, sample: Box::new(snap.sample), wall_clock: snap.wall_clock });
-                }
-            }
-            heard = notices.next() => match heard {
-                Some(Heard::Notice(BusEvent::Run { run, event })) => rec.send(Item::Event { run, event }),
-                Some(Heard::Notice(BusEvent::Mission { mission })) => rec.send(Item::Mission(mission)),
-                Some(Heard::Notice(BusEvent::Failsafe { .. })) => {}
-                Some(Heard::Lagged(k)) => {
-                    rec.stats.dropped.fetch_add(k, Relaxed);
-                }
-                None => return,
-            },
+    follow(&handle, &shutdown, Listener::Recorder, rec.period, |f| match f {
+        Followed::Item(item) => rec.send(item),
+        Followed::Lagged(k) => {
+            rec.stats.dropped.fetch_add(k, Relaxed);
         }
-    }
+    })
+    .await;
 }
 
 /// The writer thread's recording.
@@ -137,8 +100,6 @@ struct Writer {
     path: std::path::PathBuf,
     max_bytes: u64,
     stats: Arc<RecordStats>,
-    /// The run being logged.
-    run: Option<u64>,
 }
 
 impl Writer {
@@ -162,18 +123,9 @@ impl Writer {
             self.stats.dropped.fetch_add(1, Relaxed);
             return;
         };
-        let c = &mut rec.channels;
-        if self.run.is_some_and(|r| r < item.run()) {
-            c.next_run();
-        }
-        self.run = Some(self.run.map_or(item.run(), |r| r.max(item.run())));
-        match item {
-            Item::Sample { run, sample, wall_clock } => {
-                c.sample(*run, sample, *wall_clock);
-                self.stats.samples.fetch_add(1, Relaxed);
-            }
-            Item::Event { run, event } => c.event(*run, event),
-            Item::Mission(m) => c.mission(0.0, m),
+        rec.channels.log(item);
+        if matches!(item, Item::Sample { .. }) {
+            self.stats.samples.fetch_add(1, Relaxed);
         }
     }
 

@@ -19,6 +19,7 @@ use tokio_util::sync::CancellationToken;
 use mluas_protocol::streams::BusEvent;
 
 use crate::config::Config;
+use crate::foxglove_view::{self, FoxgloveView};
 use crate::http::{self, server::HttpStats};
 use crate::lockstep_udp::LockstepUdp;
 use crate::mavlink::Mavlink;
@@ -33,7 +34,7 @@ use crate::supervise::Supervisor;
 pub const DRAIN_TIMEOUT: Duration = Duration::from_millis(500);
 
 /// The services of `cfg` around the loop of `handle`, each bound before the next starts: the HTTP
-/// listener, MAVLink, Zenoh, UDP lockstep, then HTTP serving (with every service's metrics) and the
+/// listener, MAVLink, Zenoh, UDP lockstep, the recording, the Foxglove view, then HTTP serving (with every service's metrics) and the
 /// logger.
 async fn start_services(
     cfg: &Config,
@@ -74,6 +75,20 @@ async fn start_services(
         }
         None => None,
     };
+    let foxglove = match cfg.foxglove.listen {
+        Some(listen) => {
+            let setup = mluas_record::Setup { plant: cfg.scenario.plant, f_max };
+            let access = foxglove_view::Access {
+                protected: cfg.access.protected(),
+                token: cfg.http.api_token.as_deref().map(http::token_digest),
+            };
+            Some(
+                FoxgloveView::start(&cfg.foxglove, listen, setup, access, handle, &mut metrics, supervisor)
+                    .await?,
+            )
+        }
+        None => None,
+    };
     let stats = Arc::new(HttpStats::default());
     metrics.register(Box::new(HttpCollector(stats.clone())));
     let router = crate::http::router(handle.clone(), &cfg.http, supervisor.clone(), Arc::new(metrics))
@@ -90,7 +105,7 @@ async fn start_services(
     });
     let (h, stop) = (handle.clone(), supervisor.shutdown().clone());
     supervisor.spawn("logger", move || log_notices(h.clone(), stop.clone()));
-    Ok(Services { http_addr, mavlink, streams, lockstep_udp, recorder })
+    Ok(Services { http_addr, mavlink, streams, lockstep_udp, recorder, foxglove })
 }
 
 /// The services started around the loop.
@@ -100,6 +115,7 @@ struct Services {
     streams: Option<Streams>,
     lockstep_udp: Option<LockstepUdp>,
     recorder: Option<Arc<Recorder>>,
+    foxglove: Option<FoxgloveView>,
 }
 
 /// Why `serve` stopped without being asked to: the simulation loop's thread ended. This is the one
@@ -120,6 +136,7 @@ pub struct Server {
     mavlink: Option<Mavlink>,
     lockstep_udp: Option<LockstepUdp>,
     recorder: Option<Arc<Recorder>>,
+    foxglove: Option<FoxgloveView>,
     zenoh_listen: Vec<String>,
 }
 
@@ -148,7 +165,8 @@ impl Server {
         // The services, in order; if one cannot start, those started stop with the loop (the
         // thread stops when dropped).
         let services = start_services(&cfg, &handle, &supervisor, &transports);
-        let Services { http_addr, mavlink, streams, lockstep_udp, recorder } = match services.await {
+        let Services { http_addr, mavlink, streams, lockstep_udp, recorder, foxglove } = match services.await
+        {
             Ok(s) => s,
             Err(e) => {
                 supervisor.shutdown().cancel();
@@ -178,6 +196,7 @@ impl Server {
             mavlink,
             lockstep_udp,
             recorder,
+            foxglove,
             zenoh_listen: cfg.zenoh.listen.clone(),
         })
     }
@@ -213,6 +232,11 @@ impl Server {
         self.lockstep_udp.as_ref().map(LockstepUdp::local_addr)
     }
 
+    /// Where the live Foxglove view listens (`None` when it is off).
+    pub fn foxglove_addr(&self) -> Option<SocketAddr> {
+        self.foxglove.as_ref().map(FoxgloveView::local_addr)
+    }
+
     /// The MAVLink TCP listening addresses.
     pub fn mavlink_tcp_addrs(&self) -> &[std::net::SocketAddr] {
         self.mavlink.as_ref().map_or(&[], Mavlink::tcp_addrs)
@@ -235,6 +259,9 @@ impl Server {
         }
         if let Some(r) = self.recorder {
             r.close();
+        }
+        if let Some(f) = self.foxglove {
+            f.close().await;
         }
         let thread = self.thread;
         let last = tokio::task::spawn_blocking(move || thread.stop()).await.expect("join the loop thread");
@@ -348,7 +375,7 @@ async fn log_notices(handle: Handle, shutdown: CancellationToken) {
 /// stdout once serving.
 pub async fn run_until_signal(cfg: Config) -> anyhow::Result<()> {
     let server = Server::start(cfg).await?;
-    let ready = serde_json::json!({
+    let mut ready = serde_json::json!({
         "event": "ready",
         "http": format!("http://{}", server.http_addr()),
         "zenoh": server.zenoh_listen(),
@@ -356,6 +383,9 @@ pub async fn run_until_signal(cfg: Config) -> anyhow::Result<()> {
         "mavlink_tcp": server.mavlink_tcp_addrs().iter().map(|a| format!("tcp://{a}")).collect::<Vec<_>>(),
         "lockstep_udp": server.lockstep_udp_addr().map(|a| format!("udp://{a}")),
     });
+    if let Some(a) = server.foxglove_addr() {
+        ready["foxglove"] = format!("ws://{a}").into(); // only when on: the line `serve` prints by default stays
+    }
     println!("{ready}");
     let fatal = server.fatal().clone();
     tokio::select! {

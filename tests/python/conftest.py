@@ -34,6 +34,8 @@ class Server:
     mavlink_tcp: list[str] = field(default_factory=list)
     #: The UDP lockstep address, `udp://host:port` (None: off).
     lockstep_udp: str | None = None
+    #: The live Foxglove view, `ws://host:port` (None: off).
+    foxglove: str | None = None
 
     def state(self) -> dict:
         r = self.client.get("/api/v1/state")
@@ -157,7 +159,7 @@ def start_server(*args: str, env: dict | None = None, zenoh: bool = False, mavli
     assert ready["event"] == "ready"
     client = httpx.Client(base_url=ready["http"], timeout=5.0)
     return Server(proc, ready["http"], client, stderr, ready["zenoh"], ready.get("mavlink_tcp", []),
-                  ready.get("lockstep_udp"))
+                  ready.get("lockstep_udp"), ready.get("foxglove"))
 
 
 @pytest.fixture

@@ -26,6 +26,7 @@ import httpx
 import pytest
 
 from conftest import BINARY, ROOT, outside, own_network
+from foxglove_helpers import Foxglove
 
 TARGET = BINARY.parent.parent
 VENV_BIN = Path(sys.executable).parent
@@ -282,6 +283,17 @@ def follow_the_docs(r: Runner) -> None:
     r.run(recorded, timeout=600)
     (reading,) = take("python", r"from mcap.reader import make_reader")
     assert re.match(r"10001 samples, x from 0\.0 to \d+\.\d{3} m$", r.python(reading).strip())
+
+    # The live Foxglove view: the page's server, and a Foxglove client on the address it gives.
+    (live_cmd,) = take("sh", r"-- serve --foxglove 127\.0\.0\.1:8765$")
+    live = r.start(live_cmd)
+    assert wait_ready(live, timeout=120)["foxglove"] == "ws://127.0.0.1:8765"
+    fg = Foxglove("ws://127.0.0.1:8765")
+    fg.subscribe("/chain/state")
+    fg.read_until(lambda: len(fg.messages["/chain/state"]) >= 10, what="ten samples")
+    assert fg.get_parameters()["/mission/cruise_speed"] == 0.25
+    fg.close()
+    r.stop(live)
 
     # Headless runs, the figures, inspect.
     for cmd in take("sh", r"^cargo run --release --bin mluas-server -- (run|compare) "):

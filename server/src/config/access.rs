@@ -7,6 +7,8 @@
 //! | HTTP, protected | anyone who can connect | the bearer token (required) |
 //! | MAVLink, open | anyone | anyone, unless a signing key is set: then signed frames only (unsigned ones dropped) |
 //! | MAVLink, protected | anyone; unsigned requests answered if `access.mavlink_unsigned_reads` (default), else dropped | frames signed with the configured key (required); an unsigned change is refused (COMMAND_ACK DENIED and the like, a STATUSTEXT saying signing is required) and counted |
+//! | Foxglove, open | anyone who can connect | anyone, unless `http.api_token` is set: then a client that has set `/access/token` to it |
+//! | Foxglove, protected | anyone who can connect | a client that has set the parameter `/access/token` to the bearer token (required) |
 //! | Zenoh, open | anyone who can connect | anyone |
 //! | Zenoh, protected | who Zenoh's authentication admits and its access control allows | the same: user/password on every session, the ACL on key expressions (required in the server's Zenoh configuration when it accepts connections, in the router's when it only connects to one) |
 //!
@@ -89,6 +91,9 @@ pub fn exposed(cfg: &Config) -> Vec<(&'static str, String)> {
     }
     if cfg.lockstep.udp && !loopback(cfg.lockstep.udp_listen.ip()) {
         out.push(("lockstep.udp_listen", cfg.lockstep.udp_listen.to_string()));
+    }
+    if let Some(a) = cfg.foxglove.listen.filter(|a| !loopback(a.ip())) {
+        out.push(("foxglove.listen", a.to_string()));
     }
     if cfg.zenoh.enabled {
         for e in &cfg.zenoh.listen {

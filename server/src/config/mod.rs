@@ -14,6 +14,7 @@
 //! - [`mavlink`]: `[mavlink]`, the ground-station interface.
 //! - [`access`]: `[access]`, who may change the simulation.
 //! - [`record`]: `[record]`, an MCAP recording of what is served.
+//! - [`foxglove`]: `[foxglove]`, the live Foxglove view.
 //!
 //! Secrets (the API token, the signing passphrase, the Zenoh password) may be given as files
 //! (`*_file`: a secrets file's first line, as Docker and Kubernetes mount them), read at start.
@@ -23,6 +24,7 @@
 //! ([`Config::resolve_secrets`]). `serve --print-config` prints the result.
 
 pub mod access;
+pub mod foxglove;
 pub mod http;
 pub mod lockstep;
 pub mod mavlink;
@@ -37,6 +39,7 @@ use mluas_sim::rule::Range;
 use mluas_sim::scenario::{ConfigError, ScenarioConfig};
 
 pub use access::{AccessConfig, AccessMode};
+pub use foxglove::FoxgloveConfig;
 pub use http::HttpConfig;
 pub use lockstep::LockstepConfig;
 pub use mavlink::{Flavour, Home, MavlinkConfig};
@@ -83,10 +86,13 @@ pub struct Config {
     pub access: AccessConfig,
     /// `[record]`: an MCAP recording.
     pub record: RecordConfig,
+    /// `[foxglove]`: the live Foxglove view.
+    pub foxglove: FoxgloveConfig,
 }
 
 /// The top-level tables that belong to services rather than to the scenario.
-const SERVICE_TABLES: [&str; 7] = ["serve", "http", "zenoh", "mavlink", "lockstep", "access", "record"];
+const SERVICE_TABLES: [&str; 8] =
+    ["serve", "http", "zenoh", "mavlink", "lockstep", "access", "record", "foxglove"];
 
 /// The first line of the secrets file `path` (for `field`): not empty.
 fn read_secret(field: &str, path: &Path) -> anyhow::Result<String> {
@@ -143,6 +149,7 @@ impl Config {
         self.mavlink.validate()?;
         self.lockstep.validate()?;
         self.record.validate()?;
+        self.foxglove.validate()?;
         check_control_source(self.scenario.controller, self.lockstep_transport())?;
         Ok(())
     }
@@ -170,6 +177,7 @@ impl Config {
         table.insert("lockstep".into(), toml::Value::try_from(self.lockstep)?);
         table.insert("access".into(), toml::Value::try_from(self.access)?);
         table.insert("record".into(), toml::Value::try_from(self.record.clone())?);
+        table.insert("foxglove".into(), toml::Value::try_from(self.foxglove)?);
         Ok(toml::to_string(&table)?)
     }
 }
@@ -212,7 +220,7 @@ fn parse_unchecked(text: &str) -> anyhow::Result<Config> {
         let value = table.remove(name).unwrap_or_else(|| toml::Value::Table(Default::default()));
         value.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("[{name}]: {}", e.message()))
     }
-    let [serve, http, zenoh, mavlink, lockstep, access, record] = SERVICE_TABLES;
+    let [serve, http, zenoh, mavlink, lockstep, access, record, foxglove] = SERVICE_TABLES;
     let cfg = Config {
         serve: service(&mut table, serve)?,
         http: service(&mut table, http)?,
@@ -221,6 +229,7 @@ fn parse_unchecked(text: &str) -> anyhow::Result<Config> {
         lockstep: service(&mut table, lockstep)?,
         access: service(&mut table, access)?,
         record: service(&mut table, record)?,
+        foxglove: service(&mut table, foxglove)?,
         scenario: table.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("{}", e.message()))?,
     };
     Ok(cfg)

@@ -137,8 +137,13 @@ pub fn router(handle: Handle, cfg: &HttpConfig, supervisor: Supervisor, metrics:
         .with_state(app)
 }
 
-fn token_digest(token: &str) -> [u8; 32] {
+pub(crate) fn token_digest(token: &str) -> [u8; 32] {
     sha2::Sha256::digest(token.as_bytes()).into()
+}
+
+/// Whether `given` is the token whose digest is `want` (compared in constant time).
+pub(crate) fn token_matches(given: &str, want: &[u8; 32]) -> bool {
+    bool::from(token_digest(given).ct_eq(want))
 }
 
 /// The bearer token of `Authorization` (the scheme is case-insensitive, RFC 7235).
@@ -152,7 +157,7 @@ fn bearer(req: &Request) -> &str {
 
 async fn require_token(State(app): State<App>, req: Request, next: Next) -> Response {
     if let Some(token) = &app.token
-        && !bool::from(token_digest(bearer(&req)).ct_eq(token))
+        && !token_matches(bearer(&req), token)
     {
         body::drain(req).await;
         return ApiError::unauthorized().into_response();

@@ -25,7 +25,7 @@ use mluas_protocol::{MissionRequest, ObjectLocation};
 use super::flavour::Flavour;
 use super::world::Home;
 use super::{Asker, Vehicles};
-use crate::realtime::{Command, Pace, RequestError};
+use crate::realtime::Setting;
 
 /// What the parameters read besides the sim's state: where the world is and the settings kept here.
 pub struct Context<'a> {
@@ -143,9 +143,8 @@ pub struct Param {
 
 /// What setting a parameter asks of the loop, or of the settings kept here.
 enum Change {
-    Mission(Box<MissionRequest>),
-    TimeScale(f64),
-    Wind(WindConfig),
+    /// A change of the sim.
+    Sim(Setting),
     /// A setting of this interface the sim's fence carries, already made: the fence sent again.
     Fence,
     /// A setting of this interface, already made.
@@ -153,15 +152,13 @@ enum Change {
 }
 
 fn mission(f: impl FnOnce(&mut MissionRequest)) -> Result<Change, String> {
-    let mut r = MissionRequest::default();
-    f(&mut r);
-    Ok(Change::Mission(Box::new(r)))
+    Ok(Change::Sim(Setting::mission(f)))
 }
 
 fn wind(s: &State, f: impl FnOnce(&mut WindConfig)) -> Result<Change, String> {
     let mut w = s.wind.config.clone();
     f(&mut w);
-    Ok(Change::Wind(w))
+    Ok(Change::Sim(Setting::Wind(w)))
 }
 
 /// Sets Return's altitude to `v` m above home (0: the cruise altitude), if in [0, 120].
@@ -236,7 +233,7 @@ const COMMON: [Param; 9] = [
         integer: false,
         doc: "sim seconds per wall second (0: free-running, read-only as such)",
         get: |s, _| s.clock.time_scale,
-        set: |_, _, v| Ok(Change::TimeScale(v)),
+        set: |_, _, v| Ok(Change::Sim(Setting::TimeScale(v))),
     },
     Param {
         name: "SIM_WIND_SPD",
@@ -397,20 +394,11 @@ async fn set_value(v: &Vehicles, k: usize, value: f64) -> Result<(), String> {
     }
     let s = handle.snapshot().to_state();
     let change = (param.set)(&s, &v.context(), value).map_err(|rule| format!("{name}: {rule}"))?;
-    let r = match change {
-        Change::Mission(req) => handle.request(|r| Command::Mission(req, r)).await.map(|_| ()),
-        Change::Wind(w) => handle.request(|r| Command::SetWind(w, r)).await.map(|_| ()),
-        Change::TimeScale(x) => {
-            let pace = Pace::scaled(x).map_err(|r| r.renamed(name).to_string())?;
-            handle.request(|r| Command::SetPace(pace, r)).await.map(|_| ())
-        }
-        Change::Fence => super::mission::apply_fence(v).await,
+    match change {
+        Change::Sim(setting) => handle.apply(name, setting).await,
+        Change::Fence => super::mission::apply_fence(v).await.map_err(|e| e.of_parameter(name)),
         Change::Kept => Ok(()),
-    };
-    r.map_err(|e| match e {
-        RequestError::Refused(refusal) => format!("{name}: {refusal}"),
-        other => other.to_string(),
-    })
+    }
 }
 
 fn id_text(id: &::mavlink::types::CharArray<16>) -> String {

@@ -34,6 +34,7 @@ mod outbox;
 mod pacing;
 mod priority;
 mod refusal;
+mod setting;
 mod transports;
 
 use std::sync::Arc;
@@ -54,6 +55,7 @@ pub use lockstep::LockstepLink;
 pub use outbox::Ticker;
 pub use pacing::Pace;
 pub use refusal::{Refusal, RefusalKind, Reply};
+pub use setting::Setting;
 pub use transports::{Attached, Encodings, Payloads, RequestSink, Transports, read_answer};
 
 use self::core::{Core, Next, PUBLISH_INTERVAL};
@@ -125,17 +127,20 @@ pub enum Listener {
     History,
     /// The MCAP recording (`serve --record`).
     Recorder,
+    /// The live Foxglove view (`serve --foxglove`).
+    Foxglove,
 }
 
 impl Listener {
     /// Every listener, in counter order.
-    pub const ALL: [Listener; 6] = [
+    pub const ALL: [Listener; 7] = [
         Listener::Sse,
         Listener::Mavlink,
         Listener::Zenoh,
         Listener::Logger,
         Listener::History,
         Listener::Recorder,
+        Listener::Foxglove,
     ];
 
     /// Its name in `/metrics`.
@@ -147,6 +152,7 @@ impl Listener {
             Listener::Logger => "logger",
             Listener::History => "history",
             Listener::Recorder => "recorder",
+            Listener::Foxglove => "foxglove",
         }
     }
 }
