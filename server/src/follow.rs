@@ -29,7 +29,7 @@ pub async fn follow(
     mut on: impl FnMut(Followed),
 ) {
     let mut notices = handle.notices(shutdown, listener);
-    on(Followed::Item(Item::Mission(Box::new(handle.snapshot().mission.clone()))));
+    on(Followed::Item(Item::Mission(Box::new(handle.snapshot().mission))));
     let mut ticker = handle.ticker(period);
     let mut last = (0, u64::MAX);
     loop {
@@ -39,7 +39,7 @@ pub async fn follow(
                 if (snap.run, snap.steps) != last {
                     last = (snap.run, snap.steps);
                     let (run, wall_clock) = (snap.run, snap.wall_clock);
-                    on(Followed::Item(Item::Sample { run, sample: Box::new(snap.sample.clone()), wall_clock }));
+                    on(Followed::Item(Item::Sample { run, sample: Box::new(snap.sample), wall_clock }));
                 }
             }
             heard = notices.next() => match heard {

@@ -49,3 +49,28 @@ impl FoxgloveConfig {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_bound_is_refused_naming_its_field() {
+        assert!(FoxgloveConfig::default().validate().is_ok());
+        let bad = [
+            (FoxgloveConfig { rate: 0.0, ..Default::default() }, "foxglove.rate"),
+            (FoxgloveConfig { rate: f64::NAN, ..Default::default() }, "foxglove.rate"),
+            (FoxgloveConfig { max_clients: 0, ..Default::default() }, "foxglove.max_clients"),
+            (FoxgloveConfig { max_clients: 257, ..Default::default() }, "foxglove.max_clients"),
+            (FoxgloveConfig { backlog: 15, ..Default::default() }, "foxglove.backlog"),
+            (
+                FoxgloveConfig { handshake_timeout: f64::INFINITY, ..Default::default() },
+                "foxglove.handshake_timeout",
+            ),
+        ];
+        for (cfg, field) in bad {
+            let e = cfg.validate().unwrap_err().to_string();
+            assert!(e.starts_with(field), "{e}");
+        }
+    }
+}
