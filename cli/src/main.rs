@@ -54,9 +54,33 @@ enum Command {
     /// Run a Monte-Carlo campaign on every core (resumable; `merge` joins shards, `report` writes
     /// the report again).
     Campaign(CampaignArgs),
+    /// Convert a MAVLink telemetry log (this server's, a PX4 or ArduPilot ground station's) to
+    /// MCAP: each message as JSON with its schema on /mavlink/{system id}/{MESSAGE}.
+    Convert {
+        /// The tlog: records of a big-endian u64 Unix time in µs and one MAVLink frame.
+        #[arg(value_name = "FILE.tlog")]
+        tlog: PathBuf,
+        /// The MCAP file to write (one there is replaced).
+        #[arg(value_name = "FILE.mcap")]
+        mcap: PathBuf,
+    },
     /// Serve the simulation in real time: HTTP API on 127.0.0.1:8080 by default.
     #[command(long_about = ACCESS)]
     Serve(Box<Serve>),
+}
+
+/// `convert`: the tlog as MCAP, and one line saying what was found.
+fn convert(tlog: &std::path::Path, mcap: &std::path::Path) -> anyhow::Result<()> {
+    let c = mluas_record::convert_tlog(tlog, mcap)?;
+    println!(
+        "converted {} messages on {} topics ({} frames undecoded, {} bytes skipped) → {}",
+        c.messages,
+        c.topics,
+        c.undecoded,
+        c.skipped,
+        mcap.display()
+    );
+    Ok(())
 }
 
 /// Who may change the simulation: the statement `serve --help` prints (README, Access).
@@ -70,6 +94,7 @@ fn main() -> ExitCode {
         Command::Compare { scenario } => scenario::compare(&scenario),
         Command::Serve(args) => serve::serve(&args),
         Command::Campaign(c) => campaign::campaign(c),
+        Command::Convert { tlog, mcap } => convert(&tlog, &mcap),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -383,6 +383,11 @@ def follow_the_docs(r: Runner) -> None:
     assert len(re.findall(r"MB per simulated minute", out.stdout)) == 2, out.stdout
     assert len(re.findall(r"RTF worst \d+\.\d+ % off 1 each second", out.stdout)) == 3, out.stdout
 
+    (foxglove_bench,) = take("sh", r"benchmarks/foxglove\.py --seconds 20$")
+    out = r.run(foxglove_bench.replace("--seconds 20", "--seconds 2"), timeout=300)
+    assert len(re.findall(r"RTF per second \d\.\d+\.\.\d\.\d+, overruns \d+ of \d+ ticks", out.stdout)) == 3, out.stdout
+    assert re.search(r"the Foxglove client received [1-9]\d* messages/s", out.stdout), out.stdout
+
     # The architecture's promises: no OpenAPI in the core, no batch tooling in the server, and the
     # lint CI runs.
     for cmd in take("sh", r"^cargo tree "):
