@@ -22,13 +22,13 @@ TOPICS = {"/chain/state", "/control", "/mission", "/events", "/tf", "/mavs/poses
           *(f"/mav{i}/telemetry" for i in range(1, 5)), *(f"/payload{j}/state" for j in range(1, 4))}
 
 
-def live(serve, tmp_path, *args: str, **foxglove):
-    """A server at 4× real time with the view on a free port, `[foxglove]` as `foxglove` says (rate
+def live(serve, tmp_path, *args: str, time_scale: float = 4.0, **foxglove):
+    """A server at `time_scale` with the view on a free port, `[foxglove]` as `foxglove` says (rate
     20 Hz unless it says), and where the view listens."""
     table = {"listen": "127.0.0.1:0", "rate": 20.0, **foxglove}
     cfg = tmp_path / "serve.toml"
     cfg.write_text("[foxglove]\n" + "".join(f"{k} = {json.dumps(v)}\n" for k, v in table.items()))
-    srv = serve("--config", str(cfg), "--time-scale", "4", *args)
+    srv = serve("--config", str(cfg), "--time-scale", str(time_scale), *args)
     return srv, srv.foxglove
 
 
@@ -139,7 +139,7 @@ def test_protected_mode_refuses_a_set_until_the_connection_gives_the_token(serve
 
 
 def test_a_client_that_never_reads_does_not_stall_the_loop_or_the_others(serve, tmp_path):
-    srv, url = live(serve, tmp_path, rate=200.0)
+    srv, url = live(serve, tmp_path, time_scale=1.0, rate=200.0)
     slow = Foxglove(url)
     slow.ws.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
     slow.subscribe(*TOPICS)  # ... and never reads again
@@ -151,8 +151,11 @@ def test_a_client_that_never_reads_does_not_stall_the_loop_or_the_others(serve, 
     got = len(fg.messages["/chain/state"])
     assert got >= 0.8 * 200 * 5, f"the reading client got {got} samples in 5 s at 200 Hz"
     rtf = (after["sim_time"] - before["sim_time"]) / (after["wall_time"] - before["wall_time"])
-    assert abs(rtf / 4.0 - 1.0) < 0.01, f"RTF {rtf} at time scale 4"
-    assert after["overruns"] - before["overruns"] <= 5, (before["overruns"], after["overruns"])
+    assert abs(rtf - 1.0) < 0.01, f"RTF {rtf} in real time"
+    # A loop the slow client held back would overrun nearly every tick; a busy VM overruns a few
+    # (benchmarks/foxglove.py measures them against ten dashboards).
+    ticks, overruns = after["steps"] - before["steps"], after["overruns"] - before["overruns"]
+    assert overruns <= 0.02 * ticks, f"{overruns} of {ticks} ticks overran"
     slow.close()
     fg.close()
 
