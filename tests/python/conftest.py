@@ -162,6 +162,19 @@ def start_server(*args: str, env: dict | None = None, zenoh: bool = False, mavli
                   ready.get("lockstep_udp"), ready.get("foxglove"))
 
 
+@pytest.fixture(autouse=True)
+def pymavlink_dialect_kept() -> Iterator[None]:
+    """pymavlink's dialect is one global for the whole run: a test that switches it (say
+    `mavlink_connection(..., dialect="ardupilotmega")`) makes every later test decode the server's
+    CURRENT_MODE as UNKNOWN_436 from system 0. Fail the test that does it, not the ones after."""
+    import sys
+
+    before = getattr(sys.modules.get("pymavlink.mavutil"), "current_dialect", None)
+    yield
+    after = getattr(sys.modules.get("pymavlink.mavutil"), "current_dialect", None)
+    assert before is None or after == before, f"this test switched pymavlink's dialect {before} -> {after}"
+
+
 @pytest.fixture
 def serve() -> Iterator:
     """A factory: `serve("--time-scale", "20")` starts a server, stopped at teardown."""

@@ -39,7 +39,9 @@ def mcap_messages(path) -> list[tuple[str, int, dict]]:
 
 
 def pymavlink_messages(path) -> list:
-    log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    # The suite's dialect (pymavlink's `all`, a superset of ArduPilot's). A `dialect=` here would
+    # switch pymavlink's global dialect for every test after this one.
+    log = mavutil.mavlink_connection(str(path))
     frames = []
     while (m := log.recv_match()) is not None:
         if m.get_type() != "BAD_DATA":
