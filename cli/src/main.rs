@@ -6,6 +6,7 @@
 //! (what finished is kept).
 
 mod campaign;
+mod replay;
 mod scenario;
 mod serve;
 
@@ -64,6 +65,8 @@ enum Command {
         #[arg(value_name = "FILE.mcap")]
         mcap: PathBuf,
     },
+    /// Replay a recording to Foxglove on 127.0.0.1:8765, with play, pause, speed and seek.
+    Replay(replay::Replay),
     /// Serve the simulation in real time: HTTP API on 127.0.0.1:8080 by default.
     #[command(long_about = ACCESS)]
     Serve(Box<Serve>),
@@ -95,6 +98,7 @@ fn main() -> ExitCode {
         Command::Serve(args) => serve::serve(&args),
         Command::Campaign(c) => campaign::campaign(c),
         Command::Convert { tlog, mcap } => convert(&tlog, &mcap),
+        Command::Replay(r) => replay::replay(&r),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

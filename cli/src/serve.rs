@@ -162,6 +162,12 @@ pub fn serve(s: &Serve) -> anyhow::Result<()> {
         println!("configuration ok: access {}", if cfg.access.protected() { "protected" } else { "open" });
         return Ok(());
     }
+    // The server reads the secrets and checks every table once, as it starts.
+    runtime()?.block_on(mluas_server::serve::run_until_signal(cfg))
+}
+
+/// The log on stderr (`MLUAS_LOG`, info by default) and the runtime a service runs on.
+pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
     // Zenoh logs its whole configuration, the session's password with it, at debug on this
     // target: it is held at info whatever MLUAS_LOG asks, so secrets never reach the log.
     let filter = tracing_subscriber::EnvFilter::try_from_env("MLUAS_LOG")
@@ -169,9 +175,7 @@ pub fn serve(s: &Serve) -> anyhow::Result<()> {
         .add_directive("zenoh::api::session=info".parse()?);
     let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
     tracing_subscriber::fmt().with_env_filter(filter).with_ansi(ansi).with_writer(std::io::stderr).init();
-    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
-    // The server reads the secrets and checks every table once, as it starts.
-    runtime.block_on(mluas_server::serve::run_until_signal(cfg))
+    Ok(tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?)
 }
 
 impl Serve {

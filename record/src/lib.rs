@@ -2,8 +2,8 @@
 //!
 //! **What this crate owns:** the topics a run is recorded on and how each sample becomes a message
 //! on each ([`channels`]), the chain drawn in 3-D in Foxglove's well-known schemas ([`scene`]), the
-//! JSON Schemas of the JSON topics ([`schema`]), the MCAP file ([`file`]) and a MAVLink tlog as MCAP
-//! ([`tlog`]). The topics hang off a
+//! JSON Schemas of the JSON topics ([`schema`]), the MCAP file ([`file`]), a recording read back
+//! for replay ([`playback`]) and a MAVLink tlog as MCAP ([`tlog`]). The topics hang off a
 //! Foxglove SDK `Context`, so any of its sinks (an MCAP file, a live WebSocket view) gets the same
 //! messages. **What it must not touch:** the loop's timing: a caller logs from a thread of its own.
 //!
@@ -26,10 +26,12 @@
 
 pub mod channels;
 pub mod file;
+pub mod playback;
 pub mod scene;
 pub mod schema;
 pub mod tlog;
 
 pub use channels::{Channels, ControlTelemetry, Item, Setup};
 pub use file::{RecordError, Recording, RunRecord, write_run};
+pub use playback::{Playhead, Tape, TapeError};
 pub use tlog::{Converted, convert_tlog};

@@ -21,6 +21,7 @@
 //!   files kept beside a log or recording; [`writer`]: the thread each of them writes on.
 //! - [`foxglove_view`]: the live view in Foxglove (`serve --foxglove`); [`follow`]: what it and the
 //!   recording hear of the loop.
+//! - [`replay`]: a recording served to Foxglove with play, pause, speed and seek (`replay`).
 //! - [`serve`]: starting and stopping the loop and its services.
 //!
 //! The headless commands (runs, figures, campaigns) are `mluas-batch`'s; the command line that
@@ -39,6 +40,7 @@ pub(crate) mod metrics;
 pub(crate) mod problem;
 pub(crate) mod realtime;
 pub(crate) mod recording;
+pub mod replay;
 pub(crate) mod rotation;
 pub mod serve;
 pub(crate) mod snapshot;

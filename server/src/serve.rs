@@ -396,7 +396,8 @@ pub async fn run_until_signal(cfg: Config) -> anyhow::Result<()> {
     if fatal.is_cancelled() { Err(LoopDied.into()) } else { Ok(()) }
 }
 
-async fn wait_for_signal() {
+/// Returns at SIGINT or SIGTERM.
+pub(crate) async fn wait_for_signal() {
     let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
     tokio::select! {
         _ = tokio::signal::ctrl_c() => {}

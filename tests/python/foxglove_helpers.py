@@ -13,7 +13,10 @@ import websocket
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 #: Binary opcodes, server to client.
-MESSAGE_DATA, TIME = 0x01, 0x02
+MESSAGE_DATA, TIME, PLAYBACK_STATE = 0x01, 0x02, 0x05
+#: Binary opcode, client to server.
+PLAYBACK_CONTROL = 0x03
+PLAYBACK_STATUS = ("playing", "paused", "buffering", "ended")
 
 
 class Foxglove:
@@ -26,6 +29,7 @@ class Foxglove:
         self.statuses: list[dict] = []
         self.parameters: list[dict] = []  # every parameterValues message
         self.times: list[int] = []
+        self.playback: list[dict] = []  # every playbackState
         self.messages: dict[str, list[tuple[int, bytes]]] = defaultdict(list)
         self._subs: dict[int, str] = {}
         self._next = 1
@@ -52,6 +56,10 @@ class Foxglove:
                 self.messages[self._subs[sub]].append((ts, bytes(data[13:])))
             elif data[0] == TIME:
                 self.times.append(struct.unpack_from("<Q", data, 1)[0])
+            elif data[0] == PLAYBACK_STATE:
+                status, t, speed, seek, n = struct.unpack_from("<BQfBI", data, 1)
+                self.playback.append({"status": PLAYBACK_STATUS[status], "time": t, "speed": speed,
+                                      "did_seek": bool(seek), "request_id": bytes(data[19:19 + n]).decode() or None})
 
     def read_until(self, done, timeout: float = 10.0, what: str = "a condition") -> None:
         """Reads frames until `done()` holds; fails after `timeout` seconds."""
@@ -84,6 +92,15 @@ class Foxglove:
             subs.append({"id": self._next, "channelId": self.channels[t]["id"]})
             self._next += 1
         self.send(op="subscribe", subscriptions=subs)
+
+    def control(self, command: str, speed: float = 1.0, seek: int | None = None) -> dict:
+        """A playbackControlRequest (`play` or `pause`, at `speed`, seeking to `seek` ns): the
+        playback state the server answers with."""
+        rid = f"p{len(self.playback)}"
+        body = struct.pack("<BfBQI", ("play", "pause").index(command), speed, seek is not None, seek or 0, len(rid))
+        self.ws.send_binary(bytes([PLAYBACK_CONTROL]) + body + rid.encode())
+        self.read_until(lambda: any(p["request_id"] == rid for p in self.playback), what="the playback state")
+        return next(p for p in self.playback if p["request_id"] == rid)
 
     def json_messages(self, topic: str) -> list[dict]:
         return [json.loads(p) for _, p in self.messages[topic]]

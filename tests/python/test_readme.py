@@ -295,6 +295,19 @@ def follow_the_docs(r: Runner) -> None:
     fg.close()
     r.stop(live)
 
+    # The recorded run replayed to a Foxglove client: it plays, and pauses when told.
+    (replay_cmd,) = take("sh", r"-- replay out/recorded/run\.mcap$")
+    played = r.start(replay_cmd)
+    ready = wait_ready(played, timeout=120)
+    assert ready["foxglove"] == "ws://127.0.0.1:8765" and ready["messages"] > 10001, ready
+    fg = Foxglove("ws://127.0.0.1:8765")
+    assert "playbackControl" in fg.info["capabilities"]
+    fg.subscribe("/chain/state")
+    fg.read_until(lambda: len(fg.messages["/chain/state"]) >= 10, what="ten replayed samples")
+    assert fg.control("pause")["status"] == "paused"
+    fg.close()
+    r.stop(played)
+
     # Headless runs, the figures, inspect.
     for cmd in take("sh", r"^cargo run --release --bin mluas-server -- (run|compare) "):
         r.run(cmd, timeout=600)

@@ -12,7 +12,7 @@
 //! users connect to [`door`], which bounds the connections. [`params`]: the mission and time scale
 //! as parameters, under the access model.
 
-mod door;
+pub(crate) mod door;
 mod params;
 
 use std::net::SocketAddr;
