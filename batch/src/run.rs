@@ -60,6 +60,7 @@ pub fn csv_header() -> String {
     cols.extend(["wind_x", "wind_z", "faults_active"].map(String::from));
     cols.extend((1..=3).flat_map(|j| [format!("object{j}_x"), format!("object{j}_z")]));
     cols.extend(["target_x", "target_z", "intercept_x", "intercept_z", "grasp_time"].map(String::from));
+    cols.extend(CHANNELS.iter().map(|s| format!("sigma_{s}")));
     cols.join(",")
 }
 
@@ -71,7 +72,6 @@ pub fn write_timeseries(path: &Path, samples: &[Sample]) -> std::io::Result<()> 
         write!(w, "{},{}", s.t, s.phase.name())?;
         let st = &s.state;
         let r = &s.reference;
-        let gains = s.gains.map(|g| g.iter().map(std::string::ToString::to_string).collect::<Vec<_>>());
         let columns =
             st.q.iter()
                 .chain(st.qd.iter())
@@ -85,10 +85,7 @@ pub fn write_timeseries(path: &Path, samples: &[Sample]) -> std::io::Result<()> 
         for v in columns {
             write!(w, ",{v}")?;
         }
-        match gains {
-            Some(g) => write!(w, ",{}", g.join(","))?,
-            None => write!(w, ",,,,,")?,
-        }
+        write_optional(&mut w, s.gains.as_ref())?;
         for v in s.rho.iter().chain(s.u.iter()).chain(&s.loads).chain(&s.thrust).chain(s.air.iter()) {
             write!(w, ",{v}")?;
         }
@@ -100,9 +97,19 @@ pub fn write_timeseries(path: &Path, samples: &[Sample]) -> std::io::Result<()> 
             Some(p) => write!(w, ",{},{}", p.x, p.y)?,
             None => write!(w, ",,")?,
         }
-        writeln!(w, ",{},{},{}", s.intercept.x, s.intercept.y, s.grasp_time)?;
+        write!(w, ",{},{},{}", s.intercept.x, s.intercept.y, s.grasp_time)?;
+        write_optional(&mut w, s.sigma.as_ref())?;
+        writeln!(w)?;
     }
     w.flush()
+}
+
+/// Five columns of a vector only some controllers have (η, σ): empty without it.
+fn write_optional(w: &mut impl Write, v: Option<&mluas_sim::dynamics::Q5>) -> std::io::Result<()> {
+    match v {
+        Some(v) => v.iter().try_for_each(|x| write!(w, ",{x}")),
+        None => write!(w, ",,,,,"),
+    }
 }
 
 /// Writes the run as an MCAP recording (`mluas_record`): every sample on every topic, the events,

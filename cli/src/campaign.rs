@@ -32,6 +32,10 @@ pub struct CampaignArgs {
     /// Run only sample I (and print its `run` config).
     #[arg(long, value_name = "I")]
     only: Option<u64>,
+    /// With --only: also record that sample as MCAP, every sample of it every 0.01 s (Foxglove,
+    /// `replay`, PlotJuggler, Rerun).
+    #[arg(long, value_name = "FILE.mcap", requires = "only")]
+    record: Option<PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -51,6 +55,9 @@ pub enum CampaignCommand {
         dir: PathBuf,
     },
 }
+
+/// How often a recorded sample is logged, s: as `run` logs by default.
+const RECORD_PERIOD: f64 = 0.01;
 
 /// Runs the campaign command `c`.
 pub fn campaign(c: CampaignArgs) -> anyhow::Result<()> {
@@ -98,6 +105,11 @@ pub fn campaign(c: CampaignArgs) -> anyhow::Result<()> {
             );
             if interrupted {
                 return Err(cmp::Interrupted.into());
+            }
+            if let (Some(i), Some(path)) = (o.only, c.record.as_deref()) {
+                let campaign = cmp::load(&o.config, o.scenarios)?;
+                let n = cmp::record_sample(&campaign, i, RECORD_PERIOD, path)?;
+                println!("recorded sample {i}: {n} samples → {}", path.display());
             }
         }
     }

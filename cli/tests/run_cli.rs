@@ -56,7 +56,9 @@ fn the_run_command_writes_the_summary_the_timeseries_and_the_figures() {
     }
     let csv = std::fs::read_to_string(dir.join("timeseries.csv")).unwrap();
     let header = csv.lines().next().unwrap();
-    for col in ["t", "phase", "beta3", "e_z", "f4", "att2", "eta_theta3", "rho_x", "rho_theta2"] {
+    for col in
+        ["t", "phase", "beta3", "e_z", "f4", "att2", "eta_theta3", "rho_x", "rho_theta2", "sigma_theta3"]
+    {
         assert!(header.split(',').any(|c| c == col), "missing column {col}");
     }
     // 100 s at 100 Hz, plus the first and last rows.

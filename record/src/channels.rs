@@ -6,7 +6,7 @@
 //! | `/chain/state` | `ChainTelemetry` (as on Zenoh) | JSON | every sample |
 //! | `/mav{i}/telemetry`, i = 1..4 | `MavTelemetry` (as on Zenoh) | JSON | every sample |
 //! | `/payload{j}/state`, j = 1..3 | `PayloadTelemetry` (as on Zenoh) | JSON | every sample |
-//! | `/control` | [`ControlTelemetry`]: e, u, η, ρ | JSON | every sample |
+//! | `/control` | [`ControlTelemetry`]: e, u, η, σ, ρ | JSON | every sample |
 //! | `/mission` | `ActiveMission` (as on Zenoh) | JSON | at its start and each re-plan |
 //! | `/events` | `foxglove.Log`, the event as JSON | protobuf | each event |
 //! | `/tf` | `foxglove.FrameTransforms` | protobuf | every sample |
@@ -43,6 +43,8 @@ pub struct ControlTelemetry {
     pub control: ChainVector,
     /// The AISMC's adaptive gains η (absent for the other controllers).
     pub adaptive_gains: Option<ChainVector>,
+    /// The AISMC's sliding variable σ = ė + Λe + ε (eq 11; absent for the other controllers).
+    pub sliding_variable: Option<ChainVector>,
     /// ρ = M q̈ + C q̇ + G − Q: what the payloads and friction do to the chain (ERRATA §7).
     pub disturbance: ChainVector,
 }
@@ -254,6 +256,7 @@ impl Channels {
             tracking_error: chain.tracking_error,
             control: chain.control,
             adaptive_gains: s.gains.as_ref().map(chain_vector),
+            sliding_variable: s.sigma.as_ref().map(chain_vector),
             disturbance: chain_vector(&s.rho),
         };
         self.control.json_message(buf, &control, ns);

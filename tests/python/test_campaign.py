@@ -73,3 +73,26 @@ def test_the_ray_driver_runs_the_shards_and_merges_them_into_the_campaign(tmp_pa
     assert "8 runs merged" in r.stdout, r.stdout
     assert sorted(p.name for p in ray_out.glob("shard-*")) == ["shard-1-of-3", "shard-2-of-3", "shard-3-of-3"]
     assert rows_without_wall_time(ray_out / "results.csv") == rows_without_wall_time(whole / "results.csv")
+
+
+def test_a_sample_is_recorded_on_request_and_is_the_run_its_row_says(tmp_path):
+    from mcap.reader import make_reader
+
+    f, out, mcap = campaign_file(tmp_path, 4, 30.0), tmp_path / "out", tmp_path / "sample5.mcap"
+    cmd = [str(BINARY), "campaign", "--config", str(f), "--out", str(out), "--only", "5", "--record", str(mcap)]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    (row,) = [json.loads(line) for line in (out / "rows.jsonl").read_text().splitlines()]
+    assert row["index"] == 5
+    with mcap.open("rb") as fh:
+        reader = make_reader(fh)
+        run = next(m.metadata for m in reader.iter_metadata() if m.name == "mluas.run")
+        chain = [json.loads(m.data) for _, c, m in reader.iter_messages(topics=["/chain/state"])]
+    scenario = __import__("tomllib").loads(run["scenario_toml"])
+    assert scenario["controller"] == row["controller"] and scenario["wind"]["mean_speed"] == row["values"]["wind.mean_speed"]
+    assert chain[-1]["sim_time"] == row["exit_time"], "it ends where its row says"
+    assert f"recorded sample 5: {len(chain)} samples → {mcap}" in done.stdout, done.stdout
+    assert len(chain) == round(row["exit_time"] / 0.01) + 1, "every 0.01 s"
+    # Without --only there is no one sample to record.
+    bad = subprocess.run(cmd[:6] + ["--record", str(mcap)], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--only" in bad.stderr, bad.stderr

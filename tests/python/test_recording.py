@@ -145,7 +145,7 @@ def test_the_recorded_state_is_the_timeseries_to_the_digit(recorded):
             got = [v["x"], v["z"], *v["theta"]]
             assert got == [float(row[n + suffix]) for n in names], (k, suffix)
         for prefix, v in {"e_": u["tracking_error"], "u_": u["control"], "rho_": u["disturbance"],
-                          "eta_": u["adaptive_gains"]}.items():
+                          "eta_": u["adaptive_gains"], "sigma_": u["sliding_variable"]}.items():
             assert [v["x"], v["z"], *v["theta"]] == [float(row[prefix + n]) for n in names], (k, prefix)
         assert c["wind"] == [float(row["wind_x"]), float(row["wind_z"])]
         assert c["active_faults"] == int(row["faults_active"])

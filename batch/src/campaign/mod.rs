@@ -189,6 +189,16 @@ pub fn run_sample(campaign: &Campaign, i: u64) -> Row {
     }
 }
 
+/// Runs sample `i` again, logging every `log_period` seconds, and records it as MCAP at `path`
+/// (the same scenario and seed as its row: the same run).
+pub fn record_sample(campaign: &Campaign, i: u64, log_period: f64, path: &Path) -> anyhow::Result<usize> {
+    let sample = campaign.sample(i).map_err(|(_, e)| anyhow::anyhow!("sample {i}: {e}"))?;
+    let duration = campaign.spec().duration;
+    let out = crate::run::run(sample.scenario.clone(), duration, log_period)?;
+    crate::run::write_recording(path, &sample.scenario, duration, &out)?;
+    Ok(out.output.samples.len())
+}
+
 /// Writes `results.csv`, `results.parquet`, the figures and `report.md` from the record in `dir`
 /// of the campaign `spec` (as recorded).
 pub fn write_results(dir: &Path, spec: &Value) -> anyhow::Result<()> {

@@ -41,6 +41,8 @@ pub struct Sample {
     pub faults_active: usize,
     /// Adaptive gains η (AISMC only).
     pub gains: Option<Q5>,
+    /// σ = ė + Λe + ε: the sliding variable (eq 11; AISMC only), at the last control tick.
+    pub sigma: Option<Q5>,
     /// Payload disturbance ρ = M q̈ + C q̇ + G − Q with the reduced model and the true thrust force
     /// (ERRATA §7): what the payloads and friction do to the chain.
     pub rho: Q5,
@@ -178,6 +180,7 @@ impl Simulation {
             air: self.air,
             faults_active: self.faults.active(),
             gains: self.controller.adaptive_gains(),
+            sigma: self.controller.sliding_surface(),
             rho: m * qdd + bias - thrust_force,
             loads: self.plant.model().loads,
             objects: *self.captures.objects(),
