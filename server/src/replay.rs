@@ -30,8 +30,12 @@ use crate::config::FoxgloveConfig;
 use crate::foxglove_view::door;
 use crate::supervise::Supervisor;
 
-/// The longest the player sleeps while playing: the server's time is sent at least this often.
+/// The longest the player sleeps while playing; the server's time is sent about this often.
 const TICK: Duration = Duration::from_millis(50);
+
+/// The shortest the player sleeps while playing: at a high speed, what falls due in this long is
+/// sent together.
+const BATCH: Duration = Duration::from_millis(1);
 
 /// After a seek, what shows the new moment is sent this much later, once the seek's playback state
 /// (which makes Foxglove clear what it shows) has gone out: the SDK sends its control and data
@@ -284,10 +288,11 @@ fn player(deck: &Deck) {
 /// Sends what is due, tells the time, sleeps until the next message is due or
 /// something changes.
 fn play(deck: &Deck) {
+    let mut told: Option<u64> = None; // when the time was last sent, wall ns
     while !deck.stop.load(Relaxed) {
         let now = deck.now();
         let mut head = deck.head();
-        head.changed = false;
+        let news = std::mem::replace(&mut head.changed, false);
         let t = head.playhead.time(now);
         let relatch = head.relatch_at.filter(|&at| now >= at).map(|_| deck.tape.latched(head.next, ANCHOR));
         if relatch.is_some() {
@@ -302,7 +307,7 @@ fn play(deck: &Deck) {
         let wait = match (status, deck.tape.messages.get(head.next)) {
             (Status::Playing, Some(m)) => {
                 let ahead = m.log_time.saturating_sub(t) as f64 / head.playhead.speed();
-                Duration::from_nanos(ahead as u64).min(TICK)
+                Duration::from_nanos(ahead as u64).clamp(BATCH, TICK)
             }
             _ if head.relatch_at.is_some() => AFTER_SEEK,
             _ => TICK * 4,
@@ -311,8 +316,15 @@ fn play(deck: &Deck) {
         for k in relatch.into_iter().flatten().chain(due) {
             deck.send(k, None);
         }
+        // The time goes on the SDK's control queue, which closes a client it fills: at most once a
+        // TICK, and at once after a change.
+        let tell =
+            news || state.is_some() || told.is_none_or(|w| now.saturating_sub(w) >= TICK.as_nanos() as u64);
         deck.with_server(|s| {
-            s.broadcast_time(t);
+            if tell {
+                s.broadcast_time(t);
+                told = Some(now);
+            }
             if let Some(st) = state {
                 s.broadcast_playback_state(st);
             }

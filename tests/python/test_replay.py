@@ -170,3 +170,21 @@ def test_bad_files_and_flags_are_refused_by_name(tmp_path, recording):
     with replay(recording, "--paused") as (ready, _):
         port = ready["foxglove"].rsplit(":", 1)[1]
         assert f"cannot listen on 127.0.0.1:{port}" in refused(str(recording), "--foxglove", f"127.0.0.1:{port}")
+
+
+def test_a_client_that_cannot_keep_up_keeps_its_connection_at_any_speed(recording):
+    # The server's time goes on the SDK's control queue, which closes a client it fills: sent at
+    # most every 50 ms, not once per batch of messages (at 100x on a 100 s recording that closed
+    # the client within a second).
+    with replay(recording, "--paused") as (ready, _):
+        fg = Foxglove(ready["foxglove"])
+        fg.subscribe(*fg.channels)
+        fg.read_for(0.3)
+        times = len(fg.times)
+        t0 = time.monotonic()
+        fg.control("play", speed=1000.0)
+        fg.read_until(lambda: any(p["status"] == "ended" for p in fg.playback), what="the end")
+        wall = time.monotonic() - t0
+        assert len(fg.times) - times <= 3 + wall / 0.05, (len(fg.times) - times, wall)
+        assert fg.control("pause")["status"] == "ended", "still connected, and at the end"
+        fg.close()
