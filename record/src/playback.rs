@@ -10,7 +10,7 @@ use std::path::Path;
 use mcap::read::Options;
 
 /// The most message data (decompressed) a replay holds: about 55 minutes of a full-rate recording
-/// (38 MB per simulated minute, logged every 0.01 s).
+/// (39 MB per simulated minute, logged every 0.01 s).
 pub const MAX_BYTES: usize = 2 << 30;
 
 /// One channel of the file, with its schema.
