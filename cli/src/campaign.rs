@@ -84,15 +84,15 @@ pub fn campaign(c: CampaignArgs) -> anyhow::Result<()> {
                 }
             });
             let o = cmp::Options { config, out, jobs, shard: c.shard, only: c.only, scenarios, stop };
-            if let Some(i) = o.only {
-                let campaign = cmp::load(&o.config, o.scenarios)?;
-                if let Ok(s) = campaign.sample(i) {
-                    eprintln!(
-                        "sample {i} as a `run` config (seed {}):\n{}",
-                        s.seed,
-                        toml::to_string(&s.scenario)?
-                    );
-                }
+            let only = o.only.map(|i| cmp::load(&o.config, o.scenarios).map(|c| (i, c))).transpose()?;
+            if let Some((i, campaign)) = &only
+                && let Ok(s) = campaign.sample(*i)
+            {
+                eprintln!(
+                    "sample {i} as a `run` config (seed {}):\n{}",
+                    s.seed,
+                    toml::to_string(&s.scenario)?
+                );
             }
             let started = std::time::Instant::now();
             let (n, interrupted) = cmp::execute(&o)?;
@@ -106,9 +106,8 @@ pub fn campaign(c: CampaignArgs) -> anyhow::Result<()> {
             if interrupted {
                 return Err(cmp::Interrupted.into());
             }
-            if let (Some(i), Some(path)) = (o.only, c.record.as_deref()) {
-                let campaign = cmp::load(&o.config, o.scenarios)?;
-                let n = cmp::record_sample(&campaign, i, RECORD_PERIOD, path)?;
+            if let (Some((i, campaign)), Some(path)) = (&only, c.record.as_deref()) {
+                let n = cmp::record_sample(campaign, *i, RECORD_PERIOD, path)?;
                 println!("recorded sample {i}: {n} samples → {}", path.display());
             }
         }

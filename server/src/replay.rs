@@ -232,10 +232,7 @@ impl Replay {
             .map_err(|e| anyhow::anyhow!("replay: the WebSocket server did not start: {e}"))?;
         let inner = SocketAddr::from(([127, 0, 0, 1], server.port()));
         *deck.server.lock().map_err(|_| anyhow::anyhow!("replay: poisoned"))? = Some(server);
-        let limits = door::Limits {
-            max_clients: cfg.bounds.max_clients,
-            handshake_timeout: Duration::from_secs_f64(cfg.bounds.handshake_timeout),
-        };
+        let limits = door::Limits::of(&cfg.bounds);
         let supervisor = Supervisor::new(CancellationToken::new());
         let (front, stats, stop) =
             (Arc::new(front), Arc::new(door::DoorStats::default()), supervisor.shutdown().clone());

@@ -111,6 +111,7 @@ def test_a_recording_replays_as_recorded_at_its_speed_with_pause_seek_and_end(re
         playing = fg.control("play", speed=50.0)
         assert (playing["status"], playing["speed"]) == ("playing", 50.0) and playing["time"] >= mid
         fg.read_until(lambda: any(p["status"] == "ended" for p in fg.playback), timeout=10, what="the end")
+        fg.read_for(0.3)  # the SDK sends its control and data queues in no set order: the last messages may follow
         end = next(p for p in fg.playback if p["status"] == "ended")
         assert end["time"] == last and end["request_id"] is None
         after = fg.messages["/chain/state"][n:]

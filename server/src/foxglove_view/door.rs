@@ -34,6 +34,16 @@ pub struct Limits {
     pub handshake_timeout: Duration,
 }
 
+impl Limits {
+    /// The bounds `[foxglove]` sets.
+    pub fn of(cfg: &crate::config::FoxgloveConfig) -> Self {
+        Self {
+            max_clients: cfg.max_clients,
+            handshake_timeout: Duration::from_secs_f64(cfg.handshake_timeout),
+        }
+    }
+}
+
 /// One place among `max_clients`, given back when the connection ends.
 struct Place(Arc<DoorStats>);
 

@@ -123,10 +123,7 @@ impl FoxgloveView {
         *live.server.lock().map_err(|_| anyhow::anyhow!("foxglove: poisoned"))? = Some(server);
         let stats = Arc::new(door::DoorStats::default());
         metrics.register(Box::new(FoxgloveCollector { door: stats.clone(), live: live.clone() }));
-        let limits = door::Limits {
-            max_clients: cfg.max_clients,
-            handshake_timeout: Duration::from_secs_f64(cfg.handshake_timeout),
-        };
+        let limits = door::Limits::of(cfg);
         let (front, stop) = (Arc::new(front), supervisor.shutdown().clone());
         supervisor.spawn("foxglove.accept", move || {
             door::serve(front.clone(), inner, limits, stats.clone(), stop.clone())
