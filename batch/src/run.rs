@@ -5,10 +5,12 @@
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::Path;
+use std::sync::mpsc::{SyncSender, sync_channel};
 use std::time::Instant;
 
+use mluas_protocol::events::Event;
 use mluas_protocol::mission::MissionStart;
-use mluas_record::RunRecord;
+use mluas_record::{Item, Recording};
 
 use mluas_sim::run::{CHANNELS, RunOutput, Summary};
 use mluas_sim::scenario::{ConfigError, RunLength, ScenarioConfig};
@@ -19,15 +21,99 @@ use serde::Serialize;
 pub struct Timed {
     /// The run.
     pub output: RunOutput,
-    /// Wall-clock time of the stepping, s (excluding files and plots).
+    /// Wall-clock time of the stepping, s (excluding files and plots; with a recording, handing
+    /// it each sample, and waiting for it when it falls behind).
     pub wall_time_s: f64,
 }
 
-/// Runs `cfg` for `duration` seconds as fast as the machine allows, sampling every `log_period`.
-pub fn run(cfg: ScenarioConfig, duration: f64, log_period: f64) -> Result<Timed, ConfigError> {
+/// Runs `cfg` for `duration` seconds as fast as the machine allows, sampling every `log_period`,
+/// each sample and event going to `recording` as it is taken, if there is one.
+pub fn run(
+    cfg: ScenarioConfig,
+    duration: f64,
+    log_period: f64,
+    recording: Option<&RunRecording>,
+) -> Result<Timed, ConfigError> {
     let started = Instant::now();
-    let output = mluas_sim::run::run(cfg, duration, log_period)?;
+    let output = mluas_sim::run::run_observed(cfg, duration, log_period, |sample, events| {
+        if let Some(r) = recording {
+            r.observe(sample, events);
+        }
+    })?;
     Ok(Timed { output, wall_time_s: started.elapsed().as_secs_f64() })
+}
+
+/// Items queued for a headless run's recording at most: past that the run waits for its writer,
+/// so a headless recording loses nothing.
+pub const RECORD_QUEUE: usize = 1024;
+
+/// A headless run's MCAP recording (`mluas_record`), written on a thread of its own while the run
+/// steps (the two share the machine's cores, not one): every sample and event on every topic, the
+/// mission, and the scenario (as TOML) and the run's settings as the file's metadata.
+pub struct RunRecording {
+    tx: SyncSender<Item>,
+    writer: std::thread::JoinHandle<anyhow::Result<Recorded>>,
+}
+
+/// What a headless recording wrote.
+#[derive(Debug, Clone, Copy)]
+pub struct Recorded {
+    /// Samples written.
+    pub samples: usize,
+    /// Wall time the writer was busy, s.
+    pub busy_s: f64,
+}
+
+impl RunRecording {
+    /// Creates the file at `path` for a run of `cfg` for `duration` s and starts its writer.
+    pub fn start(path: &Path, cfg: &ScenarioConfig, duration: f64) -> anyhow::Result<Self> {
+        let sim = Simulation::new(cfg.clone(), RunLength::fixed(duration)?)?;
+        let mission = mluas_sim::wire::active_mission(&sim, 1, MissionStart::NewRun);
+        let mut settings = BTreeMap::from([
+            ("mluas_version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
+            ("duration_s".to_string(), duration.to_string()),
+            ("scenario_toml".to_string(), toml::to_string(cfg)?),
+        ]);
+        let setup = mluas_record::Setup { plant: cfg.plant, f_max: cfg.allocation.f_max };
+        let mut rec = Recording::create(path, setup, &BTreeMap::new())?;
+        rec.channels.mission(0.0, &mission);
+        let (tx, rx) = sync_channel::<Item>(RECORD_QUEUE);
+        let writer = std::thread::Builder::new().name("record".into()).spawn(move || {
+            let mut out = Recorded { samples: 0, busy_s: 0.0 };
+            for item in rx {
+                let started = Instant::now();
+                rec.channels.log(&item);
+                out.samples += usize::from(matches!(item, Item::Sample { .. }));
+                out.busy_s += started.elapsed().as_secs_f64();
+            }
+            let started = Instant::now();
+            settings.insert("samples".to_string(), out.samples.to_string());
+            rec.metadata("mluas.run", settings)?;
+            rec.close()?;
+            out.busy_s += started.elapsed().as_secs_f64();
+            Ok(out)
+        })?;
+        Ok(Self { tx, writer })
+    }
+
+    /// Queues one sample, after the events since the one before (waits while the queue is full).
+    fn observe(&self, sample: &Sample, events: &[Event]) {
+        for e in events {
+            self.send(Item::Event { run: 1, event: e.clone() });
+        }
+        self.send(Item::Sample { run: 1, sample: Box::new(sample.clone()), wall_clock: 0.0 });
+    }
+
+    fn send(&self, item: Item) {
+        // The writer stops early only on an error, which `finish` reports.
+        let _ = self.tx.send(item);
+    }
+
+    /// Waits for the writer to write out what is queued, the metadata and the summary.
+    pub fn finish(self) -> anyhow::Result<Recorded> {
+        drop(self.tx);
+        self.writer.join().map_err(|_| anyhow::anyhow!("the recording's writer panicked"))?
+    }
 }
 
 /// What `summary.json` holds: the run's summary and its wall time.
@@ -110,25 +196,6 @@ fn write_optional(w: &mut impl Write, v: Option<&mluas_sim::dynamics::Q5>) -> st
         Some(v) => v.iter().try_for_each(|x| write!(w, ",{x}")),
         None => write!(w, ",,,,,"),
     }
-}
-
-/// Writes the run as an MCAP recording (`mluas_record`): every sample on every topic, the events,
-/// the mission, and the scenario (as TOML) and the run's settings as the file's metadata.
-pub fn write_recording(path: &Path, cfg: &ScenarioConfig, duration: f64, run: &Timed) -> anyhow::Result<()> {
-    let sim = Simulation::new(cfg.clone(), RunLength::fixed(duration)?)?;
-    let mission = mluas_sim::wire::active_mission(&sim, 1, MissionStart::NewRun);
-    let settings = BTreeMap::from([
-        ("mluas_version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
-        ("duration_s".to_string(), duration.to_string()),
-        ("samples".to_string(), run.output.samples.len().to_string()),
-        ("scenario_toml".to_string(), toml::to_string(cfg)?),
-    ]);
-    let metadata = BTreeMap::from([("mluas.run".to_string(), settings)]);
-    let setup = mluas_record::Setup { plant: cfg.plant, f_max: cfg.allocation.f_max };
-    let record =
-        RunRecord { run: 1, mission: &mission, samples: &run.output.samples, events: &run.output.events };
-    mluas_record::write_run(path, setup, &metadata, &record)?;
-    Ok(())
 }
 
 /// Writes `summary.json`.

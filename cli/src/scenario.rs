@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use clap::ValueEnum;
 use mluas_batch::plots::{Series, draw_all};
-use mluas_batch::run::{Timed, run, write_recording, write_summary, write_timeseries};
+use mluas_batch::run::{RunRecording, Timed, run, write_summary, write_timeseries};
 use mluas_server::config::Config;
 use mluas_sim::allocation::AllocationKind;
 use mluas_sim::control::ControllerKind;
@@ -114,9 +114,14 @@ fn scenario_config(s: &Scenario) -> anyhow::Result<ScenarioConfig> {
     Ok(cfg.scenario)
 }
 
-fn execute(cfg: ScenarioConfig, s: &Scenario, dir: &Path) -> anyhow::Result<Timed> {
+fn execute(
+    cfg: ScenarioConfig,
+    s: &Scenario,
+    dir: &Path,
+    recording: Option<&RunRecording>,
+) -> anyhow::Result<Timed> {
     std::fs::create_dir_all(dir)?;
-    let out = run(cfg, s.duration, s.log_period)?;
+    let out = run(cfg, s.duration, s.log_period, recording)?;
     write_timeseries(&dir.join("timeseries.csv"), &out.output.samples)?;
     write_summary(&dir.join("summary.json"), &out)?;
     let sm = &out.output.summary;
@@ -146,16 +151,11 @@ pub fn run_one(s: &Scenario, controller: Option<Ctrl>, record: Option<&Path>) ->
     if let Some(c) = controller {
         cfg.controller = controller_kind(c);
     }
-    let out = execute(cfg.clone(), s, &s.out)?;
-    if let Some(path) = record {
-        let started = std::time::Instant::now();
-        write_recording(path, &cfg, s.duration, &out)?;
-        println!(
-            "recorded {} samples in {:.3} s → {}",
-            out.output.samples.len(),
-            started.elapsed().as_secs_f64(),
-            path.display()
-        );
+    let recording = record.map(|path| RunRecording::start(path, &cfg, s.duration)).transpose()?;
+    let out = execute(cfg.clone(), s, &s.out, recording.as_ref())?;
+    if let (Some(recording), Some(path)) = (recording, record) {
+        let done = recording.finish()?;
+        println!("recorded {} samples in {:.3} s → {}", done.samples, done.busy_s, path.display());
     }
     if !s.no_plots {
         let label = out.output.summary.controller.to_uppercase();
@@ -170,7 +170,7 @@ pub fn compare(s: &Scenario) -> anyhow::Result<()> {
     let mut outputs = Vec::new();
     for kind in [ControllerKind::Aismc, ControllerKind::Pd] {
         let cfg = ScenarioConfig { controller: kind, ..base.clone() };
-        outputs.push(execute(cfg, s, &s.out.join(kind.name()))?);
+        outputs.push(execute(cfg, s, &s.out.join(kind.name()), None)?);
     }
     if !s.no_plots {
         let series: Vec<Series> = [("AISMC", &outputs[0]), ("PD", &outputs[1])]

@@ -12,6 +12,7 @@
 //! | `/tf` | `foxglove.FrameTransforms` | protobuf | every sample |
 //! | `/mavs/poses` | `foxglove.PosesInFrame` | protobuf | every sample |
 //! | `/scene` | `foxglove.SceneUpdate` | protobuf | every sample; the swoop with each mission |
+//! | `/mavlink/{sysid}/{MESSAGE}` | `mavlink.{MESSAGE}`, decoded as `convert` does | JSON | each frame sent or received (served) |
 
 use std::sync::Arc;
 
@@ -27,6 +28,7 @@ use mluas_sim::wire::{self, Bodies, chain_vector, finite};
 use serde::Serialize;
 
 use crate::scene::{self, timestamp};
+use crate::tlog::{Logged, MavlinkTopics};
 
 /// The controller's internals at one sample.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, utoipa::ToSchema)]
@@ -133,14 +135,17 @@ pub enum Item {
     },
     /// A mission accepted (a new run's or a re-plan).
     Mission(Box<ActiveMission>),
+    /// A MAVLink frame sent or received, as the tlog has it (logged at the latest log time).
+    Frame(Vec<u8>),
 }
 
 impl Item {
-    /// The run it belongs to.
-    pub fn run(&self) -> u64 {
+    /// The run it belongs to (none for a frame: the link outlives runs).
+    pub fn run(&self) -> Option<u64> {
         match self {
-            Item::Sample { run, .. } | Item::Event { run, .. } => *run,
-            Item::Mission(m) => m.run,
+            Item::Sample { run, .. } | Item::Event { run, .. } => Some(*run),
+            Item::Mission(m) => Some(m.run),
+            Item::Frame(_) => None,
         }
     }
 }
@@ -157,6 +162,8 @@ pub struct Channels {
     tf: Topic,
     poses: Topic,
     scene: Topic,
+    /// `/mavlink/{system id}/{MESSAGE}`, opened as frames come ([`Item::Frame`]).
+    mavlink: MavlinkTopics,
     seq: u64,
     buf: Vec<u8>,
     /// Log time = sim time + this, ns: a served recording's later runs continue after its earlier
@@ -182,6 +189,7 @@ impl Channels {
             tf: Topic::well_known::<FrameTransforms>(ctx, "/tf")?,
             poses: Topic::well_known::<PosesInFrame>(ctx, "/mavs/poses")?,
             scene: Topic::well_known::<SceneUpdate>(ctx, "/scene")?,
+            mavlink: MavlinkTopics::new(ctx),
             seq: 0,
             buf: Vec::with_capacity(4096),
             offset: 0,
@@ -198,15 +206,24 @@ impl Channels {
 
     /// Logs `item`, a later run's after everything logged so far ([`Channels::next_run`]).
     pub fn log(&mut self, item: &Item) {
-        if self.run.is_some_and(|r| r < item.run()) {
-            self.next_run();
+        if let Some(run) = item.run() {
+            if self.run.is_some_and(|r| r < run) {
+                self.next_run();
+            }
+            self.run = Some(self.run.map_or(run, |r| r.max(run)));
         }
-        self.run = Some(self.run.map_or(item.run(), |r| r.max(item.run())));
         match item {
             Item::Sample { run, sample, wall_clock } => self.sample(*run, sample, *wall_clock),
             Item::Event { run, event } => self.event(*run, event),
             Item::Mission(m) => self.mission(0.0, m),
+            Item::Frame(bytes) => drop(self.frame(bytes)),
         }
+    }
+
+    /// A MAVLink frame on its `/mavlink/{system id}/{MESSAGE}` topic, at the latest log time
+    /// (frames carry no sim time). One not decoded is dropped; `false` says so.
+    pub fn frame(&mut self, bytes: &[u8]) -> bool {
+        matches!(self.mavlink.log(bytes, self.latest), Ok(Logged::Message))
     }
 
     /// The latest log time given, ns (sim time, with the offset of the runs before).

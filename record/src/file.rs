@@ -1,5 +1,5 @@
 //! An MCAP file (chunked, zstd-compressed, with its summary and indexes once closed) with every
-//! topic of [`Channels`] on a context of its own, and the headless run written into one.
+//! topic of [`Channels`] on a context of its own.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -8,9 +8,6 @@ use std::path::Path;
 use std::sync::Arc;
 
 use foxglove::{Context, FoxgloveError, McapCompression, McapWriteOptions, McapWriter, McapWriterHandle};
-use mluas_protocol::events::Event;
-use mluas_protocol::mission::ActiveMission;
-use mluas_sim::simulation::Sample;
 
 use crate::channels::{Channels, Setup};
 
@@ -78,6 +75,13 @@ impl Recording {
         Ok(Self { path: name, writer, channels, _ctx: ctx })
     }
 
+    /// Writes a metadata record `name` (key → value) into the file.
+    pub fn metadata(&self, name: &str, values: BTreeMap<String, String>) -> Result<(), RecordError> {
+        self.writer
+            .write_metadata(name, values)
+            .map_err(|source| RecordError::Mcap { path: self.path.clone(), source })
+    }
+
     /// Finishes the chunk being written and flushes the file: what was logged so far survives a
     /// crash (the file then lacks its summary; readers recover it by scanning).
     pub fn flush(&self) -> Result<(), RecordError> {
@@ -89,39 +93,4 @@ impl Recording {
         let path = self.path;
         self.writer.close().map(drop).map_err(|source| RecordError::Mcap { path, source })
     }
-}
-
-/// What a headless run leaves to record: its samples, events and mission.
-pub struct RunRecord<'a> {
-    /// Run number.
-    pub run: u64,
-    /// The mission flown.
-    pub mission: &'a ActiveMission,
-    /// Every sample, in time order.
-    pub samples: &'a [Sample],
-    /// Every event, in time order.
-    pub events: &'a [Event],
-}
-
-/// Writes the headless run `r` into a new recording at `path`: the mission first, then each sample
-/// with the events up to its time.
-pub fn write_run(
-    path: &Path,
-    setup: Setup,
-    metadata: &BTreeMap<String, BTreeMap<String, String>>,
-    r: &RunRecord<'_>,
-) -> Result<(), RecordError> {
-    let mut rec = Recording::create(path, setup, metadata)?;
-    rec.channels.mission(0.0, r.mission);
-    let mut events = r.events.iter().peekable();
-    for s in r.samples {
-        while let Some(e) = events.next_if(|e| e.t() <= s.t) {
-            rec.channels.event(r.run, e);
-        }
-        rec.channels.sample(r.run, s, 0.0);
-    }
-    for e in events {
-        rec.channels.event(r.run, e);
-    }
-    rec.close()
 }

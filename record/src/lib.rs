@@ -9,17 +9,19 @@
 //!
 //! ```no_run
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
-//! use mluas_record::{Setup, write_run, RunRecord};
-//! use mluas_sim::scenario::{RunLength, ScenarioConfig};
-//! use mluas_sim::simulation::Simulation;
+//! use mluas_record::{Item, Recording, Setup};
+//! use mluas_sim::scenario::ScenarioConfig;
 //!
 //! let cfg = ScenarioConfig::default();
-//! let out = mluas_sim::run::run(cfg.clone(), 100.0, 0.01)?;
-//! let sim = Simulation::new(cfg.clone(), RunLength::fixed(100.0)?)?;
-//! let mission = mluas_sim::wire::active_mission(&sim, 1, mluas_protocol::mission::MissionStart::NewRun);
 //! let setup = Setup { plant: cfg.plant, f_max: cfg.allocation.f_max };
-//! let run = RunRecord { run: 1, mission: &mission, samples: &out.samples, events: &out.events };
-//! write_run("run.mcap".as_ref(), setup, &Default::default(), &run)?;
+//! let mut rec = Recording::create("run.mcap".as_ref(), setup, &Default::default())?;
+//! mluas_sim::run::run_observed(cfg, 100.0, 0.01, |sample, events| {
+//!     for e in events {
+//!         rec.channels.log(&Item::Event { run: 1, event: e.clone() });
+//!     }
+//!     rec.channels.sample(1, sample, 0.0);
+//! })?;
+//! rec.close()?;
 //! # Ok(())
 //! # }
 //! ```
@@ -32,6 +34,6 @@ pub mod schema;
 pub mod tlog;
 
 pub use channels::{Channels, ControlTelemetry, Item, Setup};
-pub use file::{RecordError, Recording, RunRecord, write_run};
+pub use file::{RecordError, Recording};
 pub use playback::{Playhead, Tape, TapeError};
 pub use tlog::{Converted, convert_tlog};

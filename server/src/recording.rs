@@ -3,7 +3,8 @@
 //!
 //! A supervised task takes the loop's latest snapshot at `record.rate` (by the loop's
 //! [`Ticker`](crate::realtime::Ticker), so a sample goes as its step ends) and hears its notices
-//! (events, missions); it queues them for a writer thread of its own (at most [`QUEUE`]; past that
+//! (events, missions), and the MAVLink link gives it every frame it sends and receives
+//! ([`Recorder::frame`]); it queues them for a writer thread of its own (at most [`QUEUE`]; past that
 //! they are dropped and counted), never blocking the loop or a tokio worker. The writer finishes a
 //! chunk and flushes the file at least every [`FLUSH_EVERY`], so a SIGKILL loses at most the last
 //! second (the file then lacks its summary; MCAP readers recover it by scanning); a clean stop
@@ -35,6 +36,11 @@ pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
 pub struct RecordStats {
     /// Samples written.
     pub samples: AtomicU64,
+    /// MAVLink frames written (sent and received).
+    pub frames: AtomicU64,
+    /// MAVLink frames left out: the dialect cannot decode them, or their topic would pass
+    /// `mluas_record::tlog::MAX_TOPICS`.
+    pub frames_skipped: AtomicU64,
     /// Items dropped: the writer's queue was full, or the recording had stopped.
     pub dropped: AtomicU64,
     /// Bytes in the file as of its last flush.
@@ -74,6 +80,11 @@ impl Recorder {
         if !self.writer.send(item) {
             self.stats.dropped.fetch_add(1, Relaxed);
         }
+    }
+
+    /// Records one MAVLink frame sent or received, as the tlog has it (queued; never waits).
+    pub fn frame(&self, bytes: &[u8]) {
+        self.send(Item::Frame(bytes.to_vec()));
     }
 
     /// Writes out everything queued, the summary, and closes the file (later items are dropped).
@@ -123,9 +134,16 @@ impl Writer {
             self.stats.dropped.fetch_add(1, Relaxed);
             return;
         };
-        rec.channels.log(item);
-        if matches!(item, Item::Sample { .. }) {
-            self.stats.samples.fetch_add(1, Relaxed);
+        let counter = match item {
+            Item::Frame(bytes) if rec.channels.frame(bytes) => Some(&self.stats.frames),
+            Item::Frame(_) => Some(&self.stats.frames_skipped),
+            _ => {
+                rec.channels.log(item);
+                matches!(item, Item::Sample { .. }).then_some(&self.stats.samples)
+            }
+        };
+        if let Some(c) = counter {
+            c.fetch_add(1, Relaxed);
         }
     }
 
@@ -169,6 +187,18 @@ impl prometheus_client::collector::Collector for RecordCollector {
             "record_samples",
             "Samples written to the MCAP recording",
             s.samples.load(Relaxed),
+        )?;
+        crate::metrics::counter(
+            &mut e,
+            "record_frames",
+            "MAVLink frames (sent and received) written to the MCAP recording",
+            s.frames.load(Relaxed),
+        )?;
+        crate::metrics::counter(
+            &mut e,
+            "record_frames_skipped",
+            "MAVLink frames left out of the recording: not decodable, or past its topic bound",
+            s.frames_skipped.load(Relaxed),
         )?;
         crate::metrics::counter(
             &mut e,

@@ -34,7 +34,7 @@ use crate::supervise::Supervisor;
 pub const DRAIN_TIMEOUT: Duration = Duration::from_millis(500);
 
 /// The services of `cfg` around the loop of `handle`, each bound before the next starts: the HTTP
-/// listener, MAVLink, Zenoh, UDP lockstep, the recording, the Foxglove view, then HTTP serving (with every service's metrics) and the
+/// listener, the recording (MAVLink records its frames in it), MAVLink, Zenoh, UDP lockstep, the Foxglove view, then HTTP serving (with every service's metrics) and the
 /// logger.
 async fn start_services(
     cfg: &Config,
@@ -49,8 +49,23 @@ async fn start_services(
     let mut metrics = Metrics::new(handle.clone());
     metrics.register(supervisor.collector());
     let f_max = cfg.scenario.allocation.f_max;
+    let recorder = match &cfg.record.path {
+        Some(path) => {
+            let setup = mluas_record::Setup { plant: cfg.scenario.plant, f_max };
+            let rec = Recorder::create(&cfg.record, path, setup)?;
+            metrics.register(Box::new(RecordCollector(rec.stats.clone())));
+            let (r, h, stop) = (rec.clone(), handle.clone(), supervisor.shutdown().clone());
+            supervisor.spawn("record", move || crate::recording::feed(r.clone(), h.clone(), stop.clone()));
+            Some(rec)
+        }
+        None => None,
+    };
     let mavlink = if cfg.mavlink.enabled {
-        Some(Mavlink::start(&cfg.mavlink, handle.clone(), f_max, cfg.access, &mut metrics, supervisor).await?)
+        let rec = recorder.clone();
+        Some(
+            Mavlink::start(&cfg.mavlink, handle.clone(), f_max, cfg.access, rec, &mut metrics, supervisor)
+                .await?,
+        )
     } else {
         None
     };
@@ -63,17 +78,6 @@ async fn start_services(
         Some(LockstepUdp::start(&cfg.lockstep, handle.clone(), transports, &mut metrics, supervisor)?)
     } else {
         None
-    };
-    let recorder = match &cfg.record.path {
-        Some(path) => {
-            let setup = mluas_record::Setup { plant: cfg.scenario.plant, f_max };
-            let rec = Recorder::create(&cfg.record, path, setup)?;
-            metrics.register(Box::new(RecordCollector(rec.stats.clone())));
-            let (r, h, stop) = (rec.clone(), handle.clone(), supervisor.shutdown().clone());
-            supervisor.spawn("record", move || crate::recording::feed(r.clone(), h.clone(), stop.clone()));
-            Some(rec)
-        }
-        None => None,
     };
     let foxglove = match cfg.foxglove.listen {
         Some(listen) => {

@@ -244,19 +244,36 @@ impl Recorder {
 /// Runs `cfg` to its end (at `duration` s), logging a sample every `log_period` seconds (and the
 /// first and last states). The built-in controllers only: an external one needs a lockstep link.
 pub fn run(cfg: ScenarioConfig, duration: f64, log_period: f64) -> Result<RunOutput, ConfigError> {
+    run_observed(cfg, duration, log_period, |_, _| {})
+}
+
+/// [`run`], handing each sample to `observe` as it is taken, with the events since the one
+/// before (what a recording written beside the run needs, without waiting for its end).
+pub fn run_observed(
+    cfg: ScenarioConfig,
+    duration: f64,
+    log_period: f64,
+    mut observe: impl FnMut(&Sample, &[Event]),
+) -> Result<RunOutput, ConfigError> {
     let log_every = ((log_period / cfg.dt).round() as u64).max(1);
     let mut sim = Simulation::new(cfg, RunLength::fixed(duration)?)?;
     let mut samples = Vec::with_capacity((duration / log_period) as usize + 2);
     let mut events = Vec::new();
     let mut recorder = Recorder::new();
-    samples.push(sim.sample());
+    let first = sim.sample();
+    observe(&first, &[]);
+    samples.push(first);
+    let mut observed = 0;
     loop {
         let before = events.len();
         let outcome = sim.step(&mut |e| events.push(e));
         recorder.record(&sim, &events[before..]);
         let done = outcome != StepOutcome::Stepped;
         if done || sim.plant().steps().is_multiple_of(log_every) {
-            samples.push(sim.sample());
+            let sample = sim.sample();
+            observe(&sample, &events[observed..]);
+            observed = events.len();
+            samples.push(sample);
         }
         if done {
             break;
@@ -278,5 +295,19 @@ mod tests {
         assert_eq!(out.samples.len(), 201, "t = 0 and every 0.5 s");
         let external = ScenarioConfig { controller: ControllerKind::External, ..ScenarioConfig::default() };
         assert!(run(external, 1.0, 0.01).is_err());
+    }
+
+    #[test]
+    fn an_observer_sees_every_sample_as_it_is_taken_and_every_event_before_it() {
+        let (mut seen, mut heard) = (Vec::new(), Vec::new());
+        let out = run_observed(ScenarioConfig::default(), 100.0, 0.5, |s, events| {
+            assert!(events.iter().all(|e| e.t() <= s.t), "an event after its sample");
+            seen.push(s.t);
+            heard.extend_from_slice(events);
+        })
+        .unwrap();
+        assert_eq!(seen, out.samples.iter().map(|s| s.t).collect::<Vec<_>>());
+        assert_eq!(heard, out.events);
+        assert!(heard.len() >= 3, "the picks at least: {}", heard.len());
     }
 }

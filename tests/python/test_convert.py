@@ -11,7 +11,7 @@ import subprocess
 from collections import Counter
 
 import jsonschema
-from conftest import BINARY
+from conftest import BINARY, metric
 from mavlink_helpers import collect, command, free_udp_port
 from mcap.reader import make_reader
 from pymavlink import mavutil
@@ -24,11 +24,14 @@ def convert(tlog, mcap) -> str:
     return r.stdout.strip()
 
 
-def mcap_messages(path) -> list[tuple[str, int, dict]]:
-    """(topic, log time ns, message) of every message, each checked against its channel's schema."""
+def mcap_messages(path, prefix: str = "") -> list[tuple[str, int, dict]]:
+    """(topic, log time ns, message) of every message on a topic starting with `prefix`, each
+    checked against its channel's schema."""
     out, validators = [], {}
     with open(path, "rb") as f:
         for schema, channel, m in make_reader(f).iter_messages(log_time_order=False):
+            if not channel.topic.startswith(prefix):
+                continue
             assert (schema.encoding, channel.message_encoding) == ("jsonschema", "json")
             if channel.topic not in validators:
                 validators[channel.topic] = jsonschema.Draft202012Validator(json.loads(schema.data))
@@ -87,6 +90,38 @@ def test_a_tlog_the_server_wrote_converts_message_for_message(serve, tmp_path):
         if m.get_type() == "COMMAND_LONG":
             assert body["message"]["command"]["type"] == "MAV_CMD_REQUEST_MESSAGE" and body["header"]["system_id"] == 255
     assert any(t == "/mavlink/2/AUTOPILOT_VERSION" for t, _, _ in msgs), "the answer to the ground station"
+
+
+def test_a_served_recording_holds_every_frame_the_tlog_has_in_sim_time(serve, tmp_path):
+    """`serve --record` with MAVLink on: the frames sent and received are in the recording, on the
+    topics `convert` makes of the tlog, message for message and in the same order, at sim time."""
+    tlog, rec, converted = tmp_path / "flight.tlog", tmp_path / "served.mcap", tmp_path / "flight.mcap"
+    gcs_port, srv_port = free_udp_port(), free_udp_port()
+    srv = serve("--mavlink-listen", f"127.0.0.1:{srv_port}", "--mavlink-output", f"127.0.0.1:{gcs_port}",
+                "--mavlink-tlog", str(tlog), "--record", str(rec), mavlink=True)
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255, source_component=190)
+    collect(gcs, 1.5)
+    command(gcs, 2, apm.MAV_CMD_REQUEST_MESSAGE, apm.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    collect(gcs, 0.5)
+    assert metric(srv, "mluas_record_frames_total") > 200
+    srv.stop()
+    convert(tlog, converted)
+    want = [(t, body) for t, _, body in mcap_messages(converted)]
+    recorded = mcap_messages(rec, "/mavlink/")
+    got = [(t, body) for t, _, body in recorded]
+    # The tlog and the recording each get a frame in the same call; at the stop one of them closes
+    # first, so the longer one may hold a few more at its end.
+    n = min(len(got), len(want))
+    assert n > 200 and max(len(got), len(want)) - n <= 0.02 * n, (len(got), len(want))
+    assert got[:n] == want[:n]
+    topics = {t for t, _ in got}
+    assert {"/mavlink/255/COMMAND_LONG", "/mavlink/2/AUTOPILOT_VERSION"} <= topics
+    assert {f"/mavlink/{i}/HEARTBEAT" for i in range(1, 5)} <= topics
+    with rec.open("rb") as f:
+        chain = [m.log_time for _, _, m in make_reader(f).iter_messages(topics=["/chain/state"])]
+    times = [ns for _, ns, _ in recorded]
+    assert times == sorted(times) and 0 <= times[0] and times[-1] <= chain[-1], "sim time, as the samples"
+    assert times[-1] - times[0] > 1.5e9, "spread over the run, not stamped at its end"
 
 
 def test_a_tlog_pymavlink_wrote_as_an_ardupilot_vehicle_converts_with_garbage_skipped(tmp_path):

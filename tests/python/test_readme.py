@@ -401,6 +401,10 @@ def follow_the_docs(r: Runner) -> None:
     assert len(re.findall(r"RTF per second \d\.\d+\.\.\d\.\d+, overruns \d+ of \d+ ticks", out.stdout)) == 3, out.stdout
     assert re.search(r"the Foxglove client received [1-9]\d* messages/s", out.stdout), out.stdout
 
+    (replay_bench,) = take("sh", r"benchmarks/replay\.py --speeds 1 10 100 1000$")
+    out = r.run(replay_bench.replace("--speeds 1 10 100 1000", "--speeds 100"), timeout=300)
+    assert re.search(r"100x: ready in \d\.\d+ s .* received [1-9]\d* of ", out.stdout), out.stdout
+
     # The architecture's promises: no OpenAPI in the core, no batch tooling in the server, and the
     # lint CI runs.
     for cmd in take("sh", r"^cargo tree "):

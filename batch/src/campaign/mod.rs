@@ -194,9 +194,9 @@ pub fn run_sample(campaign: &Campaign, i: u64) -> Row {
 pub fn record_sample(campaign: &Campaign, i: u64, log_period: f64, path: &Path) -> anyhow::Result<usize> {
     let sample = campaign.sample(i).map_err(|(_, e)| anyhow::anyhow!("sample {i}: {e}"))?;
     let duration = campaign.spec().duration;
-    let out = crate::run::run(sample.scenario.clone(), duration, log_period)?;
-    crate::run::write_recording(path, &sample.scenario, duration, &out)?;
-    Ok(out.output.samples.len())
+    let recording = crate::run::RunRecording::start(path, &sample.scenario, duration)?;
+    crate::run::run(sample.scenario.clone(), duration, log_period, Some(&recording))?;
+    Ok(recording.finish()?.samples)
 }
 
 /// Writes `results.csv`, `results.parquet`, the figures and `report.md` from the record in `dir`

@@ -181,7 +181,7 @@ async fn feed(
                     mission = Some(item);
                     live.publish_parameters(params.values());
                 }
-                Item::Event { .. } => {}
+                Item::Event { .. } | Item::Frame(_) => {}
             }
             if published.elapsed() >= PARAMETERS_EVERY {
                 published = Instant::now();

@@ -21,6 +21,7 @@ use super::peers::{Delivery, PeerKey, Peers};
 use super::signing::{Signing, Verdict};
 use super::tlog::Tlog;
 use crate::metrics::counter;
+use crate::recording::Recorder;
 
 /// Counters of the interface.
 #[derive(Debug, Default)]
@@ -77,13 +78,38 @@ pub struct Link {
     base: u8,
     /// Counters (shared with `/metrics`).
     pub stats: Arc<LinkStats>,
-    tlog: Option<Tlog>,
+    logs: FrameLogs,
     /// Protected access (signing cannot be turned off; unsigned frames may only read).
     pub protected: bool,
     /// Protected: unsigned frames that change nothing are handled.
     unsigned_reads: bool,
     /// What the injected link faults do to frames.
     pub impairment: Impairment,
+}
+
+/// Where every frame sent and received goes: the tlog and the MCAP recording, each when on.
+#[derive(Default)]
+pub struct FrameLogs {
+    /// The telemetry log (`mavlink.tlog`).
+    pub tlog: Option<Tlog>,
+    /// The MCAP recording (`record.path`).
+    pub recorder: Option<Arc<Recorder>>,
+}
+
+impl FrameLogs {
+    fn on(&self) -> bool {
+        self.tlog.is_some() || self.recorder.is_some()
+    }
+
+    /// Queues `frame` for each (never waits).
+    fn write(&self, frame: &[u8]) {
+        if let Some(tlog) = &self.tlog {
+            tlog.write(frame);
+        }
+        if let Some(rec) = &self.recorder {
+            rec.frame(frame);
+        }
+    }
 }
 
 /// Frames `payload` of message `msg_id` as MAVLink 2 from `header`. With `signed`, the signed
@@ -128,7 +154,7 @@ impl Link {
         outputs: &[SocketAddr],
         base: u8,
         signing: Signing,
-        tlog: Option<Tlog>,
+        logs: FrameLogs,
         access: crate::config::access::AccessConfig,
     ) -> Self {
         Self {
@@ -137,7 +163,7 @@ impl Link {
             signing,
             base,
             stats: Arc::default(),
-            tlog,
+            logs,
             protected: access.protected(),
             unsigned_reads: access.mavlink_unsigned_reads,
             impairment: Impairment::default(),
@@ -190,11 +216,7 @@ impl Link {
         };
         self.stats.sent.fetch_add(1, Ordering::Relaxed);
         let verdict = self.impaired(true);
-        let mut log = |seq: u8| {
-            if let Some(tlog) = &self.tlog {
-                tlog.write(&build(seq));
-            }
-        };
+        let mut log = |seq: u8| self.logs.write(&build(seq));
         self.peers.each(
             i,
             to,
@@ -228,7 +250,7 @@ impl Link {
                     queued
                 }
             },
-            self.tlog.is_some().then_some(&mut log as &mut dyn FnMut(u8)),
+            self.logs.on().then_some(&mut log as &mut dyn FnMut(u8)),
         );
     }
 
@@ -252,7 +274,7 @@ impl Link {
             MAVLinkMessageRaw::V2(f) => f.raw_bytes(),
         };
         if raw.message_id() != apm::SETUP_SIGNING_DATA::ID {
-            self.log(bytes);
+            self.logs.write(bytes);
         }
         let (counter, admission) = match self.signing.check(raw) {
             Verdict::Signed => (&self.stats.received, Some(Admission::Trusted)),
@@ -267,22 +289,16 @@ impl Link {
         admission
     }
 
-    fn log(&self, frame: &[u8]) {
-        if let Some(tlog) = &self.tlog {
-            tlog.write(frame);
-        }
-    }
-
     /// Writes out and closes the telemetry log, if there is one.
     pub fn close_log(&self) {
-        if let Some(tlog) = &self.tlog {
+        if let Some(tlog) = &self.logs.tlog {
             tlog.close();
         }
     }
 
     /// The counter of records the telemetry log dropped (its queue was full).
     pub fn log_dropped(&self) -> Arc<AtomicU64> {
-        self.tlog.as_ref().map_or_else(Arc::default, |t| t.dropped.clone())
+        self.logs.tlog.as_ref().map_or_else(Arc::default, |t| t.dropped.clone())
     }
 }
 

@@ -9,7 +9,8 @@
 //!   `127.0.0.1:14550`, where ground stations listen) and to every peer that has sent it a valid
 //!   datagram ([`peers`]); a TCP listener (`mavlink.tcp_listen`, default `127.0.0.1:5760` as
 //!   ArduPilot SITL's SERIAL0, [`tcp`]) serves stream clients the same frames. One sequence
-//!   counter per vehicle; optional MAVLink 2 signing ([`signing`]); the `.tlog` ([`tlog`]).
+//!   counter per vehicle; optional MAVLink 2 signing ([`signing`]); the `.tlog` ([`tlog`])
+//!   and the MCAP recording's `/mavlink/...` topics ([`link::FrameLogs`]).
 //! - [`telemetry`]: what each vehicle streams and at which rates, from [`vehicle`]'s message
 //!   builders, the [`battery`] model and the [`world`] mapping.
 //! - [`flavour`]: how the vehicles declare themselves (PX4 by default, or ArduPilot): autopilot
@@ -173,12 +174,14 @@ pub struct Mavlink {
 
 impl Mavlink {
     /// Binds the sockets and starts the telemetry, receive, status-text and TCP tasks under
-    /// `supervisor`; the link's counters go to `metrics`.
+    /// `supervisor`; the link's counters go to `metrics`, and every frame sent and received to the
+    /// tlog and to `recorder` (the MCAP recording), each when on.
     pub async fn start(
         cfg: &MavlinkConfig,
         handle: Handle,
         f_max: f64,
         access: AccessConfig,
+        recorder: Option<Arc<crate::recording::Recorder>>,
         metrics: &mut Metrics,
         supervisor: &Supervisor,
     ) -> anyhow::Result<Self> {
@@ -198,7 +201,8 @@ impl Mavlink {
             tcp_listeners.iter().map(tokio::net::TcpListener::local_addr).collect::<Result<Vec<_>, _>>()?;
         let signing =
             signing::Signing::new(cfg.signing_passphrase.as_deref().map(signing::key_from_passphrase));
-        let link = Link::new(socket, &cfg.outputs, cfg.system_id_base, signing, tlog, access);
+        let logs = link::FrameLogs { tlog, recorder };
+        let link = Link::new(socket, &cfg.outputs, cfg.system_id_base, signing, logs, access);
         metrics.register(Box::new(LinkCollector(link.stats.clone(), link.log_dropped())));
         let vehicles = Arc::new(Vehicles {
             link,
