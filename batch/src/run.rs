@@ -32,26 +32,31 @@ pub fn run(
     cfg: ScenarioConfig,
     duration: f64,
     log_period: f64,
-    recording: Option<&RunRecording>,
+    mut recording: Option<&mut RunRecording>,
 ) -> Result<Timed, ConfigError> {
     let started = Instant::now();
     let output = mluas_sim::run::run_observed(cfg, duration, log_period, |sample, events| {
-        if let Some(r) = recording {
+        if let Some(r) = recording.as_deref_mut() {
             r.observe(sample, events);
         }
     })?;
     Ok(Timed { output, wall_time_s: started.elapsed().as_secs_f64() })
 }
 
-/// Items queued for a headless run's recording at most: past that the run waits for its writer,
-/// so a headless recording loses nothing.
-pub const RECORD_QUEUE: usize = 1024;
+/// Items a headless run hands its recording at once (one wake-up of the writer, not one an item).
+pub const RECORD_BATCH: usize = 128;
+
+/// Batches queued for a headless run's recording at most (2,048 items): past that the run waits
+/// for its writer, so a headless recording loses nothing.
+pub const RECORD_QUEUE: usize = 16;
 
 /// A headless run's MCAP recording (`mluas_record`), written on a thread of its own while the run
 /// steps (the two share the machine's cores, not one): every sample and event on every topic, the
 /// mission, and the scenario (as TOML) and the run's settings as the file's metadata.
 pub struct RunRecording {
-    tx: SyncSender<Item>,
+    /// What is taken and not yet handed over (at most [`RECORD_BATCH`]).
+    batch: Vec<Item>,
+    tx: SyncSender<Vec<Item>>,
     writer: std::thread::JoinHandle<anyhow::Result<Recorded>>,
 }
 
@@ -77,13 +82,15 @@ impl RunRecording {
         let setup = mluas_record::Setup { plant: cfg.plant, f_max: cfg.allocation.f_max };
         let mut rec = Recording::create(path, setup, &BTreeMap::new())?;
         rec.channels.mission(0.0, &mission);
-        let (tx, rx) = sync_channel::<Item>(RECORD_QUEUE);
+        let (tx, rx) = sync_channel::<Vec<Item>>(RECORD_QUEUE);
         let writer = std::thread::Builder::new().name("record".into()).spawn(move || {
             let mut out = Recorded { samples: 0, busy_s: 0.0 };
-            for item in rx {
+            for batch in rx {
                 let started = Instant::now();
-                rec.channels.log(&item);
-                out.samples += usize::from(matches!(item, Item::Sample { .. }));
+                for item in &batch {
+                    rec.channels.log(item);
+                    out.samples += usize::from(matches!(item, Item::Sample { .. }));
+                }
                 out.busy_s += started.elapsed().as_secs_f64();
             }
             let started = Instant::now();
@@ -93,24 +100,28 @@ impl RunRecording {
             out.busy_s += started.elapsed().as_secs_f64();
             Ok(out)
         })?;
-        Ok(Self { tx, writer })
+        Ok(Self { batch: Vec::with_capacity(RECORD_BATCH), tx, writer })
     }
 
-    /// Queues one sample, after the events since the one before (waits while the queue is full).
-    fn observe(&self, sample: &Sample, events: &[Event]) {
-        for e in events {
-            self.send(Item::Event { run: 1, event: e.clone() });
+    /// Takes one sample, after the events since the one before; hands over a full batch (waiting
+    /// while the queue is full).
+    fn observe(&mut self, sample: &Sample, events: &[Event]) {
+        self.batch.extend(events.iter().map(|e| Item::Event { run: 1, event: e.clone() }));
+        self.batch.push(Item::Sample { run: 1, sample: Box::new(sample.clone()), wall_clock: 0.0 });
+        if self.batch.len() >= RECORD_BATCH {
+            self.hand_over();
         }
-        self.send(Item::Sample { run: 1, sample: Box::new(sample.clone()), wall_clock: 0.0 });
     }
 
-    fn send(&self, item: Item) {
+    fn hand_over(&mut self) {
+        let batch = std::mem::replace(&mut self.batch, Vec::with_capacity(RECORD_BATCH));
         // The writer stops early only on an error, which `finish` reports.
-        let _ = self.tx.send(item);
+        let _ = self.tx.send(batch);
     }
 
-    /// Waits for the writer to write out what is queued, the metadata and the summary.
-    pub fn finish(self) -> anyhow::Result<Recorded> {
+    /// Hands over the rest and waits for the writer to write it out, the metadata and the summary.
+    pub fn finish(mut self) -> anyhow::Result<Recorded> {
+        self.hand_over();
         drop(self.tx);
         self.writer.join().map_err(|_| anyhow::anyhow!("the recording's writer panicked"))?
     }

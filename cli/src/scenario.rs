@@ -118,7 +118,7 @@ fn execute(
     cfg: ScenarioConfig,
     s: &Scenario,
     dir: &Path,
-    recording: Option<&RunRecording>,
+    recording: Option<&mut RunRecording>,
 ) -> anyhow::Result<Timed> {
     std::fs::create_dir_all(dir)?;
     let out = run(cfg, s.duration, s.log_period, recording)?;
@@ -151,8 +151,10 @@ pub fn run_one(s: &Scenario, controller: Option<Ctrl>, record: Option<&Path>) ->
     if let Some(c) = controller {
         cfg.controller = controller_kind(c);
     }
-    let recording = record.map(|path| RunRecording::start(path, &cfg, s.duration)).transpose()?;
-    let out = execute(cfg.clone(), s, &s.out, recording.as_ref())?;
+    // The recording may go into the run's own directory.
+    std::fs::create_dir_all(&s.out)?;
+    let mut recording = record.map(|path| RunRecording::start(path, &cfg, s.duration)).transpose()?;
+    let out = execute(cfg.clone(), s, &s.out, recording.as_mut())?;
     if let (Some(recording), Some(path)) = (recording, record) {
         let done = recording.finish()?;
         println!("recorded {} samples in {:.3} s → {}", done.samples, done.busy_s, path.display());

@@ -19,20 +19,20 @@ const PROFILE: &str = "";
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
     /// The file could not be created or written.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The file.
         path: String,
-        /// Why.
-        source: std::io::Error,
+        /// Why (in the message, not a source: a chain would say it twice).
+        error: std::io::Error,
     },
     /// The MCAP writer refused.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Mcap {
         /// The file.
         path: String,
-        /// Why.
-        source: FoxgloveError,
+        /// Why (in the message, not a source: a chain would say it twice).
+        error: FoxgloveError,
     },
 }
 
@@ -55,8 +55,8 @@ impl Recording {
         metadata: &BTreeMap<String, BTreeMap<String, String>>,
     ) -> Result<Self, RecordError> {
         let name = path.display().to_string();
-        let mcap = |source| RecordError::Mcap { path: name.clone(), source };
-        let file = File::create(path).map_err(|source| RecordError::Io { path: name.clone(), source })?;
+        let mcap = |error| RecordError::Mcap { path: name.clone(), error };
+        let file = File::create(path).map_err(|error| RecordError::Io { path: name.clone(), error })?;
         let ctx = Context::new();
         // zstd at level 1 on the writer's own thread: on this project's samples it is both smaller
         // and faster than the default level 3, and extra compression threads would compete with
@@ -79,18 +79,18 @@ impl Recording {
     pub fn metadata(&self, name: &str, values: BTreeMap<String, String>) -> Result<(), RecordError> {
         self.writer
             .write_metadata(name, values)
-            .map_err(|source| RecordError::Mcap { path: self.path.clone(), source })
+            .map_err(|error| RecordError::Mcap { path: self.path.clone(), error })
     }
 
     /// Finishes the chunk being written and flushes the file: what was logged so far survives a
     /// crash (the file then lacks its summary; readers recover it by scanning).
     pub fn flush(&self) -> Result<(), RecordError> {
-        self.writer.flush().map_err(|source| RecordError::Mcap { path: self.path.clone(), source })
+        self.writer.flush().map_err(|error| RecordError::Mcap { path: self.path.clone(), error })
     }
 
     /// Writes the summary and closes the file.
     pub fn close(self) -> Result<(), RecordError> {
         let path = self.path;
-        self.writer.close().map(drop).map_err(|source| RecordError::Mcap { path, source })
+        self.writer.close().map(drop).map_err(|error| RecordError::Mcap { path, error })
     }
 }

@@ -39,12 +39,12 @@ pub struct Message {
 #[derive(Debug, thiserror::Error)]
 pub enum TapeError {
     /// It could not be read.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The file.
         path: String,
-        /// Why.
-        source: std::io::Error,
+        /// Why (in the message, not a source: a chain would say it twice).
+        error: std::io::Error,
     },
     /// It is not MCAP, or its first chunk is broken.
     #[error("{path}: not a readable MCAP file ({why})")]
@@ -85,7 +85,7 @@ impl Tape {
     /// Reads `path`.
     pub fn read(path: &Path) -> Result<Self, TapeError> {
         let name = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|source| TapeError::Io { path: name.clone(), source })?;
+        let bytes = std::fs::read(path).map_err(|error| TapeError::Io { path: name.clone(), error })?;
         Self::parse(&bytes, &name)
     }
 

@@ -160,12 +160,12 @@ impl MavlinkTopics {
 pub fn convert_tlog(input: &Path, output: &Path) -> Result<Converted, RecordError> {
     let io = |path: &Path| {
         let path = path.display().to_string();
-        move |source| RecordError::Io { path: path.clone(), source }
+        move |error| RecordError::Io { path: path.clone(), error }
     };
     let bytes = std::fs::read(input).map_err(io(input))?;
     let file = std::fs::File::create(output).map_err(io(output))?;
     let name = output.display().to_string();
-    let mcap = |source: FoxgloveError| RecordError::Mcap { path: name.clone(), source };
+    let mcap = |error: FoxgloveError| RecordError::Mcap { path: name.clone(), error };
     let ctx = Context::new();
     let options = McapWriteOptions::new().compression(Some(McapCompression::Zstd)).compression_level(1);
     let writer = McapWriter::with_options(options)
