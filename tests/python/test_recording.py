@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import re
 import signal
 import subprocess
@@ -17,6 +18,7 @@ from pathlib import Path
 
 import jsonschema
 import pytest
+from PIL import Image
 from mcap.decoder import DecoderFactory as McapDecoderFactory
 from mcap.reader import make_reader
 from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
@@ -24,7 +26,7 @@ from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory
 
-from conftest import BINARY, metric
+from conftest import BINARY, ROOT, metric
 
 PER_SAMPLE = ["/chain/state", "/control", "/tf", "/mavs/poses", "/scene"]
 PER_SAMPLE += [f"/mav{i}/telemetry" for i in range(1, 5)] + [f"/payload{j}/state" for j in range(1, 4)]
@@ -37,7 +39,9 @@ WELL_KNOWN = {
 
 
 def record(tmp_path: Path, *args: str) -> tuple[Path, Path]:
-    out, mcap = tmp_path / "run", tmp_path / "run.mcap"
+    # The recording in the run's directory, which `run` makes (as the Recordings page does).
+    out = tmp_path / "run"
+    mcap = out / "run.mcap"
     cmd = [str(BINARY), "run", "--out", str(out), "--no-plots", "--record", str(mcap), *args]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
@@ -191,13 +195,15 @@ def test_the_scene_draws_the_chain_where_its_telemetry_puts_it(recorded):
     assert len(picks) == 3
 
 
-def test_a_recording_that_cannot_be_written_is_refused_by_name_and_the_run_is_kept(tmp_path):
+def test_a_recording_that_cannot_be_written_is_refused_by_name_before_the_run(tmp_path):
+    """It is written as the run steps: a file that cannot be made stops `run` before it starts
+    (nothing run, nothing half-written), its path and cause said once."""
     out, bad = tmp_path / "run", tmp_path / "no-such-dir" / "run.mcap"
     cmd = [str(BINARY), "run", "--duration", "2", "--out", str(out), "--no-plots", "--record", str(bad)]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 2, done
-    assert str(bad) in done.stderr and "No such file" in done.stderr, done.stderr
-    assert (out / "timeseries.csv").stat().st_size > 0 and (out / "summary.json").exists()
+    assert done.returncode == 2 and done.stdout == "", done
+    assert done.stderr.count(str(bad)) == 1 and done.stderr.count("No such file") == 1, done.stderr
+    assert not (out / "timeseries.csv").exists()
 
 
 def test_a_served_run_is_recorded_across_runs_and_summarised_on_a_clean_stop(serve, tmp_path):
@@ -281,3 +287,25 @@ def test_rerun_imports_the_recording_topic_for_topic(recorded_file, tmp_path):
     stats = subprocess.run([str(rerun), "rrd", "stats", str(rrd)], check=True, capture_output=True, text=True, timeout=300)
     entities = set(re.findall(r"^(/[\w/]+): \d+$", stats.stdout, re.M))
     assert set(PER_SAMPLE) <= entities, stats.stdout
+
+
+def test_rerun_shows_the_recording_as_the_recordings_page_pictures_it(recorded_file, tmp_path):
+    """The Recordings page's picture of Rerun, made here so it stays current: Rerun's own viewer
+    (PyPI's rerun-sdk) opening the file in a window under Xvfb, drawn by Mesa's software Vulkan, its
+    `--screenshot-to` taken once the file is loaded: the events as a log, every topic a stream. Its analytics are off (a config of its own)."""
+    rerun = Path(sys.executable).parent / "rerun"
+    # RUST_LOG=error: its warnings (a container, a software GPU) would show as notices in the picture.
+    env = {**os.environ, "XDG_CONFIG_HOME": str(tmp_path / "config"), "XDG_RUNTIME_DIR": str(tmp_path),
+           "RUST_LOG": "error"}
+    subprocess.run([str(rerun), "analytics", "disable"], check=True, capture_output=True, env=env, timeout=60)
+    raw = tmp_path / "rerun.png"
+    shown = subprocess.run(["xvfb-run", "-a", "-s", "-screen 0 1600x1000x24", str(rerun), "--screenshot-to", str(raw),
+                            "--window-size", "1400x900", str(recorded_file)],
+                           capture_output=True, text=True, env=env, timeout=300)
+    assert shown.returncode == 0 and raw.exists(), shown.stderr[-2000:]
+    with Image.open(raw) as im:
+        assert im.size[0] >= 1400 and im.size[1] >= 900, im.size
+        small = im.convert("RGB").resize((1400, 900), Image.LANCZOS)
+    # Something drawn: the dark theme's few colours and the file's text and streams, not a blank window.
+    assert len(small.getcolors(1 << 20) or []) > 1000
+    small.save(ROOT / "docs" / "rerun.png", optimize=True)
