@@ -107,7 +107,7 @@ impl RunRecording {
     /// while the queue is full).
     fn observe(&mut self, sample: &Sample, events: &[Event]) {
         self.batch.extend(events.iter().map(|e| Item::Event { run: 1, event: e.clone() }));
-        self.batch.push(Item::Sample { run: 1, sample: Box::new(sample.clone()), wall_clock: 0.0 });
+        self.batch.push(Item::Sample { run: 1, sample: Box::new(*sample), wall_clock: 0.0 });
         if self.batch.len() >= RECORD_BATCH {
             self.hand_over();
         }
