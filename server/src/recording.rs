@@ -182,30 +182,23 @@ pub struct RecordCollector(pub Arc<RecordStats>);
 impl prometheus_client::collector::Collector for RecordCollector {
     fn encode(&self, mut e: prometheus_client::encoding::DescriptorEncoder) -> std::fmt::Result {
         let s = &self.0;
-        crate::metrics::counter(
-            &mut e,
-            "record_samples",
-            "Samples written to the MCAP recording",
-            s.samples.load(Relaxed),
-        )?;
-        crate::metrics::counter(
-            &mut e,
-            "record_frames",
-            "MAVLink frames (sent and received) written to the MCAP recording",
-            s.frames.load(Relaxed),
-        )?;
-        crate::metrics::counter(
-            &mut e,
-            "record_frames_skipped",
-            "MAVLink frames left out of the recording: not decodable, or past its topic bound",
-            s.frames_skipped.load(Relaxed),
-        )?;
-        crate::metrics::counter(
-            &mut e,
-            "record_dropped",
-            "Recording items dropped: its queue was full, its event stream lagged, or it had stopped",
-            s.dropped.load(Relaxed),
-        )?;
+        let counters = [
+            ("record_samples", "Samples written to the MCAP recording", &s.samples),
+            ("record_frames", "MAVLink frames (sent and received) written to the MCAP recording", &s.frames),
+            (
+                "record_frames_skipped",
+                "MAVLink frames left out of the recording: not decodable, or past its topic bound",
+                &s.frames_skipped,
+            ),
+            (
+                "record_dropped",
+                "Recording items dropped: its queue was full, its event stream lagged, or it had stopped",
+                &s.dropped,
+            ),
+        ];
+        for (name, help, value) in counters {
+            crate::metrics::counter(&mut e, name, help, value.load(Relaxed))?;
+        }
         crate::metrics::gauge(
             &mut e,
             "record_bytes",
