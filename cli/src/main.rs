@@ -65,7 +65,7 @@ enum Command {
         #[arg(value_name = "FILE.mcap")]
         mcap: PathBuf,
     },
-    /// Replay a recording to Foxglove on 127.0.0.1:8765, with play, pause, speed and seek.
+    /// Replay a recording to the dashboard on 127.0.0.1:8080 and Foxglove on 127.0.0.1:8765: play, pause, speed, seek.
     Replay(replay::Replay),
     /// Serve the simulation in real time: HTTP API on 127.0.0.1:8080 by default.
     #[command(long_about = ACCESS)]

@@ -181,3 +181,48 @@ pub struct Problem {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rule: Option<String>,
 }
+
+/// How a replay plays.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum ReplayPlayback {
+    /// Playing at `speed`.
+    Playing,
+    /// Paused.
+    Paused,
+    /// Past the last message (a resume plays it again from the start).
+    Ended,
+}
+
+/// `GET /api/v1/replay` (served by `mluas-server replay`): where the playhead is in the recording.
+/// Times are the recording's log times, s (a run's sim time; a served recording's later runs
+/// continue after its earlier ones).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct ReplayStatus {
+    /// The recording.
+    pub file: String,
+    /// Its first log time, s.
+    pub start_s: f64,
+    /// Its last log time, s.
+    pub end_s: f64,
+    /// The playhead, s.
+    pub time_s: f64,
+    /// Playing, paused or ended.
+    pub status: ReplayPlayback,
+    /// × real time.
+    pub speed: f64,
+    /// Seeks so far (by any client: the dashboard's or Foxglove's).
+    pub seeks: u64,
+}
+
+/// `POST /api/v1/replay/seek`: move the playhead to `time_s` (clamped to the recording), keeping
+/// it playing or paused.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct SeekRequest {
+    /// Log time, s.
+    pub time_s: f64,
+}

@@ -6,7 +6,7 @@
 //! | `/chain/state` | `ChainTelemetry` (as on Zenoh) | JSON | every sample |
 //! | `/mav{i}/telemetry`, i = 1..4 | `MavTelemetry` (as on Zenoh) | JSON | every sample |
 //! | `/payload{j}/state`, j = 1..3 | `PayloadTelemetry` (as on Zenoh) | JSON | every sample |
-//! | `/control` | [`ControlTelemetry`]: e, u, η, σ, ρ | JSON | every sample |
+//! | `/control` | [`ControlTelemetry`]: e, u, η, σ, ρ, f_max | JSON | every sample |
 //! | `/mission` | `ActiveMission` (as on Zenoh) | JSON | at its start and each re-plan |
 //! | `/events` | `foxglove.Log`, the event as JSON | protobuf | each event |
 //! | `/tf` | `foxglove.FrameTransforms` | protobuf | every sample |
@@ -25,13 +25,13 @@ use mluas_protocol::streams::{ChainTelemetry, MavTelemetry, PayloadTelemetry};
 use mluas_sim::params::PlantParams;
 use mluas_sim::simulation::Sample;
 use mluas_sim::wire::{self, Bodies, chain_vector, finite};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::scene::{self, timestamp};
 use crate::tlog::{Logged, MavlinkTopics};
 
 /// The controller's internals at one sample.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct ControlTelemetry {
     /// Sim time, s.
     pub sim_time: f64,
@@ -49,6 +49,10 @@ pub struct ControlTelemetry {
     pub sliding_variable: Option<ChainVector>,
     /// ρ = M q̈ + C q̇ + G − Q: what the payloads and friction do to the chain (ERRATA §7).
     pub disturbance: ChainVector,
+    /// f_max: each MAV's thrust limit, N (the allocation saturates at it; 0 in a recording made
+    /// before it was logged).
+    #[serde(default)]
+    pub thrust_limit: f64,
 }
 
 /// One topic: a channel with its schema, whose messages the caller encodes into a buffer it
@@ -275,6 +279,7 @@ impl Channels {
             adaptive_gains: s.gains.as_ref().map(chain_vector),
             sliding_variable: s.sigma.as_ref().map(chain_vector),
             disturbance: chain_vector(&s.rho),
+            thrust_limit: finite(self.setup.f_max),
         };
         self.control.json_message(buf, &control, ns);
         self.tf.message(buf, &scene::transforms(s, &b), ns);

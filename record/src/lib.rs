@@ -3,9 +3,10 @@
 //! **What this crate owns:** the topics a run is recorded on and how each sample becomes a message
 //! on each ([`channels`]), the chain drawn in 3-D in Foxglove's well-known schemas ([`scene`]), the
 //! JSON Schemas of the JSON topics ([`schema`]), the MCAP file ([`file`]), a recording read back
-//! for replay ([`playback`]) and a MAVLink tlog as MCAP ([`tlog`]). The topics hang off a
-//! Foxglove SDK `Context`, so any of its sinks (an MCAP file, a live WebSocket view) gets the same
-//! messages. **What it must not touch:** the loop's timing: a caller logs from a thread of its own.
+//! for replay ([`playback`]) and as the dashboard's state at any moment of it ([`moment`]), and a
+//! MAVLink tlog as MCAP ([`tlog`]). The topics hang off a Foxglove SDK `Context`, so any of its
+//! sinks (an MCAP file, a live WebSocket view) gets the same messages. **What it must not touch:**
+//! the loop's timing: a caller logs from a thread of its own.
 //!
 //! ```no_run
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -28,6 +29,7 @@
 
 pub mod channels;
 pub mod file;
+pub mod moment;
 pub mod playback;
 pub mod scene;
 pub mod schema;
@@ -35,5 +37,6 @@ pub mod tlog;
 
 pub use channels::{Channels, ControlTelemetry, Item, Setup};
 pub use file::{RecordError, Recording};
+pub use moment::Moments;
 pub use playback::{Playhead, Tape, TapeError};
 pub use tlog::{Converted, convert_tlog};

@@ -260,6 +260,13 @@ impl Playhead {
         self.status = Status::Playing;
     }
 
+    /// Plays or stays paused at `speed` from `now` on (a speed that is not finite and > 0 keeps
+    /// the one in force).
+    pub fn set_speed(&mut self, speed: f64, now: u64) {
+        self.hold(now);
+        self.speed = checked_speed(speed, self.speed);
+    }
+
     /// Pauses where it is at `now`.
     pub fn pause(&mut self, now: u64) {
         self.hold(now);
@@ -315,7 +322,12 @@ mod tests {
         assert_eq!((p.time(100 * S), p.status(100 * S)), (20 * S, Status::Ended));
         p.play(1.0, 100 * S);
         assert_eq!(p.time(101 * S), 11 * S, "ended, a play starts again from the start");
-        p.seek(99 * S, 101 * S);
+        p.pause(101 * S);
+        p.set_speed(4.0, 101 * S);
+        assert_eq!((p.status(102 * S), p.speed()), (Status::Paused, 4.0), "a new speed keeps it paused");
+        p.play(f64::NAN, 102 * S);
+        assert_eq!(p.time(103 * S), 15 * S, "and plays at it");
+        p.seek(99 * S, 103 * S);
         assert_eq!(p.status(200 * S), Status::Ended, "a seek past the end is at the end");
     }
 

@@ -1,7 +1,8 @@
 // The mluas dashboard: the chain drawn live from the public event stream (`GET /api/v1/events`,
 // `state` at 25 Hz, interpolated to the browser's frame rate), live plots (uPlot), the simulation's
 // controls and the mission form (the public HTTP API, the bearer token on mutations when given),
-// and the event log. No other interface: it is a living example of the API.
+// and the event log. No other interface: it is a living example of the API. Served by `replay`,
+// the same page shows a recording from its playhead (the history says `replay`), with a seek bar.
 "use strict";
 (() => {
   const RATE_HZ = 25;           // state events per second asked for
@@ -26,7 +27,7 @@
   }
   function connect() {
     source = new EventSource(`/api/v1/events?rate=${RATE_HZ}`);
-    source.onopen = () => setLink(true, "live");
+    source.onopen = () => setLink(true, replay.on ? "replay" : "live");
     source.onerror = () => {
       setLink(false, "reconnecting…");
       if (source.readyState === EventSource.CLOSED) {
@@ -35,30 +36,45 @@
     };
     source.addEventListener("state", (e) => onState(JSON.parse(e.data)));
     for (const name of EVENTS) source.addEventListener(name, (e) => onEvent(name, JSON.parse(e.data)));
+    // A replay's playhead jumped (a seek here or in Foxglove): the page starts again from there.
+    source.addEventListener("seek", () => recall(true));
   }
   const EVENTS = ["phase_change", "pick", "miss", "set_down", "fault_injected", "fault_cleared", "wind_changed",
     "intercept_replanned", "intercept_aborted", "exit", "mission", "failsafe", "lagged"];
 
   // What happened before the page opened: the run's last 30 s of states and its events so far
   // (`GET /api/v1/history`), drawn and logged as if they had been streamed.
-  async function recall() {
+  // `fresh`: forget what the page shows first, keeping only the states streamed since the answer.
+  async function recall(fresh = false) {
     try {
       const past = await call("GET", "/api/v1/history");
+      if (past.replay && !replay.on) enterReplay(past.replay);
+      if (fresh) {
+        const last = past.states.length ? past.states.at(-1).sim_time : Infinity;
+        const newer = live.history.filter((s) => s.run === past.run && s.sim_time > last);
+        forget();
+        $("log").replaceChildren();
+        past.states.push(...newer);
+      }
       for (const s of past.states) onState(s);
       if (past.events_dropped) log(`(${past.events_dropped} earlier events not kept)`);
       for (const e of past.events) if (EVENTS.includes(e.event)) onEvent(e.event, e.data);
     } catch { /* not up yet: the stream fills the page */ }
   }
 
+  // A new run, or a replay's jump: the plots, trail and summary start again.
+  function forget() {
+    live.trail = [];
+    live.history = [];
+    live.prev = null;
+    live.phases = {};
+    $("summary").textContent = "";
+  }
   function onState(s) {
     if (s.run !== live.run) {
       if (live.run !== null) log(`run ${s.run} started`);
       live.run = s.run;
-      live.trail = [];
-      live.history = [];
-      live.prev = null;
-      live.phases = {};
-      $("summary").textContent = "";
+      forget();
     }
     live.prev = live.last && live.last.run === s.run ? live.last : null;
     live.last = s;
@@ -69,7 +85,8 @@
     const mode = s.exit_status ? `ended: ${s.exit_status.status}` : s.mode;
     $("clock").textContent = `run ${s.run} · ${s.phase} · t = ${s.sim_time.toFixed(2)} s · ${mode} · ×${s.clock.time_scale}`;
     $("pause").disabled = s.mode !== "running" && s.mode !== "failsafe";
-    $("resume").disabled = s.mode !== "paused";
+    // A replay that has ended plays again from the start.
+    $("resume").disabled = replay.on ? s.mode === "running" : s.mode !== "paused";
     plots.update();
   }
 
@@ -335,7 +352,9 @@
   }
   function control(path, body, method = "POST") {
     $("control_error").textContent = "";
-    call(method, path, body).catch((e) => { $("control_error").textContent = `${e.status}: ${e.message}`; });
+    call(method, path, body)
+      .then((r) => { if (replay.on) showPlayhead(r); }) // a replay answers where its playhead is
+      .catch((e) => { $("control_error").textContent = `${e.status}: ${e.message}`; });
   }
   $("pause").onclick = () => control("/api/v1/sim/pause");
   $("resume").onclick = () => control("/api/v1/sim/resume");
@@ -347,7 +366,7 @@
     const typing = e.target instanceof HTMLInputElement || e.target instanceof HTMLSelectElement || e.target instanceof HTMLButtonElement;
     if (e.code === "Space" && !typing && live.last) {
       e.preventDefault();
-      control(live.last.mode === "paused" ? "/api/v1/sim/resume" : "/api/v1/sim/pause");
+      control($("pause").disabled ? "/api/v1/sim/resume" : "/api/v1/sim/pause");
     }
   });
 
@@ -386,6 +405,39 @@
       if (slot) slot.textContent = p.rule || p.detail;
     }
   });
+
+  // ---- a replay: the seek bar, kept where the playhead is -------------------------------------
+  const replay = { on: false, dragging: false };
+  function enterReplay(r) {
+    replay.on = true;
+    document.body.classList.add("replay");
+    $("replay").hidden = false;
+    $("replay_file").textContent = r.file;
+    form.querySelectorAll("input, select").forEach((el) => (el.disabled = true));
+    const bar = $("seek");
+    Object.assign(bar, { min: r.start_s, max: r.end_s });
+    showPlayhead(r);
+    bar.addEventListener("input", () => { replay.dragging = true; showPosition(Number(bar.value), r.end_s); });
+    bar.addEventListener("change", () => {
+      replay.dragging = false;
+      control("/api/v1/replay/seek", { time_s: Number(bar.value) });
+    });
+    setInterval(followPlayhead, 250);
+  }
+  function showPosition(t, end) {
+    $("replay_time").textContent = `${t.toFixed(2)} s of ${end.toFixed(2)} s`;
+  }
+  function showPlayhead(r) {
+    if (replay.dragging) return;
+    $("seek").value = r.time_s;
+    showPosition(r.time_s, r.end_s);
+  }
+  async function followPlayhead() {
+    if (replay.dragging) return;
+    try {
+      showPlayhead(await call("GET", "/api/v1/replay"));
+    } catch { /* gone: the stream says so */ }
+  }
 
   recall().then(connect);
   fillMission();

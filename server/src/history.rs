@@ -103,17 +103,30 @@ impl History {
     /// `{"run", "window_s", "states": [State…], "events": [{"event", "data"}…], "events_dropped"}`.
     pub fn json(&self) -> String {
         let r = self.lock();
-        let states: Vec<&str> = r.states.iter().chain(&r.latest).map(|(_, s)| s.as_ref()).collect();
-        let events: Vec<String> =
-            r.events.iter().map(|e| format!("{{\"event\":\"{}\",\"data\":{}}}", e.name, e.data)).collect();
-        format!(
-            "{{\"run\":{},\"window_s\":{WINDOW},\"states\":[{}],\"events\":[{}],\"events_dropped\":{}}}",
-            r.run,
-            states.join(","),
-            events.join(","),
-            r.dropped
-        )
+        let states = r.states.iter().chain(&r.latest).map(|(_, s)| s.as_ref());
+        body(r.run, states, r.events.iter().map(|e| (e.name, e.data.as_str())), r.dropped, None)
     }
+}
+
+/// `GET /api/v1/history`'s body: run `run`'s `states` (JSON each) and `events` (name, data's
+/// JSON), `dropped` earlier events not kept; and, served by `replay`, where its playhead is
+/// (`replay`: a `ReplayStatus`'s JSON), which tells the dashboard it shows a recording.
+pub fn body<'a>(
+    run: u64,
+    states: impl Iterator<Item = &'a str>,
+    events: impl Iterator<Item = (&'a str, &'a str)>,
+    dropped: u64,
+    replay: Option<&str>,
+) -> String {
+    let states: Vec<&str> = states.collect();
+    let events: Vec<String> =
+        events.map(|(name, data)| format!("{{\"event\":\"{name}\",\"data\":{data}}}")).collect();
+    let replay = replay.map(|r| format!(",\"replay\":{r}")).unwrap_or_default();
+    format!(
+        "{{\"run\":{run},\"window_s\":{WINDOW},\"states\":[{}],\"events\":[{}],\"events_dropped\":{dropped}{replay}}}",
+        states.join(","),
+        events.join(",")
+    )
 }
 
 /// Keeps `history` from `handle` until `shutdown`; `state` is the latest snapshot's JSON.

@@ -97,10 +97,7 @@ async fn start_services(
     metrics.register(Box::new(HttpCollector(stats.clone())));
     let router = crate::http::router(handle.clone(), &cfg.http, supervisor.clone(), Arc::new(metrics))
         .layer(http::server::catch_panic(stats.panics.clone()));
-    let limits = http::server::Limits {
-        max_connections: cfg.http.max_connections,
-        header_read_timeout: Duration::from_secs_f64(cfg.http.header_read_timeout),
-    };
+    let limits = http::server::Limits::of(&cfg.http);
     let listener = Arc::new(listener);
     let shutdown = supervisor.shutdown().clone();
     supervisor.spawn("http.accept", move || {

@@ -116,6 +116,8 @@ def test_the_mission_form_and_the_controls_do_what_the_api_says(serve, browser):
     # Resume, pause (space), step, reset, time scale.
     browser.find_element(By.ID, "resume").click()
     until(lambda: srv.state()["mode"] == "running", what="running")
+    # Space toggles what the page shows: wait, as a person would, until it shows the run running.
+    until(lambda: browser.find_element(By.ID, "pause").is_enabled(), what="the page shows it running")
     browser.find_element(By.TAG_NAME, "body").send_keys(Keys.SPACE)
     until(lambda: srv.state()["mode"] == "paused", what="space pauses")
     before = srv.state()["steps"]

@@ -6,62 +6,21 @@ and bad files, flags and requests refused clearly."""
 
 from __future__ import annotations
 
-import json
 import signal
 import subprocess
-import threading
 import time
-from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
 from conftest import BINARY
 from foxglove_helpers import PLAYBACK_CONTROL, Foxglove
-from mcap.reader import make_reader
-
-S = 1_000_000_000
-
-
-@contextmanager
-def replay(path: Path, *args: str):
-    """`replay` on a free port: (the ready line, its stderr lines); stopped with SIGINT after."""
-    cmd = [str(BINARY), "replay", str(path), "--foxglove", "127.0.0.1:0", *args]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    stderr: list[str] = []
-    threading.Thread(target=lambda: stderr.extend(proc.stderr), daemon=True).start()
-    try:
-        line = proc.stdout.readline()
-        if not line:
-            proc.wait(timeout=5)
-            raise AssertionError(f"replay exited with {proc.returncode}: {''.join(stderr)}")
-        yield json.loads(line), stderr
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=10) == 0, "".join(stderr)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-
-
-def file_messages(path: Path) -> dict[str, list[tuple[int, bytes]]]:
-    """The file's (log time, bytes) by topic, as Python's `mcap` reader reads it."""
-    out: dict[str, list[tuple[int, bytes]]] = {}
-    with path.open("rb") as f:
-        for _, channel, m in make_reader(f).iter_messages(log_time_order=True):
-            out.setdefault(channel.topic, []).append((m.log_time, bytes(m.data)))
-    return out
+from replay_helpers import S, file_messages, record, replay
 
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory) -> Path:
     """A 30 s headless run recorded every 0.05 s."""
-    d = tmp_path_factory.mktemp("replay")
-    mcap = d / "run.mcap"
-    cmd = [str(BINARY), "run", "--duration", "30", "--log-period", "0.05", "--out", str(d / "run"), "--no-plots",
-           "--record", str(mcap)]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
-    return mcap
+    return record(tmp_path_factory.mktemp("replay"))
 
 
 def test_a_recording_replays_as_recorded_at_its_speed_with_pause_seek_and_end(recording):

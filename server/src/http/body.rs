@@ -26,32 +26,45 @@ impl IntoResponse for ApiError {
 /// A JSON request body; an empty body (or `null`) means `T::default()` when `EMPTY_OK`.
 pub struct JsonBody<T, const EMPTY_OK: bool>(pub T);
 
-impl<T: DeserializeOwned + Default> FromRequest<App> for JsonBody<T, true> {
-    type Rejection = ApiError;
+/// A router's state that says how large a body may be.
+pub trait BodyLimit {
+    /// Bytes at most.
+    fn body_limit(&self) -> usize;
+}
 
-    async fn from_request(req: Request, app: &App) -> Result<Self, ApiError> {
-        extract(req, app, Some(T::default)).await.map(JsonBody)
+impl BodyLimit for App {
+    fn body_limit(&self) -> usize {
+        self.body_limit
     }
 }
 
-impl<T: DeserializeOwned> FromRequest<App> for JsonBody<T, false> {
+impl<S: BodyLimit + Send + Sync, T: DeserializeOwned + Default> FromRequest<S> for JsonBody<T, true> {
     type Rejection = ApiError;
 
-    async fn from_request(req: Request, app: &App) -> Result<Self, ApiError> {
-        extract(req, app, None).await.map(JsonBody)
+    async fn from_request(req: Request, app: &S) -> Result<Self, ApiError> {
+        extract(req, app.body_limit(), Some(T::default)).await.map(JsonBody)
     }
 }
 
-/// Reads and parses a body; `empty` makes the value an empty body (or `null`) stands for.
+impl<S: BodyLimit + Send + Sync, T: DeserializeOwned> FromRequest<S> for JsonBody<T, false> {
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, app: &S) -> Result<Self, ApiError> {
+        extract(req, app.body_limit(), None).await.map(JsonBody)
+    }
+}
+
+/// Reads and parses a body of at most `limit` bytes; `empty` makes the value an empty body (or
+/// `null`) stands for.
 async fn extract<T: DeserializeOwned>(
     req: Request,
-    app: &App,
+    limit: usize,
     empty: Option<fn() -> T>,
 ) -> Result<T, ApiError> {
     let headers: HeaderMap = req.headers().clone();
-    let body = match read(req, app.body_limit).await {
+    let body = match read(req, limit).await {
         Read::Whole(body) => body,
-        Read::TooLarge => return Err(too_large(app.body_limit)),
+        Read::TooLarge => return Err(too_large(limit)),
         Read::Failed(why) => {
             return Err(ApiError::new(StatusCode::BAD_REQUEST, "bad-body", "Unreadable body", why));
         }

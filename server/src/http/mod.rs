@@ -378,7 +378,7 @@ async fn get_history(State(app): State<App>) -> Response {
 pub const MIN_EVENT_RATE: f64 = 0.1;
 
 /// The period of a stream's state events asked for by `query` (`None`: no state events).
-fn event_period(query: Option<&str>, max: f64) -> Result<Option<Duration>, ApiError> {
+pub(crate) fn event_period(query: Option<&str>, max: f64) -> Result<Option<Duration>, ApiError> {
     let pairs: Vec<(String, String)> = serde_urlencoded::from_str(query.unwrap_or(""))
         .map_err(|e| ApiError::invalid("query", format!("must be a URL-encoded query string: {e}")))?;
     let mut rate = 10.0_f64.min(max);
@@ -401,10 +401,10 @@ fn event_period(query: Option<&str>, max: f64) -> Result<Option<Duration>, ApiEr
 }
 
 /// One open event stream's place among the `http.max_event_streams`.
-struct StreamSlot(Arc<AtomicUsize>);
+pub(crate) struct StreamSlot(Arc<AtomicUsize>);
 
 impl StreamSlot {
-    fn take(open: &Arc<AtomicUsize>, max: usize) -> Result<Self, ApiError> {
+    pub(crate) fn take(open: &Arc<AtomicUsize>, max: usize) -> Result<Self, ApiError> {
         if open.fetch_add(1, Ordering::AcqRel) >= max {
             open.fetch_sub(1, Ordering::AcqRel);
             let mut p = ApiError::new(

@@ -38,6 +38,16 @@ pub struct Limits {
     pub header_read_timeout: Duration,
 }
 
+impl Limits {
+    /// `cfg`'s bounds.
+    pub fn of(cfg: &crate::config::HttpConfig) -> Self {
+        Self {
+            max_connections: cfg.max_connections,
+            header_read_timeout: Duration::from_secs_f64(cfg.header_read_timeout),
+        }
+    }
+}
+
 /// The listener's counters.
 #[derive(Debug, Default)]
 pub struct HttpStats {
