@@ -22,6 +22,7 @@ use foxglove::messages::Log;
 
 use crate::ControlTelemetry;
 use crate::playback::{Status, Tape};
+use crate::scene::nanos;
 
 /// Something the run told, as its event stream names it.
 #[derive(Debug, Clone, PartialEq)]
@@ -144,7 +145,9 @@ impl Moments {
     }
 
     /// Up to `most` states of the run at `at`, `spacing` s of sim time apart, over the `window` s
-    /// before it, oldest first, ending with the one at `at`.
+    /// before it, oldest first, ending with the one at `at`. Found by log time (sim time plus the
+    /// run's offset, so the same spacing), a binary search a state: a history of a 1 kHz
+    /// recording costs what one of a 10 Hz one does.
     pub fn recent(
         &self,
         tape: &Tape,
@@ -154,19 +157,26 @@ impl Moments {
         spacing: f64,
         most: usize,
     ) -> Vec<State> {
-        let Some(end) = self.chain.partition_point(|&k| k < at).checked_sub(1) else { return Vec::new() };
-        let Some(latest) = json::<ChainTelemetry>(tape, self.chain[end]) else { return Vec::new() };
-        let mut picked = vec![self.chain[end]];
-        let mut last_t = latest.sim_time;
-        for &k in self.chain[..end].iter().rev() {
-            let Some(c) = json::<ChainTelemetry>(tape, k) else { continue };
-            if c.run != latest.run || latest.sim_time - c.sim_time > window || picked.len() >= most {
+        let log = |i: usize| tape.messages[self.chain[i]].log_time;
+        let Some(mut hi) = self.chain.partition_point(|&k| k < at).checked_sub(1) else { return Vec::new() };
+        let Some(latest) = json::<ChainTelemetry>(tape, self.chain[hi]) else { return Vec::new() };
+        let (end, window, spacing) = (log(hi), nanos(window), nanos(spacing));
+        let mut picked = vec![self.chain[hi]];
+        while picked.len() < most {
+            // The latest sample at least `spacing` before the last picked (2 ns for rounding).
+            let limit = log(hi).saturating_sub(spacing).saturating_add(2);
+            let Some(i) =
+                self.chain[..hi].partition_point(|&k| tape.messages[k].log_time <= limit).checked_sub(1)
+            else {
+                break;
+            };
+            if end - log(i) > window.saturating_add(2)
+                || json::<ChainTelemetry>(tape, self.chain[i]).is_none_or(|c| c.run != latest.run)
+            {
                 break;
             }
-            if last_t - c.sim_time >= spacing - 1e-9 {
-                picked.push(k);
-                last_t = c.sim_time;
-            }
+            picked.push(self.chain[i]);
+            hi = i;
         }
         picked.iter().rev().filter_map(|&k| self.state_of(tape, k, playing)).collect()
     }

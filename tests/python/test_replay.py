@@ -11,6 +11,7 @@ import subprocess
 import time
 from pathlib import Path
 
+import httpx
 import pytest
 from conftest import BINARY
 from foxglove_helpers import PLAYBACK_CONTROL, Foxglove
@@ -113,6 +114,13 @@ def test_a_recording_its_server_was_killed_writing_replays_up_to_its_last_flush(
         fg = Foxglove(ready["foxglove"])
         assert "/chain/state" in fg.channels
         fg.close()
+        # The dashboard's state of a served run, at its last flushed sample.
+        api = httpx.Client(base_url=ready["dashboard"], timeout=5)
+        api.post("/api/v1/replay/seek", json={"time_s": ready["end_ns"] / S})
+        st = api.get("/api/v1/state").json()
+        assert st["sim_time"] > 5.0 and st["run"] == 1 and st["thrust_limit"] == 15.0
+        assert st["wall_clock"] > 1.7e9, "a served run's samples carry the time the loop published them"
+        assert st["mission"]["object"]["x"] == 12.5 and st["mode"] == "paused" and st["exit_status"] is None
 
 
 def test_bad_files_and_flags_are_refused_by_name(tmp_path, recording):

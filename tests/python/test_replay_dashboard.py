@@ -178,3 +178,23 @@ def test_the_page_replays_with_a_seek_bar_and_offers_no_mission(recording, brows
         browser.save_screenshot(str(ROOT / "docs" / "dashboard-replay.png"))  # the dashboard page's picture
         errors = [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
         assert errors == [], errors
+
+
+def test_a_recording_that_is_not_ours_replays_to_foxglove_only_and_says_why(tmp_path):
+    from mcap.writer import Writer
+
+    path = tmp_path / "other.mcap"
+    with path.open("wb") as f:
+        w = Writer(f)
+        w.start()
+        schema = w.register_schema("Point", "jsonschema", b'{"type": "object"}')
+        channel = w.register_channel("/other/point", "json", schema)
+        for k in range(3):
+            w.add_message(channel, log_time=k * S, publish_time=k * S, data=json.dumps({"x": k}).encode())
+        w.finish()
+    with replay(path, "--paused") as (ready, stderr):
+        assert ready["dashboard"] is None and ready["messages"] == 3
+        fg = Foxglove(ready["foxglove"])
+        assert set(fg.channels) == {"/other/point"}
+        fg.close()
+        until(lambda: any("not an mluas recording" in line for line in stderr), what="the warning")
