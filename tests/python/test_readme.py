@@ -295,17 +295,25 @@ def follow_the_docs(r: Runner) -> None:
     fg.close()
     r.stop(live)
 
-    # The recorded run replayed to a Foxglove client: it plays, and pauses when told.
-    (replay_cmd,) = take("sh", r"-- replay out/recorded/run\.mcap$")
+    # The recorded run replayed, as the dashboard's page and the Foxglove page both give the
+    # command: to a Foxglove client, which plays it and pauses it, and to the dashboard, which
+    # sees the pause and seeks.
+    replay_cmd, again = take("sh", r"-- replay out/recorded/run\.mcap$")
+    assert again == replay_cmd, "one command, on two pages"
     played = r.start(replay_cmd)
     ready = wait_ready(played, timeout=120)
     assert ready["foxglove"] == "ws://127.0.0.1:8765" and ready["messages"] > 10001, ready
+    assert ready["dashboard"] == "http://127.0.0.1:8080/", ready
     fg = Foxglove("ws://127.0.0.1:8765")
     assert "playbackControl" in fg.info["capabilities"]
     fg.subscribe("/chain/state")
     fg.read_until(lambda: len(fg.messages["/chain/state"]) >= 10, what="ten replayed samples")
     assert fg.control("pause")["status"] == "paused"
     fg.close()
+    page = httpx.Client(base_url=ready["dashboard"], timeout=5)
+    assert page.get("/").status_code == 200 and page.get("/api/v1/replay").json()["status"] == "paused"
+    assert page.post("/api/v1/replay/seek", json={"time_s": 50}).json()["time_s"] == 50.0
+    assert abs(page.get("/api/v1/state").json()["sim_time"] - 50.0) < 0.011, "the sample at the playhead"
     r.stop(played)
 
     # Headless runs, the figures, inspect.
