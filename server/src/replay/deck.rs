@@ -44,6 +44,18 @@ pub(super) struct Change {
     pub(super) seek: Option<u64>,
 }
 
+impl Change {
+    /// Pause where it is.
+    pub(super) fn pause() -> Self {
+        Self { playing: Some(false), ..Self::default() }
+    }
+
+    /// Play on (an ended replay from the start).
+    pub(super) fn play() -> Self {
+        Self { playing: Some(true), ..Self::default() }
+    }
+}
+
 /// What the player, the SDK's listener and the HTTP routes share.
 pub(super) struct Deck {
     pub(super) tape: Tape,
@@ -104,6 +116,11 @@ impl Deck {
         head.changed = true;
         self.wake.notify_one();
         Self::state(&head, now, c.seek.is_some())
+    }
+
+    /// Back to the first message, playing or paused as it was.
+    pub(super) fn to_start(&self) -> Change {
+        Change { seek: Some(self.tape.span().0), ..Change::default() }
     }
 
     /// Where the playhead is now: its log time (ns), the index of the first message after it,

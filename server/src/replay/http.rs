@@ -119,7 +119,7 @@ pub(super) fn router(api: Api) -> Router {
         .route(mission_, get(mission))
         .route(pause, post(|State(a): State<Api>| async move { a.change(Change::pause()) }))
         .route(resume, post(|State(a): State<Api>| async move { a.change(Change::play()) }))
-        .route(reset, post(|State(a): State<Api>| async move { a.change(Change::start(&a.deck)) }))
+        .route(reset, post(|State(a): State<Api>| async move { a.change(a.deck.to_start()) }))
         .route(time_scale_, put(time_scale))
         .route(replay, get(|State(a): State<Api>| async move { Json(a.status()) }))
         .route(seek_, post(seek))
@@ -128,20 +128,6 @@ pub(super) fn router(api: Api) -> Router {
         .method_not_allowed_fallback(read_only)
         .layer(axum::extract::DefaultBodyLimit::max(api.limits.body_limit))
         .with_state(api)
-}
-
-impl Change {
-    fn pause() -> Self {
-        Self { playing: Some(false), ..Self::default() }
-    }
-
-    fn play() -> Self {
-        Self { playing: Some(true), ..Self::default() }
-    }
-
-    fn start(deck: &Deck) -> Self {
-        Self { seek: Some(deck.tape.span().0), ..Self::default() }
-    }
 }
 
 async fn state(State(api): State<Api>) -> Response {
