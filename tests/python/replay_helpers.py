@@ -17,11 +17,11 @@ S = 1_000_000_000
 
 
 @contextmanager
-def replay(path: Path, *args: str):
-    """`replay` on free ports (Foxglove and the dashboard): (the ready line, its stderr lines);
-    stopped with SIGINT after."""
+def replay(path: Path, *args: str, cwd: Path | None = None):
+    """`replay` on free ports (Foxglove and the dashboard), in `cwd` if given (`path` may then be
+    relative, as a user types it): (the ready line, its stderr lines); stopped with SIGINT after."""
     cmd = [str(BINARY), "replay", str(path), "--foxglove", "127.0.0.1:0", "--http", "127.0.0.1:0", *args]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=cwd)
     stderr: list[str] = []
     threading.Thread(target=lambda: stderr.extend(proc.stderr), daemon=True).start()
     try:

@@ -140,14 +140,14 @@ def test_the_event_stream_passes_the_runs_events_and_says_each_seek_from_either_
 
 
 def test_the_page_replays_with_a_seek_bar_and_offers_no_mission(recording, browser):
-    with replay(recording, "--paused") as (ready, _):
+    with replay(Path(recording.name), "--paused", cwd=recording.parent) as (ready, _):
         url = ready["dashboard"]
         api = httpx.Client(base_url=url, timeout=5)
         api.post("/api/v1/replay/seek", json={"time_s": 35.0})
         browser.get(url)
         until(lambda: browser.find_element(By.ID, "link").text == "replay", what="the stream")
         assert browser.find_element(By.ID, "replay").is_displayed()
-        assert browser.find_element(By.ID, "replay_file").text.endswith("run.mcap")
+        assert browser.find_element(By.ID, "replay_file").text == "run.mcap", "the file as it was given"
         drawn = lambda: browser.execute_script("return window.mluasDashboard.drawn.state")  # noqa: E731
         until(lambda: drawn()["sim_time"] == 35.0, what="the chain drawn at the playhead")
         assert not browser.find_element(By.ID, "send_mission").is_displayed(), "a recording's mission is fixed"
