@@ -2,8 +2,10 @@
 """What an MCAP recording costs (issue 29). Standard library only.
 
 Headless: `mluas-server run` of the paper's 100 s mission with and without `--record`, sampled
-every 10 ms and at every 1 ms step, each the median of --repeats; the wall time of the whole
+every 10 ms and at every 1 ms step, each the median of --repeats; the recording with its 3-D topics
+at the default 50 Hz and at every sample (`--record-scene-rate`); the wall time of the whole
 command, the recording's own time (its printed line), and the file's size per simulated minute.
+Each recording goes to a new file (replacing one would time the freeing of the last).
 
 Served: `serve` in real time for --seconds with no recording, then recording at 100 Hz and at
 1 kHz, side by side: each second's real-time factor (worst deviation from 1), overruns, tick
@@ -29,17 +31,19 @@ ROOT = Path(__file__).resolve().parents[1]
 BINARY = Path(os.environ.get("MLUAS_SERVER", ROOT / "target" / "release" / "mluas-server"))
 
 
-def headless(log_period: float, record: bool, repeats: int, tmp: Path) -> dict:
+def headless(log_period: float, record: list[str] | None, repeats: int, tmp: Path) -> dict:
+    """`record`: None, or the arguments after `--record FILE`."""
     walls, recs, size = [], [], 0
     for _ in range(repeats):
         mcap = tmp / "run.mcap"
+        mcap.unlink(missing_ok=True)
         cmd = [str(BINARY), "run", "--out", str(tmp / "run"), "--no-plots", "--log-period", str(log_period)]
-        if record:
-            cmd += ["--record", str(mcap)]
+        if record is not None:
+            cmd += ["--record", str(mcap), *record]
         t0 = time.monotonic()
         out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
         walls.append(time.monotonic() - t0)
-        if record:
+        if record is not None:
             recs.append(float(re.search(r"recorded \d+ samples in ([\d.]+) s", out).group(1)))
             size = mcap.stat().st_size
     return {"wall": statistics.median(walls), "record": statistics.median(recs) if recs else 0.0, "bytes": size}
@@ -98,12 +102,15 @@ def main() -> None:
         tmp = Path(d)
         print("headless, the paper's 100 s mission:")
         for period, label in ((0.01, "every 10 ms"), (0.001, "every 1 ms step")):
-            plain = headless(period, False, a.repeats, tmp)
-            rec = headless(period, True, a.repeats, tmp)
-            cost = (rec["wall"] - plain["wall"]) / plain["wall"]
-            per_minute = rec["bytes"] / 1e6 * 60 / 100
-            print(f"  {label}: run {plain['wall']:.3f} s, with --record {rec['wall']:.3f} s (+{100 * cost:.0f} %); "
-                  f"the recording {rec['record']:.3f} s; {rec['bytes'] / 1e6:.1f} MB, {per_minute:.1f} MB per simulated minute")
+            plain = headless(period, None, a.repeats, tmp)
+            print(f"  {label}: run {plain['wall']:.3f} s")
+            every = ["--record-scene-rate", f"{1 / period:g}"]
+            for args, what in (([], "3-D at 50 Hz"), (every, "3-D at every sample")):
+                rec = headless(period, args, a.repeats, tmp)
+                cost = (rec["wall"] - plain["wall"]) / plain["wall"]
+                per_minute = rec["bytes"] / 1e6 * 60 / 100
+                print(f"    --record, {what}: {rec['wall']:.3f} s (+{100 * cost:.1f} %); the recording {rec['record']:.3f} s; "
+                      f"{rec['bytes'] / 1e6:.1f} MB, {per_minute:.1f} MB per simulated minute")
         print(f"served in real time, {a.seconds:.0f} s each:")
         for rate, label in ((None, "no recording"), (100.0, "recording at 100 Hz"), (1000.0, "recording at 1 kHz")):
             s = served(a.seconds, rate, tmp)

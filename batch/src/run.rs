@@ -46,9 +46,11 @@ pub fn run(
 /// Items a headless run hands its recording at once (one wake-up of the writer, not one an item).
 pub const RECORD_BATCH: usize = 128;
 
-/// Batches queued for a headless run's recording at most (2,048 items): past that the run waits
-/// for its writer, so a headless recording loses nothing.
-pub const RECORD_QUEUE: usize = 16;
+/// Batches queued for a headless run's recording at most (16,384 items, about 20 MB: the paper's
+/// 100 s mission at 10 ms whole, so that the run never waits for its writer; 1.5 KB a sample and
+/// the run's own copy in its output, which the CSV is written from). Past that the run waits for
+/// its writer, so a headless recording loses nothing.
+pub const RECORD_QUEUE: usize = 128;
 
 /// A headless run's MCAP recording (`mluas_record`), written on a thread of its own while the run
 /// steps (the two share the machine's cores, not one): every sample and event on every topic, the
@@ -70,16 +72,18 @@ pub struct Recorded {
 }
 
 impl RunRecording {
-    /// Creates the file at `path` for a run of `cfg` for `duration` s and starts its writer.
-    pub fn start(path: &Path, cfg: &ScenarioConfig, duration: f64) -> anyhow::Result<Self> {
+    /// Creates the file at `path` for a run of `cfg` for `duration` s, drawn in 3-D at `scene_rate`
+    /// Hz of sim time ([`mluas_record::Setup::scene_rate`]), and starts its writer.
+    pub fn start(path: &Path, cfg: &ScenarioConfig, duration: f64, scene_rate: f64) -> anyhow::Result<Self> {
         let sim = Simulation::new(cfg.clone(), RunLength::fixed(duration)?)?;
         let mission = mluas_sim::wire::active_mission(&sim, 1, MissionStart::NewRun);
         let mut settings = BTreeMap::from([
             ("mluas_version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
             ("duration_s".to_string(), duration.to_string()),
+            ("scene_rate_hz".to_string(), scene_rate.to_string()),
             ("scenario_toml".to_string(), toml::to_string(cfg)?),
         ]);
-        let setup = mluas_record::Setup { plant: cfg.plant, f_max: cfg.allocation.f_max };
+        let setup = mluas_record::Setup::new(cfg).scene_rate(Some(scene_rate));
         let mut rec = Recording::create(path, setup, &BTreeMap::new())?;
         rec.channels.mission(0.0, &mission);
         let (tx, rx) = sync_channel::<Vec<Item>>(RECORD_QUEUE);

@@ -43,9 +43,15 @@ enum Command {
         /// Chain controller.
         #[arg(long)]
         controller: Option<Ctrl>,
-        /// Also record the run as MCAP (Foxglove, PlotJuggler, Rerun): every sample on every topic.
+        /// Also record the run as MCAP (Foxglove, PlotJuggler, Rerun): every sample on every topic,
+        /// the 3-D ones at --record-scene-rate.
         #[arg(long, value_name = "FILE.mcap")]
         record: Option<PathBuf>,
+        /// How often the recording draws the chain in 3-D (/tf, /mavs/poses, /scene), Hz of sim
+        /// time, 1 to 1000: the first sample of each 1/rate s (at 1/--log-period or more, every
+        /// sample).
+        #[arg(long, value_name = "HZ", default_value_t = mluas_record::SCENE_RATE, value_parser = scene_rate)]
+        record_scene_rate: f64,
     },
     /// Run AISMC and PD on the same scenario and draw them on the same axes, with a table.
     Compare {
@@ -73,6 +79,12 @@ enum Command {
 }
 
 /// `convert`: the tlog as MCAP, and one line saying what was found.
+/// `--record-scene-rate`: a number of Hz in [1, 1000], as `record.scene_rate`.
+fn scene_rate(v: &str) -> Result<f64, String> {
+    let hz: f64 = v.parse().map_err(|e| format!("{e}"))?;
+    mluas_sim::rule::Range::closed(1.0, 1000.0, "Hz").check(hz)
+}
+
 fn convert(tlog: &std::path::Path, mcap: &std::path::Path) -> anyhow::Result<()> {
     let c = mluas_record::convert_tlog(tlog, mcap)?;
     println!(
@@ -91,8 +103,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Inspect { state } => scenario::inspect(&state).map(|json| println!("{json}")),
-        Command::Run { scenario, controller, record } => {
-            scenario::run_one(&scenario, controller, record.as_deref())
+        Command::Run { scenario, controller, record, record_scene_rate } => {
+            scenario::run_one(&scenario, controller, record.as_deref().map(|p| (p, record_scene_rate)))
         }
         Command::Compare { scenario } => scenario::compare(&scenario),
         Command::Serve(args) => serve::serve(&args),

@@ -145,17 +145,19 @@ fn marks(cfg: &ScenarioConfig) -> anyhow::Result<Vec<f64>> {
     Ok(vec![t1, t2])
 }
 
-/// `run`: one scenario to its end, its files and figures (and its recording, if asked for).
-pub fn run_one(s: &Scenario, controller: Option<Ctrl>, record: Option<&Path>) -> anyhow::Result<()> {
+/// `run`: one scenario to its end, its files and figures, and its recording if asked for
+/// (`record`: the file, and its 3-D topics' rate in Hz).
+pub fn run_one(s: &Scenario, controller: Option<Ctrl>, record: Option<(&Path, f64)>) -> anyhow::Result<()> {
     let mut cfg = scenario_config(s)?;
     if let Some(c) = controller {
         cfg.controller = controller_kind(c);
     }
     // The recording may go into the run's own directory.
     std::fs::create_dir_all(&s.out)?;
-    let mut recording = record.map(|path| RunRecording::start(path, &cfg, s.duration)).transpose()?;
+    let mut recording =
+        record.map(|(path, rate)| RunRecording::start(path, &cfg, s.duration, rate)).transpose()?;
     let out = execute(cfg.clone(), s, &s.out, recording.as_mut())?;
-    if let (Some(recording), Some(path)) = (recording, record) {
+    if let (Some(recording), Some((path, _))) = (recording, record) {
         let done = recording.finish()?;
         println!("recorded {} samples in {:.3} s → {}", done.samples, done.busy_s, path.display());
     }

@@ -9,9 +9,9 @@
 //! | `/control` | [`ControlTelemetry`]: e, u, η, σ, ρ, f_max | JSON | every sample |
 //! | `/mission` | `ActiveMission` (as on Zenoh) | JSON | at its start and each re-plan |
 //! | `/events` | `foxglove.Log`, the event as JSON | protobuf | each event |
-//! | `/tf` | `foxglove.FrameTransforms` | protobuf | every sample |
-//! | `/mavs/poses` | `foxglove.PosesInFrame` | protobuf | every sample |
-//! | `/scene` | `foxglove.SceneUpdate` | protobuf | every sample; the swoop with each mission |
+//! | `/tf` | `foxglove.FrameTransforms` | protobuf | a sample each 1/[`Setup::scene_rate`] s |
+//! | `/mavs/poses` | `foxglove.PosesInFrame` | protobuf | the same samples as `/tf` |
+//! | `/scene` | `foxglove.SceneUpdate` | protobuf | the same samples as `/tf`; the swoop with each mission |
 //! | `/mavlink/{sysid}/{MESSAGE}` | `mavlink.{MESSAGE}`, decoded as `convert` does | JSON | each frame sent or received (served) |
 
 use std::sync::Arc;
@@ -23,6 +23,7 @@ use mluas_protocol::mission::ActiveMission;
 use mluas_protocol::state::ChainVector;
 use mluas_protocol::streams::{ChainTelemetry, MavTelemetry, PayloadTelemetry};
 use mluas_sim::params::PlantParams;
+use mluas_sim::scenario::ScenarioConfig;
 use mluas_sim::simulation::Sample;
 use mluas_sim::wire::{self, Bodies, chain_vector, finite};
 use serde::{Deserialize, Serialize};
@@ -109,13 +110,39 @@ impl Topic {
     }
 }
 
-/// The plant's geometry and limits a recording draws with.
+/// How often a recording draws the chain in 3-D by default (`/tf`, `/mavs/poses`, `/scene`), Hz
+/// of sim time: a screen's rate, the live view's (`foxglove.rate`). Every other topic has every
+/// sample. The 3-D topics are 40 % of a sample's bytes and of its writer's time.
+pub const SCENE_RATE: f64 = 50.0;
+
+/// The plant's geometry and limits a recording draws with, and how often.
 #[derive(Debug, Clone, Copy)]
 pub struct Setup {
     /// Table I (l_l, l_p: where the bodies are).
     pub plant: PlantParams,
     /// f_max, N (the length of a thrust arrow at its limit).
     pub f_max: f64,
+    /// The 3-D topics at most this often, Hz of sim time (the first sample of each 1/rate s);
+    /// none, or not a positive number: every sample.
+    pub scene_rate: Option<f64>,
+}
+
+impl Setup {
+    /// The chain of `cfg`, drawn in 3-D at [`SCENE_RATE`].
+    pub fn new(cfg: &ScenarioConfig) -> Self {
+        Self { plant: cfg.plant, f_max: cfg.allocation.f_max, scene_rate: Some(SCENE_RATE) }
+    }
+
+    /// The same, drawn in 3-D at `rate` Hz (none: every sample).
+    #[must_use]
+    pub fn scene_rate(self, rate: Option<f64>) -> Self {
+        Self { scene_rate: rate, ..self }
+    }
+
+    /// 1/[`Setup::scene_rate`], ns (0: every sample).
+    fn scene_period(&self) -> u64 {
+        self.scene_rate.filter(|r| r.is_finite() && *r > 0.0).map_or(0, |r| scene::nanos(1.0 / r))
+    }
 }
 
 /// What a served run gives a recording or a live view to log, in the order it happened.
@@ -177,6 +204,10 @@ pub struct Channels {
     latest: u64,
     /// The run of the latest [`Item`] logged.
     run: Option<u64>,
+    /// 1/[`Setup::scene_rate`], ns (0: every sample).
+    scene_period: u64,
+    /// The 1/rate interval of log time of the latest sample drawn in 3-D (none yet in this run).
+    scene_slot: Option<u64>,
 }
 
 impl Channels {
@@ -199,6 +230,8 @@ impl Channels {
             offset: 0,
             latest: 0,
             run: None,
+            scene_period: setup.scene_period(),
+            scene_slot: None,
         })
     }
 
@@ -206,6 +239,7 @@ impl Channels {
     /// logged so far, 1 ms after the latest.
     pub fn next_run(&mut self) {
         self.offset = self.latest.saturating_add(1_000_000);
+        self.scene_slot = None;
     }
 
     /// Logs `item`, a later run's after everything logged so far ([`Channels::next_run`]).
@@ -243,11 +277,13 @@ impl Channels {
         ns
     }
 
-    /// Sample `s` of run `run` on every per-sample topic (`wall_clock`: the Unix time the loop
-    /// published it, s; 0 in a headless run).
+    /// Sample `s` of run `run` on every per-sample topic, and on the 3-D ones when it is the first
+    /// of its 1/[`Setup::scene_rate`] s (`wall_clock`: the Unix time the loop published it, s; 0 in
+    /// a headless run).
     pub fn sample(&mut self, run: u64, s: &Sample, wall_clock: f64) {
         self.seq += 1;
         let ns = self.log_time(s.t);
+        let drawn = self.scene_due(ns);
         let (seq, buf) = (self.seq, &mut self.buf);
         let sim_time = finite(s.t);
         let b = Bodies::at(s, &self.setup.plant);
@@ -282,9 +318,24 @@ impl Channels {
             thrust_limit: finite(self.setup.f_max),
         };
         self.control.json_message(buf, &control, ns);
+        if !drawn {
+            return;
+        }
         self.tf.message(buf, &scene::transforms(s, &b), ns);
         self.poses.message(buf, &scene::mav_poses(s, &b), ns);
         self.scene.message(buf, &scene::chain(s, &b, &self.setup.plant, self.setup.f_max), ns);
+    }
+
+    /// Whether the sample at log time `ns` is drawn in 3-D: the first of its 1/rate interval.
+    fn scene_due(&mut self, ns: u64) -> bool {
+        let Some(slot) = ns.checked_div(self.scene_period) else {
+            return true; // every sample
+        };
+        let due = self.scene_slot.is_none_or(|last| slot > last);
+        if due {
+            self.scene_slot = Some(slot);
+        }
+        due
     }
 
     /// A mission accepted at sim time `t`: on `/mission`, and its swoop on `/scene`.
@@ -316,5 +367,31 @@ impl Channels {
             ..Default::default()
         };
         self.events.message(&mut self.buf, &msg, ns);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn channels(rate: Option<f64>) -> Channels {
+        Channels::new(&Context::new(), Setup::new(&ScenarioConfig::default()).scene_rate(rate)).unwrap()
+    }
+
+    #[test]
+    fn the_3d_topics_take_the_first_sample_of_each_interval_and_each_new_run_starts_drawn() {
+        let ms = 1_000_000;
+        let mut c = channels(Some(50.0));
+        let drawn: Vec<bool> = [0, 10, 20, 30, 39, 40, 61].map(|t| c.scene_due(t * ms)).into();
+        assert_eq!(drawn, [true, false, true, false, false, true, true]);
+        // A later run's first sample is drawn, even in the interval of the run before's last.
+        c.latest = 61 * ms;
+        c.next_run();
+        assert!(c.scene_due(c.offset) && !c.scene_due(c.offset + 5 * ms));
+        // None, zero or not a number: every sample.
+        for rate in [None, Some(0.0), Some(f64::NAN)] {
+            let mut c = channels(rate);
+            assert!([0, 1, 1, 2].iter().all(|&t| c.scene_due(t)), "{rate:?}");
+        }
     }
 }

@@ -14,8 +14,7 @@
 //! use mluas_sim::scenario::ScenarioConfig;
 //!
 //! let cfg = ScenarioConfig::default();
-//! let setup = Setup { plant: cfg.plant, f_max: cfg.allocation.f_max };
-//! let mut rec = Recording::create("run.mcap".as_ref(), setup, &Default::default())?;
+//! let mut rec = Recording::create("run.mcap".as_ref(), Setup::new(&cfg), &Default::default())?;
 //! mluas_sim::run::run_observed(cfg, 100.0, 0.01, |sample, events| {
 //!     for e in events {
 //!         rec.channels.log(&Item::Event { run: 1, event: e.clone() });
@@ -35,7 +34,7 @@ pub mod scene;
 pub mod schema;
 pub mod tlog;
 
-pub use channels::{Channels, ControlTelemetry, Item, Setup};
+pub use channels::{Channels, ControlTelemetry, Item, SCENE_RATE, Setup};
 pub use file::{RecordError, Recording};
 pub use moment::Moments;
 pub use playback::{Playhead, Tape, TapeError};

@@ -313,8 +313,7 @@ mod tests {
         let cfg = ScenarioConfig::default();
         let f_max = cfg.allocation.f_max;
         let path = std::env::temp_dir().join(format!("mluas-moment-{name}-{}.mcap", std::process::id()));
-        let mut rec =
-            Recording::create(&path, Setup { plant: cfg.plant, f_max }, &Default::default()).unwrap();
+        let mut rec = Recording::create(&path, Setup::new(&cfg), &Default::default()).unwrap();
         let sim = Simulation::new(cfg.clone(), RunLength::fixed(12.0).unwrap()).unwrap();
         rec.channels.mission(0.0, &mluas_sim::wire::active_mission(&sim, 1, MissionStart::NewRun));
         let mut samples = Vec::new();

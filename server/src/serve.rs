@@ -51,7 +51,7 @@ async fn start_services(
     let f_max = cfg.scenario.allocation.f_max;
     let recorder = match &cfg.record.path {
         Some(path) => {
-            let setup = mluas_record::Setup { plant: cfg.scenario.plant, f_max };
+            let setup = mluas_record::Setup::new(&cfg.scenario).scene_rate(Some(cfg.record.scene_rate));
             let rec = Recorder::create(&cfg.record, path, setup)?;
             metrics.register(Box::new(RecordCollector(rec.stats.clone())));
             let (r, h, stop) = (rec.clone(), handle.clone(), supervisor.shutdown().clone());
@@ -81,7 +81,8 @@ async fn start_services(
     };
     let foxglove = match cfg.foxglove.listen {
         Some(listen) => {
-            let setup = mluas_record::Setup { plant: cfg.scenario.plant, f_max };
+            // The view samples at its own rate (`foxglove.rate`): each sample drawn.
+            let setup = mluas_record::Setup::new(&cfg.scenario).scene_rate(None);
             let access = foxglove_view::Access {
                 protected: cfg.access.protected(),
                 token: cfg.http.api_token.as_deref().map(http::token_digest),

@@ -195,6 +195,28 @@ def test_the_scene_draws_the_chain_where_its_telemetry_puts_it(recorded):
     assert len(picks) == 3
 
 
+def test_the_3d_topics_are_drawn_at_the_scene_rate_and_every_other_topic_at_every_sample(tmp_path):
+    """At the default 10 ms, the 3-D topics have every second sample (50 Hz of sim time, the first of
+    each 20 ms); asked for 100 Hz, every sample; a rate outside [1, 1000] Hz is refused by name."""
+    three_d = ["/tf", "/mavs/poses", "/scene"]
+    for args, step in ([], 2), (["--record-scene-rate", "100"], 1):
+        out, mcap = record(tmp_path / str(step), "--duration", "10", *args)
+        topics, metadata = read(mcap)
+        times = [t for t, *_ in topics["/chain/state"]]
+        assert len(times) == 1001 and times[-1] == 10_000_000_000
+        for topic in three_d:
+            got = [t for t, _, _, m in topics[topic] if topic != "/scene" or m.entities[0].id != "swoop"]
+            assert got == times[::step], (topic, step, len(got))
+        for topic in set(PER_SAMPLE) - set(three_d):
+            assert len(topics[topic]) == len(times), topic
+        assert float(metadata["mluas.run"]["scene_rate_hz"]) == (50.0 if step == 2 else 100.0)
+    for bad in ("0", "1001", "nan", "fast"):
+        done = subprocess.run([str(BINARY), "run", "--out", str(tmp_path / "bad"), "--record", str(tmp_path / "x.mcap"),
+                               "--record-scene-rate", bad], capture_output=True, text=True, timeout=60)
+        assert done.returncode == 2 and "--record-scene-rate" in done.stderr, (bad, done.stderr)
+        assert not (tmp_path / "x.mcap").exists()
+
+
 def test_a_recording_that_cannot_be_written_is_refused_by_name_before_the_run(tmp_path):
     """It is written as the run steps: a file that cannot be made stops `run` before it starts
     (nothing run, nothing half-written), its path and cause said once."""
@@ -228,6 +250,9 @@ def test_a_served_run_is_recorded_across_runs_and_summarised_on_a_clean_stop(ser
     # At most record.rate (100 Hz) of wall time, and each sample the latest step's.
     wall = [m["wall_clock"] for *_, m in topics["/mav1/telemetry"]]
     assert len(wall) / (wall[-1] - wall[0]) <= 105, len(wall) / (wall[-1] - wall[0])
+    # The 3-D topics at record.scene_rate (50 Hz of sim time): in each 20 ms at most one.
+    drawn = [t for t, *_ in topics["/tf"]]
+    assert len(set(t // 20_000_000 for t in drawn)) == len(drawn) and len(drawn) > 0.3 * len(chain), len(drawn)
     missions = [m for *_, m in topics["/mission"]]
     assert [m["run"] for m in missions][:1] == [1] and 2 in [m["run"] for m in missions]
     kinds = [json.loads(m.message)["kind"] for *_, m in topics["/events"]]
@@ -267,9 +292,10 @@ def test_a_record_file_that_cannot_be_created_stops_serve_with_its_name(tmp_path
                            "--record", str(bad)], capture_output=True, text=True, timeout=30)
     assert done.returncode == 2, done
     assert "record.path" in done.stderr and str(bad) in done.stderr, done.stderr
-    rate = subprocess.run([str(BINARY), "serve", "--print-config", "--config", "/dev/stdin"], input="[record]\nrate = 0\n",
-                          capture_output=True, text=True, timeout=30)
-    assert rate.returncode == 2 and "record.rate" in rate.stderr, rate.stderr
+    for key in ("rate", "scene_rate"):
+        rate = subprocess.run([str(BINARY), "serve", "--print-config", "--config", "/dev/stdin"],
+                              input=f"[record]\n{key} = 0\n", capture_output=True, text=True, timeout=30)
+        assert rate.returncode == 2 and f"record.{key}" in rate.stderr, rate.stderr
 
 
 def test_rerun_imports_the_recording_topic_for_topic(recorded_file, tmp_path):

@@ -194,7 +194,8 @@ pub fn run_sample(campaign: &Campaign, i: u64) -> Row {
 pub fn record_sample(campaign: &Campaign, i: u64, log_period: f64, path: &Path) -> anyhow::Result<usize> {
     let sample = campaign.sample(i).map_err(|(_, e)| anyhow::anyhow!("sample {i}: {e}"))?;
     let duration = campaign.spec().duration;
-    let mut recording = crate::run::RunRecording::start(path, &sample.scenario, duration)?;
+    let mut recording =
+        crate::run::RunRecording::start(path, &sample.scenario, duration, mluas_record::SCENE_RATE)?;
     crate::run::run(sample.scenario.clone(), duration, log_period, Some(&mut recording))?;
     Ok(recording.finish()?.samples)
 }
