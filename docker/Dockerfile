@@ -22,6 +22,7 @@ COPY server server
 COPY batch batch
 COPY cli cli
 COPY clients/rust clients/rust
+COPY clients/python/native clients/python/native
 RUN cargo build --release --locked --bin mluas-server \
     && install -D target/release/mluas-server /out/mluas-server \
     && rm -rf target /usr/local/cargo/registry

@@ -33,6 +33,7 @@ services:
       dockerfile: docker/campaign.Dockerfile
       args:
         SERVER_IMAGE: ${SERVER_IMAGE:-mluas-server:0.3.0}
+        RUST_IMAGE: ${RUST_IMAGE:-rust:1.95-slim-bookworm}
     command: ["ray", "start", "--head", "--port=6379", "--num-cpus=0", "--include-dashboard=false",
               "--disable-usage-stats", "--object-store-memory=100000000", "--block"]
 

@@ -1,5 +1,5 @@
 //! mluas-batch: mluas without a clock. Headless runs of a scenario with their files and figures,
-//! the model at one state, and Monte-Carlo campaigns on every core with their reports, over the
+//! and Monte-Carlo campaigns on every core with their reports, over the
 //! pure core of `mluas-sim`. The command line (`mluas-server run`, `compare`, `inspect`,
 //! `campaign`) calls it; the real-time service (`mluas-server`, the library) does not.
 //!
@@ -8,10 +8,8 @@
 //!
 //! - [`run`]: a run stepped to its end, its `timeseries.csv` and `summary.json`.
 //! - [`plots`]: the figures of a run, and the fonts and colours every figure shares.
-//! - [`inspect`]: the model (positions, M, C, G, energy) at one state, as JSON.
 //! - [`campaign`]: campaigns, their record, results, report and figures.
 
 pub mod campaign;
-pub mod inspect;
 pub mod plots;
 pub mod run;

@@ -76,7 +76,7 @@ pub fn inspect(path: &Path) -> anyhow::Result<String> {
         text = std::fs::read_to_string(path)
             .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))?;
     }
-    let report = mluas_batch::inspect::inspect_json(&text).map_err(|e| anyhow::anyhow!("inspect: {e}"))?;
+    let report = mluas_sim::inspect::inspect_json(&text).map_err(|e| anyhow::anyhow!("inspect: {e}"))?;
     Ok(serde_json::to_string(&report)?)
 }
 

@@ -29,7 +29,8 @@
 //!
 //! - [`params`]: Table I and its validation.
 //! - [`geometry`]: eqs (1)–(3), every body as ξ + Σ a_k d(Θ_k) (+ l_p e(β)).
-//! - [`dynamics`]: the full M(q), C q̇ + G and generalized forces, and the reduced model of eq (9).
+//! - [`dynamics`]: the full M(q), C q̇ + G and generalized forces, and the reduced model of eq (9);
+//!   [`inspect`]: both evaluated at one state given as JSON.
 //! - [`plant`]: state, fixed-step RK4, hooks that acquire and release objects.
 //! - [`trajectory`], [`mission`]: the avian swoop of eq (18) and the missions that plan it;
 //!   [`route`]: the commanded manoeuvres flown instead (goto, Land, Return).
@@ -56,6 +57,7 @@ pub mod dynamics;
 pub mod faults;
 pub mod fence;
 pub mod geometry;
+pub mod inspect;
 mod intercept;
 mod limits;
 pub mod mission;

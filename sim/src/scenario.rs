@@ -187,7 +187,8 @@ impl ConfigError {
         }
     }
 
-    /// The field at fault, as spelled in the configuration (`plant.m_r`, `mission.altitude`, ...).
+    /// The field at fault (`plant.m_r`, `dt`, ...; a mission's as a mission's body spells it,
+    /// `altitude`, where the file says `mission.altitude`).
     pub fn field(&self) -> String {
         match self {
             ConfigError::Plant(p) => format!("plant.{}", p.field),
@@ -205,6 +206,12 @@ impl ConfigError {
         }
     }
 }
+
+/// The top-level tables of a server's configuration file that belong to its services rather than
+/// to the scenario (every other key and table is the scenario's): a scenario read from such a file
+/// (`mluas.Simulation` in Python) leaves them out.
+pub const SERVICE_TABLES: [&str; 8] =
+    ["serve", "http", "zenoh", "mavlink", "lockstep", "access", "record", "foxglove"];
 
 /// A run completes this long after the end of its swoop at the earliest under `serve`, s: the
 /// chain has settled at A_z by then (the stabilise phase of Table II).

@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
 import shutil
 import subprocess
 import time
@@ -91,7 +92,8 @@ def cluster(images, tmp_path_factory) -> Cluster:
     shutil.copy(DOCKER / "campaign.yaml", d / "docker" / "campaign.yaml")
     sh("sh", str(DOCKER / "make-secrets.sh"), str(d / "secrets"))
     c = Cluster(f"mluasray{uuid.uuid4().hex[:6]}", d / "docker" / "campaign.yaml")
-    sh(*compose_command(), "-f", str(DOCKER / "campaign.yaml"), "build", "head", timeout=1800)
+    sh(*compose_command(), "-f", str(DOCKER / "campaign.yaml"), "build", "head", timeout=1800,
+       env={**os.environ, **images})
     c.compose("up", "-d", "--no-build")
     try:
         until(lambda: c.cpus() == 2.0, timeout=90, what="two workers of one CPU joined")

@@ -170,7 +170,7 @@ def test_the_campaign_cluster_shares_one_volume_and_the_nodes_one_image():
     assert public(head["build"]["args"]["SERVER_IMAGE"]) == compose()["services"]["server"]["image"]
     node = (DOCKER / "campaign.Dockerfile").read_text()
     ignore = (ROOT / ".dockerignore").read_text().splitlines()
-    for src in re.findall(r"^COPY (\S+) ", node, re.M):
+    for src in re.findall(r"^COPY (?!--from=)(\S+) ", node, re.M):
         assert f"!{src}" in ignore, f"{src} is left out of the build context by .dockerignore"
 
 

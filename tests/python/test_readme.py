@@ -85,9 +85,9 @@ class Runner:
         assert out.returncode in ok, f"{command}\n{out.stdout[-2000:]}\n{out.stderr[-3000:]}"
         return out
 
-    def python(self, code: str, timeout: float = 120) -> str:
-        out = subprocess.run([sys.executable, "-c", code], cwd=self.clone, env=self.env, capture_output=True,
-                             text=True, timeout=timeout)
+    def python(self, code: str, timeout: float = 120, python: Path | None = None) -> str:
+        out = subprocess.run([str(python or sys.executable), "-c", code], cwd=self.clone, env=self.env,
+                             capture_output=True, text=True, timeout=timeout)
         assert out.returncode == 0, f"{code}\n{out.stderr[-3000:]}"
         return out.stdout
 
@@ -368,6 +368,25 @@ def follow_the_docs(r: Runner) -> None:
     assert '"campaign.yaml"' in cluster and '"mluas", "campaign"' in cluster and '"--ray", "auto"' in cluster
     assert driver.endswith("--ray auto"), driver
 
+    # The simulator in Python: the package in a venv of its own, as its page installs it (pip builds
+    # the native module), and each of the page's blocks run with that venv's Python.
+    for cmd in take("sh", r"^python3 -m venv \.venv$") + take("sh", r"^\.venv/bin/pip install \./clients/python$"):
+        r.run(cmd, timeout=1200, network=True)
+    venv = r.clone / ".venv" / "bin" / "python"
+    (one_call,) = take("python", r"result = mluas\.run\(")
+    assert r.python(one_call, python=venv).splitlines() == ["completed 3 picks", "(10001, 8)"]
+    (stepped,) = take("python", r"sim = mluas\.Simulation\(duration=100\.0\)")
+    assert re.fullmatch(r"completed \[\S+ +\S+\] 3 picks\n", r.python(stepped, timeout=300, python=venv))
+    (seeded,) = take("python", r"seed=7\)")
+    assert r.python(seeded, python=venv) == ""
+    (refused,) = take("python", r"except mluas\.ConfigError")
+    assert r.python(refused, python=venv).startswith("mission.altitude | must be")
+    (model,) = take("python", r"report = mluas\.inspect\(")
+    assert r.python(model, python=venv).startswith("(8, 8) ")
+    (native_bench,) = take("sh", r"^\.venv/bin/python benchmarks/python_native\.py$")
+    out = r.run(f"{native_bench} --repeats 1", timeout=300)
+    assert len(re.findall(r"^.+: [\d,]+ steps/s$", out.stdout, re.M)) == 3, out.stdout
+
     # Benchmarks, their durations cut to seconds.
     for cmd in take("sh", r"^cargo bench "):
         assert "time:" in r.run(f"{cmd} -- --quick", timeout=600).stdout
@@ -399,9 +418,10 @@ def follow_the_docs(r: Runner) -> None:
     assert len(re.findall(r"^(server|controller) .*: [\d,]+ instructions per exchange", out.stdout, re.M)) == 2, out.stdout
     assert "json.loads" in out.stdout and "lockstep_binary.read_request" in out.stdout, out.stdout
 
-    (recording_bench,) = take("sh", r"benchmarks/recording\.py --seconds 20$")
-    out = r.run(recording_bench.replace("--seconds 20", "--seconds 2") + " --repeats 1", timeout=300)
-    assert len(re.findall(r"MB per simulated minute", out.stdout)) == 2, out.stdout
+    (recording_bench,) = take("sh", r"benchmarks/recording\.py --seconds 20 --repeats 9$")
+    out = r.run(recording_bench.replace("--seconds 20", "--seconds 2").replace("--repeats 9", "--repeats 1"), timeout=300)
+    # Each sampling recorded with the 3-D topics at 50 Hz and at every sample.
+    assert len(re.findall(r"--record, 3-D at .*MB per simulated minute", out.stdout)) == 4, out.stdout
     assert len(re.findall(r"RTF worst \d+\.\d+ % off 1 each second", out.stdout)) == 3, out.stdout
 
     (foxglove_bench,) = take("sh", r"benchmarks/foxglove\.py --seconds 20$")

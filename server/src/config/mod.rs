@@ -36,7 +36,7 @@ use std::path::Path;
 
 use mluas_sim::control::ControllerKind;
 use mluas_sim::rule::Range;
-use mluas_sim::scenario::{ConfigError, ScenarioConfig};
+use mluas_sim::scenario::{ConfigError, SERVICE_TABLES, ScenarioConfig};
 
 pub use access::{AccessConfig, AccessMode};
 pub use foxglove::FoxgloveConfig;
@@ -89,10 +89,6 @@ pub struct Config {
     /// `[foxglove]`: the live Foxglove view.
     pub foxglove: FoxgloveConfig,
 }
-
-/// The top-level tables that belong to services rather than to the scenario.
-const SERVICE_TABLES: [&str; 8] =
-    ["serve", "http", "zenoh", "mavlink", "lockstep", "access", "record", "foxglove"];
 
 /// The first line of the secrets file `path` (for `field`): not empty.
 fn read_secret(field: &str, path: &Path) -> anyhow::Result<String> {

@@ -1,12 +1,13 @@
-//! The `inspect` command: evaluates the full and reduced models at one state given as JSON, so a
-//! researcher can check them against their own derivation.
+//! The model at one state (the `inspect` command, and `mluas.inspect` in Python): evaluates the
+//! full and reduced models at a state given as JSON, so a researcher can check them against their
+//! own derivation.
 
 use mluas_protocol::inspect::{Energy, InspectReport, InspectRequest, Positions, Reduced};
 use nalgebra::{Dim, Matrix, RawStorage};
 
-use mluas_sim::dynamics::{ChainModel, Q5, reduced};
-use mluas_sim::geometry::{Q, link, payload, rotor};
-use mluas_sim::params::{ParamError, PlantParams};
+use crate::dynamics::{ChainModel, Q5, reduced};
+use crate::geometry::{Q, link, payload, rotor};
+use crate::params::{ParamError, PlantParams};
 
 /// Why a request could not be evaluated.
 #[derive(Debug, thiserror::Error)]

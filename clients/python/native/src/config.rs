@@ -1,0 +1,77 @@
+//! A scenario from Python: the server's configuration file (its TOML, its fields, its validation),
+//! and the Python exceptions a refusal becomes.
+
+use mluas_sim::scenario::{SERVICE_TABLES, ScenarioConfig};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+
+pyo3::create_exception!(
+    mluas,
+    ConfigError,
+    PyValueError,
+    "A scenario the server would refuse. `field` names the key at fault as the file spells it \
+     (`mission.altitude`; None when the TOML itself is wrong) and `rule` says what it must be."
+);
+
+/// The scenario of `toml` (a server's configuration file as text; its service tables such as
+/// `[http]` are left out; none: the paper's), with `seed` for its noise, wind and tracker if
+/// given, validated as `serve` and `run` validate it.
+pub(crate) fn scenario(toml: Option<&str>, seed: Option<u64>) -> PyResult<ScenarioConfig> {
+    let cfg = match toml {
+        None => ScenarioConfig::default(),
+        Some(text) => parse(text)?,
+    };
+    let cfg = reseeded(cfg, seed)?;
+    cfg.validate().map_err(refused)?;
+    Ok(cfg)
+}
+
+/// `cfg` with `seed` for its noise, wind and tracker, if given (at most 2^53 − 1, a number every
+/// JSON reader reads exactly).
+pub(crate) fn reseeded(mut cfg: ScenarioConfig, seed: Option<u64>) -> PyResult<ScenarioConfig> {
+    if let Some(seed) = seed {
+        if seed > mluas_sim::wind::MAX_SEED {
+            return Err(invalid("seed", format!("must be at most 2^53 - 1 (got {seed})")));
+        }
+        (cfg.noise.seed, cfg.wind.seed, cfg.tracker.seed) = (seed, seed, seed);
+    }
+    Ok(cfg)
+}
+
+fn parse(text: &str) -> PyResult<ScenarioConfig> {
+    // Not TOML: the parser's whole message, which shows the line at fault.
+    let mut table: toml::Table = toml::from_str(text).map_err(|e| error(None, e.to_string()))?;
+    for name in SERVICE_TABLES {
+        table.remove(name);
+    }
+    table.try_into().map_err(|e: toml::de::Error| error(None, e.message().to_string()))
+}
+
+/// A [`mluas_sim::scenario::ConfigError`] as a Python [`ConfigError`], its field as the file
+/// spells it (`mission.altitude`, as the server says it; by value: it is what `map_err` hands over).
+#[allow(clippy::needless_pass_by_value)]
+pub(crate) fn refused(e: mluas_sim::scenario::ConfigError) -> PyErr {
+    let field = match &e {
+        mluas_sim::scenario::ConfigError::Mission(m) => format!("mission.{}", m.field),
+        other => other.field(),
+    };
+    error(Some(field), e.rule())
+}
+
+/// A [`ConfigError`] with `field` and `rule` (its message: `field: rule`).
+fn error(field: Option<String>, rule: String) -> PyErr {
+    let message = field.as_ref().map_or_else(|| rule.clone(), |f| format!("{f}: {rule}"));
+    Python::attach(|py| {
+        let err = ConfigError::new_err(message);
+        let value = err.value(py);
+        // Setting an attribute on a fresh exception cannot fail but for memory.
+        let _ = value.setattr("field", field);
+        let _ = value.setattr("rule", rule);
+        err
+    })
+}
+
+/// A value refused by `rule` as a Python `ValueError` naming `field`.
+pub(crate) fn invalid(field: &str, rule: impl std::fmt::Display) -> PyErr {
+    PyValueError::new_err(format!("{field}: {rule}"))
+}
