@@ -380,12 +380,13 @@ def follow_the_docs(r: Runner) -> None:
     (seeded,) = take("python", r"seed=7\)")
     assert r.python(seeded, python=venv) == ""
     (refused,) = take("python", r"except mluas\.ConfigError")
-    assert r.python(refused, python=venv).startswith("mission.altitude | must be")
+    assert r.python(refused, python=venv).startswith("mission.altitude | the cruise altitude A_z must be in [")
     (model,) = take("python", r"report = mluas\.inspect\(")
     assert r.python(model, python=venv).startswith("(8, 8) ")
-    (native_bench,) = take("sh", r"^\.venv/bin/python benchmarks/python_native\.py$")
-    out = r.run(f"{native_bench} --repeats 1", timeout=300)
-    assert len(re.findall(r"^.+: [\d,]+ steps/s$", out.stdout, re.M)) == 3, out.stdout
+    # Its benchmark, as the page and the benchmarks' page give it (each its own venv).
+    for native_bench in take("sh", r"^(\.venv|target/test-venv)/bin/python benchmarks/python_native\.py$"):
+        out = r.run(f"{native_bench} --repeats 1", timeout=300)
+        assert len(re.findall(r"^.+: [\d,]+ steps/s$", out.stdout, re.M)) == 3, out.stdout
 
     # Benchmarks, their durations cut to seconds.
     for cmd in take("sh", r"^cargo bench "):
