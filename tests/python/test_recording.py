@@ -250,9 +250,13 @@ def test_a_served_run_is_recorded_across_runs_and_summarised_on_a_clean_stop(ser
     # At most record.rate (100 Hz) of wall time, and each sample the latest step's.
     wall = [m["wall_clock"] for *_, m in topics["/mav1/telemetry"]]
     assert len(wall) / (wall[-1] - wall[0]) <= 105, len(wall) / (wall[-1] - wall[0])
-    # The 3-D topics at record.scene_rate (50 Hz of sim time): in each 20 ms at most one.
+    # The 3-D topics at record.scene_rate (50 Hz of sim time): in each 20 ms of a run at most one
+    # (a new run's first sample is drawn, 1 ms after the last run's).
+    second = min(t for t, _, _, m in chain if m["run"] == 2)
     drawn = [t for t, *_ in topics["/tf"]]
-    assert len(set(t // 20_000_000 for t in drawn)) == len(drawn) and len(drawn) > 0.3 * len(chain), len(drawn)
+    for part in ([t for t in drawn if t < second], [t for t in drawn if t >= second]):
+        assert part and len({t // 20_000_000 for t in part}) == len(part), part
+    assert len(drawn) > 0.3 * len(chain), len(drawn)
     missions = [m for *_, m in topics["/mission"]]
     assert [m["run"] for m in missions][:1] == [1] and 2 in [m["run"] for m in missions]
     kinds = [json.loads(m.message)["kind"] for *_, m in topics["/events"]]
