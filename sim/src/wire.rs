@@ -106,7 +106,7 @@ impl Bodies {
             velocity: vec2(self.mav_velocity[i]),
             attitude: finite(s.state.attitude[i]),
             attitude_rate: finite(s.state.attitude_rate[i]),
-            attitude_setpoint: finite(alloc.attitude),
+            attitude_setpoint: finite(s.attitude_setpoint[i]),
             thrust: finite(alloc.thrust[i]),
             thrust_demand: finite(alloc.demand[i]),
             thrust_applied: finite(s.thrust[i]),

@@ -7,11 +7,14 @@
 //! controller, as ArduPilot SITL's JSON backend is just another `Aircraft`: the built-in ones
 //! ([`Aismc`], [`Pd`]) answer at once; one that asks a process over the wire answers
 //! [`Poll::Pending`] until its answer is in, and the simulation holds the tick (stepping nothing)
-//! and asks again with the same input.
+//! and asks again with the same input. A controller may also have the last word on the per-MAV
+//! commands the allocation made of its u ([`Controller::actuate`]): a learned policy's corrections,
+//! or commands of its own.
 
 pub mod aismc;
 pub mod pd;
 
+use std::any::Any;
 use std::task::Poll;
 
 use crate::dynamics::Q5;
@@ -44,8 +47,19 @@ pub struct ControlInput {
     pub reference: Reference,
 }
 
-/// A chain controller.
-pub trait Controller: Send {
+/// What each MAV is told to do until the next control tick: the allocation's output, after any
+/// [`Controller::actuate`].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MavCommand {
+    /// f_i, N (the simulation keeps it within the allocation's `f_min`..`f_max`).
+    pub thrust: [f64; 4],
+    /// θ_i^d: the attitude set-point of each MAV's attitude loop, rad.
+    pub attitude: [f64; 4],
+}
+
+/// A chain controller (`Any`: whoever built one can reach it again through
+/// [`crate::simulation::Simulation::controller_mut`]).
+pub trait Controller: Send + Any {
     /// The generalized control u for the control tick of `input` (held for `input.period`), or
     /// [`Poll::Pending`]: not yet. The simulation then steps nothing and polls again with the same
     /// input until the answer is ready; a withdrawn tick (the plan changed) is polled with a new
@@ -59,6 +73,11 @@ pub trait Controller: Send {
     fn sliding_surface(&self) -> Option<Q5> {
         None
     }
+    /// The controller's last word on the tick's per-MAV commands, which the allocation made of
+    /// the u it answered (`input` is the tick's): unchanged by default; a policy adds its
+    /// corrections here, or writes its own commands. A thrust outside the limits is clamped (and
+    /// counts as saturated); a command that is not finite ends the run as diverged.
+    fn actuate(&mut self, _input: &ControlInput, _command: &mut MavCommand) {}
 }
 
 /// The built-in controller of `kind` for the plant `params`; `None` for
@@ -99,5 +118,51 @@ mod tests {
             let mut c = built_in(kind, AismcConfig::default(), PdConfig::default(), p).unwrap();
             assert!(matches!(c.poll(&input), Poll::Ready(u) if u.iter().all(|v| v.is_finite())), "{kind:?}");
         }
+    }
+
+    /// A policy that commands MAV 1 directly and tilts MAV 4, on top of the AISMC.
+    struct Override {
+        inner: Aismc,
+        thrust: f64,
+        ticks: u32,
+    }
+
+    impl Controller for Override {
+        fn poll(&mut self, input: &ControlInput) -> Poll<Q5> {
+            self.inner.poll(input)
+        }
+        fn actuate(&mut self, _: &ControlInput, command: &mut MavCommand) {
+            self.ticks += 1;
+            command.thrust[0] = self.thrust;
+            command.attitude[3] = 0.1;
+        }
+    }
+
+    #[test]
+    fn a_controller_has_the_last_word_on_each_mav_within_the_limits_and_is_reached_again() {
+        use crate::scenario::{RunLength, ScenarioConfig};
+        use crate::simulation::{ExitStatus, Simulation, StepOutcome};
+        let cfg = ScenarioConfig::default();
+        let inner = Aismc::new(cfg.aismc, cfg.plant);
+        let c = Box::new(Override { inner, thrust: 99.0, ticks: 0 });
+        let mut sim = Simulation::with_controller(cfg.clone(), RunLength::fixed(10.0).unwrap(), c).unwrap();
+        assert!(sim.controller_mut::<Aismc>().is_none(), "another type");
+        for _ in 0..3 {
+            assert_eq!(sim.step(&mut |_| {}), StepOutcome::Stepped);
+        }
+        let s = sim.sample();
+        let f_max = cfg.allocation.f_max;
+        assert_eq!((s.allocation.thrust[0], s.allocation.demand[0]), (f_max, 99.0), "clamped, demand kept");
+        assert!(s.allocation.saturated[0]);
+        assert_eq!(s.attitude_setpoint[3], 0.1);
+        assert_eq!(s.attitude_setpoint[1], s.allocation.attitude, "the others as allocated");
+        assert_eq!(sim.controller_mut::<Override>().map(|c| c.ticks), Some(3));
+        // A command that is not finite ends the run, never reaching the plant.
+        sim.controller_mut::<Override>().unwrap().thrust = f64::NAN;
+        assert_eq!(sim.step(&mut |_| {}), StepOutcome::Ended);
+        assert!(
+            matches!(sim.exit(), Some(ExitStatus::Diverged { reason, .. }) if reason.contains("MAV commands"))
+        );
+        assert_eq!(sim.plant().steps(), 3);
     }
 }

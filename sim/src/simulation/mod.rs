@@ -18,7 +18,7 @@ pub use mluas_protocol::{Event, ExitStatus};
 use crate::allocation::{Allocated, allocate};
 use crate::attitude::{AttitudeGains, attitude_torque, wrap_angle};
 use crate::capture::{CaptureRule, Captures};
-use crate::control::{ControlInput, Controller, built_in};
+use crate::control::{ControlInput, Controller, MavCommand, built_in};
 use crate::dynamics::Q5;
 use crate::faults::{FaultError, Faults};
 use crate::geometry::{FIRST_PAYLOAD, ITHETA, IX, IZ, Point};
@@ -80,10 +80,12 @@ struct Held {
     reference: Reference,
     /// Generalized control u.
     u: Q5,
-    /// f_i and θ^d.
+    /// f_i (after the controller's [`Controller::actuate`] and the limits) and θ^d.
     alloc: Allocated,
-    /// θ̇^d, by a backward difference over the control period, rad/s.
-    attitude_rate_d: f64,
+    /// θ_i^d: each MAV's attitude set-point (θ^d unless the controller changed it), rad.
+    attitude_d: [f64; 4],
+    /// θ̇_i^d, by a backward difference over the control period, rad/s.
+    attitude_rate_d: [f64; 4],
 }
 
 /// A closed-loop run in progress.
@@ -151,7 +153,13 @@ impl Simulation {
             captures: Captures::new(&trajectory, &cfg.mission, &cfg.plant),
             intercept: Intercept::new(cfg.tracker),
             phase: reference.phase,
-            held: Held { reference, u: Q5::zeros(), alloc: Allocated::default(), attitude_rate_d: 0.0 },
+            held: Held {
+                reference,
+                u: Q5::zeros(),
+                alloc: Allocated::default(),
+                attitude_d: [0.0; 4],
+                attitude_rate_d: [0.0; 4],
+            },
             trajectory,
             route: None,
             singular_steps: 0,
@@ -190,16 +198,17 @@ impl Simulation {
                 let reference = self.reference(t0);
                 self.asked = Some(self.sensors.input(&self.plant, reference, period, effects));
             }
-            let input = self.asked.as_ref().expect("asked above");
-            let Poll::Ready(u) = self.controller.poll(input) else { return StepOutcome::AwaitingControl };
-            let (reference, period) = (input.reference, input.period);
+            let input = self.asked.expect("asked above");
+            let Poll::Ready(u) = self.controller.poll(&input) else { return StepOutcome::AwaitingControl };
             self.asked = None;
             if !u.iter().all(|v| v.is_finite()) {
                 // Kept out of the record: the last finite u stays the logged one.
                 let reason = "the controller's u is not finite".to_string();
                 return self.finish(ExitStatus::Diverged { t: t0, reason }, on_event);
             }
-            self.allocate(reference, period, u);
+            if let Err(reason) = self.allocate(&input, u) {
+                return self.finish(ExitStatus::Diverged { t: t0, reason: reason.into() }, on_event);
+            }
         }
         let actuation = self.actuation(t0);
         if self.plant.step(&actuation).is_err() {
@@ -275,21 +284,40 @@ impl Simulation {
         }
     }
 
-    /// The control tick's u (for `reference`, held `period` s), allocated to each MAV's thrust
-    /// and attitude, held until the next.
+    /// The control tick's u (answered for `input`, held `input.period` s), allocated to each
+    /// MAV's thrust and attitude, given to the controller's [`Controller::actuate`], and held
+    /// until the next; a command that is not finite is refused (why).
     #[inline]
-    fn allocate(&mut self, reference: Reference, period: f64, u: Q5) {
+    fn allocate(&mut self, input: &ControlInput, u: Q5) -> Result<(), &'static str> {
         let s = self.plant.state();
         let theta = [s.q[ITHETA], s.q[ITHETA + 1], s.q[ITHETA + 2]];
-        let previous = self.held.alloc.attitude;
-        let alloc = allocate(&self.cfg.allocation, &u, theta, self.cfg.plant.l_l);
-        // θ̇^d by a backward difference over the control period (zero on the first tick).
-        let attitude_rate_d =
-            if self.plant.steps() == 0 { 0.0 } else { wrap_angle(alloc.attitude - previous) / period };
+        let previous = self.held.attitude_d;
+        let mut alloc = allocate(&self.cfg.allocation, &u, theta, self.cfg.plant.l_l);
+        let mut command = MavCommand { thrust: alloc.thrust, attitude: [alloc.attitude; 4] };
+        self.controller.actuate(input, &mut command);
+        if !command.thrust.iter().chain(&command.attitude).all(|v| v.is_finite()) {
+            return Err("the controller's MAV commands are not finite");
+        }
+        let limits = &self.cfg.allocation;
+        for (i, &f) in command.thrust.iter().enumerate() {
+            // A thrust the controller changed is its demand, within the limits.
+            if f != alloc.thrust[i] {
+                alloc.demand[i] = f;
+                alloc.thrust[i] = f.clamp(limits.f_min, limits.f_max);
+                alloc.saturated[i] = alloc.thrust[i] != f;
+            }
+        }
+        // θ̇_i^d by a backward difference over the control period (zero on the first tick).
+        let first = self.plant.steps() == 0;
+        let attitude_rate_d = core::array::from_fn(|i| {
+            if first { 0.0 } else { wrap_angle(command.attitude[i] - previous[i]) / input.period }
+        });
         if alloc.singular {
             self.singular_steps += 1;
         }
-        self.held = Held { reference, u, alloc, attitude_rate_d };
+        let attitude_d = command.attitude;
+        self.held = Held { reference: input.reference, u, alloc, attitude_d, attitude_rate_d };
+        Ok(())
     }
 
     /// What drives the plant this step: the attitude loops' torques, the motors' thrust (through
@@ -306,8 +334,8 @@ impl Simulation {
                 &gains,
                 s.attitude[i],
                 s.attitude_rate[i],
-                held.alloc.attitude,
-                held.attitude_rate_d,
+                held.attitude_d[i],
+                held.attitude_rate_d[i],
             )
         });
         let first = self.plant.steps() == 0;
@@ -366,6 +394,13 @@ impl Simulation {
     fn reference_start(&self, t: f64) -> Start {
         let r = self.reference(t);
         Start { t, x: r.q[0], xd: r.qd[0], z: r.q[1], zd: r.qd[1] }
+    }
+
+    /// The controller, as the type it was built with (`None` if it is another type): how a host
+    /// that handed one in ([`Simulation::with_controller`]) talks to it between ticks.
+    pub fn controller_mut<C: Controller>(&mut self) -> Option<&mut C> {
+        let any: &mut dyn std::any::Any = self.controller.as_mut();
+        any.downcast_mut()
     }
 
     /// Whether the next step begins with a control tick (and the run has not ended).

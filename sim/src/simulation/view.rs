@@ -31,8 +31,11 @@ pub struct Sample {
     pub error: Q5,
     /// Generalized control u.
     pub u: Q5,
-    /// Thrust allocation held this step.
+    /// Thrust allocation held this step (its f_i as the controller's `actuate` left them).
     pub allocation: Allocated,
+    /// θ_i^d: each MAV's attitude set-point held this step (the allocation's θ^d unless the
+    /// controller changed it), rad.
+    pub attitude_setpoint: [f64; 4],
     /// f_i the motors delivered this step, N (the allocation's after any motor fault).
     pub thrust: [f64; 4],
     /// The air's velocity at the chain this step, m/s in (x, z).
@@ -148,6 +151,15 @@ impl Simulation {
         self.faults.effects()
     }
 
+    /// The reference of the last control tick (q^d, q̇^d, q̈^d held until the next).
+    pub fn tick_reference(&self) -> &Reference {
+        &self.held.reference
+    }
+    /// f_i the motors delivered in the last step, N.
+    pub fn delivered_thrust(&self) -> [f64; 4] {
+        self.thrust
+    }
+
     /// e = q − q^d over [x, z, Θ1, Θ2, Θ3] against the reference of the last control tick.
     pub fn error(&self) -> Q5 {
         Q5::from_fn(|i, _| self.plant.state().q[i]) - self.held.reference.q
@@ -176,6 +188,7 @@ impl Simulation {
             error: q5 - self.held.reference.q,
             u: self.held.u,
             allocation: self.held.alloc,
+            attitude_setpoint: self.held.attitude_d,
             thrust: self.thrust,
             air: self.air,
             faults_active: self.faults.active(),

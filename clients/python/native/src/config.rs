@@ -38,6 +38,37 @@ pub(crate) fn reseeded(mut cfg: ScenarioConfig, seed: Option<u64>) -> PyResult<S
     Ok(cfg)
 }
 
+/// `base` with `overlay` (a JSON object of the config file's tables and keys, as TOML would give
+/// them) merged over it key by key, validated as [`scenario`] validates: how an environment's
+/// `reset(options=...)` changes one episode.
+pub(crate) fn overlaid(base: &ScenarioConfig, overlay: &str) -> PyResult<ScenarioConfig> {
+    let overlay: serde_json::Value =
+        serde_json::from_str(overlay).map_err(|e| error(Some("options".into()), e.to_string()))?;
+    if !overlay.is_object() {
+        return Err(error(Some("options".into()), "must be a table of the config's keys".into()));
+    }
+    let mut value = serde_json::to_value(base).map_err(|e| error(None, e.to_string()))?;
+    merge(&mut value, overlay);
+    let cfg: ScenarioConfig = serde_path_to_error::deserialize(value).map_err(|e| {
+        let field = e.path().to_string();
+        error((field != ".").then_some(field), e.inner().to_string())
+    })?;
+    cfg.validate().map_err(refused)?;
+    Ok(cfg)
+}
+
+/// `overlay` over `base`: tables merge key by key, anything else replaces.
+fn merge(base: &mut serde_json::Value, overlay: serde_json::Value) {
+    match (base, overlay) {
+        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
+            for (k, v) in o {
+                merge(b.entry(k).or_insert(serde_json::Value::Null), v);
+            }
+        }
+        (b, o) => *b = o,
+    }
+}
+
 fn parse(text: &str) -> PyResult<ScenarioConfig> {
     // Not TOML: the parser's whole message, which shows the line at fault.
     let mut table: toml::Table = toml::from_str(text).map_err(|e| error(None, e.to_string()))?;

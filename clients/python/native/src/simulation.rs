@@ -199,7 +199,7 @@ impl Simulation {
     }
 }
 
-fn state<'py>(py: Python<'py>, s: &Sample) -> PyResult<Bound<'py, PyDict>> {
+pub(crate) fn state<'py>(py: Python<'py>, s: &Sample) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     let vector = |v: &[f64]| PyArray1::from_slice(py, v);
     d.set_item("t", s.t)?;
