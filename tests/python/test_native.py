@@ -193,3 +193,21 @@ def test_a_long_step_releases_the_gil():
         wakes += 1
     worker.join()
     assert sim.ended and sim.steps == 300_000 and wakes >= 50, wakes
+
+
+def test_allocate_is_the_allocation_the_simulation_holds():
+    sim = mluas.Simulation(duration=1.0)
+    sim.step(500)
+    s = sim.state()
+    got = mluas.allocate(s["u"], s["q"][2:5])
+    # The tick's allocation at the state the tick saw is one step back; at hover it barely moves.
+    assert np.allclose(got["thrust"], s["thrust"], rtol=1e-2) and got["singular"] is False
+    assert sum(got["thrust"]) == pytest.approx(np.hypot(s["u"][0], s["u"][1]), rel=1e-9)
+    heavy = mluas.allocate([0.0, 100.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    # No link torque asked: the end MAVs give none, the inner two the whole 100 N, past their 15.
+    assert heavy["demand"] == [0.0, 50.0, 50.0, 0.0] and heavy["thrust"] == [0.0, 15.0, 15.0, 0.0]
+    assert heavy["saturated"] == [False, True, True, False]
+    with pytest.raises(ValueError, match=r"^u: must be finite \(got NaN\)"):
+        mluas.allocate([0.0, float("nan"), 0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match=r"^theta: must have 3 values"):
+        mluas.allocate([0.0] * 5, [0.0])

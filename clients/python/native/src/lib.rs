@@ -31,5 +31,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("OBSERVATION", task::OBSERVATION.to_vec())?;
     m.add_function(wrap_pyfunction!(run::run, m)?)?;
     m.add_function(wrap_pyfunction!(run::inspect, m)?)?;
+    m.add_function(wrap_pyfunction!(run::allocate, m)?)?;
     Ok(())
 }

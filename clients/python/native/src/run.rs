@@ -1,5 +1,6 @@
-//! One call each: `mluas.run`, a headless run as `mluas-server run` makes it, and
-//! `mluas.inspect`, the model at one state as `mluas-server inspect` evaluates it.
+//! One call each: `mluas.run`, a headless run as `mluas-server run` makes it,
+//! `mluas.inspect`, the model at one state as `mluas-server inspect` evaluates it, and
+//! `mluas.allocate`, the thrust allocation of one u.
 
 use std::collections::BTreeMap;
 
@@ -84,4 +85,35 @@ pub(crate) fn inspect(
     };
     let report = mluas_sim::inspect::inspect(&request).map_err(|e| PyValueError::new_err(e.to_string()))?;
     json(py, &report)
+}
+
+/// `allocate(u, theta, config=None)`: the thrust allocation of the generalized control `u` (5: N,
+/// N, N·m ×3) at link angles `theta` (3, rad), with the config's `[allocation]` and link length
+/// (none: the paper's), as the simulation allocates each control tick. A dict: `thrust` and
+/// `demand` (4, N: after and before the limits), `attitude` (θ^d, rad), `saturated` (4) and
+/// `singular`.
+#[pyfunction]
+#[pyo3(signature = (u, theta, config=None))]
+pub(crate) fn allocate<'py>(
+    py: Python<'py>,
+    u: Vec<f64>,
+    theta: Vec<f64>,
+    config: Option<&str>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let cfg = scenario(config, None)?;
+    let u: [f64; 5] = exactly("u", u)?;
+    let theta: [f64; 3] = exactly("theta", theta)?;
+    for (field, values) in [("u", &u[..]), ("theta", &theta[..])] {
+        if let Some(bad) = values.iter().find(|v| !v.is_finite()) {
+            return Err(invalid(field, format!("must be finite (got {bad})")));
+        }
+    }
+    let a = mluas_sim::allocation::allocate(&cfg.allocation, &u.into(), theta, cfg.plant.l_l);
+    let d = PyDict::new(py);
+    d.set_item("thrust", a.thrust.to_vec())?;
+    d.set_item("demand", a.demand.to_vec())?;
+    d.set_item("attitude", a.attitude)?;
+    d.set_item("saturated", a.saturated.to_vec())?;
+    d.set_item("singular", a.singular)?;
+    Ok(d)
 }

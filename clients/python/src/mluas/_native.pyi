@@ -48,3 +48,53 @@ def inspect(
 ) -> dict[str, Any]: ...
 
 
+def allocate(u: npt.ArrayLike, theta: npt.ArrayLike, config: str | None = None) -> dict[str, Any]: ...
+
+#: The learning task's observation: each part's name and length, in order (54 in all).
+OBSERVATION: list[tuple[str, int]]
+
+class SwoopTask:
+    """One chain flying the swoop as a learning task (what `mluas.gym.SwoopEnv` steps)."""
+
+    def __init__(
+        self,
+        config: str | None = None,
+        *,
+        mode: str = "corrections",
+        duration: float = 100.0,
+        scale: list[float] | None = None,
+        weights: dict[str, float] | None = None,
+    ) -> None: ...
+    @property
+    def action_len(self) -> int: ...
+    @property
+    def period(self) -> float: ...
+    def reset(self, seed: int | None = None, options: str | None = None) -> npt.NDArray[Any]: ...
+    def step(self, action: npt.ArrayLike) -> tuple[npt.NDArray[Any], float, bool, bool, dict[str, Any]]: ...
+    def state(self) -> dict[str, Any]: ...
+    def render(self, width: int = 640, height: int = 360) -> npt.NDArray[Any]: ...
+
+class SwoopBatch:
+    """N chains flying the swoop together on threads (what `mluas.gym.SwoopVectorEnv` steps)."""
+
+    def __init__(
+        self,
+        num_envs: int,
+        config: str | None = None,
+        *,
+        mode: str = "corrections",
+        duration: float = 100.0,
+        scale: list[float] | None = None,
+        weights: dict[str, float] | None = None,
+        threads: int | None = None,
+    ) -> None: ...
+    @property
+    def num_envs(self) -> int: ...
+    @property
+    def action_len(self) -> int: ...
+    @property
+    def threads(self) -> int: ...
+    def reset(self, seeds: list[int], options: str | None = None) -> npt.NDArray[Any]: ...
+    def step(
+        self, actions: npt.NDArray[Any]
+    ) -> tuple[npt.NDArray[Any], npt.NDArray[Any], npt.NDArray[Any], npt.NDArray[Any], dict[str, Any]]: ...
