@@ -4,8 +4,9 @@ RotorPy's own quadrotor environment on the same machine:
 
 - `mluas/Swoop-v0` from `gymnasium.make` (its wrappers) and bare `mluas.gym.SwoopEnv`, stepped
   from a Python loop, one control tick (1 ms) a step, --steps steps from one reset;
-- `mluas.gym.SwoopVectorEnv` of --envs chains on 1 thread and on 2, each for --seconds, and the
-  scaling from 1 to 2;
+- `mluas.gym.SwoopVectorEnv` of --envs chains on 1 thread and on 2, --repeats windows of
+  --seconds each, the two interleaved (so a slow spell of the machine falls on both), their
+  medians and the scaling from 1 to 2;
 - with --rotorpy, RotorPy's `QuadrotorEnv` single and batched to --envs (benchmarks/rotorpy_env.py),
   in the venv of benchmarks/requirements-rotorpy.txt, which it makes at target/rotorpy-venv when
   missing (PyPI's torch with its CUDA packages, about 6 GB).
@@ -44,18 +45,27 @@ def one_env(env: gym.Env, steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def vector(num_envs: int, threads: int, seconds: float) -> float:
-    """Env-steps per second of `num_envs` chains stepped together on `threads` threads."""
-    envs = mluas.gym.SwoopVectorEnv(num_envs, threads=threads)
-    envs.reset(seed=0)
-    actions = np.zeros((num_envs, envs.single_action_space.shape[0]), np.float32)
-    for _ in range(10):
-        envs.step(actions)
+def window(envs: mluas.gym.SwoopVectorEnv, seconds: float) -> float:
+    """Env-steps per second of `envs` stepped for `seconds`."""
+    actions = np.zeros((envs.num_envs, envs.single_action_space.shape[0]), np.float32)
     calls, t0 = 0, time.perf_counter()
     while (elapsed := time.perf_counter() - t0) < seconds:
         envs.step(actions)
         calls += 1
-    return num_envs * calls / elapsed
+    return envs.num_envs * calls / elapsed
+
+
+def vector(num_envs: int, seconds: float, repeats: int) -> dict[int, list[float]]:
+    """Each thread count's env-steps per second in `repeats` windows, the counts interleaved."""
+    batches = {threads: mluas.gym.SwoopVectorEnv(num_envs, threads=threads) for threads in (1, 2)}
+    for envs in batches.values():
+        envs.reset(seed=0)
+        window(envs, 0.1)
+    rates: dict[int, list[float]] = {threads: [] for threads in batches}
+    for _ in range(repeats):
+        for threads, envs in batches.items():
+            rates[threads].append(window(envs, seconds))
+    return rates
 
 
 def rotorpy_python(venv: Path) -> Path:
@@ -75,7 +85,8 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--steps", type=int, default=100_000)
     p.add_argument("--envs", type=int, default=1024)
-    p.add_argument("--seconds", type=float, default=5.0)
+    p.add_argument("--seconds", type=float, default=2.0)
+    p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--rotorpy", action="store_true", help="RotorPy's QuadrotorEnv beside ours")
     p.add_argument("--rotorpy-venv", type=Path, default=ROOT / "target" / "rotorpy-venv")
     a = p.parse_args()
@@ -83,16 +94,18 @@ def main() -> None:
     print(f"mluas/Swoop-v0 from gymnasium.make, one env: {one_env(made, a.steps):,.0f} steps/s", flush=True)
     bare = mluas.gym.SwoopEnv()
     print(f"mluas.gym.SwoopEnv, one env: {one_env(bare, a.steps):,.0f} steps/s", flush=True)
-    rates = {}
-    for threads in (1, 2):
-        rates[threads] = vector(a.envs, threads, a.seconds)
+    medians = {}
+    for threads, rates in vector(a.envs, a.seconds, a.repeats).items():
+        medians[threads] = float(np.median(rates))
         print(f"mluas.gym.SwoopVectorEnv, {a.envs} envs on {threads} thread{'s' * (threads > 1)}: "
-              f"{rates[threads]:,.0f} env-steps/s", flush=True)
-    print(f"scaling from 1 to 2 threads: {rates[2] / rates[1]:.2f}x (each step 1 ms of sim time)", flush=True)
+              f"{medians[threads]:,.0f} env-steps/s (median of {a.repeats}, {min(rates):,.0f}..{max(rates):,.0f})",
+              flush=True)
+    print(f"scaling from 1 to 2 threads: {medians[2] / medians[1]:.2f}x (each step 1 ms of sim time)", flush=True)
     if a.rotorpy:
         python = rotorpy_python(a.rotorpy_venv)
         script = ROOT / "benchmarks" / "rotorpy_env.py"
-        subprocess.run([str(python), str(script), "--envs", "1", str(a.envs), "--seconds", str(a.seconds)], check=True)
+        subprocess.run([str(python), str(script), "--envs", "1", str(a.envs), "--seconds", str(2 * a.seconds)],
+                       check=True)
 
 
 if __name__ == "__main__":

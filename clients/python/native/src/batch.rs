@@ -52,7 +52,6 @@ struct Inner {
     chains: Vec<Chain>,
     pool: rayon::ThreadPool,
     actions: Vec<f64>,
-    obs: Vec<f32>,
     outcomes: Vec<Outcome>,
 }
 
@@ -108,7 +107,6 @@ impl SwoopBatch {
             chains,
             pool,
             actions: vec![0.0; num_envs * action_len],
-            obs: vec![0.0; num_envs * OBS],
             outcomes: vec![Outcome::default(); num_envs],
         };
         Ok(Self { base, n: num_envs, action_len, threads, inner: Mutex::new(inner) })
@@ -153,9 +151,10 @@ impl SwoopBatch {
         }
         let mut guard = self.lock()?;
         let inner = &mut *guard;
+        let mut obs = vec![0f32; self.n * OBS];
         let result: Result<(), _> = py.detach(|| {
             inner.pool.install(|| {
-                inner.chains.par_iter_mut().zip(inner.obs.par_chunks_mut(OBS)).zip(&seeds).try_for_each(
+                inner.chains.par_iter_mut().zip(obs.par_chunks_mut(OBS)).zip(&seeds).try_for_each(
                     |((chain, obs), &seed)| {
                         chain.cfg = cfg.clone();
                         chain.next_seed = seed;
@@ -168,7 +167,7 @@ impl SwoopBatch {
             })
         });
         result.map_err(refused)?;
-        PyArray1::from_slice(py, &inner.obs).reshape([self.n, OBS])
+        PyArray1::from_vec(py, obs).reshape([self.n, OBS])
     }
 
     /// One control tick of every chain with `actions` (N × the action's length, finite):
@@ -179,7 +178,9 @@ impl SwoopBatch {
         let inner = &mut *guard;
         self.take_actions(actions, &mut inner.actions)?;
         let k = self.action_len;
-        let Inner { chains, pool, actions, obs, outcomes } = inner;
+        let Inner { chains, pool, actions, outcomes } = inner;
+        // A new buffer each step, filled by the pool and handed to numpy without a copy.
+        let mut obs = vec![0f32; self.n * OBS];
         let restarted: Result<(), _> = py.detach(|| {
             pool.install(|| {
                 chains
@@ -210,7 +211,7 @@ impl SwoopBatch {
         info.set_item("effort", column(|o| o.reward.effort))?;
         info.set_item("failure", column(|o| o.reward.failure))?;
         info.set_item("picked", PyArray1::from_iter(py, outcomes.iter().map(|o| o.picked)))?;
-        let obs = PyArray1::from_slice(py, obs).reshape([self.n, OBS])?;
+        let obs = PyArray1::from_vec(py, obs).reshape([self.n, OBS])?;
         let rewards = column(|o| o.reward.total());
         let terminated = PyArray1::from_iter(py, outcomes.iter().map(|o| o.terminated));
         let truncated = PyArray1::from_iter(py, outcomes.iter().map(|o| o.truncated));
