@@ -388,6 +388,30 @@ def follow_the_docs(r: Runner) -> None:
         out = r.run(f"{native_bench} --repeats 1", timeout=300)
         assert len(re.findall(r"^.+: [\d,]+ steps/s$", out.stdout, re.M)) == 3, out.stdout
 
+    # Learning: Gymnasium and PettingZoo beside the package, as its page installs them.
+    (gym_install,) = take("sh", r"^\.venv/bin/pip install gymnasium==")
+    r.run(gym_install, timeout=600, network=True)
+    pins = (ROOT / "tests" / "requirements.txt").read_text().split()
+    assert all(pin in pins for pin in gym_install.split()[3:]), "the page pins what the suite pins"
+    (one_chain,) = take("python", r'gym\.make\("mluas/Swoop-v0", mode="corrections"')
+    assert re.fullmatch(r"completed 3 picks -?\d+\.\d+\n", r.python(one_chain, timeout=300, python=venv))
+    (randomised,) = take("python", r'"object_masses": masses')
+    assert r.python(randomised, python=venv) == "(54,) 3\n"
+    (vectorised,) = take("python", r"gym\.make_vec\(")
+    assert r.python(vectorised, timeout=300, python=venv) == "(256, 54) AutoresetMode.NEXT_STEP\n"
+    (agents,) = take("python", r"SwoopParallelEnv\(duration=5\.0\)")
+    assert r.python(agents, python=venv) == "['mav_1', 'mav_2', 'mav_3', 'mav_4'] completed\n"
+    (sb3,) = take("python", r"from stable_baselines3 import PPO")
+    compile(sb3, "<the Stable-Baselines3 block>", "exec")  # it needs torch (6 GB): compiled, not run
+    (cem,) = take("sh", r"clients/examples/cem_wind\.py$")
+    out = r.run(f"{cem} --generations 3 --population 16 --duration 10", timeout=300).stdout
+    assert float(re.search(r"learned residual [\d.]+ \(([-+][\d.]+) %\)", out).group(1)) < -20, out
+    # The learning benchmark from both pages, without RotorPy's 6 GB venv, cut to seconds.
+    for bench in take("sh", r"benchmarks/learning\.py --rotorpy$"):
+        out = r.run(f"{bench.removesuffix(' --rotorpy')} --steps 20000 --seconds 0.5 --repeats 1", timeout=300)
+        assert len(re.findall(r"env-steps/s \(median of 1", out.stdout)) == 2, out.stdout
+        assert re.search(r"scaling from 1 to 2 threads: \d\.\d\dx", out.stdout), out.stdout
+
     # Benchmarks, their durations cut to seconds.
     for cmd in take("sh", r"^cargo bench "):
         assert "time:" in r.run(f"{cmd} -- --quick", timeout=600).stdout

@@ -130,6 +130,7 @@ impl SwoopBatch {
     /// Starts every chain's episode: chain i with `seeds[i]` (its later episodes follow from
     /// it) and the config with `options` (JSON, merged over it). Returns the observations (N × 54).
     #[pyo3(signature = (seeds, options=None))]
+    #[allow(clippy::needless_pass_by_value)] // PyO3 hands a Python list over as a Vec
     fn reset<'py>(
         &self,
         py: Python<'py>,
