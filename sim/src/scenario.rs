@@ -277,6 +277,12 @@ fn field_err(field: &str, rule: &str, v: f64) -> ConfigError {
 }
 
 impl ScenarioConfig {
+    /// The seeds of the noise, the wind and the tracker set to `seed`, as a campaign's sample, a
+    /// Python `reset(seed=)` or an episode of a batch sets them.
+    pub fn reseed(&mut self, seed: u64) {
+        (self.noise.seed, self.wind.seed, self.tracker.seed) = (seed, seed, seed);
+    }
+
     /// Checks the fields a run depends on, and that its mission plans; the number of physics steps
     /// per control period.
     pub fn validate(&self) -> Result<u64, ConfigError> {

@@ -35,7 +35,7 @@ impl Chain {
         let seed = self.next_seed;
         self.next_seed = following(seed);
         let mut cfg = self.cfg.clone();
-        (cfg.noise.seed, cfg.wind.seed, cfg.tracker.seed) = (seed, seed, seed);
+        cfg.reseed(seed);
         self.task.reset(cfg)
     }
 }

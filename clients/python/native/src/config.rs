@@ -33,7 +33,7 @@ pub(crate) fn reseeded(mut cfg: ScenarioConfig, seed: Option<u64>) -> PyResult<S
         if seed > mluas_sim::wind::MAX_SEED {
             return Err(invalid("seed", format!("must be at most 2^53 - 1 (got {seed})")));
         }
-        (cfg.noise.seed, cfg.wind.seed, cfg.tracker.seed) = (seed, seed, seed);
+        cfg.reseed(seed);
     }
     Ok(cfg)
 }
