@@ -13,7 +13,7 @@ use pyo3::types::{PyDict, PyTuple};
 use rayon::prelude::*;
 use std::sync::Mutex;
 
-use crate::config::{invalid, overlaid, refused, reseeded, scenario};
+use crate::config::{episode, invalid, refused, reseeded, scenario};
 use crate::env::settings;
 use crate::task::{OBS, Outcome, Task};
 
@@ -143,10 +143,7 @@ impl SwoopBatch {
                 format!("must have one seed a chain ({}; got {})", self.n, seeds.len()),
             ));
         }
-        let cfg = match options {
-            Some(o) => overlaid(&self.base, o)?,
-            None => self.base.clone(),
-        };
+        let cfg = episode(&self.base, options)?;
         for &seed in &seeds {
             reseeded(cfg.clone(), Some(seed))?;
         }

@@ -57,6 +57,11 @@ pub(crate) fn overlaid(base: &ScenarioConfig, overlay: &str) -> PyResult<Scenari
     Ok(cfg)
 }
 
+/// The config of an episode: `base`, with `options` (JSON) merged over it if given.
+pub(crate) fn episode(base: &ScenarioConfig, options: Option<&str>) -> PyResult<ScenarioConfig> {
+    options.map_or_else(|| Ok(base.clone()), |o| overlaid(base, o))
+}
+
 /// `overlay` over `base`: tables merge key by key, anything else replaces.
 fn merge(base: &mut serde_json::Value, overlay: serde_json::Value) {
     match (base, overlay) {

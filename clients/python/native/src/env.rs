@@ -12,7 +12,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
 use crate::arrays::json;
-use crate::config::{invalid, overlaid, refused, reseeded, scenario};
+use crate::config::{episode, invalid, refused, reseeded, scenario};
 use crate::task::{Mode, OBS, Outcome, Reward, Settings, Task, Weights};
 
 /// The settings from Python: `mode`, `duration` (s), `scale` (one value per action component),
@@ -157,10 +157,7 @@ impl SwoopTask {
         seed: Option<u64>,
         options: Option<&str>,
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
-        let cfg = match options {
-            Some(o) => overlaid(&self.base, o)?,
-            None => self.base.clone(),
-        };
+        let cfg = episode(&self.base, options)?;
         let mut task = self.lock()?;
         task.reset(reseeded(cfg, seed)?).map_err(refused)?;
         Ok(observation(py, &task))
